@@ -1,0 +1,92 @@
+"""From a validated gains file to a plant, a controller and an initial state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario, SimulationSection, check_lengths, load_scenario
+from .controllers import (
+    BoundedGains,
+    Controller,
+    ModelBasedController,
+    OutputFeedbackNN,
+    StateFeedbackNN,
+)
+from .errors import ConfigError
+from .observer import HighGainObserver
+from .plant import PinocchioPlant
+from .rbf import RBFNetwork
+from .reference import Sinusoid
+
+
+@dataclass
+class Setup:
+    """Everything a run needs.
+
+    Attributes:
+        name: scenario name (the gains file's ``name`` or its stem).
+        source: the gains file, or ``None`` when built in code.
+        plant: the Pinocchio plant.
+        controller: the controller.
+        q0, dq0: initial plant state [rad] / [m], [rad/s] / [m/s].
+        simulation: integration settings.
+    """
+
+    name: str
+    source: Path | None
+    plant: PinocchioPlant
+    controller: Controller
+    q0: np.ndarray
+    dq0: np.ndarray
+    simulation: SimulationSection
+
+
+def _arr(v, n, default=0.0):
+    return np.full(n, default) if v is None else np.asarray(v, dtype=float)
+
+
+def build(scenario: Scenario, path: Path) -> Setup:
+    """Construct the run described by ``scenario`` (read from ``path``)."""
+    plant = PinocchioPlant.from_urdf((path.parent / scenario.robot.urdf), origin=path)
+    n = plant.n
+    check_lengths(scenario, n, path)
+    r = scenario.reference
+    reference = Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float),
+                         _arr(r.phase, n), _arr(r.offset, n))
+    c = scenario.controller
+    gains = BoundedGains.make(c.K, c.K1, c.mu_plus, c.mu_minus)
+    q0 = np.asarray(scenario.initial.q, dtype=float)
+    dq0 = _arr(scenario.initial.dq, n)
+    _check_limits(plant, q0, path)
+    if c.kind == "model_based":
+        controller: Controller = ModelBasedController(gains, reference, model=plant)
+    else:
+        net = scenario.network
+        network = RBFNetwork.grid([np.asarray(net.levels, float)] * (4 * n), net.eta2,
+                                  np.asarray(net.gamma, float), net.varsigma)
+        if c.kind == "state_feedback":
+            controller = StateFeedbackNN(gains, reference, network=network, theta0=net.theta0)
+        else:
+            o = scenario.observer
+            pi0 = (_arr(o.pi1, n), _arr(o.pi2, n))
+            controller = OutputFeedbackNN(gains, reference, network=network, theta0=net.theta0,
+                                          observer=HighGainObserver(o.lambda1, o.rho), pi0=pi0)
+    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation)
+
+
+def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
+    for i, name in enumerate(plant.joint_names):
+        if not plant.lower[i] <= q0[i] <= plant.upper[i]:
+            raise ConfigError(
+                path, f"initial.q[{i}]",
+                f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]", float(q0[i]),
+            )
+
+
+def load(path: str | Path) -> Setup:
+    """Read, validate and build a gains file."""
+    scenario, resolved = load_scenario(path)
+    return build(scenario, resolved)

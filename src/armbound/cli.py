@@ -1,0 +1,155 @@
+"""Command line: ``armbound run [FILE ...]``.
+
+Errors the user can fix (a wrong gains file or URDF) print one line on stderr and exit with
+status 2; an interrupted run saves what it computed and exits with 130; a run that stopped early
+(diverged, integrator failure) saves what it computed and exits with 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from .errors import ArmboundError
+
+EXIT_OK, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_INTERRUPT = 0, 1, 2, 130
+
+
+def get_argument_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="armbound",
+        description="Tracking control of robot manipulators under torque bounds known in advance.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = sub.add_parser(
+        "run",
+        help="simulate one or more gains files",
+        description="Simulate gains files and write a run folder for each (time series, "
+        "metrics.json, figures). Without FILE, runs the paper's Section IV-B "
+        "(state-feedback adaptive NN control of the RRP arm).",
+    )
+    run.add_argument("files", nargs="*", metavar="FILE", help="gains files (TOML)")
+    run.add_argument("-o", "--out", type=Path, metavar="DIR",
+                     help="run folder (with several files: a parent folder, one sub-folder each); "
+                     "default runs/<name>-<date>-<time>")
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="simulated time [s], overriding simulation.duration")
+    run.add_argument("--overwrite", action="store_true",
+                     help="allow writing into an existing, non-empty run folder")
+    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _fail(message: str) -> int:
+    print(f"armbound: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = get_argument_parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+    except ArmboundError as exc:
+        return _fail(str(exc))
+    return EXIT_USAGE  # pragma: no cover
+
+
+def _run(args: argparse.Namespace) -> int:
+    # Imported here so that `armbound --help` stays fast.
+    from .build import load
+    from .resources import DEFAULT_SCENARIO, example_path
+
+    if args.duration is not None and not (0.0 < args.duration <= 1e5):
+        return _fail(f"--duration = {args.duration!r}: must be in (0, 1e5] s")
+    files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
+    setups = [load(f) for f in files]  # validate every file before running any
+    folders = _folders(args, setups)
+    status = EXIT_OK
+    for setup, folder in zip(setups, folders):
+        code = _run_one(setup, folder, args)
+        status = max(status, code)
+        if code == EXIT_INTERRUPT:
+            break
+    return status
+
+
+def _folders(args, setups) -> list[Path]:
+    from .results import default_run_folder
+
+    if args.out is None:
+        return [default_run_folder(s.name) for s in setups]
+    if len(setups) == 1:
+        folders = [args.out]
+    else:
+        folders = [args.out / s.name for s in setups]
+        if len({f for f in folders}) != len(folders):
+            raise ArmboundError("two gains files have the same name: give each its own --out")
+    for f in folders:
+        if f.exists() and not f.is_dir():
+            raise ArmboundError(f"--out {f}: exists and is not a folder")
+        if f.is_dir() and any(f.iterdir()) and not args.overwrite:
+            raise ArmboundError(f"--out {f}: folder exists and is not empty (use --overwrite)")
+    return folders
+
+
+def _run_one(setup, folder: Path, args) -> int:
+    from tqdm import tqdm
+
+    from .results import compute_metrics, write_run
+    from .simulate import simulate
+
+    duration = args.duration if args.duration is not None else setup.simulation.duration
+    bar = tqdm(total=duration, unit="s", desc=setup.name, delay=2.0, disable=args.no_progress,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+    last = [0.0]
+
+    def progress(t: float) -> None:
+        if t - last[0] >= 0.01 * duration or t >= duration:
+            bar.update(t - last[0])
+            last[0] = t
+
+    try:
+        result = simulate(setup, duration=duration, progress=progress)
+    finally:
+        bar.close()
+    metrics = compute_metrics(setup, result)
+    write_run(folder, setup, result, metrics, figures=not args.no_figures)
+    print(summary_table(metrics))
+    print(f"run folder: {folder}")
+    if result.message == "interrupted":
+        print("armbound: interrupted; partial results saved", file=sys.stderr)
+        return EXIT_INTERRUPT
+    if not result.complete:
+        print(f"armbound: run incomplete: {result.message}; partial results saved", file=sys.stderr)
+        return EXIT_INCOMPLETE
+    return EXIT_OK
+
+
+def summary_table(metrics: dict) -> str:
+    """A short text table of a run's metrics."""
+    lo, hi = metrics["window_s"]
+    s = metrics["solver"]
+    lines = [
+        f"{metrics['scenario']} ({metrics['controller']}): "
+        f"{'complete' if metrics['complete'] else 'INCOMPLETE: ' + metrics['message']}, "
+        f"wall {metrics['wall_time_s']:.1f} s, {s['rhs_calls']} RHS calls, {s['steps']} steps",
+        f"{'joint':<12} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
+        f"{'':<12} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
+    ]
+    for j in metrics["joints"]:
+        rms = "-" if j["rms_z1"] is None else f"{j['rms_z1']:.3e}"
+        mx = "-" if j["max_abs_z1"] is None else f"{j['max_abs_z1']:.3e}"
+        rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
+        bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
+        unit = j["unit"]
+        lines.append(f"{j['name'][:12]:<12} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}"
+                     f"  ({unit})")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,199 @@
+"""Gains files: one TOML file per scenario, validated before anything runs.
+
+Every section and key is documented in the README ("Gains-file schema"). Unknown keys, wrong
+types, non-finite numbers, vectors of the wrong length and gains out of range are errors that name
+the file, the key and the value; nothing falls back to a default silently (the documented defaults
+are listed in the README).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import ConfigError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Neg = Annotated[float, Field(lt=0)]
+Vec = list[float]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+
+class RobotSection(_Section):
+    urdf: str
+    """Path to the URDF, relative to the gains file."""
+
+
+class InitialSection(_Section):
+    q: Vec
+    """x1(0) [rad] or [m]."""
+    dq: Vec | None = None
+    """x2(0) [rad/s] or [m/s]; zeros when absent."""
+
+
+class ReferenceSection(_Section):
+    kind: Literal["sinusoid"]
+    amplitude: Vec
+    omega: list[Pos]
+    phase: Vec | None = None
+    offset: Vec | None = None
+
+
+class ControllerSection(_Section):
+    kind: Literal["model_based", "state_feedback", "output_feedback"]
+    K: list[Pos]
+    K1: list[Pos]
+    mu_plus: list[Pos]
+    mu_minus: list[Neg]
+
+
+class NetworkSection(_Section):
+    layout: Literal["grid"]
+    levels: list[float] = Field(min_length=1, max_length=16)
+    """Per-input levels of the tensor grid of centres (the paper: [-1, 1])."""
+    eta2: Pos
+    """Squared width eta^2, in the units of Z squared."""
+    gamma: list[NonNeg]
+    varsigma: NonNeg
+    theta0: float = 0.0
+    max_nodes: Annotated[int, Field(gt=0)] = 1 << 20
+    """Refuse layouts with more nodes than this (memory: n * l weights)."""
+
+
+class ObserverSection(_Section):
+    lambda1: Pos
+    rho: Pos
+    """[s]"""
+    pi1: Vec | None = None
+    pi2: Vec | None = None
+
+
+class SimulationSection(_Section):
+    duration: Annotated[float, Field(gt=0, le=1e5)]
+    """[s]"""
+    method: Literal["RK45", "DOP853", "RK23"] = "RK45"
+    rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6
+    atol: Annotated[float, Field(gt=0, lt=1)] = 1e-8
+    output_dt: Annotated[float, Field(gt=0)] = 1e-3
+    """Sampling period of the saved time series [s]."""
+    max_step: Pos = math.inf
+    """[s]"""
+
+
+class Scenario(_Section):
+    """A validated gains file."""
+
+    name: str | None = None
+    description: str = ""
+    robot: RobotSection
+    initial: InitialSection
+    reference: ReferenceSection
+    controller: ControllerSection
+    network: NetworkSection | None = None
+    observer: ObserverSection | None = None
+    simulation: SimulationSection
+
+
+def _key(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
+    """Read and validate a gains file. Returns the scenario and the resolved file path.
+
+    Raises:
+        ConfigError: unreadable file, TOML syntax error, unknown key, wrong type or range.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(path, None, "no such file")
+    if path.is_dir():
+        raise ConfigError(path, None, "is a directory, expected a TOML gains file")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, None, f"cannot read: {exc.__class__.__name__}: {exc}") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, None, f"TOML syntax error: {exc}") from None
+    try:
+        scenario = Scenario.model_validate(raw)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = _key(err["loc"])
+        if err["type"] == "missing":
+            raise ConfigError(path, key, "is required") from None
+        if err["type"] == "extra_forbidden":
+            raise ConfigError(path, key, "unknown key", err.get("input")) from None
+        raise ConfigError(path, key, err["msg"], err.get("input")) from None
+    _check_sections(scenario, path)
+    return scenario, path
+
+
+def _check_sections(s: Scenario, path: Path) -> None:
+    kind = s.controller.kind
+    if kind == "model_based" and s.network is not None:
+        raise ConfigError(path, "network", "is not used by controller.kind = 'model_based'; remove it")
+    if kind != "model_based" and s.network is None:
+        raise ConfigError(path, "network", f"is required for controller.kind = {kind!r}")
+    if kind != "output_feedback" and s.observer is not None:
+        raise ConfigError(path, "observer", f"is not used by controller.kind = {kind!r}; remove it")
+    if kind == "output_feedback" and s.observer is None:
+        raise ConfigError(path, "observer", "is required for controller.kind = 'output_feedback'")
+    if s.simulation.output_dt > s.simulation.duration:
+        raise ConfigError(
+            path, "simulation.output_dt", f"exceeds simulation.duration = {s.simulation.duration}",
+            s.simulation.output_dt,
+        )
+
+
+def check_lengths(s: Scenario, n: int, path: Path) -> None:
+    """Every per-joint vector must have ``n`` entries (``n`` from the robot)."""
+    vectors = {
+        "initial.q": s.initial.q,
+        "initial.dq": s.initial.dq,
+        "reference.amplitude": s.reference.amplitude,
+        "reference.omega": s.reference.omega,
+        "reference.phase": s.reference.phase,
+        "reference.offset": s.reference.offset,
+        "controller.K": s.controller.K,
+        "controller.K1": s.controller.K1,
+        "controller.mu_plus": s.controller.mu_plus,
+        "controller.mu_minus": s.controller.mu_minus,
+    }
+    if s.network is not None:
+        vectors["network.gamma"] = s.network.gamma
+    if s.observer is not None:
+        vectors["observer.pi1"] = s.observer.pi1
+        vectors["observer.pi2"] = s.observer.pi2
+    for key, v in vectors.items():
+        if v is not None and len(v) != n:
+            raise ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
+    if s.network is not None:
+        nodes = len(s.network.levels) ** (4 * n)
+        if nodes > s.network.max_nodes:
+            raise ConfigError(
+                path, "network.levels",
+                f"gives {len(s.network.levels)}^{4 * n} = {nodes} nodes, above network.max_nodes = "
+                f"{s.network.max_nodes}", s.network.levels,
+            )

@@ -1,0 +1,17 @@
+"""The three bounded controllers of the method, behind one interface."""
+
+from .base import BoundedGains, ControlOutput, Controller, NonFiniteInput, budget_term
+from .model_based import ModelBasedController, RigidBodyDynamics
+from .neural import OutputFeedbackNN, StateFeedbackNN
+
+__all__ = [
+    "BoundedGains",
+    "ControlOutput",
+    "Controller",
+    "ModelBasedController",
+    "NonFiniteInput",
+    "OutputFeedbackNN",
+    "RigidBodyDynamics",
+    "StateFeedbackNN",
+    "budget_term",
+]

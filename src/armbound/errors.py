@@ -1,0 +1,39 @@
+"""Exceptions of armbound. Everything the user can fix derives from :class:`ArmboundError`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+
+class ArmboundError(Exception):
+    """Root of the errors that the command line reports in one line with exit status 2."""
+
+
+class ConfigError(ArmboundError):
+    """A gains file (or a file it names) is wrong.
+
+    Attributes:
+        path: the file.
+        key: dotted key inside it (``controller.K[1]``), or ``None`` for the whole file.
+        value: the offending value, when there is one.
+        reason: what is wrong and, where possible, what is valid.
+    """
+
+    _MISSING = object()
+
+    def __init__(self, path: str | Path, key: str | None, reason: str, value: Any = _MISSING):
+        self.path = str(path)
+        self.key = key
+        self.value = value
+        self.reason = reason
+        where = self.path if key is None else f"{self.path}: {key}"
+        if value is not ConfigError._MISSING:
+            where += f" = {_short(value)}"
+        super().__init__(f"{where}: {reason}")
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."

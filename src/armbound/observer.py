@@ -1,0 +1,43 @@
+"""High-gain observer for the joint velocities (paper eq. 41-42, typo corrected).
+
+Per joint::
+
+    rho pi1' = pi2
+    rho pi2' = -lambda1 pi2 - pi1 + x1
+    x2_hat   = pi2 / rho
+
+so that ``pi1 = x1 / (rho^2 s^2 + lambda1 rho s + 1)`` and ``x2_hat = s pi1``: a filtered
+derivative of ``x1`` whose poles are the roots of ``s^2 + lambda1 s + 1`` scaled by ``1/rho``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HighGainObserver:
+    """Attributes:
+    lambda1: damping coefficient (``s^2 + lambda1 s + 1`` Hurwitz needs ``lambda1 > 0``).
+    rho: small time scale [s].
+    """
+
+    lambda1: float
+    rho: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.lambda1) and self.lambda1 > 0.0):
+            raise ValueError(f"lambda1 must be > 0, got {self.lambda1}")
+        if not (np.isfinite(self.rho) and self.rho > 0.0):
+            raise ValueError(f"rho must be > 0, got {self.rho}")
+
+    def estimate(self, pi2: np.ndarray) -> np.ndarray:
+        """Velocity estimate ``x2_hat = pi2 / rho`` [rad/s] or [m/s]."""
+        return pi2 / self.rho
+
+    def derivative(self, pi1: np.ndarray, pi2: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(pi1', pi2')`` for the measured position ``x1``."""
+        inv = 1.0 / self.rho
+        return pi2 * inv, (x1 - pi1 - self.lambda1 * pi2) * inv

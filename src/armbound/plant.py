@@ -1,0 +1,95 @@
+"""The plant: a rigid-body model loaded into Pinocchio.
+
+Pinocchio is the ground truth for ``M(q)``, ``C(q, q')`` and ``G(q)`` and integrates the motion
+through its articulated-body algorithm. Only the simulator and the model-based controller (through
+:class:`armbound.controllers.RigidBodyDynamics`) use it; the model-free controllers never do.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigError
+
+
+def _unit(shortname: str) -> str:
+    """'m' for prismatic joints, 'rad' for revolute ones."""
+    if shortname.startswith("JointModelP") or "Prismatic" in shortname:
+        return "m"
+    return "rad"
+
+
+class PinocchioPlant:
+    """``M(q) q'' + C(q, q') q' + G(q) = tau`` for a fixed-base model with ``nq == nv``.
+
+    Attributes:
+        model: the Pinocchio model.
+        joint_names: names of the actuated joints, in ``q`` order.
+        effort_limit: URDF effort limits [N m] or [N].
+        lower, upper: position limits [rad] or [m].
+        velocity_limit: URDF velocity limits [rad/s] or [m/s].
+        joint_units: ``"rad"`` or ``"m"`` per joint.
+        source: where the model came from (a path), for messages and results.
+    """
+
+    def __init__(self, model: pin.Model, source: str = "<model>"):
+        if model.nq != model.nv:
+            raise ValueError(
+                f"{source}: nq = {model.nq} differs from nv = {model.nv} (continuous or floating joints "
+                "are not supported)"
+            )
+        if model.nv == 0:
+            raise ValueError(f"{source}: the model has no movable joint")
+        self.model = model
+        self.data = model.createData()
+        self.source = source
+        self.joint_names = [model.names[i] for i in range(1, model.njoints)]
+        self.effort_limit = np.array(model.effortLimit, dtype=float)
+        self.lower = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper = np.array(model.upperPositionLimit, dtype=float)
+        self.velocity_limit = np.array(model.velocityLimit, dtype=float)
+        self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
+
+    @classmethod
+    def from_urdf(cls, path: str | Path, key: str = "robot.urdf", origin: str | Path | None = None) -> "PinocchioPlant":
+        """Load a URDF. Errors name ``origin`` (the gains file) and ``key`` when given."""
+        path = Path(path)
+        where = origin if origin is not None else path
+        if not path.exists():
+            raise ConfigError(where, key, "no such file", str(path))
+        if not path.is_file():
+            raise ConfigError(where, key, "is not a file", str(path))
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
+            msg = " ".join(str(exc).split()) or type(exc).__name__
+            raise ConfigError(where, key, f"Pinocchio cannot load it: {msg}", str(path)) from None
+        try:
+            return cls(model, source=str(path))
+        except ValueError as exc:
+            raise ConfigError(where, key, str(exc), str(path)) from None
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.model.nv
+
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``q'' = M^-1 (tau - C q' - G)`` by the articulated-body algorithm."""
+        return pin.aba(self.model, self.data, q, dq, tau)
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """``M(q)``, full symmetric matrix."""
+        m = pin.crba(self.model, self.data, q)
+        return np.triu(m) + np.triu(m, 1).T
+
+    def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``C(q, q')`` (Pinocchio's, with ``M' - 2C`` skew-symmetric)."""
+        return np.array(pin.computeCoriolisMatrix(self.model, self.data, q, dq))
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """``G(q)`` [N m] or [N]."""
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, q))

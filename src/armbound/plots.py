@@ -1,0 +1,93 @@
+"""Figures of a run, in the layout of the paper's Figs. 1-11. Each function returns a
+:class:`matplotlib.figure.Figure`; nothing here calls ``show()`` or touches pyplot's state."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .simulate import SimulationResult
+
+
+def _axes(n: int, title: str) -> tuple[Figure, list]:
+    fig = Figure(figsize=(7.0, 2.1 * n + 0.6), layout="constrained")
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    fig.suptitle(title)
+    axes[-1].set_xlabel("t [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig, list(axes)
+
+
+def _unit(names: list[str], units: list[str], i: int) -> str:
+    return f"{names[i]} [{units[i]}]"
+
+
+def tracking(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """``x1`` against ``x_d`` per joint (paper Figs. 1, 4, 8)."""
+    tr = result.trajectory
+    fig, axes = _axes(tr.q.shape[1], "Tracking: x1 and x_d")
+    for i, ax in enumerate(axes):
+        ax.plot(tr.t, tr.q_d[:, i], "k--", lw=1.2, label="x_d")
+        ax.plot(tr.t, tr.q[:, i], lw=1.2, label="x1")
+        ax.set_ylabel(_unit(names, units, i))
+    axes[0].legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def tracking_error(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """``z1 = x1 - x_d`` per joint (paper Figs. 2, 5, 9)."""
+    tr = result.trajectory
+    fig, axes = _axes(tr.q.shape[1], "Tracking error z1 = x1 - x_d")
+    for i, ax in enumerate(axes):
+        ax.plot(tr.t, tr.z1[:, i], lw=1.0)
+        ax.set_ylabel(_unit(names, units, i))
+    return fig
+
+
+def torque(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """``mu`` per joint with both guaranteed bounds (paper Figs. 3, 6, 10)."""
+    tr = result.trajectory
+    fig, axes = _axes(tr.q.shape[1], "Control input mu and its bounds mu_c")
+    for i, ax in enumerate(axes):
+        ax.plot(tr.t, tr.mu[:, i], lw=1.0, label="mu")
+        ax.axhline(result.torque_upper[i], color="r", ls="--", lw=1.0, label="mu_c+")
+        ax.axhline(result.torque_lower[i], color="m", ls="--", lw=1.0, label="mu_c-")
+        unit = "N" if units[i] == "m" else "N m"
+        ax.set_ylabel(f"{names[i]} [{unit}]")
+    axes[0].legend(loc="upper right", fontsize=8, ncol=3)
+    return fig
+
+
+def weight_norms(result: SimulationResult, names: list[str]) -> Figure | None:
+    """``||theta_hat_i||`` per joint (paper Figs. 7, 11); ``None`` without a network."""
+    tr = result.trajectory
+    if tr.theta_norm.shape[1] == 0:
+        return None
+    fig = Figure(figsize=(7.0, 3.2), layout="constrained")
+    ax = fig.subplots()
+    for i in range(tr.theta_norm.shape[1]):
+        ax.plot(tr.t, tr.theta_norm[:, i], lw=1.2, label=f"||theta_{i + 1}|| ({names[i]})")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("||theta_hat_i||")
+    ax.set_title("Euclidean norm of the weight vectors")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def velocity_estimate(result: SimulationResult, names: list[str], units: list[str]) -> Figure | None:
+    """Observer estimate ``x2_hat`` against ``x2``; ``None`` without an observer."""
+    tr = result.trajectory
+    if tr.dq_hat is None:
+        return None
+    fig, axes = _axes(tr.q.shape[1], "High-gain observer: x2 and x2_hat")
+    for i, ax in enumerate(axes):
+        ax.plot(tr.t, tr.dq[:, i], "k", lw=1.0, label="x2")
+        ax.plot(tr.t, tr.dq_hat[:, i], lw=0.8, alpha=0.8, label="x2_hat")
+        lo, hi = np.percentile(tr.dq[:, i], [0.5, 99.5])
+        pad = 0.5 * (hi - lo) + 1e-3
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_ylabel(f"{names[i]} [{units[i]}/s]")
+    axes[0].legend(loc="upper right", fontsize=8)
+    return fig

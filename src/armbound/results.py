@@ -1,0 +1,156 @@
+"""Metrics of a run and the run folder: time series, metrics.json, figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import plots
+from .build import Setup
+from .simulate import SimulationResult
+
+
+def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
+    """Samples in the evaluation window; default the second half ``[duration / 2, duration]``."""
+    lo, hi = window if window is not None else (0.5 * duration, duration)
+    return (t >= lo - 1e-12) & (t <= hi + 1e-12)
+
+
+def compute_metrics(setup: Setup, result: SimulationResult,
+                    window: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Per-joint RMS and max ``|z1|`` over the window, torque range against the bounds, timing.
+
+    All values are plain Python floats/lists, ready for JSON.
+    """
+    tr = result.trajectory
+    plant = setup.plant
+    lo, hi = window if window is not None else (0.5 * result.duration, result.duration)
+    m = window_mask(tr.t, result.duration, (lo, hi))
+    has_window = bool(np.any(m))
+    z1 = tr.z1[m]
+    joints = []
+    for i, name in enumerate(plant.joint_names):
+        mu = tr.mu[:, i]
+        joints.append({
+            "name": name,
+            "unit": plant.joint_units[i],
+            "rms_z1": float(np.sqrt(np.mean(z1[:, i] ** 2))) if has_window else None,
+            "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
+            "torque_min": float(mu.min()),
+            "torque_max": float(mu.max()),
+            "bound_lower": float(result.torque_lower[i]),
+            "bound_upper": float(result.torque_upper[i]),
+            "effort_limit": float(plant.effort_limit[i]),
+            "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
+            "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] else None,
+        })
+    st = result.stats
+    return {
+        "scenario": setup.name,
+        "gains_file": str(setup.source) if setup.source else None,
+        "controller": setup.controller.kind,
+        "robot": plant.source,
+        "complete": result.complete,
+        "message": result.message,
+        "duration_s": result.duration,
+        "simulated_until_s": float(tr.t[-1]),
+        "window_s": [lo, hi],
+        "joints": joints,
+        "within_bounds": all(j["within_bounds"] for j in joints),
+        "wall_time_s": result.wall_time,
+        "solver": {"method": st.method, "rtol": st.rtol, "atol": st.atol, "rhs_calls": st.nfev,
+                   "steps": st.steps, "min_step_s": float(st.min_step) if st.steps else None,
+                   "max_step_s": float(st.max_step) if st.steps else None},
+    }
+
+
+def default_run_folder(name: str, root: Path = Path("runs")) -> Path:
+    """``runs/<name>-<YYYYmmdd-HHMMSS>``, with a suffix if that exists already."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = root / f"{name}-{stamp}"
+    folder, k = base, 1
+    while folder.exists():
+        folder = base.with_name(f"{base.name}-{k}")
+        k += 1
+    return folder
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndarray]:
+    tr = result.trajectory
+    names = setup.plant.joint_names
+    header, cols = ["t"], [tr.t[:, None]]
+    for label, arr in (("q", tr.q), ("q_d", tr.q_d), ("mu", tr.mu)):
+        header += [f"{label}_{nm}" for nm in names]
+        cols.append(arr)
+    return header, np.hstack(cols)
+
+
+def write_run(folder: Path, setup: Setup, result: SimulationResult,
+              metrics: dict[str, Any], figures: bool = True) -> list[Path]:
+    """Write the run folder; returns the files written. Each file is written atomically."""
+    folder.mkdir(parents=True, exist_ok=True)
+    tr = result.trajectory
+    written = []
+
+    arrays = {k: getattr(tr, k) for k in ("t", "q", "dq", "q_d", "dq_d", "z1", "z2", "mu", "theta_norm")}
+    if tr.dq_hat is not None:
+        arrays["dq_hat"] = tr.dq_hat
+    arrays["torque_lower"], arrays["torque_upper"] = result.torque_lower, result.torque_upper
+    arrays["joint_names"] = np.array(setup.plant.joint_names)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    _atomic_write(folder / "timeseries.npz", buf.getvalue())
+    written.append(folder / "timeseries.npz")
+
+    header, table = _columns(setup, result)
+    text = io.StringIO()
+    w = csv.writer(text, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([[f"{x:.10g}" for x in row] for row in table])
+    _atomic_write(folder / "timeseries.csv", text.getvalue().encode())
+    written.append(folder / "timeseries.csv")
+
+    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
+    written.append(folder / "metrics.json")
+
+    if setup.source is not None:
+        _atomic_write(folder / "gains.toml", Path(setup.source).read_bytes())
+        written.append(folder / "gains.toml")
+
+    if figures and len(tr.t) > 1:
+        names, units = setup.plant.joint_names, setup.plant.joint_units
+        figs = {
+            "tracking.png": plots.tracking(result, names, units),
+            "z1.png": plots.tracking_error(result, names, units),
+            "mu.png": plots.torque(result, names, units),
+            "theta_norm.png": plots.weight_norms(result, names),
+            "velocity_estimate.png": plots.velocity_estimate(result, names, units),
+        }
+        for fname, fig in figs.items():
+            if fig is None:
+                continue
+            buf = io.BytesIO()
+            fig.savefig(buf, format="png", dpi=110)
+            _atomic_write(folder / fname, buf.getvalue())
+            written.append(folder / fname)
+    return written

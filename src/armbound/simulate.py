@@ -1,0 +1,218 @@
+"""Closed-loop simulation: plant and controller states integrated together.
+
+The integrated state is ``y = [q, q', xc]`` where ``xc`` holds the controller's internal states
+(network weights, observer). The right-hand side is a pure function of ``(t, y)``: nothing is
+updated or logged inside the integrator's stages. The solver is stepped one accepted step at a
+time and its dense output is sampled on the output grid; only per-sample summaries are kept
+(``||theta_hat_i||``, never the weights themselves), so memory does not grow with ``n * l * steps``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import DOP853, RK23, RK45
+
+from .build import Setup
+from .controllers import Controller, NonFiniteInput
+from .plant import PinocchioPlant
+
+_METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+
+
+@dataclass
+class Trajectory:
+    """Sampled closed-loop signals, one row per output time.
+
+    Attributes:
+        t: times [s], shape ``(N,)``.
+        q, dq: plant state [rad] / [m] and [rad/s] / [m/s], ``(N, n)``.
+        q_d, dq_d: reference, ``(N, n)``.
+        z1, z2: tracking and velocity errors, ``(N, n)``.
+        mu: applied torque [N m] / [N], ``(N, n)``.
+        theta_norm: ``||theta_hat_i||`` per joint, ``(N, n)`` or ``(N, 0)`` without a network.
+        dq_hat: observer velocity estimate, ``(N, n)``, or ``None`` without an observer.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    mu: np.ndarray
+    theta_norm: np.ndarray
+    dq_hat: np.ndarray | None
+
+
+@dataclass
+class SolverStats:
+    """Integrator statistics."""
+
+    method: str
+    rtol: float
+    atol: float
+    nfev: int = 0
+    steps: int = 0
+    min_step: float = float("inf")
+    max_step: float = 0.0
+
+
+@dataclass
+class SimulationResult:
+    """A finished (or stopped) run.
+
+    Attributes:
+        trajectory: the sampled signals up to where the run got.
+        complete: ``True`` when the run reached its final time.
+        message: why it stopped early, empty when complete.
+        duration: requested final time [s].
+        wall_time: wall-clock time of the integration [s].
+        stats: solver statistics.
+        torque_lower, torque_upper: the controller's guaranteed bounds [N m] / [N].
+        final_state: ``y`` at the last sample (plant and controller states).
+    """
+
+    trajectory: Trajectory
+    complete: bool
+    message: str
+    duration: float
+    wall_time: float
+    stats: SolverStats
+    torque_lower: np.ndarray
+    torque_upper: np.ndarray
+    final_state: np.ndarray = field(repr=False)
+
+
+class ClosedLoop:
+    """The closed-loop vector field ``y' = F(t, y)`` for a plant and a controller."""
+
+    def __init__(self, plant: PinocchioPlant, controller: Controller):
+        if plant.n != controller.n:
+            raise ValueError(f"plant has {plant.n} joints, the controller {controller.n}")
+        self.plant = plant
+        self.controller = controller
+        self.n = plant.n
+        self.nfev = 0
+
+    def initial_state(self, q0: np.ndarray, dq0: np.ndarray) -> np.ndarray:
+        return np.concatenate((q0, dq0, self.controller.initial_state()))
+
+    def split(self, y: np.ndarray):
+        n = self.n
+        return y[:n], y[n : 2 * n], y[2 * n :]
+
+    def control(self, t: float, y: np.ndarray):
+        q, dq, xc = self.split(y)
+        c = self.controller
+        return c.evaluate(t, q, dq if c.uses_velocity else None, xc)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        q, dq, _ = self.split(y)
+        out = self.control(t, y)
+        ddq = self.plant.forward_dynamics(q, dq, out.tau)
+        return np.concatenate((dq, ddq, out.xc_dot))
+
+
+class _Recorder:
+    def __init__(self, loop: ClosedLoop, n_samples: int):
+        n = loop.n
+        c = loop.controller
+        self.loop = loop
+        self.k = 0
+        self.t = np.empty(n_samples)
+        self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
+        self.theta_norm = np.empty((n_samples, len(c.theta_norms(c.initial_state()))))
+        self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(c.initial_state()) is not None else None
+        self.last_y = None
+
+    def record(self, t: float, y: np.ndarray) -> None:
+        loop, k = self.loop, self.k
+        q, dq, xc = loop.split(y)
+        out = loop.control(t, y)
+        ref = loop.controller.reference(t)
+        a = self.arrays
+        self.t[k] = t
+        a["q"][k], a["dq"][k], a["q_d"][k], a["dq_d"][k] = q, dq, ref.q, ref.dq
+        a["z1"][k], a["z2"][k], a["mu"][k] = out.z1, out.z2, out.tau
+        self.theta_norm[k] = loop.controller.theta_norms(xc)
+        if self.dq_hat is not None:
+            self.dq_hat[k] = loop.controller.velocity_estimate(xc)
+        self.last_y = y.copy()
+        self.k += 1
+
+    def trajectory(self) -> Trajectory:
+        k = self.k
+        a = {key: v[:k] for key, v in self.arrays.items()}
+        return Trajectory(self.t[:k], theta_norm=self.theta_norm[:k],
+                          dq_hat=None if self.dq_hat is None else self.dq_hat[:k], **a)
+
+
+def simulate(
+    setup: Setup,
+    duration: float | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """Integrate the closed loop of ``setup`` from 0 to ``duration`` [s] (default: the file's).
+
+    ``progress(t)`` is called after every accepted step. A failure of the integrator or a
+    non-finite state stops the run; the samples up to there are kept and the result is marked
+    incomplete. ``KeyboardInterrupt`` does the same, with ``message = "interrupted"``.
+    """
+    sim = setup.simulation
+    t_end = float(sim.duration if duration is None else duration)
+    loop = ClosedLoop(setup.plant, setup.controller)
+    y0 = loop.initial_state(setup.q0, setup.dq0)
+    n_out = int(np.floor(t_end / sim.output_dt + 1e-9)) + 1
+    t_out = np.arange(n_out) * sim.output_dt
+    if t_out[-1] < t_end - 1e-12:
+        t_out = np.append(t_out, t_end)
+    rec = _Recorder(loop, len(t_out))
+    stats = SolverStats(sim.method, sim.rtol, sim.atol)
+    solver = _METHODS[sim.method](loop, 0.0, y0, t_end, rtol=sim.rtol, atol=sim.atol,
+                                  max_step=sim.max_step)
+    complete, message = False, ""
+    start = time.perf_counter()
+    rec.record(0.0, y0)
+    j = 1
+    try:
+        while solver.status == "running":
+            t_old = solver.t
+            msg = solver.step()
+            if solver.status == "failed":
+                message = f"integrator failed at t = {solver.t:.6g} s: {msg}"
+                break
+            if not np.all(np.isfinite(solver.y)):
+                message = f"non-finite state at t = {solver.t:.6g} s"
+                break
+            h = solver.t - t_old
+            stats.steps += 1
+            stats.min_step = min(stats.min_step, h)
+            stats.max_step = max(stats.max_step, h)
+            if j < len(t_out) and t_out[j] <= solver.t:
+                dense = solver.dense_output()
+                while j < len(t_out) and t_out[j] <= solver.t:
+                    y = solver.y if t_out[j] == solver.t else dense(t_out[j])
+                    rec.record(float(t_out[j]), y)
+                    j += 1
+            if progress is not None:
+                progress(solver.t)
+        else:
+            complete = j == len(t_out)
+            if not complete:
+                message = f"stopped at t = {solver.t:.6g} s before the last sample"
+    except NonFiniteInput as exc:
+        message = str(exc)
+    except KeyboardInterrupt:
+        message = "interrupted"
+    wall = time.perf_counter() - start
+    stats.nfev = loop.nfev
+    traj = rec.trajectory()
+    return SimulationResult(traj, complete, message, t_end, wall, stats,
+                            setup.controller.torque_lower, setup.controller.torque_upper,
+                            rec.last_y)
