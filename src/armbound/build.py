@@ -50,7 +50,8 @@ def _arr(v, n, default=0.0):
 
 def build(scenario: Scenario, path: Path) -> Setup:
     """Construct the run described by ``scenario`` (read from ``path``)."""
-    plant = PinocchioPlant.from_urdf((path.parent / scenario.robot.urdf), origin=path)
+    plant = PinocchioPlant.from_urdf(path.parent / scenario.robot.urdf, origin=path,
+                                     written=scenario.robot.urdf)
     n = plant.n
     check_lengths(scenario, n, path)
     r = scenario.reference

@@ -139,7 +139,9 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        # An unknown key explains a "missing" one (a misspelled section): report it first.
+        order = {"extra_forbidden": 0, "missing": 2}
+        err = min(exc.errors(), key=lambda e: order.get(e["type"], 1))
         key = _key(err["loc"])
         if err["type"] == "missing":
             raise ConfigError(path, key, "is required") from None

@@ -49,8 +49,9 @@ def a_function(z: np.ndarray, k: np.ndarray) -> np.ndarray:
     small = np.abs(z) < SERIES_THRESHOLD
     safe = np.where(small, 1.0, z)
     direct = logcosh(safe) / np.tanh(safe)
-    z2 = z * z
-    series = z * (0.5 + z2 * (1.0 / 12.0 - z2 / 60.0))
+    zs = np.where(small, z, 0.0)
+    z2 = zs * zs
+    series = zs * (0.5 + z2 * (1.0 / 12.0 - z2 / 60.0))
     return np.asarray(k, dtype=float) * np.where(small, series, direct)
 
 
@@ -64,6 +65,7 @@ def a_derivative(z: np.ndarray, k: np.ndarray) -> np.ndarray:
     safe = np.where(small, 1.0, z)
     t = np.tanh(safe)
     direct = 1.0 - logcosh(safe) * sech2(safe) / (t * t)
-    z2 = z * z
+    zs = np.where(small, z, 0.0)
+    z2 = zs * zs
     series = 0.5 + z2 * (0.25 - z2 / 12.0)
     return np.asarray(k, dtype=float) * np.where(small, series, direct)

@@ -7,12 +7,34 @@ through its articulated-body algorithm. Only the simulator and the model-based c
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C++ code writes on file descriptor 2; yields a function returning the lines."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines.extend(tmp.read().decode(errors="replace").splitlines())
 
 
 def _unit(shortname: str) -> str:
@@ -54,23 +76,44 @@ class PinocchioPlant:
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
 
     @classmethod
-    def from_urdf(cls, path: str | Path, key: str = "robot.urdf", origin: str | Path | None = None) -> "PinocchioPlant":
-        """Load a URDF. Errors name ``origin`` (the gains file) and ``key`` when given."""
+    def from_urdf(cls, path: str | Path, origin: str | Path | None = None, key: str = "robot.urdf",
+                  written: str | None = None) -> "PinocchioPlant":
+        """Load a URDF.
+
+        Errors name ``origin`` (the gains file), ``key`` and ``written`` (the value as written
+        there) when given, else the URDF path itself.
+        """
         path = Path(path)
-        where = origin if origin is not None else path
+        where, value = (origin, written if written is not None else str(path)) if origin else (path, None)
+
+        def fail(reason: str) -> ConfigError:
+            if value is None:
+                return ConfigError(where, None, reason)
+            return ConfigError(where, key, reason, value)
+
         if not path.exists():
-            raise ConfigError(where, key, "no such file", str(path))
+            raise fail(f"no such file ({path})")
         if not path.is_file():
-            raise ConfigError(where, key, "is not a file", str(path))
+            raise fail(f"is not a file ({path})")
         try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
-            msg = " ".join(str(exc).split()) or type(exc).__name__
-            raise ConfigError(where, key, f"Pinocchio cannot load it: {msg}", str(path)) from None
+            ET.parse(path)
+        except ET.ParseError as exc:
+            raise fail(f"malformed XML: {exc}") from None
+        except OSError as exc:
+            raise fail(f"cannot read: {exc}") from None
+        with _captured_stderr() as log:
+            try:
+                model = pin.buildModelFromUrdf(str(path))
+            except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
+                model, error = None, " ".join(str(exc).split()) or type(exc).__name__
+        if model is None:
+            # urdfdom explains itself on the C-level stderr; keep its first "Error:" line.
+            why = next((ln.split("Error:", 1)[1].strip() for ln in log() if "Error:" in ln), "")
+            raise fail(f"not a valid URDF: {why or error}") from None
         try:
             return cls(model, source=str(path))
         except ValueError as exc:
-            raise ConfigError(where, key, str(exc), str(path)) from None
+            raise fail(str(exc)) from None
 
     @property
     def n(self) -> int:

@@ -1,0 +1,112 @@
+"""Bad input: one line on stderr naming the file, the key and the value; exit status 2; no traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from armbound.cli import main
+
+from conftest import PAPER, URDF
+
+BASE = PAPER["B"].read_text()
+
+
+def variant(tmp_path: Path, old: str, new: str, name: str = "bad.toml") -> Path:
+    """The IV-B gains file with ``old`` replaced by ``new``, next to a copy of the URDF."""
+    assert old in BASE, old
+    (tmp_path / "urdf").mkdir(exist_ok=True)
+    (tmp_path / "urdf" / "rrp.urdf").write_text((URDF / "rrp.urdf").read_text())
+    (tmp_path / "examples").mkdir(exist_ok=True)
+    path = tmp_path / "examples" / name
+    path.write_text(BASE.replace(old, new, 1))
+    return path
+
+
+def run_bad(path: Path, capsys, *extra: str) -> str:
+    code = main(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert str(path) in lines[0]
+    return lines[0]
+
+
+CASES = [
+    # (old, new, expected fragments: key and value)
+    ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0]", ["controller.K", "[100.0, 100.0]", "3 joints"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [0.0, 100.0, 100.0]", ["controller.K[0]", "= 0.0", "greater than 0"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [-5, 100.0, 100.0]", ["controller.K[0]", "= -5", "greater than 0"]),
+    ("K1 = [10.0, 10.0, 10.0]", "K1 = [10.0, 0.0, 10.0]", ["controller.K1[1]", "= 0.0"]),
+    ("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [1.0, 2.0, 0.0]", ["controller.mu_plus[2]", "= 0.0"]),
+    ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-2.0, 0.5, -2.0]", ["controller.mu_minus[1]", "= 0.5", "less than 0"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [nan, 100.0, 100.0]", ["controller.K[0]", "nan", "finite"]),
+    ("K = [100.0, 100.0, 100.0]", "K = \"stiff\"", ["controller.K", "'stiff'", "list"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0, 100.0]\nKp = 3", ["controller.Kp", "= 3", "unknown key"]),
+    ("[simulation]", "[simulaton]", ["simulaton", "unknown key"]),
+    ("duration = 20.0", "duration = -1.0", ["simulation.duration", "= -1.0"]),
+    ("q = [0.05, 0.56, -0.05]", "q = [0.05, 0.56]", ["initial.q", "[0.05, 0.56]"]),
+    ("gamma = [100.0, 50.0, 100.0]", "gamma = [100.0, 50.0, -1.0]", ["network.gamma[2]", "= -1.0"]),
+    ("kind = \"state_feedback\"", "kind = \"pid\"", ["controller.kind", "'pid'"]),
+    ("urdf = \"../urdf/rrp.urdf\"", "urdf = \"../urdf/nothere.urdf\"", ["robot.urdf", "nothere.urdf", "no such file"]),
+    ("q = [0.05, 0.56, -0.05]", "q = [0.05, 0.56, -5.0]", ["initial.q[2]", "-5.0", "limits"]),
+]
+
+
+@pytest.mark.parametrize("old,new,fragments", CASES, ids=[c[1][:30] for c in CASES])
+def test_bad_gains_file(tmp_path, capsys, old, new, fragments):
+    line = run_bad(variant(tmp_path, old, new), capsys)
+    for frag in fragments:
+        assert frag in line, line
+
+
+def test_toml_syntax_error(tmp_path, capsys):
+    line = run_bad(variant(tmp_path, "K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0"), capsys)
+    assert "TOML syntax error" in line and "line" in line
+
+
+def test_missing_file(tmp_path, capsys):
+    line = run_bad(tmp_path / "nope.toml", capsys)
+    assert "no such file" in line
+
+
+def test_directory_instead_of_file(tmp_path, capsys):
+    d = tmp_path / "dir.toml"
+    d.mkdir()
+    assert "is a directory" in run_bad(d, capsys)
+
+
+def test_not_utf8(tmp_path, capsys):
+    p = tmp_path / "binary.toml"
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    assert "cannot read" in run_bad(p, capsys)
+
+
+def test_malformed_urdf(tmp_path, capsys):
+    path = variant(tmp_path, "a", "a")
+    (tmp_path / "urdf" / "rrp.urdf").write_text("<robot name='x'><link name='a'>")
+    line = run_bad(path, capsys)
+    assert "robot.urdf" in line and "rrp.urdf" in line
+
+
+def test_missing_section(tmp_path, capsys):
+    start = BASE.index("[network]")
+    end = BASE.index("[simulation]")
+    path = tmp_path / "nonet.toml"
+    path.write_text(BASE[:start].replace("../urdf", str(URDF)) + BASE[end:])
+    line = run_bad(path, capsys)
+    assert "network" in line and "required" in line
+
+
+def test_console_script_prints_no_traceback(tmp_path):
+    """The installed entry point, in a subprocess: exit 2 and a single line."""
+    path = variant(tmp_path, "K1 = [10.0, 10.0, 10.0]", "K1 = [10.0, 10.0, -10.0]")
+    proc = subprocess.run([sys.executable, "-m", "armbound", "run", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert "controller.K1[2] = -10.0" in proc.stderr

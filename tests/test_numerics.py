@@ -1,0 +1,68 @@
+"""A(z) = k ln(cosh z)/tanh z and dA/dz: accurate near the removable singularity, finite far out."""
+
+from __future__ import annotations
+
+import mpmath
+import numpy as np
+import pytest
+
+from armbound.numerics import SERIES_THRESHOLD, a_derivative, a_function, logcosh
+
+mpmath.mp.dps = 50
+
+
+def a_exact(z: float) -> float:
+    z = mpmath.mpf(z)
+    return float(mpmath.log(mpmath.cosh(z)) / mpmath.tanh(z))
+
+
+def da_exact(z: float) -> float:
+    z = mpmath.mpf(z)
+    t = mpmath.tanh(z)
+    return float(1 - mpmath.log(mpmath.cosh(z)) * (1 - t**2) / t**2)
+
+
+ZS = np.concatenate([np.logspace(-12, 2.8, 120), [SERIES_THRESHOLD * (1 - 1e-12), SERIES_THRESHOLD]])
+ZS = np.concatenate([ZS, -ZS])
+
+
+def test_a_function_matches_closed_form():
+    """Relative error below 1e-13 against 50-digit arithmetic for |z| in [1e-12, 630]."""
+    got = a_function(ZS, np.ones_like(ZS))
+    exp = np.array([a_exact(z) for z in ZS])
+    np.testing.assert_allclose(got, exp, rtol=1e-13, atol=0)
+
+
+def test_a_derivative_matches_closed_form():
+    """dA/dz to 1e-13 (relative) against 50-digit arithmetic; k/2 at z = 0."""
+    got = a_derivative(ZS, np.ones_like(ZS))
+    exp = np.array([da_exact(z) for z in ZS])
+    np.testing.assert_allclose(got, exp, rtol=1e-13, atol=0)
+    assert a_derivative(np.array([0.0]), np.array([3.0]))[0] == 1.5
+    assert a_function(np.array([0.0]), np.array([3.0]))[0] == 0.0
+
+
+def test_derivative_is_the_derivative():
+    """dA/dz agrees with a central difference of A (step 1e-6, tol 1e-8) across the threshold."""
+    z = np.array([-3.0, -0.2, -2e-4, -1e-4, -5e-5, 0.0, 5e-5, 1e-4, 2e-4, 0.7, 4.0])
+    k = np.full_like(z, 7.0)
+    h = 1e-6
+    fd = (a_function(z + h, k) - a_function(z - h, k)) / (2 * h)
+    np.testing.assert_allclose(a_derivative(z, k), fd, rtol=0, atol=1e-8 * 7)
+
+
+@pytest.mark.parametrize("z", [1e3, 1e6, 1e12, 1e300, -1e6, -1e300])
+def test_finite_for_huge_arguments(z):
+    """No overflow: A ~ k (|z| - ln 2) sign z, dA/dz -> k."""
+    k = np.array([2.0])
+    a = a_function(np.array([z]), k)[0]
+    assert np.isfinite(a)
+    np.testing.assert_allclose(a, 2.0 * np.sign(z) * (abs(z) - np.log(2.0)), rtol=1e-15)
+    assert a_derivative(np.array([z]), k)[0] == pytest.approx(2.0, rel=1e-15)
+
+
+def test_logcosh_closed_form():
+    z = np.array([1e-8, 1e-3, 0.5, 0.999999, 1.0, 3.0, 40.0, 800.0])
+    exp = [float(mpmath.log(mpmath.cosh(mpmath.mpf(x)))) for x in z]
+    np.testing.assert_allclose(logcosh(z), exp, rtol=1e-14)
+    np.testing.assert_allclose(logcosh(-z), exp, rtol=1e-14)

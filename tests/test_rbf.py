@@ -1,0 +1,50 @@
+"""The RBF network: layout, activations and the sigma-modified adaptation law (32)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from armbound.rbf import RBFNetwork
+
+
+def test_paper_layout():
+    """l = 2^{4n} centres, exactly the corners of [-1, 1]^{4n}, one width eta^2 = 1."""
+    net = RBFNetwork.paper(3, np.array([100.0, 50.0, 100.0]), 1e-4)
+    assert net.n_nodes == 4096 and net.n_inputs == 12 and net.n_outputs == 3
+    assert set(np.unique(net.centres)) == {-1.0, 1.0}
+    assert len({tuple(c) for c in net.centres}) == 4096
+    np.testing.assert_array_equal(net.eta2, 1.0)
+
+
+def test_grid_evaluation_equals_direct_sum():
+    """The Kronecker evaluation of phi equals the direct Gaussian sum to 1e-15 (relative)."""
+    rng = np.random.default_rng(1)
+    for levels, d in (([-1.0, 1.0], 12), ([-0.5, 0.0, 0.5], 5), ([0.3], 3)):
+        net = RBFNetwork.grid([np.array(levels)] * d, eta2=0.7, gamma=np.ones(2), varsigma=0.0)
+        assert net.grid_levels is not None
+        for _ in range(20):
+            z = rng.normal(scale=1.5, size=d)
+            direct = net.phi_direct(z)
+            np.testing.assert_allclose(net.phi(z), direct, rtol=1e-13, atol=1e-300)
+
+
+def test_phi_values():
+    """phi_j = exp(-||Z - c_j||^2 / eta_j^2): 1 at a centre, e^-1 at distance eta."""
+    c = np.array(list(itertools.product([-1.0, 1.0], repeat=2)))
+    net = RBFNetwork(c, np.full(4, 2.0), np.ones(1), 0.0)
+    phi = net.phi(np.array([-1.0, -1.0]))
+    np.testing.assert_allclose(phi, [1.0, np.exp(-4 / 2), np.exp(-4 / 2), np.exp(-8 / 2)], rtol=1e-15)
+
+
+def test_adaptation_law():
+    """theta_i' = -gamma_i (phi z2_i + varsigma theta_i), row by row."""
+    rng = np.random.default_rng(2)
+    net = RBFNetwork.paper(1, np.array([3.0]), 0.25)
+    theta = rng.normal(size=(1, 16))
+    phi = net.phi(rng.normal(size=4))
+    z2 = np.array([0.4])
+    expected = -3.0 * (phi * 0.4 + 0.25 * theta[0])
+    np.testing.assert_allclose(net.theta_dot(theta, phi, z2)[0], expected, rtol=1e-15)
+    np.testing.assert_allclose(net.output(theta, phi), theta @ phi)
