@@ -21,7 +21,7 @@ __version__ = "0.1.0"
 # Names that need Pinocchio are imported on first use, so that importing the model-free parts
 # (armbound.controllers, armbound.rbf, ...) never loads a dynamics library.
 _LAZY = {"Setup": "build", "build": "build", "load": "build", "PinocchioPlant": "plant",
-         "simulate": "simulate", "SimulationResult": "simulate"}
+         "simulate": "simulation", "SimulationResult": "simulation"}
 
 
 def __getattr__(name: str):

@@ -100,7 +100,7 @@ def _run_one(setup, folder: Path, args) -> int:
     from tqdm import tqdm
 
     from .results import compute_metrics, write_run
-    from .simulate import simulate
+    from .simulation import simulate
 
     duration = args.duration if args.duration is not None else setup.simulation.duration
     bar = tqdm(total=duration, unit="s", desc=setup.name, delay=2.0, disable=args.no_progress,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from .simulate import SimulationResult
+from .simulation import SimulationResult
 
 
 def _axes(n: int, title: str) -> tuple[Figure, list]:

@@ -15,7 +15,7 @@ import numpy as np
 
 from . import plots
 from .build import Setup
-from .simulate import SimulationResult
+from .simulation import SimulationResult
 
 
 def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:

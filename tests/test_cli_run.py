@@ -1,0 +1,63 @@
+"""`armbound run` writes a complete run folder."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+
+from armbound.cli import main
+
+from conftest import PAPER
+
+
+def test_run_folder_contents(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", str(PAPER["C"]), "--duration", "0.5", "-o", str(out), "--no-progress"])
+    printed = capsys.readouterr().out
+    assert code == 0
+    assert "paper_output_feedback" in printed and "joint_3" in printed
+    names = {p.name for p in out.iterdir()}
+    assert {"timeseries.npz", "timeseries.csv", "metrics.json", "gains.toml", "tracking.png", "z1.png",
+            "mu.png", "theta_norm.png", "velocity_estimate.png"} <= names
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["complete"] and m["within_bounds"] and m["window_s"] == [0.25, 0.5]
+    assert [j["name"] for j in m["joints"]] == ["joint_1", "joint_2", "joint_3"]
+    assert m["joints"][0]["bound_lower"] == -13.0 and m["joints"][0]["bound_upper"] == 12.0
+    ts = np.load(out / "timeseries.npz")
+    assert ts["t"].shape == (501,) and ts["q"].shape == (501, 3) and ts["theta_norm"].shape == (501, 3)
+    assert np.all(np.diff(ts["t"]) > 0)
+    np.testing.assert_allclose(ts["z1"], ts["q"] - ts["q_d"], atol=1e-15)
+    # metrics are recomputed from the saved series
+    half = ts["t"] >= 0.25
+    np.testing.assert_allclose(m["joints"][1]["max_abs_z1"], np.abs(ts["z1"][half, 1]).max())
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][:4] == ["t", "q_joint_1", "q_joint_2", "q_joint_3"] and len(rows) == 502
+    np.testing.assert_allclose(float(rows[-1][-1]), ts["mu"][-1, 2], rtol=1e-9)
+    # no weight history is stored: nothing of size n * l per sample
+    assert all(ts[k].size < 501 * 3 * 10 for k in ts.files)
+
+
+def test_refuses_to_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("keep me")
+    code = main(["run", str(PAPER["A"]), "--duration", "0.1", "-o", str(out), "--no-progress"])
+    assert code == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "old.txt").read_text() == "keep me"
+
+
+def test_bad_duration_option(capsys):
+    assert main(["run", str(PAPER["A"]), "--duration", "-3"]) == 2
+    assert "--duration" in capsys.readouterr().err
+
+
+def test_default_scenario_is_iv_b(tmp_path, capsys):
+    """Without a file, `armbound run` runs the bundled Section IV-B preset."""
+    out = tmp_path / "default"
+    assert main(["run", "--duration", "0.05", "-o", str(out), "--no-progress", "--no-figures"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "paper_state_feedback" and m["controller"] == "state_feedback"
