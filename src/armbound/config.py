@@ -84,6 +84,8 @@ class ObserverSection(_Section):
 class SimulationSection(_Section):
     duration: Annotated[float, Field(gt=0, le=1e5)]
     """[s]"""
+    engine: Literal["fast", "scipy"] = "fast"
+    """fast: armbound's compiled Dormand-Prince 5(4); scipy: scipy's solver classes."""
     method: Literal["RK45", "DOP853", "RK23"] = "RK45"
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6
     atol: Annotated[float, Field(gt=0, lt=1)] = 1e-8
@@ -162,6 +164,12 @@ def _check_sections(s: Scenario, path: Path) -> None:
         raise ConfigError(path, "observer", f"is not used by controller.kind = {kind!r}; remove it")
     if kind == "output_feedback" and s.observer is None:
         raise ConfigError(path, "observer", "is required for controller.kind = 'output_feedback'")
+    if s.simulation.engine == "fast" and s.simulation.method != "RK45":
+        raise ConfigError(
+            path, "simulation.method",
+            "the fast engine implements RK45 (Dormand-Prince 5(4)) only; set simulation.engine = 'scipy'",
+            s.simulation.method,
+        )
     if s.simulation.output_dt > s.simulation.duration:
         raise ConfigError(
             path, "simulation.output_dt", f"exceeds simulation.duration = {s.simulation.duration}",

@@ -18,6 +18,7 @@ from scipy.integrate import DOP853, RK23, RK45
 
 from .build import Setup
 from .controllers import Controller, NonFiniteInput
+from .engine import GenericStepper, StepFailure, dopri5, make_stepper
 from .plant import PinocchioPlant
 
 _METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
@@ -56,8 +57,10 @@ class SolverStats:
     method: str
     rtol: float
     atol: float
+    engine: str = "fast"
     nfev: int = 0
     steps: int = 0
+    rejected: int = 0
     min_step: float = float("inf")
     max_step: float = 0.0
 
@@ -120,10 +123,13 @@ class ClosedLoop:
 
 
 class _Recorder:
-    def __init__(self, loop: ClosedLoop, n_samples: int):
+    """Keeps per-sample summaries; ``outputs(t, y)`` gives (tau, z1, z2, ||theta_i||, dq_hat)."""
+
+    def __init__(self, loop: ClosedLoop, outputs: Callable, n_samples: int):
         n = loop.n
         c = loop.controller
         self.loop = loop
+        self.outputs = outputs
         self.k = 0
         self.t = np.empty(n_samples)
         self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
@@ -133,16 +139,16 @@ class _Recorder:
 
     def record(self, t: float, y: np.ndarray) -> None:
         loop, k = self.loop, self.k
-        q, dq, xc = loop.split(y)
-        out = loop.control(t, y)
+        q, dq, _ = loop.split(y)
+        tau, z1, z2, norms, dq_hat = self.outputs(t, y)
         ref = loop.controller.reference(t)
         a = self.arrays
         self.t[k] = t
         a["q"][k], a["dq"][k], a["q_d"][k], a["dq_d"][k] = q, dq, ref.q, ref.dq
-        a["z1"][k], a["z2"][k], a["mu"][k] = out.z1, out.z2, out.tau
-        self.theta_norm[k] = loop.controller.theta_norms(xc)
+        a["z1"][k], a["z2"][k], a["mu"][k] = z1, z2, tau
+        self.theta_norm[k] = norms
         if self.dq_hat is not None:
-            self.dq_hat[k] = loop.controller.velocity_estimate(xc)
+            self.dq_hat[k] = dq_hat
         self.last_y = y.copy()
         self.k += 1
 
@@ -172,47 +178,57 @@ def simulate(
     t_out = np.arange(n_out) * sim.output_dt
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
-    rec = _Recorder(loop, len(t_out))
-    stats = SolverStats(sim.method, sim.rtol, sim.atol)
-    solver = _METHODS[sim.method](loop, 0.0, y0, t_end, rtol=sim.rtol, atol=sim.atol,
-                                  max_step=sim.max_step)
+    stats = SolverStats(sim.method, sim.rtol, sim.atol, sim.engine)
     complete, message = False, ""
     start = time.perf_counter()
-    rec.record(0.0, y0)
-    j = 1
     try:
-        while solver.status == "running":
-            t_old = solver.t
-            msg = solver.step()
-            if solver.status == "failed":
-                message = f"integrator failed at t = {solver.t:.6g} s: {msg}"
-                break
-            if not np.all(np.isfinite(solver.y)):
-                message = f"non-finite state at t = {solver.t:.6g} s"
-                break
-            h = solver.t - t_old
-            stats.steps += 1
-            stats.min_step = min(stats.min_step, h)
-            stats.max_step = max(stats.max_step, h)
-            if j < len(t_out) and t_out[j] <= solver.t:
-                dense = solver.dense_output()
-                while j < len(t_out) and t_out[j] <= solver.t:
-                    y = solver.y if t_out[j] == solver.t else dense(t_out[j])
-                    rec.record(float(t_out[j]), y)
-                    j += 1
-            if progress is not None:
-                progress(solver.t)
-        else:
-            complete = j == len(t_out)
+        if sim.engine == "fast":
+            stepper = make_stepper(loop)
+            rec = _Recorder(loop, stepper.outputs, len(t_out))
+            dopri5(stepper, y0, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec.record, progress, stats)
+            complete = rec.k == len(t_out)
             if not complete:
-                message = f"stopped at t = {solver.t:.6g} s before the last sample"
-    except NonFiniteInput as exc:
+                message = f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+        else:
+            rec = _Recorder(loop, GenericStepper(loop).outputs, len(t_out))
+            complete, message = _scipy_loop(loop, y0, t_end, t_out, sim, rec, progress, stats)
+    except (StepFailure, NonFiniteInput) as exc:
         message = str(exc)
     except KeyboardInterrupt:
         message = "interrupted"
     wall = time.perf_counter() - start
-    stats.nfev = loop.nfev
+    if sim.engine != "fast":
+        stats.nfev = loop.nfev
     traj = rec.trajectory()
     return SimulationResult(traj, complete, message, t_end, wall, stats,
                             setup.controller.torque_lower, setup.controller.torque_upper,
                             rec.last_y)
+
+
+def _scipy_loop(loop, y0, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+    """scipy's solver class stepped one accepted step at a time, sampled by its dense output."""
+    solver = _METHODS[sim.method](loop, 0.0, y0, t_end, rtol=sim.rtol, atol=sim.atol,
+                                  max_step=sim.max_step)
+    rec.record(0.0, y0)
+    j = 1
+    while solver.status == "running":
+        t_old = solver.t
+        msg = solver.step()
+        if solver.status == "failed":
+            return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
+        if not np.all(np.isfinite(solver.y)):
+            return False, f"non-finite state at t = {solver.t:.6g} s"
+        h = solver.t - t_old
+        stats.steps += 1
+        stats.min_step = min(stats.min_step, h)
+        stats.max_step = max(stats.max_step, h)
+        if j < len(t_out) and t_out[j] <= solver.t:
+            dense = solver.dense_output()
+            while j < len(t_out) and t_out[j] <= solver.t:
+                y = solver.y if t_out[j] == solver.t else dense(t_out[j])
+                rec.record(float(t_out[j]), y)
+                j += 1
+        if progress is not None:
+            progress(solver.t)
+    complete = j == len(t_out)
+    return complete, "" if complete else f"stopped at t = {solver.t:.6g} s before the last sample"
