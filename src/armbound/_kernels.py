@@ -220,3 +220,214 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         base = i * ell
         for j in range(ell):
             theta[base + j] = decay * theta[base + j] - gain * phi[j] * zi
+
+
+# --- Dormand-Prince on the closed loop with the weights kept in coefficient form ------------
+#
+# The weights obey the linear law theta_i' = -gamma_i (z2_i phi + varsigma theta_i), so every
+# Runge-Kutta stage value of theta_i lies in span{theta_n,i, phi_0, ..., phi_6}, where phi_k is
+# the activation vector at stage k:  theta_s,i = C[s, i] theta_n,i + sum_k D[s, k, i] phi_k.
+# The stage estimate psi_s,i = theta_s,i . phi_s then needs only U[s, i] = theta_n,i . phi_s and
+# the Gram matrix G[k, s] = phi_k . phi_s, and theta is formed once per accepted step. This is
+# the same Dormand-Prince method on the full state, in O(l) work per stage instead of O(n l).
+
+
+@njit(cache=True, fastmath=_FM)
+def _dot(a, b):
+    s = 0.0
+    for j in range(a.shape[0]):
+        s += a[j] * b[j]
+    return s
+
+
+@njit(cache=True, fastmath=_FM)
+def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
+            levels, centres, inv_eta2, grid, TH, PHI, work, U, G, CC, D, Z2, zz, tau, z1):
+    """Stage ``s`` at time ``t``: fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
+    observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
+    the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
+    amplitude, omega, phase, offset, gamma."""
+    m = yf0.shape[0]
+    for p in range(m):
+        acc = 0.0
+        for j in range(7):
+            c = arow[j]
+            if c != 0.0:
+                acc += c * KF[j, p]
+        yf[p] = yf0[p] + h * acc
+    ell = PHI.shape[1]
+    # errors and Z
+    for i in range(n):
+        arg = P[5, i] * t + P[6, i]
+        qd = P[4, i] * math.sin(arg) + P[7, i]
+        dqd = P[4, i] * P[5, i] * math.cos(arg)
+        v = yf[2 * n + n + i] / rho if observer else yf[n + i]
+        e1 = yf[i] - qd
+        z1[i] = e1
+        Z2[s, i] = v - (dqd - P[0, i] * _a_over_k(e1))
+        zz[i] = yf[i]
+        zz[n + i] = v
+        zz[2 * n + i] = e1
+        zz[3 * n + i] = Z2[s, i]
+    phi = PHI[s]
+    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work)
+    for k in range(s + 1):
+        G[k, s] = _dot(PHI[k], phi)
+        G[s, k] = G[k, s]
+    for i in range(n):
+        U[s, i] = _dot(TH[i], phi)
+    # coefficients of theta_s in span{theta_n, phi_0..phi_{s-1}}
+    for i in range(n):
+        gam = P[8, i]
+        csum = 0.0
+        for j in range(7):
+            if arow[j] != 0.0:
+                csum += arow[j] * CC[j, i]
+        CC[s, i] = 1.0 - h * gam * varsigma * csum
+        for k in range(7):
+            dsum = 0.0
+            for j in range(7):
+                if arow[j] != 0.0:
+                    dsum += arow[j] * D[j, k, i]
+            D[s, k, i] = -h * gam * (varsigma * dsum + arow[k] * Z2[k, i])
+        psi = CC[s, i] * U[s, i]
+        for k in range(7):
+            if D[s, k, i] != 0.0:
+                psi += D[s, k, i] * G[k, s]
+        b = P[2, i] if psi >= 0.0 else P[3, i]
+        tau[i] = (-math.tanh(z1[i]) - P[1, i] * math.tanh(Z2[s, i])) + b * math.tanh(psi / b)
+    kf = KF[s]
+    for i in range(n):
+        kf[i] = yf[n + i]
+    if observer:
+        inv = 1.0 / rho
+        for i in range(n):
+            p1 = yf[2 * n + i]
+            p2 = yf[3 * n + i]
+            kf[2 * n + i] = p2 * inv
+            kf[3 * n + i] = (yf[i] - p1 - lam * p2) * inv
+
+
+@njit(cache=True, fastmath=_FM)
+def g_theta_error(h, e, n, P, varsigma, CC, D, Z2, U, G, TN, atol):
+    """Sum over joints of ||h sum_j e_j theta'_j||^2 / atol^2, from the coefficients alone."""
+    total = 0.0
+    ec = 0.0
+    ed = np.zeros(7)
+    for i in range(n):
+        gam = P[8, i]
+        csum = 0.0
+        for j in range(7):
+            csum += e[j] * CC[j, i]
+        ec = -h * gam * varsigma * csum
+        for k in range(7):
+            dsum = 0.0
+            for j in range(7):
+                dsum += e[j] * D[j, k, i]
+            ed[k] = -h * gam * (varsigma * dsum + e[k] * Z2[k, i])
+        sq = ec * ec * TN[i]
+        for k in range(7):
+            sq += 2.0 * ec * ed[k] * U[k, i]
+            for l2 in range(7):
+                sq += ed[k] * ed[l2] * G[k, l2]
+        total += max(sq, 0.0) / (atol * atol)
+    return total
+
+
+@njit(cache=True, fastmath=_FM)
+def g_fast_error(h, e, yf0, yf1, KF, rtol, atol):
+    """Sum of squared scaled errors of the fast states (scipy's RK45 scaling)."""
+    s = 0.0
+    for p in range(yf0.shape[0]):
+        acc = 0.0
+        for j in range(7):
+            acc += e[j] * KF[j, p]
+        r = h * acc / (atol + rtol * max(abs(yf0[p]), abs(yf1[p])))
+        s += r * r
+    return s
+
+
+@njit(cache=True, fastmath=_FM)
+def g_accept(TH, PHI, CC, D, TN, U, G, Z2):
+    """theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k; then stage 6 becomes stage 0."""
+    n, ell = TH.shape
+    for i in range(n):
+        c = CC[6, i]
+        sq = 0.0
+        for j in range(ell):
+            acc = c * TH[i, j]
+            for k in range(6):
+                acc += D[6, k, i] * PHI[k, j]
+            TH[i, j] = acc
+            sq += acc * acc
+        TN[i] = sq
+    # psi_6 = theta_{n+1} . phi_6 is the next step's U[0]
+    for i in range(n):
+        psi = CC[6, i] * U[6, i]
+        for k in range(7):
+            psi += D[6, k, i] * G[k, 6]
+        U[0, i] = psi
+        CC[0, i] = 1.0
+        Z2[0, i] = Z2[6, i]
+        for k in range(7):
+            D[0, k, i] = 0.0
+    for j in range(ell):
+        PHI[0, j] = PHI[6, j]
+    G[0, 0] = G[6, 6]
+
+
+@njit(cache=True, fastmath=_FM)
+def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0, KF, yf_x, wbuf,
+            cx, dx):
+    """Dense output at t_n + x h: the fast state into ``yf_x`` and the coefficients of theta(x)
+    into ``cx`` (n) and ``dx`` (7, n); returns nothing. ``wbuf`` (7) receives the weights."""
+    for j in range(7):
+        wbuf[j] = x * (pmat[j, 0] + x * (pmat[j, 1] + x * (pmat[j, 2] + x * pmat[j, 3])))
+    for p in range(yf0.shape[0]):
+        acc = 0.0
+        for j in range(7):
+            acc += wbuf[j] * KF[j, p]
+        yf_x[p] = yf0[p] + h * acc
+    for i in range(n):
+        gam = P[8, i]
+        csum = 0.0
+        for j in range(7):
+            csum += wbuf[j] * CC[j, i]
+        cx[i] = 1.0 - h * gam * varsigma * csum
+        for k in range(7):
+            dsum = 0.0
+            for j in range(7):
+                dsum += wbuf[j] * D[j, k, i]
+            dx[k, i] = -h * gam * (varsigma * dsum + wbuf[k] * Z2[k, i])
+
+
+@njit(cache=True, fastmath=_FM)
+def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, cx, dx, G, U,
+             TN, zz, phi, work, tau, z1, z2, norms, v):
+    """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
+    ``theta = cx theta_n + sum_k dx[k] phi_k``."""
+    for i in range(n):
+        arg = P[5, i] * t + P[6, i]
+        qd = P[4, i] * math.sin(arg) + P[7, i]
+        dqd = P[4, i] * P[5, i] * math.cos(arg)
+        v[i] = yf[3 * n + i] / rho if observer else yf[n + i]
+        e1 = yf[i] - qd
+        z1[i] = e1
+        z2[i] = v[i] - (dqd - P[0, i] * _a_over_k(e1))
+        zz[i] = yf[i]
+        zz[n + i] = v[i]
+        zz[2 * n + i] = e1
+        zz[3 * n + i] = z2[i]
+    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work)
+    for i in range(n):
+        psi = cx[i] * _dot(TH[i], phi)
+        sq = cx[i] * cx[i] * TN[i]
+        for k in range(7):
+            if dx[k, i] != 0.0:
+                psi += dx[k, i] * _dot(PHI[k], phi)
+                sq += 2.0 * cx[i] * dx[k, i] * U[k, i]
+                for l2 in range(7):
+                    sq += dx[k, i] * dx[l2, i] * G[k, l2]
+        norms[i] = math.sqrt(max(sq, 0.0))
+        b = P[2, i] if psi >= 0.0 else P[3, i]
+        tau[i] = (-math.tanh(z1[i]) - P[1, i] * math.tanh(z2[i])) + b * math.tanh(psi / b)

@@ -1,18 +1,26 @@
-"""The fast engine: Dormand-Prince 5(4) (the pair of scipy's RK45, with its step-size control
-and dense output) stepped in Python, with every operation on the full state compiled.
+"""The fast engine: Dormand-Prince 5(4), the pair of scipy's RK45, with its step-size control and
+dense output, stepped in Python with every operation on the state compiled.
 
-For the NN controllers one compiled call per stage forms the stage state, evaluates the
-controller and writes the derivatives of the weights and the observer; Pinocchio's ABA then
-gives q''. Nothing is allocated per stage, and the right-hand side stays a pure function of
-(t, y): the controller's internal states are integrated with the plant. The model-based
-controller, which needs M, C and G from Pinocchio at every stage, goes through the generic
-:class:`armbound.simulation.ClosedLoop` with the same integrator.
+Two steppers share the loop :func:`dopri5`:
+
+* :class:`NNStepper`, for the NN controllers. The weights obey a linear law, so each stage value
+  of theta lies in span{theta_n, phi_0, ..., phi_6} (phi_k: the activations at stage k). The
+  stepper keeps the coefficients of that span, the Gram matrix of the phi_k and theta_n . phi_k,
+  and forms theta once per accepted step. This is still the Dormand-Prince method on the full
+  state, with O(l) work per stage instead of O(n l). The weights' error enters the step-size
+  control through the same coefficients, scaled by atol. That is at least as strict as scipy's
+  scaling, since atol <= atol + rtol |theta|.
+* :class:`GenericStepper`, for any controller: full-state stages through
+  :class:`armbound.simulation.ClosedLoop`. The model-based controller uses it, because it needs
+  M, C and G from Pinocchio at every stage.
+
+Pinocchio's ABA gives q'' at every stage, and the right-hand side is a pure function of (t, y).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 from scipy.integrate import RK45
@@ -29,157 +37,241 @@ _P = np.asarray(RK45.P, dtype=float)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 
 
-class NNStepper:
-    """Compiled stages for :class:`StateFeedbackNN` and :class:`OutputFeedbackNN`."""
+class Sample(NamedTuple):
+    """What the recorder keeps at one output time (copies)."""
 
-    def __init__(self, plant, controller: StateFeedbackNN):
-        net = controller.network
-        g = controller.gains
-        ref = controller.reference
-        n, ell = controller.n, net.n_nodes
-        self.n, self.ell = n, ell
-        self.controller = controller
-        self._fd = plant.forward_dynamics
-        self.observer = isinstance(controller, OutputFeedbackNN)
-        obs = controller.observer if self.observer else None
-        grid = net.grid_levels is not None
-        levels = np.ascontiguousarray(net._levels if grid else np.zeros((1, 1)))
-        centres = np.zeros((1, 1)) if grid else net.centres
-        self._params = (
-            g.K, g.K1, g.mu_plus, g.mu_minus,
-            ref.amplitude, ref.omega, ref.phase, ref.offset,
-            levels, centres, np.ascontiguousarray(net._inv_eta2), grid,
-        )
-        self._law = (net.gamma, float(net.varsigma))
-        self._obs = (self.observer, float(obs.lambda1) if obs else 1.0, float(obs.rho) if obs else 1.0)
-        d = 4 * n
-        # work holds the two half products: m^h + m^(d-h) <= l + 1 entries
-        self.zz, self.phi, self.work = np.empty(d), np.empty(ell), np.empty(ell + 1)
-        self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        self.norms = np.empty(n)
-
-    def stage(self, t, y, ks, a_row, h, i, ytmp) -> None:
-        n = self.n
-        obs, lam, rho = self._obs
-        kern.nn_stage(t, y, ks, a_row, h, i, n, self.ell, obs, lam, rho, *self._params,
-                      *self._law, ytmp, self.zz, self.phi, self.work, self.tau, self.z1, self.z2, self.v)
-        ks[i, n : 2 * n] = self._fd(ytmp[:n], ytmp[n : 2 * n], self.tau)
-
-    def outputs(self, t, y):
-        """(tau, z1, z2, ||theta_i||, dq_hat or None) at (t, y); copies."""
-        n, ell = self.n, self.ell
-        obs, _, rho = self._obs
-        theta = y[2 * n : 2 * n + n * ell]
-        v = y[2 * n + n * ell + n :] / rho if obs else y[n : 2 * n]
-        kern.nn_control(t, y[:n], np.ascontiguousarray(v), theta, *self._params, self.zz, self.phi,
-                        self.work, self.tau, self.z1, self.z2)
-        kern.row_norms(theta, n, ell, self.norms)
-        return self.tau.copy(), self.z1.copy(), self.z2.copy(), self.norms.copy(), (v.copy() if obs else None)
-
-
-class GenericStepper:
-    """Stages through :class:`armbound.simulation.ClosedLoop` (any controller)."""
-
-    def __init__(self, loop):
-        self.loop = loop
-        self.controller: Controller = loop.controller
-
-    def stage(self, t, y, ks, a_row, h, i, ytmp) -> None:
-        kern.combine(y, ks, a_row, h, ytmp)
-        ks[i] = self.loop(t, ytmp)
-
-    def outputs(self, t, y):
-        c = self.controller
-        out = self.loop.control(t, y)
-        xc = self.loop.split(y)[2]
-        return out.tau, out.z1, out.z2, c.theta_norms(xc), c.velocity_estimate(xc)
-
-
-def make_stepper(loop):
-    c = loop.controller
-    if isinstance(c, StateFeedbackNN):
-        return NNStepper(loop.plant, c)
-    return GenericStepper(loop)
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    theta_norm: np.ndarray
+    dq_hat: np.ndarray | None
 
 
 class StepFailure(RuntimeError):
     """The integrator cannot continue (non-finite state, step size underflow)."""
 
 
-def dopri5(stepper, y0: np.ndarray, t_end: float, rtol: float, atol: float, max_step: float,
-           t_out: np.ndarray, record: Callable, progress: Callable | None, stats) -> None:
-    """Integrate from 0 to ``t_end``; ``record(t, y)`` at each ``t_out`` (sorted, from 0)."""
-    size = y0.shape[0]
-    ks = np.zeros((7, size))
-    y = y0.copy()
-    y_new = np.empty(size)
-    ytmp = np.empty(size)
-    zero = np.zeros(7)
-    stepper.stage(0.0, y, ks, zero, 0.0, 0, ytmp)
+class NNStepper:
+    """Dormand-Prince stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN`."""
+
+    def __init__(self, plant, controller: StateFeedbackNN, q0, dq0):
+        net, g, ref = controller.network, controller.gains, controller.reference
+        n, ell = controller.n, net.n_nodes
+        self.n, self.ell, self.controller = n, ell, controller
+        self._fd = plant.forward_dynamics
+        self.observer = isinstance(controller, OutputFeedbackNN)
+        obs = controller.observer if self.observer else None
+        self.lam, self.rho = (float(obs.lambda1), float(obs.rho)) if obs else (1.0, 1.0)
+        grid = net.grid_levels is not None
+        self.netp = (np.ascontiguousarray(net._levels) if grid else np.zeros((1, 1)),
+                     np.zeros((1, 1)) if grid else net.centres,
+                     np.ascontiguousarray(net._inv_eta2), grid)
+        self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude,
+                                                 ref.omega, ref.phase, ref.offset, net.gamma]))
+        self.varsigma = float(net.varsigma)
+        xc0 = controller.initial_state()
+        m = 4 * n if self.observer else 2 * n
+        self.m = m
+        self.size = 2 * n + xc0.shape[0]
+        self.yf = np.concatenate((q0, dq0, xc0[n * ell :]))  # fast states at t_n
+        self.yf_new, self.yf_tmp, self.yf_x = np.empty(m), np.empty(m), np.empty(m)
+        self.KF = np.zeros((7, m))
+        self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
+        self.TN = np.sum(self.TH**2, axis=1)
+        self.PHI = np.zeros((7, ell))
+        self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
+        self.D = np.zeros((7, 7, n))
+        self.G = np.zeros((7, 7))
+        self.zz, self.work = np.empty(4 * n), np.empty(ell + 1)  # m^h + m^(d-h) <= l + 1
+        self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        self.norms, self.phi_x = np.empty(n), np.empty(ell)
+        self.cx, self.dx, self.wbuf = np.empty(n), np.empty((7, n)), np.empty(7)
+
+    def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
+        n = self.n
+        kern.g_stage(s, t, h, arow, self.yf, self.KF, out, n, self.observer, self.lam, self.rho,
+                     self.P, self.varsigma, *self.netp, self.TH, self.PHI, self.work, self.U,
+                     self.G, self.CC, self.D, self.Z2, self.zz, self.tau, self.z1)
+        self.KF[s, n : 2 * n] = self._fd(out[:n], out[n : 2 * n], self.tau)
+
+    def start(self) -> None:
+        self.stage(0, 0.0, 0.0, np.zeros(7), self.yf_tmp)
+
+    def step(self, t: float, h: float) -> None:
+        for i in range(1, 6):
+            self.stage(i, t + _C[i] * h, h, _A[i], self.yf_tmp)
+        self.stage(6, t + h, h, _A[6], self.yf_new)
+
+    def error_norm(self, h: float, rtol: float, atol: float) -> float:
+        fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
+        slow = kern.g_theta_error(h, _E, self.n, self.P, self.varsigma, self.CC, self.D, self.Z2,
+                                  self.U, self.G, self.TN, atol)
+        return math.sqrt((fast + slow) / self.size)
+
+    def new_state_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.yf_new)))
+
+    def accept(self) -> None:
+        kern.g_accept(self.TH, self.PHI, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
+        self.yf, self.yf_new = self.yf_new, self.yf
+        self.KF[0] = self.KF[6]
+
+    def sample(self, t: float, x: float, h: float) -> Sample:
+        """Dense output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
+        n = self.n
+        kern.g_dense(x, h, _P, n, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G,
+                     self.TN, self.TH, self.PHI, self.phi_x, self.yf, self.KF, self.yf_x, self.wbuf,
+                     self.cx, self.dx)
+        return self._output(t, self.yf_x)
+
+    def sample_now(self, t: float) -> Sample:
+        """Output at the current accepted state ``t_n``."""
+        self.cx[:] = 1.0
+        self.dx[:] = 0.0
+        return self._output(t, self.yf)
+
+    def _output(self, t, yf) -> Sample:
+        n = self.n
+        kern.g_output(t, yf, n, self.observer, self.rho, self.P, *self.netp, self.TH, self.PHI,
+                      self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
+                      self.tau, self.z1, self.z2, self.norms, self.v)
+        return Sample(yf[:n].copy(), yf[n : 2 * n].copy(), self.tau.copy(), self.z1.copy(),
+                      self.z2.copy(), self.norms.copy(), self.v.copy() if self.observer else None)
+
+    def state(self) -> np.ndarray:
+        """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
+        n = self.n
+        return np.concatenate((self.yf[: 2 * n], self.TH.reshape(-1), self.yf[2 * n :]))
+
+
+class GenericStepper:
+    """Full-state Dormand-Prince stages through :class:`armbound.simulation.ClosedLoop`."""
+
+    def __init__(self, loop, y0: np.ndarray):
+        self.loop = loop
+        self.controller: Controller = loop.controller
+        size = y0.shape[0]
+        self.size = size
+        self.y, self.y_new, self.ytmp = y0.copy(), np.empty(size), np.empty(size)
+        self.ks = np.zeros((7, size))
+
+    def stage(self, s, t, h, arow, out) -> None:
+        kern.combine(self.y, self.ks, arow, h, out)
+        self.ks[s] = self.loop(t, out)
+
+    def start(self) -> None:
+        self.ks[0] = self.loop(0.0, self.y)
+
+    def step(self, t: float, h: float) -> None:
+        for i in range(1, 6):
+            self.stage(i, t + _C[i] * h, h, _A[i], self.ytmp)
+        self.stage(6, t + h, h, _A[6], self.y_new)
+
+    def error_norm(self, h, rtol, atol) -> float:
+        return kern.error_norm(self.y, self.y_new, self.ks, _E, h, rtol, atol)
+
+    def new_state_finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.y_new)))
+
+    def accept(self) -> None:
+        self.y, self.y_new = self.y_new, self.y
+        self.ks[0] = self.ks[6]
+
+    def sample(self, t, x, h) -> Sample:
+        kern.dense_eval(self.y, self.ks, _P, h, x, self.ytmp)
+        return self.output(t, self.ytmp)
+
+    def sample_now(self, t) -> Sample:
+        return self.output(t, self.y)
+
+    def output(self, t, y) -> Sample:
+        """Outputs at an arbitrary full state ``y``."""
+        loop, c = self.loop, self.controller
+        q, dq, xc = loop.split(y)
+        out = loop.control(t, y)
+        return Sample(q.copy(), dq.copy(), out.tau, out.z1, out.z2, c.theta_norms(xc),
+                      c.velocity_estimate(xc))
+
+    def state(self) -> np.ndarray:
+        return self.y.copy()
+
+
+def make_stepper(loop, q0, dq0):
+    c = loop.controller
+    if isinstance(c, StateFeedbackNN):
+        return NNStepper(loop.plant, c, q0, dq0)
+    return GenericStepper(loop, loop.initial_state(q0, dq0))
+
+
+def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray,
+           record: Callable[[float, Sample], None], progress: Callable | None, stats) -> None:
+    """Integrate from 0 to ``t_end``; ``record(t, sample)`` at each ``t_out`` (sorted, from 0)."""
+    stepper.start()
     stats.nfev += 1
-    h = _initial_step(stepper, y, ks, rtol, atol, t_end, ytmp)
+    h = _initial_step(stepper, rtol, atol, t_end)
     stats.nfev += 1
-    t = 0.0
-    j = 0
+    t, j = 0.0, 0
     while j < len(t_out) and t_out[j] <= 0.0:
-        record(float(t_out[j]), y)
+        record(float(t_out[j]), stepper.sample_now(0.0))
         j += 1
     rejected = False
     while t < t_end:
         h = min(h, max_step, t_end - t)
         if h < 10 * np.spacing(t):
             raise StepFailure(f"step size underflow at t = {t:.6g} s")
-        for i in range(1, 6):
-            stepper.stage(t + _C[i] * h, y, ks, _A[i], h, i, ytmp)
-        stepper.stage(t + h, y, ks, _A[6], h, 6, y_new)
+        stepper.step(t, h)
         stats.nfev += 6
-        err = kern.error_norm(y, y_new, ks, _E, h, rtol, atol)
+        err = stepper.error_norm(h, rtol, atol)
         if not math.isfinite(err):
-            if not np.all(np.isfinite(y_new)):
+            if not stepper.new_state_finite():
                 raise StepFailure(f"non-finite state at t = {t + h:.6g} s")
             err = 1e10
         if err < 1.0:
-            factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err ** -0.2)
+            factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err**-0.2)
             if rejected:
                 factor = min(1.0, factor)
             t_new = t + h
             while j < len(t_out) and t_out[j] <= t_new:
-                if t_out[j] == t_new:
-                    record(float(t_out[j]), y_new)
-                else:
-                    kern.dense_eval(y, ks, _P, h, (t_out[j] - t) / h, ytmp)
-                    record(float(t_out[j]), ytmp)
+                record(float(t_out[j]), stepper.sample(float(t_out[j]), (t_out[j] - t) / h, h))
                 j += 1
+            stepper.accept()
             stats.steps += 1
             stats.min_step = min(stats.min_step, h)
             stats.max_step = max(stats.max_step, h)
-            y, y_new = y_new, y
-            ks[0] = ks[6]
             t = t_new
             h *= factor
             rejected = False
             if progress is not None:
                 progress(t)
         else:
-            h *= max(_MIN_FACTOR, _SAFETY * err ** -0.2)
+            h *= max(_MIN_FACTOR, _SAFETY * err**-0.2)
             rejected = True
             stats.rejected += 1
 
 
-def _initial_step(stepper, y0, ks, rtol, atol, t_end, ytmp) -> float:
-    """Hairer, Norsett & Wanner's starting step (as scipy's select_initial_step, order 5)."""
-    f0 = ks[0].copy()
-    scale = atol + np.abs(y0) * rtol
-    d0 = np.sqrt(np.mean((y0 / scale) ** 2))
-    d1 = np.sqrt(np.mean((f0 / scale) ** 2))
+def _initial_step(stepper, rtol, atol, t_end) -> float:
+    """Hairer, Norsett and Wanner's starting step for order 5 (as scipy's select_initial_step),
+    on the states the stepper integrates explicitly (the weights start at rest)."""
+    fast_y, fast_f = _fast_view(stepper)
+    scale = atol + np.abs(fast_y) * rtol
+    d0 = np.sqrt(np.mean((fast_y / scale) ** 2))
+    d1 = np.sqrt(np.mean((fast_f / scale) ** 2))
     h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
     h0 = min(h0, t_end)
-    a_row = np.zeros(7)
-    a_row[0] = 1.0
-    stepper.stage(h0, y0, ks, a_row, h0, 1, ytmp)  # ks[1] = f(h0, y0 + h0 f0)
-    d2 = np.sqrt(np.mean(((ks[1] - f0) / scale) ** 2)) / h0
-    if d1 <= 1e-15 and d2 <= 1e-15:
-        h1 = max(1e-6, h0 * 1e-3)
-    else:
-        h1 = (0.01 / max(d1, d2)) ** 0.2
+    f0 = fast_f.copy()
+    arow = np.zeros(7)
+    arow[0] = 1.0
+    buf = np.empty_like(fast_y) if isinstance(stepper, NNStepper) else stepper.ytmp
+    stepper.stage(1, h0, h0, arow, buf)
+    f1 = _fast_view(stepper, row=1)[1]
+    d2 = np.sqrt(np.mean(((f1 - f0) / scale) ** 2)) / h0
+    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
     return min(100 * h0, h1, t_end)
+
+
+def _fast_view(stepper, row: int = 0):
+    if isinstance(stepper, NNStepper):
+        return stepper.yf, stepper.KF[row]
+    return stepper.y, stepper.ks[row]

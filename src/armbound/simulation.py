@@ -18,7 +18,7 @@ from scipy.integrate import DOP853, RK23, RK45
 
 from .build import Setup
 from .controllers import Controller, NonFiniteInput
-from .engine import GenericStepper, StepFailure, dopri5, make_stepper
+from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .plant import PinocchioPlant
 
 _METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
@@ -123,33 +123,28 @@ class ClosedLoop:
 
 
 class _Recorder:
-    """Keeps per-sample summaries; ``outputs(t, y)`` gives (tau, z1, z2, ||theta_i||, dq_hat)."""
+    """Keeps per-sample summaries (never the weights)."""
 
-    def __init__(self, loop: ClosedLoop, outputs: Callable, n_samples: int):
+    def __init__(self, loop: ClosedLoop, n_samples: int):
         n = loop.n
         c = loop.controller
         self.loop = loop
-        self.outputs = outputs
         self.k = 0
         self.t = np.empty(n_samples)
         self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
         self.theta_norm = np.empty((n_samples, len(c.theta_norms(c.initial_state()))))
         self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(c.initial_state()) is not None else None
-        self.last_y = None
 
-    def record(self, t: float, y: np.ndarray) -> None:
-        loop, k = self.loop, self.k
-        q, dq, _ = loop.split(y)
-        tau, z1, z2, norms, dq_hat = self.outputs(t, y)
-        ref = loop.controller.reference(t)
+    def record(self, t: float, s: Sample) -> None:
+        k = self.k
+        ref = self.loop.controller.reference(t)
         a = self.arrays
         self.t[k] = t
-        a["q"][k], a["dq"][k], a["q_d"][k], a["dq_d"][k] = q, dq, ref.q, ref.dq
-        a["z1"][k], a["z2"][k], a["mu"][k] = z1, z2, tau
-        self.theta_norm[k] = norms
+        a["q"][k], a["dq"][k], a["q_d"][k], a["dq_d"][k] = s.q, s.dq, ref.q, ref.dq
+        a["z1"][k], a["z2"][k], a["mu"][k] = s.z1, s.z2, s.tau
+        self.theta_norm[k] = s.theta_norm
         if self.dq_hat is not None:
-            self.dq_hat[k] = dq_hat
-        self.last_y = y.copy()
+            self.dq_hat[k] = s.dq_hat
         self.k += 1
 
     def trajectory(self) -> Trajectory:
@@ -181,17 +176,10 @@ def simulate(
     stats = SolverStats(sim.method, sim.rtol, sim.atol, sim.engine)
     complete, message = False, ""
     start = time.perf_counter()
+    rec = _Recorder(loop, len(t_out))
+    runner = _FastRun(loop, setup) if sim.engine == "fast" else _ScipyRun(loop, y0)
     try:
-        if sim.engine == "fast":
-            stepper = make_stepper(loop)
-            rec = _Recorder(loop, stepper.outputs, len(t_out))
-            dopri5(stepper, y0, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec.record, progress, stats)
-            complete = rec.k == len(t_out)
-            if not complete:
-                message = f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
-        else:
-            rec = _Recorder(loop, GenericStepper(loop).outputs, len(t_out))
-            complete, message = _scipy_loop(loop, y0, t_end, t_out, sim, rec, progress, stats)
+        complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
     except (StepFailure, NonFiniteInput) as exc:
         message = str(exc)
     except KeyboardInterrupt:
@@ -199,36 +187,65 @@ def simulate(
     wall = time.perf_counter() - start
     if sim.engine != "fast":
         stats.nfev = loop.nfev
-    traj = rec.trajectory()
-    return SimulationResult(traj, complete, message, t_end, wall, stats,
+    return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
                             setup.controller.torque_lower, setup.controller.torque_upper,
-                            rec.last_y)
+                            runner.state())
 
 
-def _scipy_loop(loop, y0, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
-    """scipy's solver class stepped one accepted step at a time, sampled by its dense output."""
-    solver = _METHODS[sim.method](loop, 0.0, y0, t_end, rtol=sim.rtol, atol=sim.atol,
-                                  max_step=sim.max_step)
-    rec.record(0.0, y0)
-    j = 1
-    while solver.status == "running":
-        t_old = solver.t
-        msg = solver.step()
-        if solver.status == "failed":
-            return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
-        if not np.all(np.isfinite(solver.y)):
-            return False, f"non-finite state at t = {solver.t:.6g} s"
-        h = solver.t - t_old
-        stats.steps += 1
-        stats.min_step = min(stats.min_step, h)
-        stats.max_step = max(stats.max_step, h)
-        if j < len(t_out) and t_out[j] <= solver.t:
-            dense = solver.dense_output()
-            while j < len(t_out) and t_out[j] <= solver.t:
-                y = solver.y if t_out[j] == solver.t else dense(t_out[j])
-                rec.record(float(t_out[j]), y)
-                j += 1
-        if progress is not None:
-            progress(solver.t)
-    complete = j == len(t_out)
-    return complete, "" if complete else f"stopped at t = {solver.t:.6g} s before the last sample"
+def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:
+    if rec.k == n_out:
+        return True, ""
+    return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+
+
+class _FastRun:
+    """armbound's Dormand-Prince engine (:mod:`armbound.engine`)."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup):
+        self.stepper = make_stepper(loop, setup.q0, setup.dq0)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec.record, progress, stats)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.stepper.state()
+
+
+class _ScipyRun:
+    """scipy's solver classes, stepped one accepted step at a time and sampled by dense output."""
+
+    def __init__(self, loop: ClosedLoop, y0: np.ndarray):
+        self.loop = loop
+        self.y = y0.copy()
+        self.sampler = GenericStepper(loop, y0)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        solver = _METHODS[sim.method](self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol,
+                                      max_step=sim.max_step)
+        rec.record(0.0, self.sampler.output(0.0, self.y))
+        j = 1
+        while solver.status == "running":
+            t_old = solver.t
+            msg = solver.step()
+            if solver.status == "failed":
+                return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
+            if not np.all(np.isfinite(solver.y)):
+                return False, f"non-finite state at t = {solver.t:.6g} s"
+            h = solver.t - t_old
+            stats.steps += 1
+            stats.min_step = min(stats.min_step, h)
+            stats.max_step = max(stats.max_step, h)
+            if j < len(t_out) and t_out[j] <= solver.t:
+                dense = solver.dense_output()
+                while j < len(t_out) and t_out[j] <= solver.t:
+                    y = solver.y if t_out[j] == solver.t else dense(t_out[j])
+                    rec.record(float(t_out[j]), self.sampler.output(float(t_out[j]), y))
+                    j += 1
+            self.y = solver.y.copy()
+            if progress is not None:
+                progress(solver.t)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.y.copy()
