@@ -93,6 +93,15 @@ class SimulationSection(_Section):
     """Sampling period of the saved time series [s]."""
     max_step: Pos = math.inf
     """[s]"""
+    mode: Literal["continuous", "sampled"] = "continuous"
+    """continuous: controller states integrated with the plant; sampled: the controller runs at
+    control_rate with zero-order hold and the plant is integrated between samples."""
+    control_rate: Annotated[float, Field(gt=0, le=1e7)] = 1000.0
+    """[Hz], sampled mode only"""
+    noise_q: NonNeg = 0.0
+    """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
+    seed: Annotated[int, Field(ge=0)] = 0
+    """seed of the measurement noise"""
 
 
 class Scenario(_Section):
@@ -170,6 +179,18 @@ def _check_sections(s: Scenario, path: Path) -> None:
             "the fast engine implements RK45 (Dormand-Prince 5(4)) only; set simulation.engine = 'scipy'",
             s.simulation.method,
         )
+    sim = s.simulation
+    if sim.mode == "continuous":
+        for key in ("control_rate", "noise_q", "seed"):
+            if key in sim.model_fields_set:
+                raise ConfigError(path, f"simulation.{key}", "applies to simulation.mode = 'sampled' only",
+                                  getattr(sim, key))
+    else:
+        ratio = sim.output_dt * sim.control_rate
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(path, "simulation.output_dt",
+                              f"must be a whole number of control periods (1 / {sim.control_rate:g} s)",
+                              sim.output_dt)
     if s.simulation.output_dt > s.simulation.duration:
         raise ConfigError(
             path, "simulation.output_dt", f"exceeds simulation.duration = {s.simulation.duration}",

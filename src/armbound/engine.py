@@ -96,8 +96,8 @@ class NNStepper:
                      self.G, self.CC, self.D, self.Z2, self.zz, self.tau, self.z1)
         self.KF[s, n : 2 * n] = self._fd(out[:n], out[n : 2 * n], self.tau)
 
-    def start(self) -> None:
-        self.stage(0, 0.0, 0.0, np.zeros(7), self.yf_tmp)
+    def start(self, t0: float = 0.0) -> None:
+        self.stage(0, t0, 0.0, np.zeros(7), self.yf_tmp)
 
     def step(self, t: float, h: float) -> None:
         for i in range(1, 6):
@@ -147,11 +147,12 @@ class NNStepper:
 
 
 class GenericStepper:
-    """Full-state Dormand-Prince stages through :class:`armbound.simulation.ClosedLoop`."""
+    """Full-state Dormand-Prince stages of ``loop(t, y)``: the closed loop
+    (:class:`armbound.simulation.ClosedLoop`) or any vector field (then without outputs)."""
 
     def __init__(self, loop, y0: np.ndarray):
         self.loop = loop
-        self.controller: Controller = loop.controller
+        self.controller: Controller | None = getattr(loop, "controller", None)
         size = y0.shape[0]
         self.size = size
         self.y, self.y_new, self.ytmp = y0.copy(), np.empty(size), np.empty(size)
@@ -161,8 +162,8 @@ class GenericStepper:
         kern.combine(self.y, self.ks, arow, h, out)
         self.ks[s] = self.loop(t, out)
 
-    def start(self) -> None:
-        self.ks[0] = self.loop(0.0, self.y)
+    def start(self, t0: float = 0.0) -> None:
+        self.ks[0] = self.loop(t0, self.y)
 
     def step(self, t: float, h: float) -> None:
         for i in range(1, 6):
@@ -206,20 +207,28 @@ def make_stepper(loop, q0, dq0):
 
 
 def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray,
-           record: Callable[[float, Sample], None], progress: Callable | None, stats) -> None:
-    """Integrate from 0 to ``t_end``; ``record(t, sample)`` at each ``t_out`` (sorted, from 0)."""
-    stepper.start()
+           record: Callable[[float, Sample], None], progress: Callable | None, stats,
+           t0: float = 0.0, h0: float | None = None) -> float:
+    """Integrate from ``t0`` to ``t_end``; ``record(t, sample)`` at each ``t_out`` (sorted, from
+    ``t0``). ``h0``: first step to try (default: estimated). Returns the next step it would try."""
+    stepper.start(t0)
     stats.nfev += 1
-    h = _initial_step(stepper, rtol, atol, t_end)
-    stats.nfev += 1
-    t, j = 0.0, 0
-    while j < len(t_out) and t_out[j] <= 0.0:
-        record(float(t_out[j]), stepper.sample_now(0.0))
+    if h0 is None:
+        h = _initial_step(stepper, rtol, atol, t0, t_end)
+        stats.nfev += 1
+    else:
+        h = h0
+    t, j = t0, 0
+    while j < len(t_out) and t_out[j] <= t0:
+        record(float(t_out[j]), stepper.sample_now(t0))
         j += 1
     rejected = False
     while t < t_end:
-        h = min(h, max_step, t_end - t)
-        if h < 10 * np.spacing(t):
+        h = min(h, max_step)
+        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+        if last:
+            h = t_end - t  # land on t_end exactly
+        elif h < 10 * np.spacing(t):
             raise StepFailure(f"step size underflow at t = {t:.6g} s")
         stepper.step(t, h)
         stats.nfev += 6
@@ -232,7 +241,7 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
             factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err**-0.2)
             if rejected:
                 factor = min(1.0, factor)
-            t_new = t + h
+            t_new = t_end if last else t + h
             while j < len(t_out) and t_out[j] <= t_new:
                 record(float(t_out[j]), stepper.sample(float(t_out[j]), (t_out[j] - t) / h, h))
                 j += 1
@@ -249,9 +258,10 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
             h *= max(_MIN_FACTOR, _SAFETY * err**-0.2)
             rejected = True
             stats.rejected += 1
+    return h
 
 
-def _initial_step(stepper, rtol, atol, t_end) -> float:
+def _initial_step(stepper, rtol, atol, t0, t_end) -> float:
     """Hairer, Norsett and Wanner's starting step for order 5 (as scipy's select_initial_step),
     on the states the stepper integrates explicitly (the weights start at rest)."""
     fast_y, fast_f = _fast_view(stepper)
@@ -259,16 +269,16 @@ def _initial_step(stepper, rtol, atol, t_end) -> float:
     d0 = np.sqrt(np.mean((fast_y / scale) ** 2))
     d1 = np.sqrt(np.mean((fast_f / scale) ** 2))
     h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-    h0 = min(h0, t_end)
+    h0 = min(h0, t_end - t0)
     f0 = fast_f.copy()
     arow = np.zeros(7)
     arow[0] = 1.0
     buf = np.empty_like(fast_y) if isinstance(stepper, NNStepper) else stepper.ytmp
-    stepper.stage(1, h0, h0, arow, buf)
+    stepper.stage(1, t0 + h0, h0, arow, buf)
     f1 = _fast_view(stepper, row=1)[1]
     d2 = np.sqrt(np.mean(((f1 - f0) / scale) ** 2)) / h0
     h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
-    return min(100 * h0, h1, t_end)
+    return min(100 * h0, h1, t_end - t0)
 
 
 def _fast_view(stepper, row: int = 0):

@@ -20,6 +20,7 @@ from .build import Setup
 from .controllers import Controller, NonFiniteInput
 from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .plant import PinocchioPlant
+from .realtime import SampledController
 
 _METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
 
@@ -177,7 +178,12 @@ def simulate(
     complete, message = False, ""
     start = time.perf_counter()
     rec = _Recorder(loop, len(t_out))
-    runner = _FastRun(loop, setup) if sim.engine == "fast" else _ScipyRun(loop, y0)
+    if sim.mode == "sampled":
+        runner = _SampledRun(loop, setup)
+    elif sim.engine == "fast":
+        runner = _FastRun(loop, setup)
+    else:
+        runner = _ScipyRun(loop, y0)
     try:
         complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
     except (StepFailure, NonFiniteInput) as exc:
@@ -185,7 +191,7 @@ def simulate(
     except KeyboardInterrupt:
         message = "interrupted"
     wall = time.perf_counter() - start
-    if sim.engine != "fast":
+    if sim.engine != "fast" and sim.mode == "continuous":
         stats.nfev = loop.nfev
     return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
                             setup.controller.torque_lower, setup.controller.torque_upper,
@@ -249,3 +255,59 @@ class _ScipyRun:
 
     def state(self) -> np.ndarray:
         return self.y.copy()
+
+
+class _SampledRun:
+    """The controller as a sampled-data step at ``control_rate`` with zero-order hold; the plant
+    alone is integrated between samples by the Dormand-Prince engine (restarted at each sample,
+    where the torque jumps). Optional Gaussian noise on the measured q, from ``seed``."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup):
+        sim = setup.simulation
+        self.loop = loop
+        self.dt = 1.0 / sim.control_rate
+        self.rt = SampledController(loop.controller, self.dt)
+        self.rng = np.random.default_rng(sim.seed)
+        self.noise = float(sim.noise_q)
+        n = loop.n
+        self.n = n
+        self.tau = np.zeros(n)
+        fd = loop.plant.forward_dynamics
+
+        def plant_rhs(t, y):
+            return np.concatenate((y[n:], fd(y[:n], y[n:], self.tau)))
+
+        self.stepper = GenericStepper(plant_rhs, np.concatenate((setup.q0, setup.dq0)))
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        dt, n, rt = self.dt, self.n, self.rt
+        uses_v = self.loop.controller.uses_velocity
+        ref = self.loop.controller.reference
+        n_steps = int(np.floor(t_end / dt + 1e-9))
+        every = int(round(sim.output_dt / dt))
+        expected = n_steps // every + 1
+        h = None
+        empty = np.zeros(0)
+        for k in range(n_steps + 1):
+            t = k * dt
+            y = self.stepper.y
+            q, dq = y[:n].copy(), y[n:].copy()
+            q_meas = q + self.noise * self.rng.standard_normal(n) if self.noise > 0 else q
+            if k % every == 0:
+                norms, v_hat = rt.theta_norms(), rt.velocity_estimate()
+            tau = rt.step(t, q_meas, dq if uses_v else None)
+            if k % every == 0:
+                rec.record(t, Sample(q, dq, tau, q - ref(t).q, rt.z2.copy(), norms, v_hat))
+            if k == n_steps:
+                break
+            self.tau[:] = tau
+            h = dopri5(self.stepper, t + dt, sim.rtol, sim.atol, min(sim.max_step, dt), empty,
+                       None, None, stats, t0=t, h0=h)
+            if progress is not None:
+                progress(t + dt)
+        if rec.k == expected:
+            return True, ""
+        return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+
+    def state(self) -> np.ndarray:
+        return np.concatenate((self.stepper.y, self.rt.xc))

@@ -1,0 +1,97 @@
+"""Sampled-data controllers: what a real-time loop calls at a fixed rate.
+
+``SampledController(controller, dt).step(t, q, dq)`` takes the time [s] and the measured state,
+returns the torque to hold over the next ``dt`` [s] (zero-order hold), and advances the internal
+state over that period, with the measurements held: the weights exactly for the linear law (32)
+and the observer through the exact discretisation of its linear dynamics. Both are stable for any
+``dt``. A NaN or infinite input raises :class:`NonFiniteInput`, and no torque is returned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from . import _kernels as kern
+from .controllers import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
+
+
+class SampledController:
+    """A controller run as a sampled-data step at period ``dt`` [s].
+
+    Attributes:
+        controller: the continuous-time controller it discretises.
+        dt: sampling period [s].
+        xc: internal state, updated in place by :meth:`step` (``controller``'s layout).
+        z1, z2: the errors of the last step.
+    """
+
+    def __init__(self, controller: Controller, dt: float):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        self.controller = controller
+        self.dt = float(dt)
+        self.xc = controller.initial_state().copy()
+        n = controller.n
+        self.n = n
+        self.tau = np.empty(n)
+        self.z1, self.z2 = np.empty(n), np.empty(n)
+        self._nn = isinstance(controller, StateFeedbackNN)
+        self._obs = isinstance(controller, OutputFeedbackNN)
+        if self._nn:
+            net, g, ref = controller.network, controller.gains, controller.reference
+            ell = net.n_nodes
+            self._ell = ell
+            grid = net.grid_levels is not None
+            self._netp = (np.ascontiguousarray(net._levels) if grid else np.zeros((1, 1)),
+                          np.zeros((1, 1)) if grid else net.centres,
+                          np.ascontiguousarray(net._inv_eta2), grid)
+            self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude, ref.omega, ref.phase,
+                           ref.offset)
+            self._law = (net.gamma, float(net.varsigma))
+            self._zz, self._phi, self._work = np.empty(4 * n), np.empty(ell), np.empty(ell + 1)
+        if self._obs:
+            o = controller.observer
+            a = np.array([[0.0, 1.0 / o.rho], [-1.0 / o.rho, -o.lambda1 / o.rho]])
+            ad = expm(a * self.dt)
+            bd = np.linalg.solve(a, (ad - np.eye(2)) @ np.array([0.0, 1.0 / o.rho]))
+            self._ad, self._bd = ad, bd
+
+    def velocity_estimate(self) -> np.ndarray | None:
+        return self.controller.velocity_estimate(self.xc)
+
+    def theta_norms(self) -> np.ndarray:
+        return self.controller.theta_norms(self.xc)
+
+    def step(self, t: float, q: np.ndarray, dq: np.ndarray | None = None) -> np.ndarray:
+        """Torque for ``[t, t + dt)`` from the measured ``q`` (and ``dq`` where used); advances
+        the internal state to ``t + dt``. Returns a new array."""
+        c = self.controller
+        q = np.asarray(q, dtype=float)
+        if not (np.isfinite(t) and q.shape == (self.n,) and np.all(np.isfinite(q))):
+            raise NonFiniteInput(f"{c.kind} step: q must be {self.n} finite values at t = {t!r}, got {q!r}")
+        if c.uses_velocity:
+            if dq is None:
+                raise ValueError(f"{c.kind} step needs the measured velocity dq")
+            dq = np.asarray(dq, dtype=float)
+            if not (dq.shape == (self.n,) and np.all(np.isfinite(dq))):
+                raise NonFiniteInput(f"{c.kind} step: dq must be {self.n} finite values, got {dq!r}")
+        if not self._nn:
+            out = c.evaluate(t, q, dq, self.xc)
+            self.z1[:], self.z2[:] = out.z1, out.z2
+            return out.tau.copy()
+        n, ell = self.n, self._ell
+        if self._obs:
+            pi = self.xc[n * ell :].reshape(2, n)  # rows pi1, pi2 (a view)
+            v = pi[1] / c.observer.rho
+        else:
+            v = dq
+        theta = self.xc[: n * ell]
+        kern.nn_step(t, q, v, theta, *self._gains, *self._netp, *self._law, self.dt,
+                     self._zz, self._phi, self._work, self.tau, self.z1, self.z2)
+        if self._obs:
+            new = self._ad @ pi + np.outer(self._bd, q)
+            pi[:] = new
+        if not np.all(np.isfinite(self.tau)):
+            raise NonFiniteInput(f"{c.kind} step: non-finite torque at t = {t!r}")
+        return self.tau.copy()
