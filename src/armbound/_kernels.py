@@ -309,11 +309,14 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
 
 
 @njit(cache=True, fastmath=_FM)
-def g_theta_error(h, e, n, P, varsigma, CC, D, Z2, U, G, TN, atol):
-    """Sum over joints of ||h sum_j e_j theta'_j||^2 / atol^2, from the coefficients alone."""
+def g_theta_error(h, e, P, varsigma, CC, D, Z2, TH, PHI, TH_new, rtol, atol):
+    """Forms theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k into ``TH_new`` and returns the
+    sum over all weights of (error / (atol + rtol max(|theta_n|, |theta_{n+1}|)))^2, the error
+    being h sum_j e_j theta'_j, exactly as scipy's RK45 scales it."""
+    n, ell = TH.shape
     total = 0.0
-    ec = 0.0
     ed = np.zeros(7)
+    d6 = np.zeros(7)
     for i in range(n):
         gam = P[8, i]
         csum = 0.0
@@ -325,12 +328,19 @@ def g_theta_error(h, e, n, P, varsigma, CC, D, Z2, U, G, TN, atol):
             for j in range(7):
                 dsum += e[j] * D[j, k, i]
             ed[k] = -h * gam * (varsigma * dsum + e[k] * Z2[k, i])
-        sq = ec * ec * TN[i]
-        for k in range(7):
-            sq += 2.0 * ec * ed[k] * U[k, i]
-            for l2 in range(7):
-                sq += ed[k] * ed[l2] * G[k, l2]
-        total += max(sq, 0.0) / (atol * atol)
+            d6[k] = D[6, k, i]
+        c6 = CC[6, i]
+        for j in range(ell):
+            th = TH[i, j]
+            new = c6 * th
+            err = ec * th
+            for k in range(7):
+                ph = PHI[k, j]
+                new += d6[k] * ph
+                err += ed[k] * ph
+            TH_new[i, j] = new
+            r = err / (atol + rtol * max(abs(th), abs(new)))
+            total += r * r
     return total
 
 
@@ -348,18 +358,15 @@ def g_fast_error(h, e, yf0, yf1, KF, rtol, atol):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_accept(TH, PHI, CC, D, TN, U, G, Z2):
-    """theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k; then stage 6 becomes stage 0."""
+def g_accept(TH, TH_new, CC, D, TN, U, G, Z2, PHI):
+    """theta_n <- theta_{n+1} (formed by g_theta_error); stage 6 becomes the next stage 0."""
     n, ell = TH.shape
     for i in range(n):
-        c = CC[6, i]
         sq = 0.0
         for j in range(ell):
-            acc = c * TH[i, j]
-            for k in range(6):
-                acc += D[6, k, i] * PHI[k, j]
-            TH[i, j] = acc
-            sq += acc * acc
+            x = TH_new[i, j]
+            TH[i, j] = x
+            sq += x * x
         TN[i] = sq
     # psi_6 = theta_{n+1} . phi_6 is the next step's U[0]
     for i in range(n):

@@ -6,10 +6,9 @@ Two steppers share the loop :func:`dopri5`:
 * :class:`NNStepper`, for the NN controllers. The weights obey a linear law, so each stage value
   of theta lies in span{theta_n, phi_0, ..., phi_6} (phi_k: the activations at stage k). The
   stepper keeps the coefficients of that span, the Gram matrix of the phi_k and theta_n . phi_k,
-  and forms theta once per accepted step. This is still the Dormand-Prince method on the full
-  state, with O(l) work per stage instead of O(n l). The weights' error enters the step-size
-  control through the same coefficients, scaled by atol. That is at least as strict as scipy's
-  scaling, since atol <= atol + rtol |theta|.
+  and forms theta once per step attempt, together with its error estimate scaled exactly as
+  scipy scales it. This is still the Dormand-Prince method on the full state, with O(l) work per
+  stage instead of O(n l).
 * :class:`GenericStepper`, for any controller: full-state stages through
   :class:`armbound.simulation.ClosedLoop`. The model-based controller uses it, because it needs
   M, C and G from Pinocchio at every stage.
@@ -79,6 +78,7 @@ class NNStepper:
         self.yf_new, self.yf_tmp, self.yf_x = np.empty(m), np.empty(m), np.empty(m)
         self.KF = np.zeros((7, m))
         self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
+        self.TH_new = np.empty_like(self.TH)
         self.TN = np.sum(self.TH**2, axis=1)
         self.PHI = np.zeros((7, ell))
         self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
@@ -106,15 +106,15 @@ class NNStepper:
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
         fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
-        slow = kern.g_theta_error(h, _E, self.n, self.P, self.varsigma, self.CC, self.D, self.Z2,
-                                  self.U, self.G, self.TN, atol)
+        slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.TH,
+                                  self.PHI, self.TH_new, rtol, atol)
         return math.sqrt((fast + slow) / self.size)
 
     def new_state_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.yf_new)))
 
     def accept(self) -> None:
-        kern.g_accept(self.TH, self.PHI, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
+        kern.g_accept(self.TH, self.TH_new, self.CC, self.D, self.TN, self.U, self.G, self.Z2, self.PHI)
         self.yf, self.yf_new = self.yf_new, self.yf
         self.KF[0] = self.KF[6]
 

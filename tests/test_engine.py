@@ -1,0 +1,109 @@
+"""The fast engine against the reference implementations: kernels against NumPy, the
+coefficient-form Dormand-Prince against full-state stepping and against the naive baseline."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from armbound import _kernels as kern
+from armbound.build import load
+from armbound.controllers import StateFeedbackNN
+from armbound.engine import GenericStepper, NNStepper, dopri5
+from armbound.rbf import RBFNetwork
+from armbound.reference import Sinusoid
+from armbound.simulation import ClosedLoop, SolverStats, simulate
+
+from conftest import PAPER, ROOT
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from naive import run_naive  # noqa: E402
+
+
+def test_phi_kernel_matches_numpy():
+    """Compiled phi (grid and general centres) equals the direct NumPy sum to 1e-15."""
+    rng = np.random.default_rng(4)
+    for net in (RBFNetwork.paper(3, np.ones(3), 0.0),
+                RBFNetwork.grid([np.linspace(-1, 1, 3)] * 8, 0.5, np.ones(2), 0.0),
+                RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0)):
+        grid = net.grid_levels is not None
+        levels = net._levels if grid else np.zeros((1, 1))
+        centres = np.zeros((1, 1)) if grid else net.centres
+        phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
+        for _ in range(10):
+            z = rng.normal(size=net.n_inputs)
+            kern.rbf_phi(z, levels, centres, net._inv_eta2, grid, phi, work)
+            np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
+
+
+def _learning_setup(key="B"):
+    """The paper scenario with a network that learns fast (200 random centres: the
+    general-centres kernel), so that the weights shape the trajectory, and with q3 kept in
+    [0.2, 0.6] m, away from the crossing of q3 = 0 where the loop amplifies round-off."""
+    setup = load(PAPER[key])
+    c = setup.controller
+    c.reference = Sinusoid(np.array([0.5, 0.6, 0.2]), np.ones(3), np.array([0.0, np.pi / 2, 0.0]),
+                           np.array([0.0, 0.0, 0.4]))
+    setup.q0 = np.array([0.05, 0.56, 0.35])
+    rng = np.random.default_rng(5)
+    centres = rng.uniform(-1, 1, size=(200, 12))
+    net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2)
+    kw = dict(network=net, theta0=0.0)
+    if key == "C":
+        kw.update(observer=c.observer, pi0=c.pi0)
+    setup.controller = type(c)(c.gains, c.reference, **kw)
+    return setup
+
+
+@pytest.mark.parametrize("key", ["B", "C"])
+def test_coefficient_form_equals_full_state_stepping(key):
+    """NNStepper (theta in coefficient form) and GenericStepper (theta as 3 x l states) give the
+    same Dormand-Prince solution: the same steps (up to 2), q within 1e-9, ||theta_i|| within 1e-5
+    (relative; the observer peaking of C amplifies round-off), the final state within 1e-5."""
+    setup = _learning_setup(key)
+    loop = ClosedLoop(setup.plant, setup.controller)
+    t_out = np.linspace(0.0, 0.5, 51)
+    runs = {}
+    for name, stepper in (("coef", NNStepper(setup.plant, setup.controller, setup.q0, setup.dq0)),
+                          ("full", GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0)))):
+        qs, norms = [], []
+        stats = SolverStats("RK45", 1e-6, 1e-8)
+        dopri5(stepper, 0.5, 1e-6, 1e-8, np.inf, t_out,
+               lambda t, s: (qs.append(s.q), norms.append(s.theta_norm)), None, stats)
+        runs[name] = (np.array(qs), np.array(norms), stepper.state(), stats)
+    (qa, na, ya, sa), (qb, nb, yb, sb) = runs["coef"], runs["full"]
+    assert np.max(nb[-1]) > 1e-2, "the weights must matter in this test"
+    assert abs(sa.steps - sb.steps) <= 2
+    np.testing.assert_allclose(qa, qb, atol=1e-9)
+    np.testing.assert_allclose(na, nb, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(ya, yb, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("key,duration", [("A", 2.0), ("B", 2.0), ("C", 2.0)])
+def test_fast_engine_agrees_with_naive_reference(key, duration):
+    """armbound's simulator and the naive solve_ivp baseline agree to 1e-5 in q (both RK45,
+    rtol 1e-6, atol 1e-8). IV-C: compared where |q3| >= 0.2 m, outside the sensitive window
+    around its first crossing of q3 = 0 (README, "Deviations")."""
+    setup = load(PAPER[key])
+    res = simulate(setup, duration=duration)
+    t_eval = res.trajectory.t[::10]
+    q_naive, _, status = run_naive(load(PAPER[key]), duration, t_eval)
+    assert status == 0 and res.complete
+    q = res.trajectory.q[::10]
+    mask = np.ones(len(q), bool) if key != "C" else (np.abs(q[:, 2]) >= 0.2) & (np.abs(q_naive[:, 2]) >= 0.2)
+    assert mask.sum() > 50
+    assert np.abs(q - q_naive)[mask].max() < 1e-5
+
+
+def test_scipy_and_fast_engines_agree():
+    """engine = 'fast' and engine = 'scipy' take the same Dormand-Prince steps on IV-B."""
+    fast = simulate(load(PAPER["B"]), duration=1.0)
+    s = load(PAPER["B"])
+    s.simulation = s.simulation.model_copy(update={"engine": "scipy"})
+    ref = simulate(s, duration=1.0)
+    assert fast.stats.steps == ref.stats.steps
+    np.testing.assert_allclose(fast.trajectory.q, ref.trajectory.q, atol=1e-9)
+    np.testing.assert_allclose(fast.trajectory.theta_norm, ref.trajectory.theta_norm, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(fast.final_state, ref.final_state, rtol=1e-6, atol=1e-9)
