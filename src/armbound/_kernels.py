@@ -203,9 +203,15 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
             levels, centres, inv_eta2, grid, gamma, varsigma, dt,
             zz, phi, work, tau, z1, z2):
     """Sampled-data step: torque at (t, q, v) into ``tau``, then the weights advanced over ``dt``
-    with phi and z2 held (exact for the linear law (32) under zero-order hold)."""
+    with phi and z2 held (exact for the linear law (32) under zero-order hold). Returns False,
+    touching nothing, when t, q or v is not finite."""
     n = q.shape[0]
     ell = phi.shape[0]
+    if not math.isfinite(t):
+        return False
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(v[i])):
+            return False
     nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
                levels, centres, inv_eta2, grid, zz, phi, work, tau, z1, z2)
     for i in range(n):
@@ -220,6 +226,7 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         base = i * ell
         for j in range(ell):
             theta[base + j] = decay * theta[base + j] - gain * phi[j] * zi
+    return True
 
 
 # --- Dormand-Prince on the closed loop with the weights kept in coefficient form ------------

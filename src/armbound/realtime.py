@@ -50,12 +50,15 @@ class SampledController:
                            ref.offset)
             self._law = (net.gamma, float(net.varsigma))
             self._zz, self._phi, self._work = np.empty(4 * n), np.empty(ell), np.empty(ell + 1)
+            self._theta = self.xc[: n * ell]  # views into xc, updated in place
+            self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
         if self._obs:
             o = controller.observer
             a = np.array([[0.0, 1.0 / o.rho], [-1.0 / o.rho, -o.lambda1 / o.rho]])
             ad = expm(a * self.dt)
             bd = np.linalg.solve(a, (ad - np.eye(2)) @ np.array([0.0, 1.0 / o.rho]))
             self._ad, self._bd = ad, bd
+            self._inv_rho = 1.0 / o.rho
 
     def velocity_estimate(self) -> np.ndarray | None:
         return self.controller.velocity_estimate(self.xc)
@@ -68,30 +71,30 @@ class SampledController:
         the internal state to ``t + dt``. Returns a new array."""
         c = self.controller
         q = np.asarray(q, dtype=float)
-        if not (np.isfinite(t) and q.shape == (self.n,) and np.all(np.isfinite(q))):
-            raise NonFiniteInput(f"{c.kind} step: q must be {self.n} finite values at t = {t!r}, got {q!r}")
+        if q.shape != (self.n,):
+            raise ValueError(f"{c.kind} step: q must have {self.n} entries, got shape {q.shape}")
         if c.uses_velocity:
             if dq is None:
                 raise ValueError(f"{c.kind} step needs the measured velocity dq")
             dq = np.asarray(dq, dtype=float)
-            if not (dq.shape == (self.n,) and np.all(np.isfinite(dq))):
-                raise NonFiniteInput(f"{c.kind} step: dq must be {self.n} finite values, got {dq!r}")
+            if dq.shape != (self.n,):
+                raise ValueError(f"{c.kind} step: dq must have {self.n} entries, got shape {dq.shape}")
         if not self._nn:
+            if not (np.isfinite(t) and np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+                raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
             out = c.evaluate(t, q, dq, self.xc)
             self.z1[:], self.z2[:] = out.z1, out.z2
             return out.tau.copy()
         n, ell = self.n, self._ell
         if self._obs:
-            pi = self.xc[n * ell :].reshape(2, n)  # rows pi1, pi2 (a view)
-            v = pi[1] / c.observer.rho
+            pi = self._pi
+            v = pi[1] * self._inv_rho
         else:
             v = dq
-        theta = self.xc[: n * ell]
-        kern.nn_step(t, q, v, theta, *self._gains, *self._netp, *self._law, self.dt,
-                     self._zz, self._phi, self._work, self.tau, self.z1, self.z2)
+        ok = kern.nn_step(t, q, v, self._theta, *self._gains, *self._netp, *self._law, self.dt,
+                          self._zz, self._phi, self._work, self.tau, self.z1, self.z2)
+        if not ok:
+            raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
         if self._obs:
-            new = self._ad @ pi + np.outer(self._bd, q)
-            pi[:] = new
-        if not np.all(np.isfinite(self.tau)):
-            raise NonFiniteInput(f"{c.kind} step: non-finite torque at t = {t!r}")
+            pi[:] = self._ad @ pi + np.outer(self._bd, q)
         return self.tau.copy()
