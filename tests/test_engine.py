@@ -14,7 +14,7 @@ from armbound.controllers import StateFeedbackNN
 from armbound.engine import GenericStepper, NNStepper, dopri5
 from armbound.rbf import RBFNetwork
 from armbound.reference import Sinusoid
-from armbound.simulation import ClosedLoop, SolverStats, simulate
+from armbound.simulation import ClosedLoop, SolverStats, _Recorder, simulate
 
 from conftest import PAPER, ROOT
 
@@ -32,9 +32,10 @@ def test_phi_kernel_matches_numpy():
         levels = net._levels if grid else np.zeros((1, 1))
         centres = np.zeros((1, 1)) if grid else net.centres
         phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
+        fac = np.empty(levels.shape)
         for _ in range(10):
             z = rng.normal(size=net.n_inputs)
-            kern.rbf_phi(z, levels, centres, net._inv_eta2, grid, phi, work)
+            kern.rbf_phi(z, levels, centres, net._inv_eta2, grid, phi, work, fac)
             np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
 
 
@@ -58,27 +59,55 @@ def _learning_setup(key="B"):
 
 
 @pytest.mark.parametrize("key", ["B", "C"])
-def test_coefficient_form_equals_full_state_stepping(key):
-    """NNStepper (theta in coefficient form) and GenericStepper (theta as 3 x l states) give the
-    same Dormand-Prince solution: the same steps (up to 2), q within 1e-9, ||theta_i|| within 1e-5
-    (relative; the observer peaking of C amplifies round-off), the final state within 1e-5."""
+def test_coefficient_form_step_equals_full_state_step(key):
+    """One Dormand-Prince step from the same state (random weights, h = 1e-3): the coefficient
+    form (theta never formed per stage) and full-state stepping agree to round-off in every
+    stage, in the new state, in the fast states' error and in the dense output."""
+    setup = _learning_setup(key)
+    c = setup.controller
+    loop = ClosedLoop(setup.plant, c)
+    a = NNStepper(setup.plant, c, setup.q0, setup.dq0)
+    rng = np.random.default_rng(0)
+    a.TH[:] = rng.normal(scale=0.1, size=a.TH.shape)
+    a.TN[:] = np.sum(a.TH**2, axis=1)
+    y0 = loop.initial_state(setup.q0, setup.dq0)
+    y0[6 : 6 + a.TH.size] = a.TH.ravel()
+    b = GenericStepper(loop, y0)
+    h = 1e-3
+    for st in (a, b):
+        st.start(0.3)
+        st.step(0.3, h)
+    np.testing.assert_allclose(a.KF[:, :6], b.ks[:, :6], rtol=1e-12, atol=1e-12)
+    ra, rb = _Recorder(loop, 2), _Recorder(loop, 2)
+    a.record(ra, 0.3 + 0.4 * h, 0.4, h)
+    b.record(rb, 0.3 + 0.4 * h, 0.4, h)
+    for name in ("q", "dq", "mu", "z2"):
+        np.testing.assert_allclose(ra.arrays[name][0], rb.arrays[name][0], rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(ra.theta_norm[0], rb.theta_norm[0], rtol=1e-12)
+    a.accept()
+    b.accept()
+    np.testing.assert_allclose(a.state(), b.state(), rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("key", ["B", "C"])
+def test_coefficient_form_run_matches_full_state_run(key):
+    """Over 0.5 s the two steppers agree to 1e-6 in q and take step counts within 10 % (their
+    error scaling of the weights differs: per-joint RMS against per-entry)."""
     setup = _learning_setup(key)
     loop = ClosedLoop(setup.plant, setup.controller)
     t_out = np.linspace(0.0, 0.5, 51)
     runs = {}
     for name, stepper in (("coef", NNStepper(setup.plant, setup.controller, setup.q0, setup.dq0)),
                           ("full", GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0)))):
-        qs, norms = [], []
+        rec = _Recorder(loop, len(t_out))
         stats = SolverStats("RK45", 1e-6, 1e-8)
-        dopri5(stepper, 0.5, 1e-6, 1e-8, np.inf, t_out,
-               lambda t, s: (qs.append(s.q), norms.append(s.theta_norm)), None, stats)
-        runs[name] = (np.array(qs), np.array(norms), stepper.state(), stats)
-    (qa, na, ya, sa), (qb, nb, yb, sb) = runs["coef"], runs["full"]
+        dopri5(stepper, 0.5, 1e-6, 1e-8, np.inf, t_out, rec, None, stats)
+        runs[name] = (rec.arrays["q"], rec.theta_norm, stats)
+    (qa, na, sa), (qb, nb, sb) = runs["coef"], runs["full"]
     assert np.max(nb[-1]) > 1e-2, "the weights must matter in this test"
-    assert abs(sa.steps - sb.steps) <= 2
-    np.testing.assert_allclose(qa, qb, atol=1e-9)
-    np.testing.assert_allclose(na, nb, rtol=1e-5, atol=1e-12)
-    np.testing.assert_allclose(ya, yb, rtol=1e-5, atol=1e-5)
+    assert abs(sa.steps - sb.steps) <= 0.1 * sb.steps
+    np.testing.assert_allclose(qa, qb, atol=1e-6)
+    np.testing.assert_allclose(na, nb, rtol=1e-4, atol=1e-9)
 
 
 @pytest.mark.parametrize("key,duration", [("A", 2.0), ("B", 2.0), ("C", 2.0)])

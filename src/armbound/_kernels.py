@@ -55,15 +55,28 @@ def _kron_into(f, out):
     return size
 
 
+@njit(cache=True, fastmath=_FM)
+def _gram(fa, fb):
+    """phi_a . phi_b for Kronecker-structured activations: the product of the factor dots."""
+    g = 1.0
+    for k in range(fa.shape[0]):
+        s = 0.0
+        for i in range(fa.shape[1]):
+            s += fa[k, i] * fb[k, i]
+        g *= s
+    return g
+
+
 @njit(cache=True)
-def rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work):
+def rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, f):
     """phi(Z) into ``phi`` (length l). ``grid``: centres are the tensor grid of ``levels``
-    (d x m, itertools.product order) with the single width ``inv_eta2[0]``; else direct sum."""
+    (d x m, itertools.product order) with the single width ``inv_eta2[0]``, and the d x m
+    one-dimensional factors (phi is their Kronecker product) are left in ``f``; else direct
+    sum (``f`` unused)."""
     ell = phi.shape[0]
     if grid:
         d, m = levels.shape
         inv = inv_eta2[0]
-        f = np.empty((d, m))
         for k in range(d):
             for i in range(m):
                 e = zz[k] - levels[k, i]
@@ -108,51 +121,13 @@ def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         zz[n + i] = v[i]
         zz[2 * n + i] = e1
         zz[3 * n + i] = z2[i]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work)
+    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, np.empty(levels.shape))
     for i in range(n):
         psi = 0.0
         for j in range(ell):
             psi += theta[i * ell + j] * phi[j]
         b = mup[i] if psi >= 0.0 else mum[i]
         tau[i] = (-math.tanh(z1[i]) - K1[i] * math.tanh(z2[i])) + b * math.tanh(psi / b)
-
-
-@njit(cache=True, fastmath=_FM)
-def nn_stage(t, y, ks, a_row, h, stage, n, ell, observer, lam, rho,
-             K, K1, mup, mum, amp, omega, phase, offset, levels, centres, inv_eta2, grid,
-             gamma, varsigma, ytmp, zz, phi, work, tau, z1, z2, v):
-    """One Runge-Kutta stage of the closed loop with an NN controller.
-
-    ``ytmp = y + h * sum_j a_row[j] ks[j]``; then writes ``ks[stage]`` with q' and the internal
-    states' derivatives (weights, observer) and ``tau``; the caller fills q'' = ABA(q, q', tau)
-    into ``ks[stage, n:2n]``.
-    """
-    combine(y, ks, a_row, h, ytmp)
-    off = 2 * n
-    obs = off + n * ell
-    if observer:
-        for i in range(n):
-            v[i] = ytmp[obs + n + i] / rho
-    else:
-        for i in range(n):
-            v[i] = ytmp[n + i]
-    nn_control(t, ytmp[:n], v, ytmp[off:obs], K, K1, mup, mum, amp, omega, phase, offset,
-               levels, centres, inv_eta2, grid, zz, phi, work, tau, z1, z2)
-    k = ks[stage]
-    for i in range(n):
-        k[i] = ytmp[n + i]
-        g = gamma[i]
-        zi = z2[i]
-        base = off + i * ell
-        for j in range(ell):
-            k[base + j] = -g * (phi[j] * zi + varsigma * ytmp[base + j])
-    if observer:
-        inv = 1.0 / rho
-        for i in range(n):
-            p1 = ytmp[obs + i]
-            p2 = ytmp[obs + n + i]
-            k[obs + i] = p2 * inv
-            k[obs + n + i] = (ytmp[i] - p1 - lam * p2) * inv
 
 
 @njit(cache=True, fastmath=_FM)
@@ -249,11 +224,12 @@ def _dot(a, b):
 
 @njit(cache=True, fastmath=_FM)
 def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
-            levels, centres, inv_eta2, grid, TH, PHI, work, U, G, CC, D, Z2, zz, tau, z1):
+            levels, centres, inv_eta2, grid, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1):
     """Stage ``s`` at time ``t``: fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
     observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
     the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
-    amplitude, omega, phase, offset, gamma."""
+    amplitude, omega, phase, offset, gamma. For grid layouts ``FS[s]`` keeps phi_s's factors,
+    and the Gram entries are products of factor dots (O(d m) instead of O(l))."""
     m = yf0.shape[0]
     for p in range(m):
         acc = 0.0
@@ -277,9 +253,9 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
         zz[2 * n + i] = e1
         zz[3 * n + i] = Z2[s, i]
     phi = PHI[s]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work)
+    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, FS[s])
     for k in range(s + 1):
-        G[k, s] = _dot(PHI[k], phi)
+        G[k, s] = _gram(FS[k], FS[s]) if grid else _dot(PHI[k], phi)
         G[s, k] = G[k, s]
     for i in range(n):
         U[s, i] = _dot(TH[i], phi)
@@ -316,11 +292,14 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
 
 
 @njit(cache=True, fastmath=_FM)
-def g_theta_error(h, e, P, varsigma, CC, D, Z2, TH, PHI, TH_new, rtol, atol):
-    """Forms theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k into ``TH_new`` and returns the
-    sum over all weights of (error / (atol + rtol max(|theta_n|, |theta_{n+1}|)))^2, the error
-    being h sum_j e_j theta'_j, exactly as scipy's RK45 scales it."""
-    n, ell = TH.shape
+def g_theta_error(h, e, P, varsigma, CC, D, Z2, U, G, TN, ell, rtol, atol):
+    """Sum over the weights of the scaled squared error, from the coefficients alone.
+
+    The error of joint i's weights, h sum_j e_j theta'_j = ec theta_n + sum_k ed_k phi_k, has its
+    squared norm from TN, U and the Gram matrix G; it is scaled by atol + rtol r_i, where r_i is
+    the larger RMS entry of theta_n,i and theta_{n+1},i (scipy scales each entry by its own
+    magnitude; the RMS is the same scale on average)."""
+    n = CC.shape[1]
     total = 0.0
     ed = np.zeros(7)
     d6 = np.zeros(7)
@@ -337,17 +316,17 @@ def g_theta_error(h, e, P, varsigma, CC, D, Z2, TH, PHI, TH_new, rtol, atol):
             ed[k] = -h * gam * (varsigma * dsum + e[k] * Z2[k, i])
             d6[k] = D[6, k, i]
         c6 = CC[6, i]
-        for j in range(ell):
-            th = TH[i, j]
-            new = c6 * th
-            err = ec * th
-            for k in range(7):
-                ph = PHI[k, j]
-                new += d6[k] * ph
-                err += ed[k] * ph
-            TH_new[i, j] = new
-            r = err / (atol + rtol * max(abs(th), abs(new)))
-            total += r * r
+        sq_err = ec * ec * TN[i]
+        sq_new = c6 * c6 * TN[i]
+        for k in range(7):
+            sq_err += 2.0 * ec * ed[k] * U[k, i]
+            sq_new += 2.0 * c6 * d6[k] * U[k, i]
+            for m in range(7):
+                sq_err += ed[k] * ed[m] * G[k, m]
+                sq_new += d6[k] * d6[m] * G[k, m]
+        rms = math.sqrt(max(TN[i], sq_new, 0.0) / ell)
+        sc = atol + rtol * rms
+        total += max(sq_err, 0.0) / (sc * sc)
     return total
 
 
@@ -365,14 +344,19 @@ def g_fast_error(h, e, yf0, yf1, KF, rtol, atol):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_accept(TH, TH_new, CC, D, TN, U, G, Z2, PHI):
-    """theta_n <- theta_{n+1} (formed by g_theta_error); stage 6 becomes the next stage 0."""
+def g_accept(TH, PHI, FS, CC, D, TN, U, G, Z2):
+    """theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k, in place; stage 6 becomes stage 0."""
     n, ell = TH.shape
     for i in range(n):
+        c = CC[6, i]
+        d0, d1, d2, d3, d4, d5 = D[6, 0, i], D[6, 1, i], D[6, 2, i], D[6, 3, i], D[6, 4, i], D[6, 5, i]
+        p0, p1, p2, p3, p4, p5 = PHI[0], PHI[1], PHI[2], PHI[3], PHI[4], PHI[5]
+        row = TH[i]
         sq = 0.0
         for j in range(ell):
-            x = TH_new[i, j]
-            TH[i, j] = x
+            x = (c * row[j] + d0 * p0[j] + d1 * p1[j] + d2 * p2[j] + d3 * p3[j] + d4 * p4[j]
+                 + d5 * p5[j])
+            row[j] = x
             sq += x * x
         TN[i] = sq
     # psi_6 = theta_{n+1} . phi_6 is the next step's U[0]
@@ -387,6 +371,7 @@ def g_accept(TH, TH_new, CC, D, TN, U, G, Z2, PHI):
             D[0, k, i] = 0.0
     for j in range(ell):
         PHI[0, j] = PHI[6, j]
+    FS[0] = FS[6]
     G[0, 0] = G[6, 6]
 
 
@@ -416,8 +401,8 @@ def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0
 
 
 @njit(cache=True, fastmath=_FM)
-def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, cx, dx, G, U,
-             TN, zz, phi, work, tau, z1, z2, norms, v):
+def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx,
+             G, U, TN, zz, phi, work, tau, z1, z2, norms, v):
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
     for i in range(n):
@@ -432,16 +417,44 @@ def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PH
         zz[n + i] = v[i]
         zz[2 * n + i] = e1
         zz[3 * n + i] = z2[i]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work)
+    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, FX)
+    gx = np.zeros(7)
+    for k in range(7):
+        used = False
+        for i in range(n):
+            used = used or dx[k, i] != 0.0
+        if used:
+            gx[k] = _gram(FS[k], FX) if grid else _dot(PHI[k], phi)
     for i in range(n):
         psi = cx[i] * _dot(TH[i], phi)
         sq = cx[i] * cx[i] * TN[i]
         for k in range(7):
             if dx[k, i] != 0.0:
-                psi += dx[k, i] * _dot(PHI[k], phi)
+                psi += dx[k, i] * gx[k]
                 sq += 2.0 * cx[i] * dx[k, i] * U[k, i]
                 for l2 in range(7):
                     sq += dx[k, i] * dx[l2, i] * G[k, l2]
         norms[i] = math.sqrt(max(sq, 0.0))
         b = P[2, i] if psi >= 0.0 else P[3, i]
         tau[i] = (-math.tanh(z1[i]) - P[1, i] * math.tanh(z2[i])) + b * math.tanh(psi / b)
+
+
+@njit(cache=True, fastmath=_FM)
+def g_record(k, t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx,
+             G, U, TN, zz, phi, work, tau, z1, z2, norms, v, Q, DQ, QD, DQD, Z1, Z2o, MU, TNORM, DQH):
+    """g_output at ``yf`` and the reference at ``t``, written into row ``k`` of the recorder's
+    arrays (``DQH`` is written only with an observer)."""
+    g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx, G,
+             U, TN, zz, phi, work, tau, z1, z2, norms, v)
+    for i in range(n):
+        arg = P[5, i] * t + P[6, i]
+        Q[k, i] = yf[i]
+        DQ[k, i] = yf[n + i]
+        QD[k, i] = P[4, i] * math.sin(arg) + P[7, i]
+        DQD[k, i] = P[4, i] * P[5, i] * math.cos(arg)
+        Z1[k, i] = z1[i]
+        Z2o[k, i] = z2[i]
+        MU[k, i] = tau[i]
+        TNORM[k, i] = norms[i]
+        if observer:
+            DQH[k, i] = v[i]

@@ -28,7 +28,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="simulate one or more gains files",
         description="Simulate gains files and write a run folder for each (time series, "
         "metrics.json, figures). Without FILE, runs the paper's Section IV-B "
-        "(state-feedback adaptive NN control of the RRP arm).",
+        "(state-feedback adaptive NN control of the RRP arm). Several files run in parallel, "
+        "one process each, on all cores.",
     )
     run.add_argument("files", nargs="*", metavar="FILE", help="gains files (TOML)")
     run.add_argument("-o", "--out", type=Path, metavar="DIR",
@@ -68,13 +69,71 @@ def _run(args: argparse.Namespace) -> int:
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
     setups = [load(f) for f in files]  # validate every file before running any
     folders = _folders(args, setups)
-    status = EXIT_OK
-    for setup, folder in zip(setups, folders):
-        code = _run_one(setup, folder, args)
+    if len(setups) == 1:
+        return _run_one(setups[0], folders[0], args)
+    return _run_parallel(files, setups, folders, args)
+
+
+def _run_parallel(files, setups, folders, args) -> int:
+    """One process per gains file, as many at once as there are cores."""
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from tqdm import tqdm
+
+    workers = min(len(files), os.cpu_count() or 1)
+    print(f"running {len(files)} scenarios on {workers} processes", flush=True)
+    results = [None] * len(files)
+    interrupted = False
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_worker, str(f), str(d), args.duration, not args.no_figures): k
+                   for k, (f, d) in enumerate(zip(files, folders))}
+        bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
+        try:
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                bar.update(1)
+        except KeyboardInterrupt:
+            interrupted = True  # the workers save their partial results and return
+            for fut, k in futures.items():
+                try:
+                    results[k] = fut.result()
+                except BaseException:  # noqa: BLE001 - a worker killed by the interrupt
+                    pass
+        finally:
+            bar.close()
+    status = EXIT_INTERRUPT if interrupted else EXIT_OK
+    for setup, folder, res in zip(setups, folders, results):
+        if res is None:
+            print(f"{setup.name}: no result", file=sys.stderr)
+            status = max(status, EXIT_INCOMPLETE)
+            continue
+        metrics, code = res
+        print(summary_table(metrics))
+        print(f"run folder: {folder}\n")
+        if code != EXIT_OK:
+            print(f"armbound: {setup.name}: {metrics['message']}; partial results saved", file=sys.stderr)
         status = max(status, code)
-        if code == EXIT_INTERRUPT:
-            break
     return status
+
+
+def _worker(path: str, folder: str, duration: float | None, figures: bool):
+    """Run one gains file in a worker process; returns (metrics, exit status)."""
+    from .build import load
+    from .results import compute_metrics, write_run
+    from .simulation import simulate
+
+    setup = load(path)
+    result = simulate(setup, duration=duration)
+    metrics = compute_metrics(setup, result)
+    write_run(Path(folder), setup, result, metrics, figures=figures)
+    return metrics, _status(result)
+
+
+def _status(result) -> int:
+    if result.message == "interrupted":
+        return EXIT_INTERRUPT
+    return EXIT_OK if result.complete else EXIT_INCOMPLETE
 
 
 def _folders(args, setups) -> list[Path]:
@@ -120,13 +179,12 @@ def _run_one(setup, folder: Path, args) -> int:
     write_run(folder, setup, result, metrics, figures=not args.no_figures)
     print(summary_table(metrics))
     print(f"run folder: {folder}")
-    if result.message == "interrupted":
+    code = _status(result)
+    if code == EXIT_INTERRUPT:
         print("armbound: interrupted; partial results saved", file=sys.stderr)
-        return EXIT_INTERRUPT
-    if not result.complete:
+    elif code == EXIT_INCOMPLETE:
         print(f"armbound: run incomplete: {result.message}; partial results saved", file=sys.stderr)
-        return EXIT_INCOMPLETE
-    return EXIT_OK
+    return code
 
 
 def summary_table(metrics: dict) -> str:

@@ -6,9 +6,10 @@ Two steppers share the loop :func:`dopri5`:
 * :class:`NNStepper`, for the NN controllers. The weights obey a linear law, so each stage value
   of theta lies in span{theta_n, phi_0, ..., phi_6} (phi_k: the activations at stage k). The
   stepper keeps the coefficients of that span, the Gram matrix of the phi_k and theta_n . phi_k,
-  and forms theta once per step attempt, together with its error estimate scaled exactly as
-  scipy scales it. This is still the Dormand-Prince method on the full state, with O(l) work per
-  stage instead of O(n l).
+  and forms theta once per accepted step. This is still the Dormand-Prince method on the full
+  state, with O(l) work per stage instead of O(n l). The weights' error estimate comes from the
+  same coefficients; each joint's is scaled by atol + rtol times the RMS of its weights, where
+  scipy scales each weight by its own magnitude.
 * :class:`GenericStepper`, for any controller: full-state stages through
   :class:`armbound.simulation.ClosedLoop`. The model-based controller uses it, because it needs
   M, C and G from Pinocchio at every stage.
@@ -78,9 +79,10 @@ class NNStepper:
         self.yf_new, self.yf_tmp, self.yf_x = np.empty(m), np.empty(m), np.empty(m)
         self.KF = np.zeros((7, m))
         self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
-        self.TH_new = np.empty_like(self.TH)
         self.TN = np.sum(self.TH**2, axis=1)
         self.PHI = np.zeros((7, ell))
+        fshape = self.netp[0].shape if grid else (1, 1)
+        self.FS, self.FX = np.zeros((7, *fshape)), np.zeros(fshape)
         self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
         self.D = np.zeros((7, 7, n))
         self.G = np.zeros((7, 7))
@@ -92,7 +94,7 @@ class NNStepper:
     def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
         n = self.n
         kern.g_stage(s, t, h, arow, self.yf, self.KF, out, n, self.observer, self.lam, self.rho,
-                     self.P, self.varsigma, *self.netp, self.TH, self.PHI, self.work, self.U,
+                     self.P, self.varsigma, *self.netp, self.TH, self.PHI, self.FS, self.work, self.U,
                      self.G, self.CC, self.D, self.Z2, self.zz, self.tau, self.z1)
         self.KF[s, n : 2 * n] = self._fd(out[:n], out[n : 2 * n], self.tau)
 
@@ -106,39 +108,40 @@ class NNStepper:
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
         fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
-        slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.TH,
-                                  self.PHI, self.TH_new, rtol, atol)
+        slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U,
+                                  self.G, self.TN, self.ell, rtol, atol)
         return math.sqrt((fast + slow) / self.size)
 
     def new_state_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.yf_new)))
 
     def accept(self) -> None:
-        kern.g_accept(self.TH, self.TH_new, self.CC, self.D, self.TN, self.U, self.G, self.Z2, self.PHI)
+        kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
         self.yf, self.yf_new = self.yf_new, self.yf
         self.KF[0] = self.KF[6]
 
-    def sample(self, t: float, x: float, h: float) -> Sample:
-        """Dense output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        """Append the outputs at ``t`` to ``rec``: at the current state (``x`` None) or by dense
+        output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
         n = self.n
-        kern.g_dense(x, h, _P, n, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G,
-                     self.TN, self.TH, self.PHI, self.phi_x, self.yf, self.KF, self.yf_x, self.wbuf,
-                     self.cx, self.dx)
-        return self._output(t, self.yf_x)
-
-    def sample_now(self, t: float) -> Sample:
-        """Output at the current accepted state ``t_n``."""
-        self.cx[:] = 1.0
-        self.dx[:] = 0.0
-        return self._output(t, self.yf)
-
-    def _output(self, t, yf) -> Sample:
-        n = self.n
-        kern.g_output(t, yf, n, self.observer, self.rho, self.P, *self.netp, self.TH, self.PHI,
-                      self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
-                      self.tau, self.z1, self.z2, self.norms, self.v)
-        return Sample(yf[:n].copy(), yf[n : 2 * n].copy(), self.tau.copy(), self.z1.copy(),
-                      self.z2.copy(), self.norms.copy(), self.v.copy() if self.observer else None)
+        if x is None:
+            self.cx[:] = 1.0
+            self.dx[:] = 0.0
+            yf = self.yf
+        else:
+            kern.g_dense(x, h, _P, n, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G,
+                         self.TN, self.TH, self.PHI, self.phi_x, self.yf, self.KF, self.yf_x,
+                         self.wbuf, self.cx, self.dx)
+            yf = self.yf_x
+        k = rec.k
+        a = rec.arrays
+        kern.g_record(k, t, yf, n, self.observer, self.rho, self.P, *self.netp, self.TH, self.PHI,
+                      self.FS, self.FX, self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
+                      self.tau, self.z1, self.z2, self.norms, self.v, a["q"], a["dq"], a["q_d"],
+                      a["dq_d"], a["z1"], a["z2"], a["mu"], rec.theta_norm,
+                      rec.dq_hat if rec.dq_hat is not None else rec.theta_norm)
+        rec.t[k] = t
+        rec.k = k + 1
 
     def state(self) -> np.ndarray:
         """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
@@ -180,12 +183,13 @@ class GenericStepper:
         self.y, self.y_new = self.y_new, self.y
         self.ks[0] = self.ks[6]
 
-    def sample(self, t, x, h) -> Sample:
-        kern.dense_eval(self.y, self.ks, _P, h, x, self.ytmp)
-        return self.output(t, self.ytmp)
-
-    def sample_now(self, t) -> Sample:
-        return self.output(t, self.y)
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        """As :meth:`NNStepper.record`."""
+        if x is None:
+            rec.record(t, self.output(t, self.y))
+        else:
+            kern.dense_eval(self.y, self.ks, _P, h, x, self.ytmp)
+            rec.record(t, self.output(t, self.ytmp))
 
     def output(self, t, y) -> Sample:
         """Outputs at an arbitrary full state ``y``."""
@@ -207,10 +211,11 @@ def make_stepper(loop, q0, dq0):
 
 
 def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray,
-           record: Callable[[float, Sample], None], progress: Callable | None, stats,
-           t0: float = 0.0, h0: float | None = None) -> float:
-    """Integrate from ``t0`` to ``t_end``; ``record(t, sample)`` at each ``t_out`` (sorted, from
-    ``t0``). ``h0``: first step to try (default: estimated). Returns the next step it would try."""
+           rec, progress: Callable | None, stats, t0: float = 0.0, h0: float | None = None) -> float:
+    """Integrate from ``t0`` to ``t_end``, recording into ``rec`` (a recorder with ``k``, ``t``,
+    ``arrays``, ``theta_norm``, ``dq_hat`` and ``record(t, Sample)``) at each ``t_out`` (sorted,
+    from ``t0``). ``h0``: first step to try (default: estimated). Returns the next step it would
+    try."""
     stepper.start(t0)
     stats.nfev += 1
     if h0 is None:
@@ -220,7 +225,7 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
         h = h0
     t, j = t0, 0
     while j < len(t_out) and t_out[j] <= t0:
-        record(float(t_out[j]), stepper.sample_now(t0))
+        stepper.record(rec, float(t_out[j]))
         j += 1
     rejected = False
     while t < t_end:
@@ -243,7 +248,7 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
                 factor = min(1.0, factor)
             t_new = t_end if last else t + h
             while j < len(t_out) and t_out[j] <= t_new:
-                record(float(t_out[j]), stepper.sample(float(t_out[j]), (t_out[j] - t) / h, h))
+                stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
                 j += 1
             stepper.accept()
             stats.steps += 1

@@ -211,7 +211,7 @@ class _FastRun:
         self.stepper = make_stepper(loop, setup.q0, setup.dq0)
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
-        dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec.record, progress, stats)
+        dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
         return _finished(rec, len(t_out))
 
     def state(self) -> np.ndarray:
