@@ -66,3 +66,30 @@ def test_logcosh_closed_form():
     exp = [float(mpmath.log(mpmath.cosh(mpmath.mpf(x)))) for x in z]
     np.testing.assert_allclose(logcosh(z), exp, rtol=1e-14)
     np.testing.assert_allclose(logcosh(-z), exp, rtol=1e-14)
+
+
+def test_compiled_errors_match_numpy():
+    """The compiled backstepping errors (used by the model-based controller) equal the NumPy
+    reference: z1, alpha = x_d' - A(z1), z2 and alpha' = -dA/dz1 (x2 - x_d') + x_d''."""
+    from armbound._kernels import backstep_errors
+    from armbound.numerics import a_derivative, a_function
+    from armbound.reference import paper_reference
+
+    ref = paper_reference()
+    k = np.array([100.0, 3.0, 0.5])
+    rng = np.random.default_rng(12)
+    for scale in (1e-7, 1e-3, 0.3, 50.0):
+        for _ in range(20):
+            t = rng.uniform(0, 20)
+            r = ref(t)
+            q = r.q + rng.normal(scale=scale, size=3)
+            dq = rng.normal(size=3)
+            out = [np.empty(3) for _ in range(4)]
+            backstep_errors(t, q, dq, k, ref.amplitude, ref.omega, ref.phase, ref.offset, *out)
+            z1 = q - r.q
+            alpha = r.dq - a_function(z1, k)
+            dalpha = -a_derivative(z1, k) * (dq - r.dq) + r.ddq
+            np.testing.assert_allclose(out[0], z1, rtol=1e-15, atol=1e-15)
+            np.testing.assert_allclose(out[2], alpha, rtol=1e-13, atol=1e-14)
+            np.testing.assert_allclose(out[1], dq - alpha, rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(out[3], dalpha, rtol=1e-13, atol=1e-13)

@@ -55,6 +55,34 @@ def _kron_into(f, out):
     return size
 
 
+@njit(cache=True, inline="always")
+def _da_over_k(z):
+    """(dA/dz) / k, as armbound.numerics.a_derivative."""
+    if abs(z) < _SERIES:
+        z2 = z * z
+        return 0.5 + z2 * (0.25 - z2 / 12.0)
+    t = math.tanh(z)
+    e = math.exp(-2.0 * abs(z))
+    sech2 = 4.0 * e / ((1.0 + e) * (1.0 + e))
+    return 1.0 - _logcosh(z) * sech2 / (t * t)
+
+
+@njit(cache=True)
+def backstep_errors(t, q, dq, K, amp, omega, phase, offset, z1, z2, alpha, dalpha):
+    """z1, z2, alpha and alpha' (eq. 16-18) for the sinusoidal reference, into the buffers."""
+    for i in range(q.shape[0]):
+        arg = omega[i] * t + phase[i]
+        s, c = math.sin(arg), math.cos(arg)
+        qd = amp[i] * s + offset[i]
+        dqd = amp[i] * omega[i] * c
+        ddqd = -amp[i] * omega[i] * omega[i] * s
+        e1 = q[i] - qd
+        z1[i] = e1
+        alpha[i] = dqd - K[i] * _a_over_k(e1)
+        z2[i] = dq[i] - alpha[i]
+        dalpha[i] = -K[i] * _da_over_k(e1) * (dq[i] - dqd) + ddqd
+
+
 @njit(cache=True, fastmath=_FM)
 def _gram(fa, fb):
     """phi_a . phi_b for Kronecker-structured activations: the product of the factor dots."""

@@ -73,6 +73,7 @@ class PinocchioPlant:
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
         self.upper = np.array(model.upperPositionLimit, dtype=float)
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
+        self._lower = np.tril_indices(model.nv, -1)
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
 
     @classmethod
@@ -126,8 +127,9 @@ class PinocchioPlant:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)``, full symmetric matrix."""
-        m = pin.crba(self.model, self.data, q)
-        return np.triu(m) + np.triu(m, 1).T
+        m = pin.crba(self.model, self.data, q).copy()  # Pinocchio fills the upper triangle
+        m[self._lower] = m.T[self._lower]
+        return m
 
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """``C(q, q')`` (Pinocchio's, with ``M' - 2C`` skew-symmetric)."""

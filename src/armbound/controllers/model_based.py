@@ -1,7 +1,8 @@
 """Model-based bounded control, paper eq. (23)-(25): the with-model reference.
 
 ``f = G(q) + C(q, q') alpha + M(q) alpha'`` with
-``alpha' = -diag(dA/dz1) (x2 - x_d') + x_d''``. The paper writes the compensation as
+``alpha' = -diag(dA/dz1) (x2 - x_d') + x_d''`` (the errors by a compiled kernel, the same
+functions as :mod:`armbound.numerics`; the tests compare them). The paper writes the compensation as
 ``B tanh(B^-1 psi)`` with ``psi_i = B_i arctanh(f_i / B_i)``, which equals ``f_i`` while
 ``mu_i^- < f_i < mu_i^+`` and is undefined beyond; it is computed here as ``f`` clipped into
 ``[mu_i^-, mu_i^+]``: identical where the paper's expression is defined, saturating where the model
@@ -18,7 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..numerics import a_derivative
+from .._kernels import backstep_errors
 from .base import ControlOutput, Controller, NonFiniteInput, bounded_torque
 
 
@@ -46,11 +47,15 @@ class ModelBasedController(Controller):
         super().__post_init__()
         if self.model is None:
             raise ValueError("the model-based controller needs a model (M, C, G)")
+        ref = self.reference
+        self._ref = (self.gains.K, ref.amplitude, ref.omega, ref.phase, ref.offset)
 
     def compensation(self, t: float, q: np.ndarray, dq: np.ndarray):
         """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N]."""
-        z1, alpha, z2, ref = self.errors(t, q, dq)
-        dalpha = -a_derivative(z1, self.gains.K) * (dq - ref.dq) + ref.ddq
+        n = self.n
+        z1, z2, alpha, dalpha = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        backstep_errors(float(t), np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float),
+                        *self._ref, z1, z2, alpha, dalpha)
         m = self.model
         f = m.gravity(q) + m.coriolis_matrix(q, dq) @ alpha + m.mass_matrix(q) @ dalpha
         return z1, z2, f
@@ -61,4 +66,7 @@ class ModelBasedController(Controller):
         tau = bounded_torque(z1, z2, self.gains.K1, term)
         if not np.all(np.isfinite(tau)):
             raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
-        return ControlOutput(tau, np.zeros(0), z1, z2)
+        return ControlOutput(tau, _EMPTY, z1, z2)
+
+
+_EMPTY = np.zeros(0)
