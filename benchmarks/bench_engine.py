@@ -12,7 +12,8 @@ largest |q| differences: between the two, and of each against a tight-tolerance 
 (n = 3, l = 4096), the call a 1 kHz real-time loop would make.
 
 The numba kernels are compiled (or loaded from their cache) by a short warm-up run before any
-timing. A benchmark, not a test: it asserts nothing.
+timing; armbound's wall time is the median of three runs, the naive one a single run (it takes
+half a minute). A benchmark, not a test: it asserts nothing.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ SCENARIOS = {
     "C": ROOT / "examples" / "paper_output_feedback.toml",
 }
 COMPARE_DT = 0.01  # [s] grid on which trajectories are compared (and the naive one is stored)
+REPEATS = 3  # armbound runs per scenario; the median wall time is reported (the naive: one run)
 
 
 def _with(setup, **update):
@@ -64,7 +66,9 @@ def bench_scenario(key: str, duration: float) -> dict:
     path = SCENARIOS[key]
     simulate(load(path), duration=0.01)  # compile / load the kernels
     gc.collect()
-    res = simulate(load(path), duration=duration)
+    runs = [simulate(load(path), duration=duration) for _ in range(REPEATS)]
+    walls = sorted(r.wall_time for r in runs)
+    res = runs[0]
     tracemalloc.start()
     simulate(load(path), duration=duration / 10)
     peak_short = tracemalloc.get_traced_memory()[1] / 2**20
@@ -94,12 +98,13 @@ def bench_scenario(key: str, duration: float) -> dict:
         "naive_rhs_calls": int(nfev_naive),
         "naive_status": int(status),
         "naive_peak_rss_growth_mb": rss_naive,
-        "armbound_wall_s": res.wall_time,
+        "armbound_wall_s": walls[len(walls) // 2],
+        "armbound_wall_all_s": walls,
         "armbound_rhs_calls": res.stats.nfev,
         "armbound_steps": res.stats.steps,
         "armbound_peak_mb": peak_full,
         "armbound_peak_mb_tenth_duration": peak_short,
-        "speedup": wall_naive / res.wall_time,
+        "speedup": wall_naive / walls[len(walls) // 2],
         "max_dq_armbound_vs_naive": float(np.abs(q_fast - q_naive).max()),
         "max_dq_armbound_vs_tight": float(np.abs(q_fast - q_tight).max()),
         "max_dq_naive_vs_tight": float(np.abs(q_naive - q_tight).max()),

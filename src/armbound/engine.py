@@ -53,6 +53,14 @@ class StepFailure(RuntimeError):
     """The integrator cannot continue (non-finite state, step size underflow)."""
 
 
+def _aba_of(plant):
+    """Pinocchio's ABA bound to the plant's model and data (one call less per stage)."""
+    import pinocchio as pin
+
+    model, data = plant.model, plant.data
+    return lambda q, v, tau: pin.aba(model, data, q, v, tau)
+
+
 class NNStepper:
     """Dormand-Prince stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN`."""
 
@@ -60,7 +68,6 @@ class NNStepper:
         net, g, ref = controller.network, controller.gains, controller.reference
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
-        self._fd = plant.forward_dynamics
         self.observer = isinstance(controller, OutputFeedbackNN)
         obs = controller.observer if self.observer else None
         self.lam, self.rho = (float(obs.lambda1), float(obs.rho)) if obs else (1.0, 1.0)
@@ -90,21 +97,36 @@ class NNStepper:
         self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         self.norms, self.phi_x = np.empty(n), np.empty(ell)
         self.cx, self.dx, self.wbuf = np.empty(n), np.empty((7, n)), np.empty(7)
+        self._fd = _aba_of(plant)
+        self._bind()
+
+    def _bind(self) -> None:
+        """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
+        n = self.n
+        self._args = (self.n, self.observer, self.lam, self.rho, self.P, self.varsigma, *self.netp,
+                      self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
+                      self.Z2, self.zz, self.tau, self.z1)
+        self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
+        self._ddq = [self.KF[s, n : 2 * n] for s in range(7)]
 
     def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
-        n = self.n
-        kern.g_stage(s, t, h, arow, self.yf, self.KF, out, n, self.observer, self.lam, self.rho,
-                     self.P, self.varsigma, *self.netp, self.TH, self.PHI, self.FS, self.work, self.U,
-                     self.G, self.CC, self.D, self.Z2, self.zz, self.tau, self.z1)
-        self.KF[s, n : 2 * n] = self._fd(out[:n], out[n : 2 * n], self.tau)
+        kern.g_stage(s, t, h, arow, self.yf, self.KF, out, *self._args)
+        q, v = self._views[id(out)]
+        self._ddq[s][:] = self._fd(q, v, self.tau)
 
     def start(self, t0: float = 0.0) -> None:
         self.stage(0, t0, 0.0, np.zeros(7), self.yf_tmp)
 
     def step(self, t: float, h: float) -> None:
+        g, fd, args, yf, kf, tau, ddq = kern.g_stage, self._fd, self._args, self.yf, self.KF, self.tau, self._ddq
+        tmp, new = self.yf_tmp, self.yf_new
+        qt, vt = self._views[id(tmp)]
         for i in range(1, 6):
-            self.stage(i, t + _C[i] * h, h, _A[i], self.yf_tmp)
-        self.stage(6, t + h, h, _A[6], self.yf_new)
+            g(i, t + _C[i] * h, h, _A[i], yf, kf, tmp, *args)
+            ddq[i][:] = fd(qt, vt, tau)
+        g(6, t + h, h, _A[6], yf, kf, new, *args)
+        qn, vn = self._views[id(new)]
+        ddq[6][:] = fd(qn, vn, tau)
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
         fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
@@ -117,7 +139,7 @@ class NNStepper:
 
     def accept(self) -> None:
         kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
-        self.yf, self.yf_new = self.yf_new, self.yf
+        self.yf[:] = self.yf_new  # buffers stay in place: g_stage's arguments are bound once
         self.KF[0] = self.KF[6]
 
     def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
@@ -278,7 +300,7 @@ def _initial_step(stepper, rtol, atol, t0, t_end) -> float:
     f0 = fast_f.copy()
     arow = np.zeros(7)
     arow[0] = 1.0
-    buf = np.empty_like(fast_y) if isinstance(stepper, NNStepper) else stepper.ytmp
+    buf = stepper.yf_tmp if isinstance(stepper, NNStepper) else stepper.ytmp
     stepper.stage(1, t0 + h0, h0, arow, buf)
     f1 = _fast_view(stepper, row=1)[1]
     d2 = np.sqrt(np.mean(((f1 - f0) / scale) ** 2)) / h0
