@@ -10,7 +10,6 @@ import pytest
 
 from armbound import _kernels as kern
 from armbound.build import load
-from armbound.controllers import StateFeedbackNN
 from armbound.engine import GenericStepper, NNStepper, dopri5
 from armbound.rbf import RBFNetwork
 from armbound.reference import Sinusoid

@@ -192,16 +192,6 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 
 
 @njit(cache=True)
-def row_norms(theta, n, ell, out):
-    for i in range(n):
-        s = 0.0
-        for j in range(ell):
-            x = theta[i * ell + j]
-            s += x * x
-        out[i] = math.sqrt(s)
-
-
-@njit(cache=True)
 def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
             levels, centres, inv_eta2, grid, gamma, varsigma, dt,
             zz, phi, work, tau, z1, z2):
@@ -266,7 +256,6 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
             if c != 0.0:
                 acc += c * KF[j, p]
         yf[p] = yf0[p] + h * acc
-    ell = PHI.shape[1]
     # errors and Z
     for i in range(n):
         arg = P[5, i] * t + P[6, i]

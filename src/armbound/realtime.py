@@ -85,7 +85,6 @@ class SampledController:
             out = c.evaluate(t, q, dq, self.xc)
             self.z1[:], self.z2[:] = out.z1, out.z2
             return out.tau.copy()
-        n, ell = self.n, self._ell
         if self._obs:
             pi = self._pi
             v = pi[1] * self._inv_rho
