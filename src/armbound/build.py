@@ -19,6 +19,7 @@ from .errors import ConfigError
 from .observer import HighGainObserver
 from .plant import PinocchioPlant
 from .rbf import RBFNetwork
+from .robots import robot_urdf
 from .reference import Sinusoid
 
 
@@ -50,15 +51,25 @@ def _arr(v, n, default=0.0):
 
 def build(scenario: Scenario, path: Path) -> Setup:
     """Construct the run described by ``scenario`` (read from ``path``)."""
-    plant = PinocchioPlant.from_urdf(path.parent / scenario.robot.urdf, origin=path,
-                                     written=scenario.robot.urdf)
+    rob = scenario.robot
+    if rob.name is not None:
+        try:
+            urdf, _ = robot_urdf(rob.name)
+        except ValueError as exc:
+            raise ConfigError(path, "robot.name", str(exc), rob.name) from None
+        plant = PinocchioPlant.from_urdf(urdf, origin=path, key="robot.name", written=rob.name,
+                                         locked_joints=rob.locked_joints)
+    else:
+        plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
+                                         locked_joints=rob.locked_joints)
     n = plant.n
     check_lengths(scenario, n, path)
     r = scenario.reference
     reference = Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float),
                          _arr(r.phase, n), _arr(r.offset, n))
     c = scenario.controller
-    gains = BoundedGains.make(c.K, c.K1, c.mu_plus, c.mu_minus)
+    mu_plus, mu_minus = _budgets(c, plant, path)
+    gains = BoundedGains.make(c.K, c.K1, mu_plus, mu_minus)
     q0 = np.asarray(scenario.initial.q, dtype=float)
     dq0 = _arr(scenario.initial.dq, n)
     _check_limits(plant, q0, path)
@@ -76,6 +87,27 @@ def build(scenario: Scenario, path: Path) -> Setup:
             controller = OutputFeedbackNN(gains, reference, network=network, theta0=net.theta0,
                                           observer=HighGainObserver(o.lambda1, o.rho), pi0=pi0)
     return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation)
+
+
+def _budgets(c, plant: PinocchioPlant, path: Path):
+    """``mu_plus`` and ``mu_minus`` as given, or from the URDF effort limits so that the
+    guaranteed bounds 1 + k1 + |mu| equal them: mu^+ = effort - 1 - k1, mu^- = -(effort - 1 - k1)."""
+    if c.mu_plus is not None and c.mu_minus is not None:
+        return c.mu_plus, c.mu_minus
+    k1 = np.asarray(c.K1, dtype=float)
+    derived = plant.effort_limit - 1.0 - k1
+    for i, name in enumerate(plant.joint_names):
+        effort = plant.effort_limit[i]
+        if not (np.isfinite(effort) and effort > 0):
+            raise ConfigError(path, "controller.mu_plus",
+                              f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})")
+        if derived[i] <= 0:
+            raise ConfigError(path, f"controller.K1[{i}]",
+                              f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
+                              f"needs 1 + K1 < effort", float(k1[i]))
+    mu_plus = c.mu_plus if c.mu_plus is not None else derived
+    mu_minus = c.mu_minus if c.mu_minus is not None else -derived
+    return mu_plus, mu_minus
 
 
 def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:

@@ -33,8 +33,12 @@ class _Section(BaseModel):
 
 
 class RobotSection(_Section):
-    urdf: str
+    urdf: str | None = None
     """Path to the URDF, relative to the gains file."""
+    name: str | None = None
+    """An example-robot-data robot (ur5, panda, ...), instead of ``urdf``."""
+    locked_joints: list[str] = []
+    """Joints the controller does not drive, fixed at their neutral position (the Panda's fingers)."""
 
 
 class InitialSection(_Section):
@@ -56,8 +60,10 @@ class ControllerSection(_Section):
     kind: Literal["model_based", "state_feedback", "output_feedback"]
     K: list[Pos]
     K1: list[Pos]
-    mu_plus: list[Pos]
-    mu_minus: list[Neg]
+    mu_plus: list[Pos] | None = None
+    """Budget of the psi term; absent: effort - 1 - K1 from the URDF effort limits."""
+    mu_minus: list[Neg] | None = None
+    """Budget of the psi term; absent: -(effort - 1 - K1)."""
 
 
 class NetworkSection(_Section):
@@ -164,6 +170,9 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
 
 
 def _check_sections(s: Scenario, path: Path) -> None:
+    if (s.robot.urdf is None) == (s.robot.name is None):
+        raise ConfigError(path, "robot", "give exactly one of robot.urdf (a file) and robot.name "
+                          "(an example-robot-data robot)", {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v})
     kind = s.controller.kind
     if kind == "model_based" and s.network is not None:
         raise ConfigError(path, "network", "is not used by controller.kind = 'model_based'; remove it")

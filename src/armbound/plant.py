@@ -13,11 +13,24 @@ import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigError
+
+
+def _reduce(model: pin.Model, names: Sequence[str], where, key: str) -> pin.Model:
+    """The model with the named joints locked (at neutral, clipped to their limits)."""
+    ids = []
+    for k, name in enumerate(names):
+        if not model.existJointName(name):
+            known = ", ".join(model.names[i] for i in range(1, model.njoints))
+            raise ConfigError(where, f"{key}[{k}]", f"no such joint; the model has: {known}", name)
+        ids.append(model.getJointId(name))
+    q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+    return pin.buildReducedModel(model, ids, q_ref)
 
 
 @contextlib.contextmanager
@@ -78,8 +91,10 @@ class PinocchioPlant:
 
     @classmethod
     def from_urdf(cls, path: str | Path, origin: str | Path | None = None, key: str = "robot.urdf",
-                  written: str | None = None) -> "PinocchioPlant":
-        """Load a URDF.
+                  written: str | None = None, locked_joints: Sequence[str] = (),
+                  locked_key: str = "robot.locked_joints") -> "PinocchioPlant":
+        """Load a URDF; ``locked_joints`` (names) are fixed at their neutral position, clipped to
+        their limits, in a reduced model.
 
         Errors name ``origin`` (the gains file), ``key`` and ``written`` (the value as written
         there) when given, else the URDF path itself.
@@ -111,6 +126,8 @@ class PinocchioPlant:
             # urdfdom explains itself on the C-level stderr; keep its first "Error:" line.
             why = next((ln.split("Error:", 1)[1].strip() for ln in log() if "Error:" in ln), "")
             raise fail(f"not a valid URDF: {why or error}") from None
+        if locked_joints:
+            model = _reduce(model, locked_joints, origin or path, locked_key)
         try:
             return cls(model, source=str(path))
         except ValueError as exc:

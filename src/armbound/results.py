@@ -49,6 +49,9 @@ def compute_metrics(setup: Setup, result: SimulationResult,
             "bound_lower": float(result.torque_lower[i]),
             "bound_upper": float(result.torque_upper[i]),
             "effort_limit": float(plant.effort_limit[i]),
+            "peak_abs_torque": float(np.abs(mu).max()),
+            "peak_over_effort": (float(np.abs(mu).max() / plant.effort_limit[i])
+                                 if plant.effort_limit[i] > 0 else None),
             "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
             "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] else None,
         })
