@@ -27,14 +27,12 @@ def test_phi_kernel_matches_numpy():
     for net in (RBFNetwork.paper(3, np.ones(3), 0.0),
                 RBFNetwork.grid([np.linspace(-1, 1, 3)] * 8, 0.5, np.ones(2), 0.0),
                 RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0)):
-        grid = net.grid_levels is not None
-        levels = net._levels if grid else np.zeros((1, 1))
-        centres = np.zeros((1, 1)) if grid else net.centres
+        args = net.kernel_args()
+        fac = np.empty(net._levels.shape) if net.grid_levels is not None else np.empty((1, 1))
         phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
-        fac = np.empty(levels.shape)
         for _ in range(10):
             z = rng.normal(size=net.n_inputs)
-            kern.rbf_phi(z, levels, centres, net._inv_eta2, grid, phi, work, fac)
+            kern.rbf_phi(z, *args, phi, work, fac)
             np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
 
 

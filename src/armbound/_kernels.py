@@ -96,12 +96,16 @@ def _gram(fa, fb):
 
 
 @njit(cache=True)
-def rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, f):
-    """phi(Z) into ``phi`` (length l). ``grid``: centres are the tensor grid of ``levels``
-    (d x m, itertools.product order) with the single width ``inv_eta2[0]``, and the d x m
-    one-dimensional factors (phi is their Kronecker product) are left in ``f``; else direct
-    sum (``f`` unused)."""
+def rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, f):
+    """phi at the network inputs ``zs[k] = (zz[sel[k]] - shift[k]) * inv_scale[k]`` into ``phi``
+    (length l). ``grid``: centres are the tensor grid of ``levels`` (d x m, itertools.product
+    order) with the single width ``inv_eta2[0]``, and the d x m one-dimensional factors (phi is
+    their Kronecker product) are left in ``f``; else direct sum (``f`` unused)."""
+    for k in range(sel.shape[0]):
+        zs[k] = (zz[sel[k]] - shift[k]) * inv_scale[k]
+    zz = zs
     ell = phi.shape[0]
+    tiny = 1e-300
     if grid:
         d, m = levels.shape
         inv = inv_eta2[0]
@@ -109,6 +113,18 @@ def rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, f):
             for i in range(m):
                 e = zz[k] - levels[k, i]
                 f[k, i] = math.exp(-e * e * inv)
+        if normalize:
+            # sum_j phi_j = prod_k sum_i f[k, i]: scaling the first factor normalises phi (and
+            # keeps the Kronecker structure the Gram products rely on)
+            total = 1.0
+            for k in range(d):
+                rs = 0.0
+                for i in range(m):
+                    rs += f[k, i]
+                total *= rs
+            inv = 1.0 / max(total, tiny)
+            for i in range(m):
+                f[0, i] *= inv
         # phi = kron(f[0], ..., f[d-1]) = outer(kron of the first half, kron of the second half),
         # so that the final, largest product has long contiguous inner loops.
         h = d // 2
@@ -128,11 +144,18 @@ def rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, f):
                 e = zz[k] - centres[j, k]
                 s += e * e
             phi[j] = math.exp(-s * inv_eta2[j])
+        if normalize:
+            total = 0.0
+            for j in range(ell):
+                total += phi[j]
+            inv = 1.0 / max(total, tiny)
+            for j in range(ell):
+                phi[j] *= inv
 
 
 @njit(cache=True, fastmath=_FM)
 def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
-               levels, centres, inv_eta2, grid, zz, phi, work, tau, z1, z2):
+               sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2):
     """Torque of eq. (30) (v = measured q') or (43) (v = observer estimate) into ``tau``;
     z1, z2 and phi(Z) are left in their buffers for the adaptation law."""
     n = q.shape[0]
@@ -149,7 +172,7 @@ def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         zz[n + i] = v[i]
         zz[2 * n + i] = e1
         zz[3 * n + i] = z2[i]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, np.empty(levels.shape))
+    rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, np.empty(levels.shape))
     for i in range(n):
         psi = 0.0
         for j in range(ell):
@@ -193,7 +216,7 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 
 @njit(cache=True)
 def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
-            levels, centres, inv_eta2, grid, gamma, varsigma, dt,
+            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, gamma, varsigma, dt,
             zz, phi, work, tau, z1, z2):
     """Sampled-data step: torque at (t, q, v) into ``tau``, then the weights advanced over ``dt``
     with phi and z2 held (exact for the linear law (32) under zero-order hold). Returns False,
@@ -206,7 +229,7 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         if not (math.isfinite(q[i]) and math.isfinite(v[i])):
             return False
     nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
-               levels, centres, inv_eta2, grid, zz, phi, work, tau, z1, z2)
+               sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2)
     for i in range(n):
         gs = gamma[i] * varsigma * dt
         if gs > 1e-12:
@@ -242,7 +265,7 @@ def _dot(a, b):
 
 @njit(cache=True, fastmath=_FM)
 def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
-            levels, centres, inv_eta2, grid, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1):
+            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1):
     """Stage ``s`` at time ``t``: fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
     observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
     the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
@@ -270,7 +293,7 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
         zz[2 * n + i] = e1
         zz[3 * n + i] = Z2[s, i]
     phi = PHI[s]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, FS[s])
+    rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FS[s])
     for k in range(s + 1):
         G[k, s] = _gram(FS[k], FS[s]) if grid else _dot(PHI[k], phi)
         G[s, k] = G[k, s]
@@ -418,7 +441,7 @@ def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0
 
 
 @njit(cache=True, fastmath=_FM)
-def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx,
+def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
              G, U, TN, zz, phi, work, tau, z1, z2, norms, v):
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
@@ -434,7 +457,7 @@ def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PH
         zz[n + i] = v[i]
         zz[2 * n + i] = e1
         zz[3 * n + i] = z2[i]
-    rbf_phi(zz, levels, centres, inv_eta2, grid, phi, work, FX)
+    rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FX)
     gx = np.zeros(7)
     for k in range(7):
         used = False
@@ -457,11 +480,11 @@ def g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PH
 
 
 @njit(cache=True, fastmath=_FM)
-def g_record(k, t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx,
+def g_record(k, t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
              G, U, TN, zz, phi, work, tau, z1, z2, norms, v, Q, DQ, QD, DQD, Z1, Z2o, MU, TNORM, DQH):
     """g_output at ``yf`` and the reference at ``t``, written into row ``k`` of the recorder's
     arrays (``DQH`` is written only with an observer)."""
-    g_output(t, yf, n, observer, rho, P, levels, centres, inv_eta2, grid, TH, PHI, FS, FX, cx, dx, G,
+    g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx, G,
              U, TN, zz, phi, work, tau, z1, z2, norms, v)
     for i in range(n):
         arg = P[5, i] * t + P[6, i]

@@ -18,7 +18,7 @@ from .controllers import (
 from .errors import ConfigError
 from .observer import HighGainObserver
 from .plant import PinocchioPlant
-from .rbf import RBFNetwork
+from .layouts import build_network
 from .robots import robot_urdf
 from .reference import Sinusoid
 
@@ -77,8 +77,7 @@ def build(scenario: Scenario, path: Path) -> Setup:
         controller: Controller = ModelBasedController(gains, reference, model=plant)
     else:
         net = scenario.network
-        network = RBFNetwork.grid([np.asarray(net.levels, float)] * (4 * n), net.eta2,
-                                  np.asarray(net.gamma, float), net.varsigma)
+        network = build_network(net, n, reference, scenario.simulation.duration)
         if c.kind == "state_feedback":
             controller = StateFeedbackNN(gains, reference, network=network, theta0=net.theta0)
         else:

@@ -66,12 +66,30 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
 
 
+InputName = Literal["q", "dq", "z1", "z2"]
+
+
 class NetworkSection(_Section):
-    layout: Literal["grid"]
-    levels: list[float] = Field(min_length=1, max_length=16)
-    """Per-input levels of the tensor grid of centres (the paper: [-1, 1])."""
-    eta2: Pos
-    """Squared width eta^2, in the units of Z squared."""
+    layout: Literal["grid", "halton", "reference"]
+    """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference:
+    centres laid along the reference trajectory. Centres live in the scaled inputs."""
+    inputs: list[InputName] = Field(default=["q", "dq", "z1", "z2"], min_length=1, max_length=4)
+    """Which parts of Z = [q, q', z1, z2] the network reads (the paper: all four)."""
+    scaling: Literal["none", "reference"] = "none"
+    """none: the raw inputs (the paper); reference: q and q' shifted and scaled by the
+    reference's centre and amplitude, z1 by 0.1 rad, z2 by 1 rad/s."""
+    levels: list[float] | None = Field(default=None, min_length=1, max_length=16)
+    """grid: the levels of each input (the paper: [-1, 1])."""
+    nodes: Annotated[int, Field(gt=0, le=1 << 20)] | None = None
+    """halton and reference: the number of centres l."""
+    eta2: Pos | None = None
+    """Squared width eta^2 in scaled units; grid: required; else default (width x spacing)^2."""
+    width: Pos = 1.0
+    """halton and reference without eta2: eta = width x the centres' spacing."""
+    normalize: bool = False
+    """Divide phi by its sum (normalised RBF); the paper does not."""
+    seed: Annotated[int, Field(ge=0)] = 0
+    """halton: the scrambling seed."""
     gamma: list[NonNeg]
     varsigma: NonNeg
     theta0: float = 0.0
@@ -182,6 +200,21 @@ def _check_sections(s: Scenario, path: Path) -> None:
         raise ConfigError(path, "observer", f"is not used by controller.kind = {kind!r}; remove it")
     if kind == "output_feedback" and s.observer is None:
         raise ConfigError(path, "observer", "is required for controller.kind = 'output_feedback'")
+    net = s.network
+    if net is not None:
+        if len(set(net.inputs)) != len(net.inputs):
+            raise ConfigError(path, "network.inputs", "names an input twice", net.inputs)
+        grid_keys, free_keys = ("levels", "eta2"), ("nodes",)
+        needed, unused = (grid_keys, free_keys + ("width", "seed")) if net.layout == "grid" else (free_keys, ("levels",))
+        for key in needed:
+            if getattr(net, key) is None:
+                raise ConfigError(path, f"network.{key}", f"is required for network.layout = {net.layout!r}")
+        for key in unused:
+            if key in net.model_fields_set:
+                raise ConfigError(path, f"network.{key}", f"is not used by network.layout = {net.layout!r}",
+                                  getattr(net, key))
+        if net.layout != "halton" and "seed" in net.model_fields_set:
+            raise ConfigError(path, "network.seed", f"is not used by network.layout = {net.layout!r}", net.seed)
     if s.simulation.engine == "fast" and s.simulation.method != "RK45":
         raise ConfigError(
             path, "simulation.method",
@@ -229,11 +262,17 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
     for key, v in vectors.items():
         if v is not None and len(v) != n:
             raise ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
-    if s.network is not None:
-        nodes = len(s.network.levels) ** (4 * n)
-        if nodes > s.network.max_nodes:
-            raise ConfigError(
-                path, "network.levels",
-                f"gives {len(s.network.levels)}^{4 * n} = {nodes} nodes, above network.max_nodes = "
-                f"{s.network.max_nodes}", s.network.levels,
-            )
+    net = s.network
+    if net is not None:
+        d = n * len(net.inputs)
+        if net.layout == "grid":
+            nodes = len(net.levels) ** d
+            if nodes > net.max_nodes:
+                raise ConfigError(
+                    path, "network.levels",
+                    f"gives {len(net.levels)}^{d} = {nodes} nodes, above network.max_nodes = "
+                    f"{net.max_nodes}; use layout = 'halton' or 'reference', or fewer inputs",
+                    net.levels,
+                )
+        elif net.nodes > net.max_nodes:
+            raise ConfigError(path, "network.nodes", f"above network.max_nodes = {net.max_nodes}", net.nodes)

@@ -72,9 +72,7 @@ class NNStepper:
         obs = controller.observer if self.observer else None
         self.lam, self.rho = (float(obs.lambda1), float(obs.rho)) if obs else (1.0, 1.0)
         grid = net.grid_levels is not None
-        self.netp = (np.ascontiguousarray(net._levels) if grid else np.zeros((1, 1)),
-                     np.zeros((1, 1)) if grid else net.centres,
-                     np.ascontiguousarray(net._inv_eta2), grid)
+        self.netp = net.kernel_args()
         self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude,
                                                  ref.omega, ref.phase, ref.offset, net.gamma]))
         self.varsigma = float(net.varsigma)
@@ -88,7 +86,7 @@ class NNStepper:
         self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
         self.TN = np.sum(self.TH**2, axis=1)
         self.PHI = np.zeros((7, ell))
-        fshape = self.netp[0].shape if grid else (1, 1)
+        fshape = net._levels.shape if grid else (1, 1)
         self.FS, self.FX = np.zeros((7, *fshape)), np.zeros(fshape)
         self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
         self.D = np.zeros((7, 7, n))

@@ -26,6 +26,10 @@ class RBFNetwork:
         eta2: ``(l,)`` squared widths ``eta_j^2``, in the units of ``Z`` squared.
         gamma: ``(n,)`` adaptation gains ``gamma_i`` (``Gamma_i = gamma_i I``).
         varsigma: sigma-modification leakage ``varsigma >= 0``.
+        inputs, shift, scale, z_dim: the network reads ``(Z[inputs] - shift) / scale`` from a Z of
+            ``z_dim`` entries (default: all of Z, unscaled).
+        normalize: divide phi by its sum (a partition of unity: ||phi||^2 <= 1, so the
+            adaptation rate gamma ||phi||^2 no longer depends on the number or width of nodes).
         grid_levels: when the centres are the full tensor grid of these per-dimension levels
             (ordered as :func:`itertools.product`, the same number of levels per input) and
             ``eta2`` is one value, ``phi`` is the Kronecker product of ``d`` small vectors; it is
@@ -37,11 +41,29 @@ class RBFNetwork:
     gamma: np.ndarray
     varsigma: float
     grid_levels: tuple[np.ndarray, ...] | None = field(default=None, repr=False)
+    inputs: np.ndarray | None = None
+    shift: np.ndarray | None = None
+    scale: np.ndarray | None = None
+    z_dim: int | None = None
+    normalize: bool = False
 
     def __post_init__(self) -> None:
         c = np.ascontiguousarray(self.centres, dtype=float)
         if c.ndim != 2:
             raise ValueError(f"centres must be (l, d), got shape {c.shape}")
+        d = c.shape[1]
+        sel = np.arange(d) if self.inputs is None else np.asarray(self.inputs, dtype=np.int64).reshape(-1)
+        shift = np.zeros(d) if self.shift is None else np.asarray(self.shift, dtype=float).reshape(-1)
+        scale = np.ones(d) if self.scale is None else np.asarray(self.scale, dtype=float).reshape(-1)
+        zdim = d if self.z_dim is None else int(self.z_dim)
+        if not (sel.shape == shift.shape == scale.shape == (d,)):
+            raise ValueError(f"inputs, shift and scale must have {d} entries (the centres' dimension)")
+        if np.any(sel < 0) or np.any(sel >= zdim):
+            raise ValueError(f"inputs must index Z (0 .. {zdim - 1}), got {sel.tolist()}")
+        if np.any(~np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError("scale must be finite and > 0")
+        for name, v in (("inputs", sel), ("shift", shift), ("scale", scale), ("z_dim", zdim)):
+            object.__setattr__(self, name, v)
         e = np.broadcast_to(np.asarray(self.eta2, dtype=float), (c.shape[0],)).copy()
         if np.any(~np.isfinite(e)) or np.any(e <= 0.0):
             raise ValueError("eta2 must be finite and > 0")
@@ -97,23 +119,39 @@ class RBFNetwork:
         return self.gamma.shape[0]
 
     # -- evaluation -------------------------------------------------------------------------
-    def phi(self, z: np.ndarray) -> np.ndarray:
-        """Node activations ``phi(Z)``, shape ``(l,)``, each in ``(0, 1]``."""
+    def scaled(self, z: np.ndarray) -> np.ndarray:
+        """The network's inputs ``(Z[inputs] - shift) / scale`` from the full ``Z``."""
         z = np.asarray(z, dtype=float).reshape(-1)
-        if z.shape[0] != self.n_inputs:
-            raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.n_inputs}")
+        if z.shape[0] != self.z_dim:
+            raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
+        return (z[self.inputs] - self.shift) / self.scale
+
+    def kernel_args(self) -> tuple:
+        """The network as the compiled kernels take it (with a fresh input buffer)."""
+        grid = self.grid_levels is not None
+        return (self.inputs, self.shift, 1.0 / self.scale, np.empty(self.n_inputs),
+                np.ascontiguousarray(self._levels) if grid else np.zeros((1, 1)),
+                np.zeros((1, 1)) if grid else self.centres, np.ascontiguousarray(self._inv_eta2), grid,
+                bool(self.normalize))
+
+    def phi(self, z: np.ndarray) -> np.ndarray:
+        """Node activations ``phi(Z)``, shape ``(l,)``, each in ``(0, 1]``; ``z`` is the full Z."""
+        z = self.scaled(z)
         if self.grid_levels is not None:
             lv = self._levels
             f = np.exp(-((z[:, None] - lv) ** 2) * self._inv_eta2[0])  # (d, m) factors
-            return _kron_rows(f)
-        d2 = np.sum((self.centres - z) ** 2, axis=1)
-        return np.exp(-d2 * self._inv_eta2)
+            out = _kron_rows(f)
+        else:
+            d2 = np.sum((self.centres - z) ** 2, axis=1)
+            out = np.exp(-d2 * self._inv_eta2)
+        return out / max(out.sum(), 1e-300) if self.normalize else out
 
     def phi_direct(self, z: np.ndarray) -> np.ndarray:
         """``phi(Z)`` by the direct sum over nodes (reference for the grid evaluation)."""
-        z = np.asarray(z, dtype=float).reshape(-1)
+        z = self.scaled(z)
         d2 = np.sum((self.centres - z) ** 2, axis=1)
-        return np.exp(-d2 * self._inv_eta2)
+        out = np.exp(-d2 * self._inv_eta2)
+        return out / max(out.sum(), 1e-300) if self.normalize else out
 
     @staticmethod
     def output(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:

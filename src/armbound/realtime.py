@@ -42,10 +42,7 @@ class SampledController:
             net, g, ref = controller.network, controller.gains, controller.reference
             ell = net.n_nodes
             self._ell = ell
-            grid = net.grid_levels is not None
-            self._netp = (np.ascontiguousarray(net._levels) if grid else np.zeros((1, 1)),
-                          np.zeros((1, 1)) if grid else net.centres,
-                          np.ascontiguousarray(net._inv_eta2), grid)
+            self._netp = net.kernel_args()
             self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude, ref.omega, ref.phase,
                            ref.offset)
             self._law = (net.gamma, float(net.varsigma))

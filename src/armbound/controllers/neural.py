@@ -39,8 +39,8 @@ class StateFeedbackNN(Controller):
             raise ValueError(f"the {self.kind} controller needs a network")
         if self.network.n_outputs != self.n:
             raise ValueError(f"network has {self.network.n_outputs} outputs, the gains {self.n} joints")
-        if self.network.n_inputs != 4 * self.n:
-            raise ValueError(f"network has {self.network.n_inputs} inputs, Z has {4 * self.n}")
+        if self.network.z_dim != 4 * self.n:
+            raise ValueError(f"network reads a Z of {self.network.z_dim} entries, Z has {4 * self.n}")
         self._n_theta = self.n * self.network.n_nodes
 
     @property
