@@ -22,18 +22,29 @@ from naive import run_naive  # noqa: E402
 
 
 def test_phi_kernel_matches_numpy():
-    """Compiled phi (grid and general centres) equals the direct NumPy sum to 1e-15."""
+    """Compiled phi (grid and general centres, raw and normalised, with input selection and
+    scaling) equals the direct NumPy sum to 1e-13."""
     rng = np.random.default_rng(4)
     for net in (RBFNetwork.paper(3, np.ones(3), 0.0),
                 RBFNetwork.grid([np.linspace(-1, 1, 3)] * 8, 0.5, np.ones(2), 0.0),
-                RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0)):
+                RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0),
+                RBFNetwork.grid([np.linspace(-1, 1, 3)] * 4, 0.5, np.ones(1), 0.0).__class__(
+                    *_normalized_grid()),
+                RBFNetwork(rng.normal(size=(50, 4)), np.full(50, 0.3), np.ones(1), 0.0, normalize=True,
+                           inputs=np.array([3, 0, 5, 2]), shift=np.array([0.1, 0.0, -0.2, 0.3]),
+                           scale=np.array([0.5, 1.0, 2.0, 0.7]), z_dim=6)):
         args = net.kernel_args()
         fac = np.empty(net._levels.shape) if net.grid_levels is not None else np.empty((1, 1))
         phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
         for _ in range(10):
-            z = rng.normal(size=net.n_inputs)
+            z = rng.normal(size=net.z_dim)
             kern.rbf_phi(z, *args, phi, work, fac)
             np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
+
+
+def _normalized_grid():
+    g = RBFNetwork.grid([np.linspace(-1, 1, 3)] * 4, 0.5, np.ones(1), 0.0)
+    return (g.centres, g.eta2, g.gamma, 0.0, g.grid_levels, None, None, None, None, True)
 
 
 def _learning_setup(key="B"):

@@ -34,6 +34,7 @@ class Setup:
         controller: the controller.
         q0, dq0: initial plant state [rad] / [m], [rad/s] / [m/s].
         simulation: integration settings.
+        layout: the network layout named in the gains file, if any.
     """
 
     name: str
@@ -43,6 +44,7 @@ class Setup:
     q0: np.ndarray
     dq0: np.ndarray
     simulation: SimulationSection
+    layout: str | None = None
 
 
 def _arr(v, n, default=0.0):
@@ -54,11 +56,11 @@ def build(scenario: Scenario, path: Path) -> Setup:
     rob = scenario.robot
     if rob.name is not None:
         try:
-            urdf, _ = robot_urdf(rob.name)
+            urdf, package_dir = robot_urdf(rob.name)
         except ValueError as exc:
             raise ConfigError(path, "robot.name", str(exc), rob.name) from None
         plant = PinocchioPlant.from_urdf(urdf, origin=path, key="robot.name", written=rob.name,
-                                         locked_joints=rob.locked_joints)
+                                         locked_joints=rob.locked_joints, package_dirs=[package_dir])
     else:
         plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
                                          locked_joints=rob.locked_joints)
@@ -85,7 +87,8 @@ def build(scenario: Scenario, path: Path) -> Setup:
             pi0 = (_arr(o.pi1, n), _arr(o.pi2, n))
             controller = OutputFeedbackNN(gains, reference, network=network, theta0=net.theta0,
                                           observer=HighGainObserver(o.lambda1, o.rho), pi0=pi0)
-    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation)
+    layout = scenario.network.layout if scenario.network is not None else None
+    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout)
 
 
 def _budgets(c, plant: PinocchioPlant, path: Path):

@@ -68,6 +68,9 @@ def _run(args: argparse.Namespace) -> int:
         return _fail(f"--duration = {args.duration!r}: must be in (0, 1e5] s")
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
     setups = [load(f) for f in files]  # validate every file before running any
+    for setup in setups:
+        for w in setup.plant.warnings:
+            print(f"armbound: warning: {w}", file=sys.stderr)
     folders = _folders(args, setups)
     if len(setups) == 1:
         return _run_one(setups[0], folders[0], args)

@@ -238,15 +238,15 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
     try."""
     stepper.start(t0)
     stats.nfev += 1
+    t, j = t0, 0
+    while j < len(t_out) and t_out[j] <= t0:
+        stepper.record(rec, float(t_out[j]))
+        j += 1
     if h0 is None:
         h = _initial_step(stepper, rtol, atol, t0, t_end)
         stats.nfev += 1
     else:
         h = h0
-    t, j = t0, 0
-    while j < len(t_out) and t_out[j] <= t0:
-        stepper.record(rec, float(t_out[j]))
-        j += 1
     rejected = False
     while t < t_end:
         h = min(h, max_step)

@@ -87,12 +87,14 @@ class PinocchioPlant:
         self.upper = np.array(model.upperPositionLimit, dtype=float)
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
         self._lower = np.tril_indices(model.nv, -1)
+        self.warnings: list[str] = []  # from the URDF checks, for the user
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
 
     @classmethod
     def from_urdf(cls, path: str | Path, origin: str | Path | None = None, key: str = "robot.urdf",
                   written: str | None = None, locked_joints: Sequence[str] = (),
-                  locked_key: str = "robot.locked_joints") -> "PinocchioPlant":
+                  locked_key: str = "robot.locked_joints",
+                  package_dirs: Sequence[Path] = ()) -> "PinocchioPlant":
         """Load a URDF; ``locked_joints`` (names) are fixed at their neutral position, clipped to
         their limits, in a reduced model.
 
@@ -117,6 +119,11 @@ class PinocchioPlant:
             raise fail(f"malformed XML: {exc}") from None
         except OSError as exc:
             raise fail(f"cannot read: {exc}") from None
+        from .urdf_checks import check_urdf
+
+        errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints))
+        if errors:
+            raise fail(f"{path.name}: {errors[0]}" + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
         with _captured_stderr() as log:
             try:
                 model = pin.buildModelFromUrdf(str(path))
@@ -129,9 +136,11 @@ class PinocchioPlant:
         if locked_joints:
             model = _reduce(model, locked_joints, origin or path, locked_key)
         try:
-            return cls(model, source=str(path))
+            plant = cls(model, source=str(path))
         except ValueError as exc:
             raise fail(str(exc)) from None
+        plant.warnings = [f"{path}: {w}" for w in warnings]
+        return plant
 
     @property
     def n(self) -> int:

@@ -91,3 +91,17 @@ def velocity_estimate(result: SimulationResult, names: list[str], units: list[st
         ax.set_ylabel(f"{names[i]} [{units[i]}/s]")
     axes[0].legend(loc="upper right", fontsize=8)
     return fig
+
+
+def figures(setup, result: SimulationResult) -> dict[str, Figure]:
+    """All the figures of a run, by file name (``tracking.png``, ``z1.png``, ``mu.png`` and, where
+    they apply, ``theta_norm.png`` and ``velocity_estimate.png``)."""
+    names, units = setup.plant.joint_names, setup.plant.joint_units
+    out = {
+        "tracking.png": tracking(result, names, units),
+        "z1.png": tracking_error(result, names, units),
+        "mu.png": torque(result, names, units),
+        "theta_norm.png": weight_norms(result, names),
+        "velocity_estimate.png": velocity_estimate(result, names, units),
+    }
+    return {k: v for k, v in out.items() if v is not None}

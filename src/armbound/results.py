@@ -37,8 +37,9 @@ def compute_metrics(setup: Setup, result: SimulationResult,
     has_window = bool(np.any(m))
     z1 = tr.z1[m]
     joints = []
+    any_sample = len(tr.t) > 0
     for i, name in enumerate(plant.joint_names):
-        mu = tr.mu[:, i]
+        mu = tr.mu[:, i] if any_sample else np.full(1, np.nan)
         joints.append({
             "name": name,
             "unit": plant.joint_units[i],
@@ -53,18 +54,24 @@ def compute_metrics(setup: Setup, result: SimulationResult,
             "peak_over_effort": (float(np.abs(mu).max() / plant.effort_limit[i])
                                  if plant.effort_limit[i] > 0 else None),
             "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
-            "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] else None,
+            "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
         })
     st = result.stats
+    net = getattr(setup.controller, "network", None)
+    network = None if net is None else {
+        "layout": setup.layout or "custom", "nodes": int(net.n_nodes), "inputs": int(net.n_inputs),
+        "normalize": bool(net.normalize),
+    }
     return {
         "scenario": setup.name,
         "gains_file": str(setup.source) if setup.source else None,
         "controller": setup.controller.kind,
         "robot": plant.source,
+        "network": network,
         "complete": result.complete,
         "message": result.message,
         "duration_s": result.duration,
-        "simulated_until_s": float(tr.t[-1]),
+        "simulated_until_s": float(tr.t[-1]) if any_sample else 0.0,
         "window_s": [lo, hi],
         "joints": joints,
         "within_bounds": all(j["within_bounds"] for j in joints),
@@ -141,17 +148,7 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:
-        names, units = setup.plant.joint_names, setup.plant.joint_units
-        figs = {
-            "tracking.png": plots.tracking(result, names, units),
-            "z1.png": plots.tracking_error(result, names, units),
-            "mu.png": plots.torque(result, names, units),
-            "theta_norm.png": plots.weight_norms(result, names),
-            "velocity_estimate.png": plots.velocity_estimate(result, names, units),
-        }
-        for fname, fig in figs.items():
-            if fig is None:
-                continue
+        for fname, fig in plots.figures(setup, result).items():
             buf = io.BytesIO()
             fig.savefig(buf, format="png", dpi=110)
             _atomic_write(folder / fname, buf.getvalue())

@@ -1,0 +1,105 @@
+"""The shipped UR5, Panda and double-pendulum scenarios, and the network layouts that scale."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armbound.build import load
+from armbound.cli import main
+from armbound.results import compute_metrics
+from armbound.simulation import simulate
+
+from conftest import EXAMPLES
+
+SHIPPED = {
+    "ur5": ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+            "wrist_2_joint", "wrist_3_joint"],
+    "panda": [f"panda_joint{i}" for i in range(1, 8)],
+    "double_pendulum": ["joint_1", "joint_2"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_scenario_meets_its_targets(name):
+    """Full 20 s: max |z1| over the second half below 0.02 rad, every torque inside the URDF
+    effort limits, which are also the guaranteed bounds; the network stays at 600 nodes."""
+    setup = load(EXAMPLES / f"{name}.toml")
+    assert setup.plant.joint_names == SHIPPED[name]
+    res = simulate(setup)
+    m = compute_metrics(setup, res)
+    assert res.complete, res.message
+    assert max(j["max_abs_z1"] for j in m["joints"]) < 0.02, m["joints"]
+    assert all(j["peak_abs_torque"] <= j["effort_limit"] for j in m["joints"])
+    np.testing.assert_allclose(setup.controller.torque_upper, setup.plant.effort_limit)
+    assert m["network"] == {"layout": "reference", "nodes": 600, "inputs": 2 * len(SHIPPED[name]),
+                            "normalize": False}
+
+
+def test_tracking_error_shrinks_on_ur5():
+    """Over the first 6 s the UR5's worst tracking error falls by 10x from its start."""
+    setup = load(EXAMPLES / "ur5.toml")
+    tr = simulate(setup, duration=6.0).trajectory
+    start = np.abs(tr.z1[0]).max()
+    late = np.abs(tr.z1[tr.t >= 5.0]).max()
+    assert late * 10 < start
+
+
+def _network_file(tmp_path, body: str):
+    text = (EXAMPLES / "ur5.toml").read_text()
+    start, end = text.index("[network]"), text.index("[simulation]")
+    p = tmp_path / "net.toml"
+    p.write_text(text[:start] + "[network]\n" + body + "\n" + text[end:])
+    return p
+
+
+def test_halton_layout(tmp_path):
+    p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nscaling = "reference"\nnodes = 300\n'
+                                'width = 2.0\nseed = 3\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    net = load(p).controller.network
+    assert net.n_nodes == 300 and net.n_inputs == 6 and net.z_dim == 24
+    assert np.all(np.abs(net.centres) <= 1.0)
+    np.testing.assert_allclose(net.eta2, (2.0 * 2.0 / 300 ** (1 / 6)) ** 2)
+    np.testing.assert_array_equal(net.inputs, np.arange(6))  # q is the first block of Z
+
+
+def test_reference_layout_lies_on_the_reference(tmp_path):
+    """Centres at (q_d(t_k), q_d'(t_k)) in scaled units: q scaled by centre and amplitude."""
+    setup = load(EXAMPLES / "ur5.toml")
+    net, ref = setup.controller.network, setup.controller.reference
+    t = np.linspace(0.0, 20.0, 600, endpoint=False)
+    q_scaled = (np.array([ref(tk).q for tk in t]) - ref.offset) / np.maximum(np.abs(ref.amplitude), 0.05)
+    np.testing.assert_allclose(net.centres[:, :6], q_scaled, atol=1e-12)
+    np.testing.assert_array_equal(net.inputs, np.arange(12))
+
+
+def test_grid_over_chosen_inputs(tmp_path):
+    p = _network_file(tmp_path, 'layout = "grid"\ninputs = ["z2"]\nlevels = [-1.0, 0.0, 1.0]\neta2 = 0.5\n'
+                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    net = load(p).controller.network
+    assert net.n_nodes == 3**6 and net.grid_levels is not None
+    np.testing.assert_array_equal(net.inputs, np.arange(18, 24))
+
+
+def test_paper_grid_on_a_ur5_is_refused(tmp_path, capsys):
+    p = _network_file(tmp_path, 'layout = "grid"\nlevels = [-1.0, 1.0]\neta2 = 1.0\n'
+                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "network.levels" in err and "2^24 = 16777216 nodes" in err and "'reference'" in err
+
+
+def test_layout_keys_checked(tmp_path, capsys):
+    p = _network_file(tmp_path, 'layout = "reference"\nlevels = [-1.0, 1.0]\nnodes = 10\n'
+                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    assert main(["run", str(p), "--no-progress"]) == 2
+    assert "network.levels = [-1.0, 1.0]: is not used by network.layout = 'reference'" in capsys.readouterr().err
+
+
+def test_normalized_phi_sums_to_one(tmp_path):
+    p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nnodes = 64\nnormalize = true\n'
+                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    net = load(p).controller.network
+    z = np.random.default_rng(2).normal(size=24)
+    assert net.phi(z).sum() == pytest.approx(1.0, rel=1e-12)
