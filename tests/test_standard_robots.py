@@ -103,3 +103,14 @@ def test_normalized_phi_sums_to_one(tmp_path):
     net = load(p).controller.network
     z = np.random.default_rng(2).normal(size=24)
     assert net.phi(z).sum() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_default_network_design(tmp_path):
+    """A [network] with only gamma and varsigma gets the default: 600 centres along the
+    reference in the scaled (q, q')."""
+    p = _network_file(tmp_path, 'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    setup = load(p)
+    net = setup.controller.network
+    assert setup.layout == "reference" and net.n_nodes == 600
+    np.testing.assert_array_equal(net.inputs, np.arange(12))
+    assert not net.normalize

@@ -20,7 +20,9 @@ __version__ = "0.1.0"
 
 # Names that need Pinocchio are imported on first use, so that importing the model-free parts
 # (armbound.controllers, armbound.rbf, ...) never loads a dynamics library.
-_LAZY = {"Setup": "build", "build": "build", "load": "build", "PinocchioPlant": "plant",
+_LAZY = {"Setup": "build", "build": "build", "load": "build", "setup_from_parts": "build",
+         "PinocchioPlant": "plant", "robot_urdf": "robots", "compute_metrics": "results",
+         "figures": "plots",
          "simulate": "simulation", "SimulationResult": "simulation"}
 
 
@@ -42,6 +44,10 @@ __all__ = [
     "PinocchioPlant",
     "RBFNetwork",
     "Setup",
+    "compute_metrics",
+    "figures",
+    "robot_urdf",
+    "setup_from_parts",
     "SimulationResult",
     "Sinusoid",
     "StateFeedbackNN",

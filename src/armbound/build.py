@@ -47,6 +47,24 @@ class Setup:
     layout: str | None = None
 
 
+def setup_from_parts(plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom",
+                     **simulation) -> Setup:
+    """A :class:`Setup` built in code; ``simulation`` takes the ``[simulation]`` keys of a gains
+    file (``duration`` [s] is required), validated the same way."""
+    from pydantic import ValidationError
+
+    try:
+        sim = SimulationSection(**simulation)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise ValueError(f"simulation.{'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+    q0 = np.asarray(q0, dtype=float)
+    dq0 = np.zeros(plant.n) if dq0 is None else np.asarray(dq0, dtype=float)
+    if q0.shape != (plant.n,) or dq0.shape != (plant.n,) or controller.n != plant.n:
+        raise ValueError(f"q0, dq0 and the controller must have the plant's {plant.n} joints")
+    return Setup(name, None, plant, controller, q0, dq0, sim)
+
+
 def _arr(v, n, default=0.0):
     return np.full(n, default) if v is None else np.asarray(v, dtype=float)
 

@@ -70,21 +70,24 @@ InputName = Literal["q", "dq", "z1", "z2"]
 
 
 class NetworkSection(_Section):
-    layout: Literal["grid", "halton", "reference"]
-    """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference:
-    centres laid along the reference trajectory. Centres live in the scaled inputs."""
-    inputs: list[InputName] = Field(default=["q", "dq", "z1", "z2"], min_length=1, max_length=4)
-    """Which parts of Z = [q, q', z1, z2] the network reads (the paper: all four)."""
-    scaling: Literal["none", "reference"] = "none"
-    """none: the raw inputs (the paper); reference: q and q' shifted and scaled by the
-    reference's centre and amplitude, z1 by 0.1 rad, z2 by 1 rad/s."""
+    layout: Literal["grid", "halton", "reference"] = "reference"
+    """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
+    (the default): centres laid along the reference trajectory. Centres live in the scaled
+    inputs."""
+    inputs: list[InputName] | None = Field(default=None, min_length=1, max_length=4)
+    """Which parts of Z = [q, q', z1, z2] the network reads; default all four for grid (the
+    paper), [q, dq] otherwise."""
+    scaling: Literal["none", "reference"] | None = None
+    """none: the raw inputs (the paper; the default for grid); reference (the default
+    otherwise): q and q' shifted and scaled by the reference's centre and amplitude, z1 by
+    0.1 rad, z2 by 1 rad/s."""
     levels: list[float] | None = Field(default=None, min_length=1, max_length=16)
     """grid: the levels of each input (the paper: [-1, 1])."""
     nodes: Annotated[int, Field(gt=0, le=1 << 20)] | None = None
-    """halton and reference: the number of centres l."""
+    """halton and reference: the number of centres l (default 600)."""
     eta2: Pos | None = None
     """Squared width eta^2 in scaled units; grid: required; else default (width x spacing)^2."""
-    width: Pos = 1.0
+    width: Pos = 4.0
     """halton and reference without eta2: eta = width x the centres' spacing."""
     normalize: bool = False
     """Divide phi by its sum (normalised RBF); the paper does not."""
@@ -95,6 +98,18 @@ class NetworkSection(_Section):
     theta0: float = 0.0
     max_nodes: Annotated[int, Field(gt=0)] = 1 << 20
     """Refuse layouts with more nodes than this (memory: n * l weights)."""
+
+    def resolved(self) -> "NetworkSection":
+        """The section with the layout-dependent defaults filled in."""
+        grid = self.layout == "grid"
+        upd = {}
+        if self.inputs is None:
+            upd["inputs"] = ["q", "dq", "z1", "z2"] if grid else ["q", "dq"]
+        if self.scaling is None:
+            upd["scaling"] = "none" if grid else "reference"
+        if not grid and self.nodes is None:
+            upd["nodes"] = 600
+        return self.model_copy(update=upd)
 
 
 class ObserverSection(_Section):
@@ -202,10 +217,9 @@ def _check_sections(s: Scenario, path: Path) -> None:
         raise ConfigError(path, "observer", "is required for controller.kind = 'output_feedback'")
     net = s.network
     if net is not None:
-        if len(set(net.inputs)) != len(net.inputs):
+        if net.inputs is not None and len(set(net.inputs)) != len(net.inputs):
             raise ConfigError(path, "network.inputs", "names an input twice", net.inputs)
-        grid_keys, free_keys = ("levels", "eta2"), ("nodes",)
-        needed, unused = (grid_keys, free_keys + ("width", "seed")) if net.layout == "grid" else (free_keys, ("levels",))
+        needed, unused = (("levels", "eta2"), ("nodes", "width", "seed")) if net.layout == "grid" else ((), ("levels",))
         for key in needed:
             if getattr(net, key) is None:
                 raise ConfigError(path, f"network.{key}", f"is required for network.layout = {net.layout!r}")
@@ -262,7 +276,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
     for key, v in vectors.items():
         if v is not None and len(v) != n:
             raise ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
-    net = s.network
+    net = s.network.resolved() if s.network is not None else None
     if net is not None:
         d = n * len(net.inputs)
         if net.layout == "grid":

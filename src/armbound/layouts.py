@@ -52,6 +52,7 @@ def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str):
 
 def build_network(net, n: int, reference: Sinusoid, duration: float) -> RBFNetwork:
     """The :class:`RBFNetwork` a ``[network]`` section describes."""
+    net = net.resolved()
     sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling)
     d = len(sel)
     gamma = np.asarray(net.gamma, dtype=float)
