@@ -2,7 +2,8 @@
 
     python benchmarks/bench_engine.py [--duration S] [--scenarios A B C] [--json FILE]
 
-For each paper scenario (IV-A, IV-B, IV-C; 20 s) it runs the naive reference of
+For each paper scenario (IV-A, IV-B, IV-C; 20 s) and the 6-joint UR5 scenario
+(examples/ur5.toml: 600 centres along the reference, 20 s) it runs the naive reference of
 ``benchmarks/naive.py`` (solve_ivp RK45, rtol 1e-6, atol 1e-8, NumPy right-hand side calling
 Pinocchio's ABA, the network evaluated directly) and armbound's simulator on the same scenario,
 and prints wall time, the speed-up ratio, right-hand-side calls and steps, peak memory and the
@@ -42,6 +43,7 @@ SCENARIOS = {
     "A": ROOT / "examples" / "paper_model_based.toml",
     "B": ROOT / "examples" / "paper_state_feedback.toml",
     "C": ROOT / "examples" / "paper_output_feedback.toml",
+    "UR5": ROOT / "examples" / "ur5.toml",
 }
 COMPARE_DT = 0.01  # [s] grid on which trajectories are compared (and the naive one is stored)
 REPEATS = 3  # armbound runs per scenario; the median wall time is reported (the naive: one run)
@@ -90,7 +92,7 @@ def bench_scenario(key: str, duration: float) -> dict:
     rss_naive = _rss_mb() - rss0
 
     q3 = q_tight[:, 2]
-    away = np.abs(q3) >= 0.2
+    away = np.abs(q3) >= 0.2 if key in ("A", "B", "C") else np.ones(len(q3), bool)
     out = {
         "scenario": key,
         "duration_s": duration,
@@ -135,10 +137,14 @@ def bench_controller_step(n_calls: int = 20000) -> dict:
     return out
 
 
+def _label(key: str) -> str:
+    return key if key == "UR5" else f"IV-{key}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time per scenario [s]")
-    ap.add_argument("--scenarios", nargs="+", default=["A", "B", "C"], choices=sorted(SCENARIOS))
+    ap.add_argument("--scenarios", nargs="+", default=["A", "B", "C", "UR5"], choices=sorted(SCENARIOS))
     ap.add_argument("--json", type=Path, help="also write the results to this file")
     args = ap.parse_args(argv)
 
@@ -147,7 +153,7 @@ def main(argv=None) -> int:
     print(f"\n{'':<4}{'naive [s]':>10}{'armbound [s]':>13}{'ratio':>7}{'RHS naive':>11}{'RHS armb.':>11}"
           f"{'steps':>7}{'|dq| a-n':>10}{'|dq| a-t':>10}{'|dq| n-t':>10}{'a-t away':>10}{'mem a [MB]':>11}")
     for r in rows:
-        print(f"IV-{r['scenario']:<1} {r['naive_wall_s']:>10.2f}{r['armbound_wall_s']:>13.2f}{r['speedup']:>7.1f}"
+        print(f"{_label(r['scenario']):<5}{r['naive_wall_s']:>10.2f}{r['armbound_wall_s']:>13.2f}{r['speedup']:>7.1f}"
               f"{r['naive_rhs_calls']:>11d}{r['armbound_rhs_calls']:>11d}{r['armbound_steps']:>7d}"
               f"{r['max_dq_armbound_vs_naive']:>10.1e}{r['max_dq_armbound_vs_tight']:>10.1e}"
               f"{r['max_dq_naive_vs_tight']:>10.1e}{r['max_dq_armbound_vs_tight_away_from_q3_0']:>10.1e}"
@@ -155,7 +161,7 @@ def main(argv=None) -> int:
     print("(|dq|: largest |q| difference over the run on a 0.01 s grid; a = armbound, n = naive, "
           "t = tight tolerances; 'away': samples with |q3| >= 0.2 m)")
     for r in rows:
-        print(f"IV-{r['scenario']} memory: armbound peak {r['armbound_peak_mb_tenth_duration']:.1f} MB for "
+        print(f"{_label(r['scenario'])} memory: armbound peak {r['armbound_peak_mb_tenth_duration']:.1f} MB for "
               f"{args.duration / 10:g} s, {r['armbound_peak_mb']:.1f} MB for {args.duration:g} s (traced); "
               f"naive grew the process by {r['naive_peak_rss_growth_mb']:.0f} MB")
     for key, s in step.items():

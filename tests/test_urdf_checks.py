@@ -50,9 +50,10 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
     ("negative_mass.urdf", "mass -1.0"),
     ("non_psd_inertia.urdf", "not positive semi-definite"),
     ("no_joints.urdf", "no revolute or prismatic joint"),
+    ("no_inertias.urdf", "inertia matrix is singular"),
 ])
 def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
-    path = gains(tmp_path, DATA / name)
+    path = gains(tmp_path, DATA / name, n=2 if name == "no_inertias.urdf" else 1)
     assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(path) in err[0] and "robot.urdf" in err[0] and name in err[0], err

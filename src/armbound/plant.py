@@ -139,6 +139,11 @@ class PinocchioPlant:
             plant = cls(model, source=str(path))
         except ValueError as exc:
             raise fail(str(exc)) from None
+        q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+        eig = np.linalg.eigvalsh(plant.mass_matrix(q_ref))
+        if not eig.min() > 1e-12 * max(1.0, eig.max()):
+            raise fail(f"{path.name}: the joint-space inertia matrix is singular at the neutral "
+                       f"configuration (smallest eigenvalue {eig.min():.3g}): links without mass or inertia")
         plant.warnings = [f"{path}: {w}" for w in warnings]
         return plant
 
