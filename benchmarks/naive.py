@@ -36,8 +36,10 @@ def naive_rhs_factory(setup):
     n = c.n
     kind = c.kind
     if kind != "model_based":
-        centres, eta2 = c.network.centres, c.network.eta2
-        gamma, vs = c.network.gamma, c.network.varsigma
+        net = c.network
+        centres, eta2 = net.centres, net.eta2
+        sel, shift, scale, normalize = net.inputs, net.shift, net.scale, net.normalize
+        gamma, vs = net.gamma, net.varsigma
         ell = centres.shape[0]
     if kind == "output_feedback":
         lam, rho = c.observer.lambda1, c.observer.rho
@@ -66,8 +68,10 @@ def naive_rhs_factory(setup):
             else:
                 v = dq
             z2 = v - alpha
-            zz = np.concatenate((q, v, z1, z2))
+            zz = (np.concatenate((q, v, z1, z2))[sel] - shift) / scale
             phi = np.exp(-np.sum((centres - zz) ** 2, axis=1) / eta2)
+            if normalize:
+                phi = phi / phi.sum()
             psi = theta @ phi
             b = np.where(psi >= 0, g.mu_plus, g.mu_minus)
             term = b * np.tanh(psi / b)
