@@ -6,7 +6,7 @@ For each paper scenario (IV-A, IV-B, IV-C; 20 s) and the 6-joint UR5 scenario
 (examples/ur5.toml: 600 centres along the reference, 20 s) it runs the naive reference of
 ``benchmarks/naive.py`` (solve_ivp RK45, rtol 1e-6, atol 1e-8, NumPy right-hand side calling
 Pinocchio's ABA, the network evaluated directly) and armbound's simulator on the same scenario,
-and prints wall time, the speed-up ratio, right-hand-side calls and steps, peak memory and the
+both sampled on the same 0.01 s output grid, and prints wall time, the speed-up ratio, right-hand-side calls and steps, peak memory and the
 largest |q| differences: between the two, and of each against a tight-tolerance solution
 (armbound's engine at rtol 1e-10, atol 1e-12). It also times one sampled-data controller step
 (state and time in, torque out, internal state advanced) for the paper's network
@@ -54,6 +54,11 @@ def _with(setup, **update):
     return setup
 
 
+def _on_grid(setup):
+    """Both solutions give their samples on the same grid (the naive one through t_eval)."""
+    return _with(setup, output_dt=COMPARE_DT)
+
+
 def _grid(result, dt=COMPARE_DT):
     t = result.trajectory.t
     every = int(round(dt / (t[1] - t[0])))
@@ -68,18 +73,18 @@ def bench_scenario(key: str, duration: float) -> dict:
     path = SCENARIOS[key]
     simulate(load(path), duration=0.01)  # compile / load the kernels
     gc.collect()
-    runs = [simulate(load(path), duration=duration) for _ in range(REPEATS)]
+    runs = [simulate(_on_grid(load(path)), duration=duration) for _ in range(REPEATS)]
     walls = sorted(r.wall_time for r in runs)
     res = runs[0]
     tracemalloc.start()
-    simulate(load(path), duration=duration / 10)
+    simulate(_on_grid(load(path)), duration=duration / 10)
     peak_short = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.reset_peak()
-    simulate(load(path), duration=duration)
+    simulate(_on_grid(load(path)), duration=duration)
     peak_full = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
     tight_tol = dict(rtol=1e-10, atol=1e-12) if key != "A" else dict(rtol=1e-9, atol=1e-11)
-    tight = simulate(_with(load(path), **tight_tol), duration=duration)
+    tight = simulate(_with(load(path), output_dt=COMPARE_DT, **tight_tol), duration=duration)
     q_fast, q_tight = _grid(res), _grid(tight)
 
     setup = load(path)
