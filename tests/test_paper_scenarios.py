@@ -49,17 +49,16 @@ def test_tracking_error_second_half(paper_run):
 
 
 @pytest.mark.slow
-def test_model_based_tracks_better_than_learning(paper_run):
-    """The with-model reference tracks joints 1 and 2 at least 10x better than IV-B (PAPER.md)."""
-    key, _, _, metrics = paper_run
-    if key != "A":
-        pytest.skip("compares IV-A with IV-B")
-    rms_a = [j["rms_z1"] for j in metrics["joints"]]
-    setup_b = load(PAPER["B"])
-    res_b = simulate(setup_b, duration=12.0)
-    m_b = compute_metrics(setup_b, res_b, window=(10.0, 12.0))
+def test_model_based_tracks_better_than_learning():
+    """The with-model reference (IV-A) tracks joints 1 and 2 at least 10x better than the
+    paper's learning controller (IV-B) over [10, 12] s (PAPER.md fact 5)."""
+    rms = {}
+    for key in ("A", "B"):
+        setup = load(PAPER[key])
+        m = compute_metrics(setup, simulate(setup, duration=12.0), window=(10.0, 12.0))
+        rms[key] = [j["rms_z1"] for j in m["joints"]]
     for i in (0, 1):
-        assert rms_a[i] * 10 < m_b["joints"][i]["rms_z1"]
+        assert rms["A"][i] * 10 < rms["B"][i], rms
 
 
 def _tightened(setup, factor=100.0):
