@@ -153,6 +153,29 @@ def rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, norm
                 phi[j] *= inv
 
 
+@njit(cache=True, inline="always")
+def _errors_and_z(t, q, v, K, amp, omega, phase, offset, z1, z2, zz):
+    """z1 = q - q_d, z2 = v - alpha (eq. 16-18) and Z = [q, v, z1, z2] into the buffers, for
+    the sinusoidal reference; ``v`` is the measured or the estimated velocity."""
+    n = q.shape[0]
+    for i in range(n):
+        arg = omega[i] * t + phase[i]
+        e1 = q[i] - (amp[i] * math.sin(arg) + offset[i])
+        z1[i] = e1
+        z2[i] = v[i] - (amp[i] * omega[i] * math.cos(arg) - K[i] * _a_over_k(e1))
+        zz[i] = q[i]
+        zz[n + i] = v[i]
+        zz[2 * n + i] = e1
+        zz[3 * n + i] = z2[i]
+
+
+@njit(cache=True, inline="always")
+def _bounded(z1, z2, k1, mu_plus, mu_minus, psi):
+    """Eq. (30): -tanh z1 - k1 tanh z2 + B tanh(psi / B), summed in the bounds' order."""
+    b = mu_plus if psi >= 0.0 else mu_minus
+    return (-math.tanh(z1) - k1 * math.tanh(z2)) + b * math.tanh(psi / b)
+
+
 @njit(cache=True, fastmath=_FM)
 def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
                sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2):
@@ -160,25 +183,13 @@ def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
     z1, z2 and phi(Z) are left in their buffers for the adaptation law."""
     n = q.shape[0]
     ell = phi.shape[0]
-    for i in range(n):
-        arg = omega[i] * t + phase[i]
-        qd = amp[i] * math.sin(arg) + offset[i]
-        dqd = amp[i] * omega[i] * math.cos(arg)
-        e1 = q[i] - qd
-        alpha = dqd - K[i] * _a_over_k(e1)
-        z1[i] = e1
-        z2[i] = v[i] - alpha
-        zz[i] = q[i]
-        zz[n + i] = v[i]
-        zz[2 * n + i] = e1
-        zz[3 * n + i] = z2[i]
+    _errors_and_z(t, q, v, K, amp, omega, phase, offset, z1, z2, zz)
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, np.empty(levels.shape))
     for i in range(n):
         psi = 0.0
         for j in range(ell):
             psi += theta[i * ell + j] * phi[j]
-        b = mup[i] if psi >= 0.0 else mum[i]
-        tau[i] = (-math.tanh(z1[i]) - K1[i] * math.tanh(z2[i])) + b * math.tanh(psi / b)
+        tau[i] = _bounded(z1[i], z2[i], K1[i], mup[i], mum[i], psi)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -265,7 +276,7 @@ def _dot(a, b):
 
 @njit(cache=True, fastmath=_FM)
 def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
-            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1):
+            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1, v):
     """Stage ``s`` at time ``t``: fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
     observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
     the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
@@ -279,19 +290,9 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
             if c != 0.0:
                 acc += c * KF[j, p]
         yf[p] = yf0[p] + h * acc
-    # errors and Z
     for i in range(n):
-        arg = P[5, i] * t + P[6, i]
-        qd = P[4, i] * math.sin(arg) + P[7, i]
-        dqd = P[4, i] * P[5, i] * math.cos(arg)
-        v = yf[2 * n + n + i] / rho if observer else yf[n + i]
-        e1 = yf[i] - qd
-        z1[i] = e1
-        Z2[s, i] = v - (dqd - P[0, i] * _a_over_k(e1))
-        zz[i] = yf[i]
-        zz[n + i] = v
-        zz[2 * n + i] = e1
-        zz[3 * n + i] = Z2[s, i]
+        v[i] = yf[3 * n + i] / rho if observer else yf[n + i]
+    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, Z2[s], zz)
     phi = PHI[s]
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FS[s])
     for k in range(s + 1):
@@ -317,8 +318,7 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
         for k in range(7):
             if D[s, k, i] != 0.0:
                 psi += D[s, k, i] * G[k, s]
-        b = P[2, i] if psi >= 0.0 else P[3, i]
-        tau[i] = (-math.tanh(z1[i]) - P[1, i] * math.tanh(Z2[s, i])) + b * math.tanh(psi / b)
+        tau[i] = _bounded(z1[i], Z2[s, i], P[1, i], P[2, i], P[3, i], psi)
     kf = KF[s]
     for i in range(n):
         kf[i] = yf[n + i]
@@ -446,17 +446,8 @@ def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, cent
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
     for i in range(n):
-        arg = P[5, i] * t + P[6, i]
-        qd = P[4, i] * math.sin(arg) + P[7, i]
-        dqd = P[4, i] * P[5, i] * math.cos(arg)
         v[i] = yf[3 * n + i] / rho if observer else yf[n + i]
-        e1 = yf[i] - qd
-        z1[i] = e1
-        z2[i] = v[i] - (dqd - P[0, i] * _a_over_k(e1))
-        zz[i] = yf[i]
-        zz[n + i] = v[i]
-        zz[2 * n + i] = e1
-        zz[3 * n + i] = z2[i]
+    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, z2, zz)
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FX)
     gx = np.zeros(7)
     for k in range(7):
@@ -475,8 +466,7 @@ def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, cent
                 for l2 in range(7):
                     sq += dx[k, i] * dx[l2, i] * G[k, l2]
         norms[i] = math.sqrt(max(sq, 0.0))
-        b = P[2, i] if psi >= 0.0 else P[3, i]
-        tau[i] = (-math.tanh(z1[i]) - P[1, i] * math.tanh(z2[i])) + b * math.tanh(psi / b)
+        tau[i] = _bounded(z1[i], z2[i], P[1, i], P[2, i], P[3, i], psi)
 
 
 @njit(cache=True, fastmath=_FM)

@@ -103,7 +103,7 @@ class NNStepper:
         n = self.n
         self._args = (self.n, self.observer, self.lam, self.rho, self.P, self.varsigma, *self.netp,
                       self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
-                      self.Z2, self.zz, self.tau, self.z1)
+                      self.Z2, self.zz, self.tau, self.z1, self.v)
         self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
         self._ddq = [self.KF[s, n : 2 * n] for s in range(7)]
 
