@@ -41,6 +41,24 @@ def get_argument_parser() -> argparse.ArgumentParser:
                      help="allow writing into an existing, non-empty run folder")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cmp = sub.add_parser(
+        "compare",
+        help="what the learning buys: NN, adaptation off, model-based",
+        description="Run a gains file three ways, in parallel: the NN controller as configured, "
+        "the same controller with adaptation off (gamma = 0, theta = 0: the bounded PD-like part "
+        "alone), and the model-based controller (23) with the same K, K1 and budgets. Prints and "
+        "writes (compare.csv, compare.json, compare.png) the per-joint RMS and max |z1| over the "
+        "window, the torque ranges, the learning gain (geometric mean over joints of "
+        "RMS(off) / RMS(nn)) and the model gap (RMS(nn) / RMS(model-based)).",
+    )
+    cmp.add_argument("file", type=Path, metavar="FILE", help="gains file (TOML)")
+    cmp.add_argument("-o", "--out", type=Path, metavar="DIR",
+                     help="folder (default runs/<name>-compare-<date>-<time>); one sub-folder per variant")
+    cmp.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
+    cmp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
+                     help="evaluation window [s] (default: the second half of the run)")
+    cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
+    cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     return parser
 
 
@@ -54,6 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "compare":
+            return _compare(args)
     except ArmboundError as exc:
         return _fail(str(exc))
     return EXIT_USAGE  # pragma: no cover
@@ -131,6 +151,70 @@ def _worker(path: str, folder: str, duration: float | None, figures: bool):
     metrics = compute_metrics(setup, result)
     write_run(Path(folder), setup, result, metrics, figures=figures)
     return metrics, _status(result)
+
+
+def _compare(args) -> int:
+    """`armbound compare FILE`."""
+    import csv
+    import io
+    import json
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from . import compare
+    from .build import load
+    from .results import _atomic_write, default_run_folder
+
+    if args.duration is not None and not (0.0 < args.duration <= 1e5):
+        return _fail(f"--duration = {args.duration!r}: must be in (0, 1e5] s")
+    setup = load(args.file)
+    duration = args.duration if args.duration is not None else setup.simulation.duration
+    window = tuple(args.window) if args.window else (0.5 * duration, duration)
+    if not (0.0 <= window[0] < window[1] <= duration):
+        return _fail(f"--window = {list(window)}: must satisfy 0 <= T0 < T1 <= duration = {duration:g} s")
+    names = [v for v in compare.VARIANTS if compare.variant(setup, v) is not None]
+    out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
+        return _fail(f"--out {out}: exists and is not an empty folder (use --overwrite)")
+    workers = min(len(names), os.cpu_count() or 1)
+    print(f"comparing {', '.join(names)} on {workers} processes", flush=True)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {v: pool.submit(_compare_worker, str(args.file), v, str(out / v), duration, window,
+                                  not args.no_figures) for v in names}
+        results = {v: f.result() for v, f in futures.items()}
+    metrics = {v: r[0] for v, r in results.items()}
+    summary = compare.summarize(metrics)
+    summary["gains_file"] = str(args.file)
+    _atomic_write(out / "compare.json", (json.dumps(summary, indent=2) + "\n").encode())
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows(compare.csv_rows(summary))
+    _atomic_write(out / "compare.csv", buf.getvalue().encode())
+    if not args.no_figures:
+        from .plots import compare_errors
+
+        fig = compare_errors({v: (r[1], r[2]) for v, r in results.items()}, setup.plant.joint_names,
+                             setup.plant.joint_units, window)
+        png = io.BytesIO()
+        fig.savefig(png, format="png", dpi=110)
+        _atomic_write(out / "compare.png", png.getvalue())
+    print(compare.table(summary))
+    print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
+    print(f"compare folder: {out}")
+    return max(r[3] for r in results.values())
+
+
+def _compare_worker(path: str, name: str, folder: str, duration: float, window, figures: bool):
+    from . import compare
+    from .build import load
+    from .results import compute_metrics, write_run
+    from .simulation import simulate
+
+    setup = compare.variant(load(path), name)
+    result = simulate(setup, duration=duration)
+    metrics = compute_metrics(setup, result, window=tuple(window))
+    write_run(Path(folder), setup, result, metrics, figures=figures)
+    tr = result.trajectory
+    return metrics, tr.t, tr.z1, _status(result)
 
 
 def _status(result) -> int:

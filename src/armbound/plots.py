@@ -105,3 +105,18 @@ def figures(setup, result: SimulationResult) -> dict[str, Figure]:
         "velocity_estimate.png": velocity_estimate(result, names, units),
     }
     return {k: v for k, v in out.items() if v is not None}
+
+
+def compare_errors(series: dict[str, tuple[np.ndarray, np.ndarray]], names: list[str],
+                   units: list[str], window: tuple[float, float]) -> Figure:
+    """|z1| of each variant per joint, on a log scale, with the evaluation window shaded;
+    ``series[variant] = (t, z1)``."""
+    n = len(names)
+    fig, axes = _axes(n, "Tracking error |z1|: NN, adaptation off, model-based")
+    for i, ax in enumerate(axes):
+        for label, (t, z1) in series.items():
+            ax.semilogy(t, np.abs(z1[:, i]) + 1e-16, lw=0.9, label=label)
+        ax.axvspan(*window, color="0.9", zorder=0)
+        ax.set_ylabel(f"{names[i]} [{units[i]}]")
+    axes[0].legend(loc="upper right", fontsize=8, ncol=3)
+    return fig

@@ -1,0 +1,66 @@
+"""`armbound compare`: the ablation and the with-model reference beside the NN controller."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from armbound import compare
+from armbound.build import load
+from armbound.cli import main
+from armbound.controllers import ModelBasedController, StateFeedbackNN
+
+from conftest import PAPER
+
+
+def test_figures_of_merit_on_synthetic_traces():
+    """Geometric means of the per-joint RMS ratios, computed from known error traces."""
+    t = np.linspace(0.0, 1.0, 1001)
+    base = np.sin(2 * np.pi * 5 * t)
+    nn = np.stack([1e-3 * base, 2e-3 * base], axis=1)
+    off = np.stack([2e-3 * base, 8e-3 * base], axis=1)    # ratios 2 and 4
+    mb = np.stack([1e-4 * base, 1e-3 * base], axis=1)     # ratios 10 and 2
+    rms = {k: np.sqrt(np.mean(v**2, axis=0)) for k, v in (("nn", nn), ("off", off), ("mb", mb))}
+    assert compare.learning_gain(rms["off"], rms["nn"]) == pytest.approx(np.sqrt(8.0), rel=1e-12)
+    assert compare.model_gap(rms["nn"], rms["mb"]) == pytest.approx(np.sqrt(20.0), rel=1e-12)
+
+
+@pytest.mark.parametrize("key", ["B", "C"])
+def test_ablation_is_the_same_controller_with_adaptation_off(key):
+    setup = load(PAPER[key])
+    off = compare.variant(setup, "off").controller
+    c = setup.controller
+    assert type(off) is type(c)
+    np.testing.assert_array_equal(off.network.centres, c.network.centres)
+    np.testing.assert_array_equal(off.network.eta2, c.network.eta2)
+    assert np.all(off.network.gamma == 0) and off.theta0 == 0.0
+    assert off.gains is c.gains and off.reference is c.reference
+    mb = compare.variant(setup, "model_based").controller
+    assert isinstance(mb, ModelBasedController) and mb.gains is c.gains
+
+
+def test_model_based_file_compares_its_bounded_part(tmp_path):
+    setup = load(PAPER["A"])
+    assert compare.variant(setup, "nn") is None
+    off = compare.variant(setup, "off").controller
+    assert isinstance(off, StateFeedbackNN) and np.all(off.network.gamma == 0)
+
+
+def test_compare_paper_preset(tmp_path, capsys):
+    """The paper's network learns nothing (PAPER.md fact 6): learning gain 1 to within 1 %, while
+    the model-based reference tracks far better (model gap > 10)."""
+    out = tmp_path / "cmp"
+    assert main(["compare", str(PAPER["B"]), "--duration", "4", "-o", str(out), "--no-figures"]) == 0
+    printed = capsys.readouterr().out
+    assert "learning gain" in printed
+    summary = json.loads((out / "compare.json").read_text())
+    assert summary["window_s"] == [2.0, 4.0]
+    assert summary["learning_gain"] == pytest.approx(1.0, abs=0.01)
+    assert summary["model_gap"] > 10
+    assert set(summary["variants"]) == {"nn", "off", "model_based"}
+    rows = (out / "compare.csv").read_text().splitlines()
+    assert rows[0].startswith("variant,joint,rms_z1") and len(rows) == 1 + 3 * 3
+    for v in ("nn", "off", "model_based"):
+        assert (out / v / "metrics.json").is_file()
