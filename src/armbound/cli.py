@@ -84,8 +84,7 @@ def _run(args: argparse.Namespace) -> int:
     from .build import load
     from .resources import DEFAULT_SCENARIO, example_path
 
-    if args.duration is not None and not (0.0 < args.duration <= 1e5):
-        return _fail(f"--duration = {args.duration!r}: must be in (0, 1e5] s")
+    _check_duration(args.duration)
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
     setups = [load(f) for f in files]  # validate every file before running any
     for setup in setups:
@@ -131,7 +130,7 @@ def _run_parallel(files, setups, folders, args) -> int:
             print(f"{setup.name}: no result", file=sys.stderr)
             status = max(status, EXIT_INCOMPLETE)
             continue
-        metrics, code = res
+        metrics, code = res[:2]
         print(summary_table(metrics))
         print(f"run folder: {folder}\n")
         if code != EXIT_OK:
@@ -140,17 +139,31 @@ def _run_parallel(files, setups, folders, args) -> int:
     return status
 
 
-def _worker(path: str, folder: str, duration: float | None, figures: bool):
-    """Run one gains file in a worker process; returns (metrics, exit status)."""
-    from .build import load
+def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None, progress=None):
+    """Simulate, compute the metrics and write the run folder; returns (result, metrics)."""
     from .results import compute_metrics, write_run
     from .simulation import simulate
 
+    result = simulate(setup, duration=duration, progress=progress)
+    metrics = compute_metrics(setup, result, window=window)
+    write_run(folder, setup, result, metrics, figures=figures)
+    return result, metrics
+
+
+def _worker(path: str, folder: str, duration: float | None, figures: bool, variant: str | None = None,
+            window=None):
+    """Run one gains file (or one `compare` variant of it) in a worker process; returns
+    (metrics, exit status, t, z1)."""
+    from .build import load
+
     setup = load(path)
-    result = simulate(setup, duration=duration)
-    metrics = compute_metrics(setup, result)
-    write_run(Path(folder), setup, result, metrics, figures=figures)
-    return metrics, _status(result)
+    if variant is not None:
+        from . import compare
+
+        setup = compare.variant(setup, variant)
+    result, metrics = _simulate_and_save(setup, Path(folder), duration, figures,
+                                         None if window is None else tuple(window))
+    return metrics, _status(result), result.trajectory.t, result.trajectory.z1
 
 
 def _compare(args) -> int:
@@ -165,8 +178,7 @@ def _compare(args) -> int:
     from .build import load
     from .results import _atomic_write, default_run_folder
 
-    if args.duration is not None and not (0.0 < args.duration <= 1e5):
-        return _fail(f"--duration = {args.duration!r}: must be in (0, 1e5] s")
+    _check_duration(args.duration)
     setup = load(args.file)
     duration = args.duration if args.duration is not None else setup.simulation.duration
     window = tuple(args.window) if args.window else (0.5 * duration, duration)
@@ -174,13 +186,12 @@ def _compare(args) -> int:
         return _fail(f"--window = {list(window)}: must satisfy 0 <= T0 < T1 <= duration = {duration:g} s")
     names = [v for v in compare.VARIANTS if compare.variant(setup, v) is not None]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not args.overwrite)):
-        return _fail(f"--out {out}: exists and is not an empty folder (use --overwrite)")
+    _check_out(out, args.overwrite)
     workers = min(len(names), os.cpu_count() or 1)
     print(f"comparing {', '.join(names)} on {workers} processes", flush=True)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {v: pool.submit(_compare_worker, str(args.file), v, str(out / v), duration, window,
-                                  not args.no_figures) for v in names}
+        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, not args.no_figures,
+                                  v, window) for v in names}
         results = {v: f.result() for v, f in futures.items()}
     metrics = {v: r[0] for v, r in results.items()}
     summary = compare.summarize(metrics)
@@ -192,7 +203,7 @@ def _compare(args) -> int:
     if not args.no_figures:
         from .plots import compare_errors
 
-        fig = compare_errors({v: (r[1], r[2]) for v, r in results.items()}, setup.plant.joint_names,
+        fig = compare_errors({v: (r[2], r[3]) for v, r in results.items()}, setup.plant.joint_names,
                              setup.plant.joint_units, window)
         png = io.BytesIO()
         fig.savefig(png, format="png", dpi=110)
@@ -200,21 +211,7 @@ def _compare(args) -> int:
     print(compare.table(summary))
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
     print(f"compare folder: {out}")
-    return max(r[3] for r in results.values())
-
-
-def _compare_worker(path: str, name: str, folder: str, duration: float, window, figures: bool):
-    from . import compare
-    from .build import load
-    from .results import compute_metrics, write_run
-    from .simulation import simulate
-
-    setup = compare.variant(load(path), name)
-    result = simulate(setup, duration=duration)
-    metrics = compute_metrics(setup, result, window=tuple(window))
-    write_run(Path(folder), setup, result, metrics, figures=figures)
-    tr = result.trajectory
-    return metrics, tr.t, tr.z1, _status(result)
+    return max(r[1] for r in results.values())
 
 
 def _status(result) -> int:
@@ -235,18 +232,25 @@ def _folders(args, setups) -> list[Path]:
         if len({f for f in folders}) != len(folders):
             raise ArmboundError("two gains files have the same name: give each its own --out")
     for f in folders:
-        if f.exists() and not f.is_dir():
-            raise ArmboundError(f"--out {f}: exists and is not a folder")
-        if f.is_dir() and any(f.iterdir()) and not args.overwrite:
-            raise ArmboundError(f"--out {f}: folder exists and is not empty (use --overwrite)")
+        _check_out(f, args.overwrite)
     return folders
+
+
+def _check_duration(duration: float | None) -> None:
+    if duration is not None and not (0.0 < duration <= 1e5):
+        raise ArmboundError(f"--duration = {duration!r}: must be in (0, 1e5] s")
+
+
+def _check_out(folder: Path, overwrite: bool) -> None:
+    """An output folder must be new or empty, unless ``overwrite``."""
+    if folder.exists() and not folder.is_dir():
+        raise ArmboundError(f"--out {folder}: exists and is not a folder")
+    if folder.is_dir() and any(folder.iterdir()) and not overwrite:
+        raise ArmboundError(f"--out {folder}: folder exists and is not empty (use --overwrite)")
 
 
 def _run_one(setup, folder: Path, args) -> int:
     from tqdm import tqdm
-
-    from .results import compute_metrics, write_run
-    from .simulation import simulate
 
     duration = args.duration if args.duration is not None else setup.simulation.duration
     bar = tqdm(total=duration, unit="s", desc=setup.name, delay=2.0, disable=args.no_progress,
@@ -259,11 +263,9 @@ def _run_one(setup, folder: Path, args) -> int:
             last[0] = t
 
     try:
-        result = simulate(setup, duration=duration, progress=progress)
+        result, metrics = _simulate_and_save(setup, folder, duration, not args.no_figures, progress=progress)
     finally:
         bar.close()
-    metrics = compute_metrics(setup, result)
-    write_run(folder, setup, result, metrics, figures=not args.no_figures)
     print(summary_table(metrics))
     print(f"run folder: {folder}")
     code = _status(result)
