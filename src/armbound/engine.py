@@ -126,6 +126,11 @@ class NNStepper:
         qn, vn = self._views[id(new)]
         ddq[6][:] = fd(qn, vn, tau)
 
+    @property
+    def explicit(self):
+        """(state, stage derivatives, scratch buffer) of the explicitly stored states."""
+        return self.yf, self.KF, self.yf_tmp
+
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
         fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
         slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U,
@@ -192,6 +197,11 @@ class GenericStepper:
         for i in range(1, 6):
             self.stage(i, t + _C[i] * h, h, _A[i], self.ytmp)
         self.stage(6, t + h, h, _A[6], self.y_new)
+
+    @property
+    def explicit(self):
+        """(state, stage derivatives, scratch buffer)."""
+        return self.y, self.ks, self.ytmp
 
     def error_norm(self, h, rtol, atol) -> float:
         return kern.error_norm(self.y, self.y_new, self.ks, _E, h, rtol, atol)
@@ -288,25 +298,17 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
 
 def _initial_step(stepper, rtol, atol, t0, t_end) -> float:
     """Hairer, Norsett and Wanner's starting step for order 5 (as scipy's select_initial_step),
-    on the states the stepper integrates explicitly (the weights start at rest)."""
-    fast_y, fast_f = _fast_view(stepper)
-    scale = atol + np.abs(fast_y) * rtol
-    d0 = np.sqrt(np.mean((fast_y / scale) ** 2))
-    d1 = np.sqrt(np.mean((fast_f / scale) ** 2))
+    on the states the stepper integrates explicitly (``stepper.explicit``: the weights of the
+    coefficient form start at rest and are left out)."""
+    y, ks, buf = stepper.explicit
+    scale = atol + np.abs(y) * rtol
+    d0 = np.sqrt(np.mean((y / scale) ** 2))
+    d1 = np.sqrt(np.mean((ks[0] / scale) ** 2))
     h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
     h0 = min(h0, t_end - t0)
-    f0 = fast_f.copy()
     arow = np.zeros(7)
     arow[0] = 1.0
-    buf = stepper.yf_tmp if isinstance(stepper, NNStepper) else stepper.ytmp
-    stepper.stage(1, t0 + h0, h0, arow, buf)
-    f1 = _fast_view(stepper, row=1)[1]
-    d2 = np.sqrt(np.mean(((f1 - f0) / scale) ** 2)) / h0
+    stepper.stage(1, t0 + h0, h0, arow, buf)  # ks[1] = f(t0 + h0, y + h0 f0)
+    d2 = np.sqrt(np.mean(((ks[1] - ks[0]) / scale) ** 2)) / h0
     h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
     return min(100 * h0, h1, t_end - t0)
-
-
-def _fast_view(stepper, row: int = 0):
-    if isinstance(stepper, NNStepper):
-        return stepper.yf, stepper.KF[row]
-    return stepper.y, stepper.ks[row]

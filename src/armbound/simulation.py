@@ -133,8 +133,9 @@ class _Recorder:
         self.k = 0
         self.t = np.empty(n_samples)
         self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
-        self.theta_norm = np.empty((n_samples, len(c.theta_norms(c.initial_state()))))
-        self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(c.initial_state()) is not None else None
+        xc0 = c.initial_state()
+        self.theta_norm = np.empty((n_samples, len(c.theta_norms(xc0))))
+        self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(xc0) is not None else None
 
     def record(self, t: float, s: Sample) -> None:
         k = self.k
