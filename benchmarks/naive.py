@@ -68,7 +68,7 @@ def naive_rhs_factory(setup):
             else:
                 v = dq
             z2 = v - alpha
-            zz = (np.concatenate((q, v, z1, z2))[sel] - shift) / scale
+            zz = (np.concatenate((q, v, z1, z2, qd, dqd))[sel] - shift) / scale
             phi = np.exp(-np.sum((centres - zz) ** 2, axis=1) / eta2)
             if normalize:
                 phi = phi / phi.sum()

@@ -110,3 +110,17 @@ def test_console_script_prints_no_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "controller.K1[2] = -10.0" in proc.stderr
+
+
+def test_config_error_survives_a_process_boundary():
+    """Parallel runs and sweeps send errors back from worker processes: a pickled ConfigError
+    keeps its file, key, value and message."""
+    import pickle
+
+    from armbound.errors import ConfigError
+
+    for err in (ConfigError("a.toml", "network.gamma", "has 2 entries", [1.0, 2.0]),
+                ConfigError("b.toml", None, "not a file")):
+        back = pickle.loads(pickle.dumps(err))
+        assert (back.path, back.key, back.reason, str(back)) == (err.path, err.key, err.reason, str(err))
+        assert back.value == err.value or (back.value is ConfigError._MISSING and err.value is ConfigError._MISSING)

@@ -12,7 +12,9 @@ from armbound.build import load
 from armbound.cli import main
 from armbound.controllers import ModelBasedController, StateFeedbackNN
 
-from conftest import PAPER
+from armbound.simulation import simulate
+
+from conftest import EXAMPLES, PAPER
 
 
 def test_figures_of_merit_on_synthetic_traces():
@@ -64,3 +66,17 @@ def test_compare_paper_preset(tmp_path, capsys):
     assert rows[0].startswith("variant,joint,rms_z1") and len(rows) == 1 + 3 * 3
     for v in ("nn", "off", "model_based"):
         assert (out / v / "metrics.json").is_file()
+
+
+@pytest.mark.parametrize("kind", ["state_feedback", "output_feedback"])
+def test_default_design_beats_its_ablation_on_the_rrp_arm(kind):
+    """The paper's RRP scenario with the default network (examples/rrp_default_*.toml), 4 s: at
+    the end of the run, t in [3.5, 4] s (|q3| >= 0.25 m there), every joint's max |z1| is at
+    least 2x below the same controller's with adaptation off (measured: 3.3x to 143x)."""
+    setup = load(EXAMPLES / f"rrp_default_{kind}.toml")
+    peaks = {}
+    for name in ("nn", "off"):
+        tr = simulate(compare.variant(setup, name), duration=4.0).trajectory
+        late = tr.t >= 3.5
+        peaks[name] = np.abs(tr.z1[late]).max(axis=0)
+    assert np.all(peaks["off"] > 2.0 * peaks["nn"]), peaks

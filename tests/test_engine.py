@@ -47,18 +47,24 @@ def _normalized_grid():
     return (g.centres, g.eta2, g.gamma, 0.0, g.grid_levels, None, None, None, None, True)
 
 
-def _learning_setup(key="B"):
+def _learning_setup(key="B", reads="Z"):
     """The paper scenario with a network that learns fast (200 random centres: the
     general-centres kernel), so that the weights shape the trajectory, and with q3 kept in
-    [0.2, 0.6] m, away from the crossing of q3 = 0 where the loop amplifies round-off."""
+    [0.2, 0.6] m, away from the crossing of q3 = 0 where the loop amplifies round-off.
+    ``reads``: "Z" for the paper's Z = [q, q', z1, z2], "reference" for the (q_d, q_d') blocks."""
     setup = load(PAPER[key])
     c = setup.controller
     c.reference = Sinusoid(np.array([0.5, 0.6, 0.2]), np.ones(3), np.array([0.0, np.pi / 2, 0.0]),
                            np.array([0.0, 0.0, 0.4]))
     setup.q0 = np.array([0.05, 0.56, 0.35])
     rng = np.random.default_rng(5)
-    centres = rng.uniform(-1, 1, size=(200, 12))
-    net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2)
+    if reads == "Z":
+        centres = rng.uniform(-1, 1, size=(200, 12))
+        net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2)
+    else:
+        centres = rng.uniform(-1, 1, size=(200, 6))
+        net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2,
+                         inputs=np.arange(12, 18), z_dim=18)
     kw = dict(network=net, theta0=0.0)
     if key == "C":
         kw.update(observer=c.observer, pi0=c.pi0)
@@ -66,12 +72,12 @@ def _learning_setup(key="B"):
     return setup
 
 
-@pytest.mark.parametrize("key", ["B", "C"])
-def test_coefficient_form_step_equals_full_state_step(key):
+@pytest.mark.parametrize("key,reads", [("B", "Z"), ("C", "Z"), ("B", "reference"), ("C", "reference")])
+def test_coefficient_form_step_equals_full_state_step(key, reads):
     """One Dormand-Prince step from the same state (random weights, h = 1e-3): the coefficient
     form (theta never formed per stage) and full-state stepping agree to round-off in every
     stage, in the new state, in the fast states' error and in the dense output."""
-    setup = _learning_setup(key)
+    setup = _learning_setup(key, reads)
     c = setup.controller
     loop = ClosedLoop(setup.plant, c)
     a = NNStepper(setup.plant, c, setup.q0, setup.dq0)

@@ -58,20 +58,21 @@ def test_halton_layout(tmp_path):
     p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nscaling = "reference"\nnodes = 300\n'
                                 'width = 2.0\nseed = 3\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
     net = load(p).controller.network
-    assert net.n_nodes == 300 and net.n_inputs == 6 and net.z_dim == 24
+    assert net.n_nodes == 300 and net.n_inputs == 6 and net.z_dim == 36  # Z = [q, q', z1, z2, q_d, q_d']
     assert np.all(np.abs(net.centres) <= 1.0)
     np.testing.assert_allclose(net.eta2, (2.0 * 2.0 / 300 ** (1 / 6)) ** 2)
     np.testing.assert_array_equal(net.inputs, np.arange(6))  # q is the first block of Z
 
 
 def test_reference_layout_lies_on_the_reference(tmp_path):
-    """Centres at (q_d(t_k), q_d'(t_k)) in scaled units: q scaled by centre and amplitude."""
+    """Centres at (q_d(t_k), q_d'(t_k)) in scaled units: q_d scaled by centre and amplitude,
+    read from the q_d and q_d' blocks of Z = [q, q', z1, z2, q_d, q_d']."""
     setup = load(EXAMPLES / "ur5.toml")
     net, ref = setup.controller.network, setup.controller.reference
     t = np.linspace(0.0, 20.0, 600, endpoint=False)
     q_scaled = (np.array([ref(tk).q for tk in t]) - ref.offset) / np.maximum(np.abs(ref.amplitude), 0.05)
     np.testing.assert_allclose(net.centres[:, :6], q_scaled, atol=1e-12)
-    np.testing.assert_array_equal(net.inputs, np.arange(12))
+    np.testing.assert_array_equal(net.inputs, np.arange(24, 36))
 
 
 def test_grid_over_chosen_inputs(tmp_path):
@@ -101,16 +102,39 @@ def test_normalized_phi_sums_to_one(tmp_path):
     p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nnodes = 64\nnormalize = true\n'
                                 'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
     net = load(p).controller.network
-    z = np.random.default_rng(2).normal(size=24)
+    z = np.random.default_rng(2).normal(size=36)
     assert net.phi(z).sum() == pytest.approx(1.0, rel=1e-12)
 
 
 def test_default_network_design(tmp_path):
-    """A [network] with only gamma and varsigma gets the default: 600 centres along the
-    reference in the scaled (q, q')."""
-    p = _network_file(tmp_path, 'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    """An empty [network] gets the default design: 600 centres along the reference in the
+    scaled (q_d, q_d'), gamma = 1e4 on every joint, varsigma = 1e-2, eta = 4 x spacing."""
+    p = _network_file(tmp_path, "")
     setup = load(p)
     net = setup.controller.network
     assert setup.layout == "reference" and net.n_nodes == 600
-    np.testing.assert_array_equal(net.inputs, np.arange(12))
-    assert not net.normalize
+    np.testing.assert_array_equal(net.inputs, np.arange(24, 36))
+    np.testing.assert_array_equal(net.gamma, np.full(6, 1e4))
+    assert net.varsigma == 1e-2 and not net.normalize
+    gaps = np.median(np.linalg.norm(np.diff(net.centres, axis=0), axis=1))
+    np.testing.assert_allclose(net.eta2, (4.0 * gaps) ** 2, rtol=1e-12)
+
+
+def test_network_reads_the_reference_not_the_state(tmp_path):
+    """With inputs [qd, dqd], phi depends on t only: the same at any measured state, and the
+    compiled torque equals the NumPy reference controller's."""
+    from armbound.realtime import SampledController
+
+    setup = load(EXAMPLES / "ur5.toml")
+    c = setup.controller
+    rng = np.random.default_rng(5)
+    xc = c.initial_state().copy()
+    xc[: c.n * c.network.n_nodes] = rng.normal(scale=0.1, size=c.n * c.network.n_nodes)
+    ref = c.reference(0.7)
+    z_a = np.concatenate((ref.q + 0.1, ref.dq, np.zeros(12), ref.q, ref.dq))
+    z_b = np.concatenate((ref.q - 0.3, ref.dq + 1.0, np.ones(12), ref.q, ref.dq))
+    np.testing.assert_array_equal(c.network.phi(z_a), c.network.phi(z_b))
+    q, dq = ref.q + rng.normal(scale=0.05, size=6), ref.dq + rng.normal(scale=0.1, size=6)
+    rt = SampledController(c, dt=1e-3)
+    rt.xc[:] = xc
+    np.testing.assert_allclose(rt.step(0.7, q, dq), c.evaluate(0.7, q, dq, xc).tau, rtol=1e-12, atol=1e-12)

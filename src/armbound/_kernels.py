@@ -155,18 +155,22 @@ def rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, norm
 
 @njit(cache=True, inline="always")
 def _errors_and_z(t, q, v, K, amp, omega, phase, offset, z1, z2, zz):
-    """z1 = q - q_d, z2 = v - alpha (eq. 16-18) and Z = [q, v, z1, z2] into the buffers, for
-    the sinusoidal reference; ``v`` is the measured or the estimated velocity."""
+    """z1 = q - q_d, z2 = v - alpha (eq. 16-18) and Z = [q, v, z1, z2, q_d, q_d'] (6n) into the
+    buffers, for the sinusoidal reference; ``v`` is the measured or the estimated velocity."""
     n = q.shape[0]
     for i in range(n):
         arg = omega[i] * t + phase[i]
-        e1 = q[i] - (amp[i] * math.sin(arg) + offset[i])
+        qd = amp[i] * math.sin(arg) + offset[i]
+        dqd = amp[i] * omega[i] * math.cos(arg)
+        e1 = q[i] - qd
         z1[i] = e1
-        z2[i] = v[i] - (amp[i] * omega[i] * math.cos(arg) - K[i] * _a_over_k(e1))
+        z2[i] = v[i] - (dqd - K[i] * _a_over_k(e1))
         zz[i] = q[i]
         zz[n + i] = v[i]
         zz[2 * n + i] = e1
         zz[3 * n + i] = z2[i]
+        zz[4 * n + i] = qd
+        zz[5 * n + i] = dqd
 
 
 @njit(cache=True, inline="always")

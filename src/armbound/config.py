@@ -66,7 +66,11 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
 
 
-InputName = Literal["q", "dq", "z1", "z2"]
+#: The default design's adaptation gain gamma_i and sigma-modification (README, "Does the
+#: network learn?"): the weights leak with rate gamma * varsigma = 100 [1/s].
+DEFAULT_GAMMA, DEFAULT_VARSIGMA = 1.0e4, 1.0e-2
+
+InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
 
 
 class NetworkSection(_Section):
@@ -74,9 +78,9 @@ class NetworkSection(_Section):
     """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
     (the default): centres laid along the reference trajectory. Centres live in the scaled
     inputs."""
-    inputs: list[InputName] | None = Field(default=None, min_length=1, max_length=4)
-    """Which parts of Z = [q, q', z1, z2] the network reads; default all four for grid (the
-    paper), [q, dq] otherwise."""
+    inputs: list[InputName] | None = Field(default=None, min_length=1, max_length=6)
+    """Which parts of Z = [q, q', z1, z2, q_d, q_d'] the network reads; default the paper's
+    [q, dq, z1, z2] for grid, the reference [qd, dqd] otherwise."""
     scaling: Literal["none", "reference"] | None = None
     """none: the raw inputs (the paper; the default for grid); reference (the default
     otherwise): q and q' shifted and scaled by the reference's centre and amplitude, z1 by
@@ -93,8 +97,10 @@ class NetworkSection(_Section):
     """Divide phi by its sum (normalised RBF); the paper does not."""
     seed: Annotated[int, Field(ge=0)] = 0
     """halton: the scrambling seed."""
-    gamma: list[NonNeg]
-    varsigma: NonNeg
+    gamma: list[NonNeg] | None = None
+    """Gamma_i = gamma_i I; default DEFAULT_GAMMA for every joint."""
+    varsigma: NonNeg | None = None
+    """The sigma-modification; default DEFAULT_VARSIGMA."""
     theta0: float = 0.0
     max_nodes: Annotated[int, Field(gt=0)] = 1 << 20
     """Refuse layouts with more nodes than this (memory: n * l weights)."""
@@ -104,7 +110,9 @@ class NetworkSection(_Section):
         grid = self.layout == "grid"
         upd = {}
         if self.inputs is None:
-            upd["inputs"] = ["q", "dq", "z1", "z2"] if grid else ["q", "dq"]
+            upd["inputs"] = ["q", "dq", "z1", "z2"] if grid else ["qd", "dqd"]
+        if self.varsigma is None:
+            upd["varsigma"] = DEFAULT_VARSIGMA
         if self.scaling is None:
             upd["scaling"] = "none" if grid else "reference"
         if not grid and self.nodes is None:

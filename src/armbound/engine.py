@@ -91,7 +91,7 @@ class NNStepper:
         self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
         self.D = np.zeros((7, 7, n))
         self.G = np.zeros((7, 7))
-        self.zz, self.work = np.empty(4 * n), np.empty(ell + 1)  # m^h + m^(d-h) <= l + 1
+        self.zz, self.work = np.empty(6 * n), np.empty(ell + 1)  # m^h + m^(d-h) <= l + 1
         self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         self.norms, self.phi_x = np.empty(n), np.empty(ell)
         self.cx, self.dx, self.wbuf = np.empty(n), np.empty((7, n)), np.empty(7)

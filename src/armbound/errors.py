@@ -32,6 +32,11 @@ class ConfigError(ArmboundError):
             where += f" = {_short(value)}"
         super().__init__(f"{where}: {reason}")
 
+    def __reduce__(self):
+        """Picklable, so that a worker process can send it back (parallel runs, sweeps)."""
+        args = (self.path, self.key, self.reason)
+        return (ConfigError, args if self.value is ConfigError._MISSING else (*args, self.value))
+
 
 def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)

@@ -18,10 +18,12 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import qmc
 
+from .config import DEFAULT_GAMMA
 from .rbf import RBFNetwork
 from .reference import Sinusoid
 
-_GROUPS = ("q", "dq", "z1", "z2")
+#: The blocks of Z = [q, q', z1, z2, q_d, q_d'] (n entries each); the paper's Z is the first four.
+_GROUPS = ("q", "dq", "z1", "z2", "qd", "dqd")
 #: Scales of the error inputs under ``scaling = "reference"``: z1 [rad], z2 [rad/s].
 Z1_SCALE, Z2_SCALE = 0.1, 1.0
 #: Floors of the q and q' scales [rad], [rad/s], for joints the reference barely moves.
@@ -38,10 +40,10 @@ def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str):
         if scaling == "none":
             shift.extend([0.0] * n)
             scale.extend([1.0] * n)
-        elif name == "q":
+        elif name in ("q", "qd"):
             shift.extend(reference.offset)
             scale.extend(np.maximum(amp, Q_FLOOR))
-        elif name == "dq":
+        elif name in ("dq", "dqd"):
             shift.extend([0.0] * n)
             scale.extend(np.maximum(amp * np.abs(reference.omega), DQ_FLOOR))
         else:
@@ -55,8 +57,8 @@ def build_network(net, n: int, reference: Sinusoid, duration: float) -> RBFNetwo
     net = net.resolved()
     sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling)
     d = len(sel)
-    gamma = np.asarray(net.gamma, dtype=float)
-    common = dict(inputs=sel, shift=shift, scale=scale, z_dim=4 * n, normalize=net.normalize)
+    gamma = np.full(n, DEFAULT_GAMMA) if net.gamma is None else np.asarray(net.gamma, dtype=float)
+    common = dict(inputs=sel, shift=shift, scale=scale, z_dim=6 * n, normalize=net.normalize)
     if net.layout == "grid":
         base = RBFNetwork.grid([np.asarray(net.levels, float)] * d, net.eta2, gamma, net.varsigma)
         return RBFNetwork(base.centres, base.eta2, gamma, net.varsigma, base.grid_levels, **common)
@@ -66,7 +68,7 @@ def build_network(net, n: int, reference: Sinusoid, duration: float) -> RBFNetwo
     else:
         t = np.linspace(0.0, duration, net.nodes, endpoint=False)
         rows = [reference(tk) for tk in t]
-        full = np.array([np.concatenate((r.q, r.dq, np.zeros(n), np.zeros(n))) for r in rows])
+        full = np.array([np.concatenate((r.q, r.dq, np.zeros(n), np.zeros(n), r.q, r.dq)) for r in rows])
         centres = (full[:, sel] - shift) / scale
         gaps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
         spacing = float(np.median(gaps)) if len(gaps) and np.median(gaps) > 0 else 1.0

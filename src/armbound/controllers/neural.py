@@ -39,8 +39,9 @@ class StateFeedbackNN(Controller):
             raise ValueError(f"the {self.kind} controller needs a network")
         if self.network.n_outputs != self.n:
             raise ValueError(f"network has {self.network.n_outputs} outputs, the gains {self.n} joints")
-        if self.network.z_dim != 4 * self.n:
-            raise ValueError(f"network reads a Z of {self.network.z_dim} entries, Z has {4 * self.n}")
+        if self.network.z_dim not in (4 * self.n, 6 * self.n):
+            raise ValueError(f"network reads a Z of {self.network.z_dim} entries; Z has {4 * self.n} "
+                             f"([q, q', z1, z2]) or {6 * self.n} (with [q_d, q_d'])")
         self._n_theta = self.n * self.network.n_nodes
 
     @property
@@ -59,9 +60,9 @@ class StateFeedbackNN(Controller):
 
     def _law(self, t, q, v, xc):
         """Torque and ``theta'`` for velocity (measured or estimated) ``v``."""
-        z1, alpha, z2, _ = self.errors(t, q, v)
+        z1, alpha, z2, ref = self.errors(t, q, v)
         net = self.network
-        phi = net.phi(np.concatenate((q, v, z1, z2)))
+        phi = net.phi(np.concatenate((q, v, z1, z2, ref.q, ref.dq))[: net.z_dim])
         theta = self.theta(xc)
         psi = net.output(theta, phi)
         g = self.gains
