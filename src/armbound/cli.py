@@ -1,4 +1,4 @@
-"""Command line: ``armbound run [FILE ...]``.
+"""Command line: ``armbound run [FILE ...]``, ``armbound compare FILE``, ``armbound view FOLDER``.
 
 Errors the user can fix (a wrong gains file or URDF) print one line on stderr and exit with
 status 2; an interrupted run saves what it computed and exits with 130; a run that stopped early
@@ -41,6 +41,13 @@ def get_argument_parser() -> argparse.ArgumentParser:
                      help="allow writing into an existing, non-empty run folder")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--no-motion", action="store_true",
+                     help="skip motion.html, the offline 3-D replay of the run")
+    run.add_argument("--view", action="store_true",
+                     help="right after the run, replay it in the browser as `armbound view` does "
+                     "(the simulation is faster than real time, so the replay follows the finished run); "
+                     "one FILE only")
+    _viewer_options(run)
     cmp = sub.add_parser(
         "compare",
         help="what the learning buys: NN, adaptation off, model-based",
@@ -58,8 +65,29 @@ def get_argument_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
                      help="evaluation window [s] (default: the second half of the run)")
     cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
-    cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures and motion.html")
+    view = sub.add_parser(
+        "view",
+        help="replay a run folder in the browser (meshcat)",
+        description="Serve a 3-D replay of a finished run with meshcat: the robot's visual meshes, "
+        "a translucent ghost at the reference q_d, the end effector's reference path, and a marker "
+        "per joint coloured by |torque| / bound (green to red). Play, pause and scrub with the "
+        "Animations controls. Prints the URL to open and serves until Ctrl-C.",
+    )
+    view.add_argument("folder", type=Path, metavar="FOLDER", help="a run folder written by `armbound run`")
+    _viewer_options(view)
     return parser
+
+
+def _viewer_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address the viewer listens on (default 127.0.0.1: this machine only; "
+                   "0.0.0.0 serves every network the machine is on)")
+    p.add_argument("--port", type=int, metavar="N",
+                   help="web port (default: the first free one from 7000)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="playback speed, 1 = real time (default)")
+    p.add_argument("--no-ghost", action="store_true", help="draw no ghost robot at the reference")
 
 
 def _fail(message: str) -> int:
@@ -74,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
         if args.command == "compare":
             return _compare(args)
+        if args.command == "view":
+            return _view(args.folder, args)
     except ArmboundError as exc:
         return _fail(str(exc))
     return EXIT_USAGE  # pragma: no cover
@@ -86,6 +116,11 @@ def _run(args: argparse.Namespace) -> int:
 
     _check_duration(args.duration)
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
+    if args.view and len(files) > 1:
+        raise ArmboundError(f"--view: replays one run, got {len(files)} files")
+    if args.view and args.no_motion:
+        raise ArmboundError("--view and --no-motion: the replay needs the motion; drop one of them")
+    _check_viewer_options(args)
     setups = [load(f) for f in files]  # validate every file before running any
     for setup in setups:
         for w in setup.plant.warnings:
@@ -108,7 +143,8 @@ def _run_parallel(files, setups, folders, args) -> int:
     results = [None] * len(files)
     interrupted = False
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_worker, str(f), str(d), args.duration, not args.no_figures): k
+        futures = {pool.submit(_worker, str(f), str(d), args.duration, not args.no_figures, None, None,
+                               not args.no_motion): k
                    for k, (f, d) in enumerate(zip(files, folders))}
         bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
         try:
@@ -139,19 +175,20 @@ def _run_parallel(files, setups, folders, args) -> int:
     return status
 
 
-def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None, progress=None):
+def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None, progress=None,
+                       motion: bool = True):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics)."""
     from .results import compute_metrics, write_run
     from .simulation import simulate
 
     result = simulate(setup, duration=duration, progress=progress)
     metrics = compute_metrics(setup, result, window=window)
-    write_run(folder, setup, result, metrics, figures=figures)
+    write_run(folder, setup, result, metrics, figures=figures, motion=motion)
     return result, metrics
 
 
 def _worker(path: str, folder: str, duration: float | None, figures: bool, variant: str | None = None,
-            window=None):
+            window=None, motion: bool | None = None):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1)."""
     from .build import load
@@ -162,7 +199,8 @@ def _worker(path: str, folder: str, duration: float | None, figures: bool, varia
 
         setup = compare.variant(setup, variant)
     result, metrics = _simulate_and_save(setup, Path(folder), duration, figures,
-                                         None if window is None else tuple(window))
+                                         None if window is None else tuple(window),
+                                         motion=figures if motion is None else motion)
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1
 
 
@@ -214,6 +252,28 @@ def _compare(args) -> int:
     return max(r[1] for r in results.values())
 
 
+def _check_viewer_options(args) -> None:
+    if args.port is not None and not (0 < args.port < 65536):
+        raise ArmboundError(f"--port = {args.port}: must be in 1 .. 65535")
+    if not (args.speed > 0 and args.speed < float("inf")):
+        raise ArmboundError(f"--speed = {args.speed!r}: must be > 0")
+
+
+def _view(folder: Path, args) -> int:
+    """Serve the replay of a run folder until Ctrl-C (`armbound view`, `armbound run --view`)."""
+    from . import viewer
+
+    _check_viewer_options(args)
+    motion = viewer.Motion.from_folder(folder)
+    commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost)
+
+    def ready(url: str) -> None:
+        print(f"viewer: open {url} in a browser (Ctrl-C stops the server)", flush=True)
+
+    viewer.serve(commands, host=args.host, port=args.port, on_ready=ready)
+    return EXIT_OK
+
+
 def _status(result) -> int:
     if result.message == "interrupted":
         return EXIT_INTERRUPT
@@ -263,12 +323,15 @@ def _run_one(setup, folder: Path, args) -> int:
             last[0] = t
 
     try:
-        result, metrics = _simulate_and_save(setup, folder, duration, not args.no_figures, progress=progress)
+        result, metrics = _simulate_and_save(setup, folder, duration, not args.no_figures, progress=progress,
+                                             motion=not args.no_motion)
     finally:
         bar.close()
     print(summary_table(metrics))
     print(f"run folder: {folder}")
     code = _status(result)
+    if args.view and code != EXIT_INTERRUPT:
+        _view(folder, args)
     if code == EXIT_INTERRUPT:
         print("armbound: interrupted; partial results saved", file=sys.stderr)
     elif code == EXIT_INCOMPLETE:

@@ -81,6 +81,10 @@ class PinocchioPlant:
         self.model = model
         self.data = model.createData()
         self.source = source
+        #: Where the model came from, for drawing it (``None`` for a model built in code).
+        self.urdf_path: Path | None = None
+        self.package_dirs: list[str] = []
+        self.locked_joints: list[str] = []
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         self.effort_limit = np.array(model.effortLimit, dtype=float)
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
@@ -145,6 +149,9 @@ class PinocchioPlant:
             raise fail(f"{path.name}: the joint-space inertia matrix is singular at the neutral "
                        f"configuration (smallest eigenvalue {eig.min():.3g}): links without mass or inertia")
         plant.warnings = [f"{path}: {w}" for w in warnings]
+        plant.urdf_path = path.resolve()
+        plant.package_dirs = [str(Path(d).resolve()) for d in package_dirs]
+        plant.locked_joints = list(locked_joints)
         return plant
 
     @property

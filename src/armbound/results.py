@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import os
+import sys
 import tempfile
 from datetime import datetime
 from pathlib import Path
@@ -67,6 +68,8 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "gains_file": str(setup.source) if setup.source else None,
         "controller": setup.controller.kind,
         "robot": plant.source,
+        "robot_model": ({"urdf": str(plant.urdf_path), "package_dirs": list(plant.package_dirs),
+                         "locked_joints": list(plant.locked_joints)} if plant.urdf_path else None),
         "network": network,
         "complete": result.complete,
         "message": result.message,
@@ -116,8 +119,11 @@ def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndar
 
 
 def write_run(folder: Path, setup: Setup, result: SimulationResult,
-              metrics: dict[str, Any], figures: bool = True) -> list[Path]:
-    """Write the run folder; returns the files written. Each file is written atomically."""
+              metrics: dict[str, Any], figures: bool = True, motion: bool = True) -> list[Path]:
+    """Write the run folder; returns the files written. Each file is written atomically.
+
+    ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viewer`);
+    a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
     written = []
@@ -153,4 +159,20 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
             fig.savefig(buf, format="png", dpi=110)
             _atomic_write(folder / fname, buf.getvalue())
             written.append(folder / fname)
+
+    if motion and len(tr.t) > 0:
+        from . import viewer
+
+        try:
+            m = viewer.Motion(tr.t, tr.q, tr.q_d, tr.mu, result.torque_lower, result.torque_upper,
+                              metrics["robot_model"], setup.name) if metrics.get("robot_model") else None
+            if m is None:
+                print(f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
+                      file=sys.stderr)
+            else:
+                html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
+                _atomic_write(folder / "motion.html", html.encode())
+                written.append(folder / "motion.html")
+        except viewer.ViewerError as exc:
+            print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
     return written

@@ -1,0 +1,339 @@
+"""Watch a run in the browser: a meshcat scene of the arm replaying its motion.
+
+The scene holds the robot's visual geometry from its URDF (example-robot-data's meshes for the
+standard robots), a translucent ghost of the robot at the reference q_d, the end effector's
+reference path as a line, and one marker per joint coloured by how close its torque is to its
+bound (green at 0, red at the bound). One meshcat animation replays the run in real time (or at
+``speed`` times real time), with meshcat's own play, pause and scrub controls.
+
+The scene is built once as a list of meshcat commands. :func:`standalone_html` embeds them with
+meshcat's viewer script in one offline page (``motion.html``), and :func:`serve` hands them to a
+meshcat server that listens on 127.0.0.1 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import base64
+import errno
+import json
+import socket
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ArmboundError
+
+#: Frames per second of simulated time in the animation [1/s].
+FPS = 30.0
+#: The ghost's colour (RGBA) and the reference path's colour (RGB hex).
+GHOST_RGBA = (0.30, 0.60, 1.00, 0.30)
+PATH_COLOR = 0x22AA44
+#: Radius of the torque markers at the joints [m], relative to the arm's size.
+MARKER_SCALE = 0.04
+
+
+class ViewerError(ArmboundError):
+    """A run folder that cannot be shown, or a server that cannot start."""
+
+
+@dataclass
+class Motion:
+    """What a replay needs, read from a run folder or taken from a finished run.
+
+    Attributes:
+        t: sample times [s], ``(N,)``.
+        q, q_d: joint positions and the reference [rad] / [m], ``(N, n)``.
+        mu: applied torques [N m] / [N], ``(N, n)``.
+        lower, upper: the guaranteed torque bounds [N m] / [N], ``(n,)``.
+        robot: ``{"urdf": path, "package_dirs": [...], "locked_joints": [...]}``.
+        name: the scenario's name, for the page title.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    q_d: np.ndarray
+    mu: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    robot: dict
+    name: str = "armbound"
+
+    @classmethod
+    def from_folder(cls, folder: str | Path) -> "Motion":
+        """Read ``timeseries.npz`` and ``metrics.json`` of a run folder."""
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ViewerError(f"{folder}: not a run folder (no such directory)")
+        for f in ("timeseries.npz", "metrics.json"):
+            if not (folder / f).is_file():
+                raise ViewerError(f"{folder}: not a run folder (no {f})")
+        metrics = json.loads((folder / "metrics.json").read_text())
+        robot = metrics.get("robot_model")
+        if not robot:
+            raise ViewerError(f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
+                              "loaded from a URDF, so there is nothing to draw")
+        with np.load(folder / "timeseries.npz") as d:
+            arrays = {k: d[k] for k in ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")}
+        if len(arrays["t"]) == 0:
+            raise ViewerError(f"{folder / 'timeseries.npz'}: t: the run has no samples")
+        return cls(arrays["t"], arrays["q"], arrays["q_d"], arrays["mu"], arrays["torque_lower"],
+                   arrays["torque_upper"], robot, metrics.get("scenario", folder.name))
+
+
+def _import_meshcat():
+    """Import meshcat, whose server module imports pyzmq's deprecated ``zmq.eventloop.ioloop``
+    (a DeprecationWarning that is meshcat's, not the user's)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"zmq\..*")
+        warnings.filterwarnings("ignore", category=DeprecationWarning, message=r".*zmq\.eventloop.*")
+        import meshcat
+        import meshcat.servers.zmqserver  # noqa: F401
+        from pinocchio.visualize import MeshcatVisualizer  # noqa: F401
+    return meshcat
+
+
+class _CommandLog:
+    """A meshcat window that keeps the commands instead of sending them anywhere."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[str, str, bytes]] = []
+
+    def send(self, command) -> None:
+        import umsgpack
+
+        data = command.lower()
+        self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
+
+
+def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
+    """The kinematic model and the visual geometry of a run's robot (joints locked as in the run)."""
+    urdf = Path(robot["urdf"])
+    if not urdf.is_file():
+        raise ViewerError(f"{urdf}: the run's URDF is gone (no such file)")
+    try:
+        model, visual = pin.buildModelsFromUrdf(str(urdf), package_dirs=list(robot.get("package_dirs", [])),
+                                                geometry_types=pin.GeometryType.VISUAL)
+    except (ValueError, RuntimeError) as exc:  # a mesh that cannot be found or read
+        raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
+    locked = list(robot.get("locked_joints", []))
+    if locked:
+        ids = [model.getJointId(name) for name in locked]
+        q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+        model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
+    return model, visual
+
+
+def _frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
+    """Sample indices nearest to the times 0, 1/fps, 2/fps, ... [s] within the run."""
+    times = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
+    idx = np.clip(np.searchsorted(t, times), 0, len(t) - 1)
+    return idx
+
+
+def torque_color(ratio: float) -> list[float]:
+    """RGB in [0, 1] for ``|mu| / bound`` in [0, 1]: green, through yellow, to red at the bound."""
+    r = float(np.clip(ratio, 0.0, 1.0))
+    return [min(1.0, 2.0 * r), min(1.0, 2.0 * (1.0 - r)), 0.1]
+
+
+def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path: bool = True,
+                   torque: bool = True, fps: float = FPS, repetitions: int = 1000) -> list[tuple[str, str, bytes]]:
+    """The meshcat commands that draw and animate ``motion`` (``speed``: playback rate, 1 = real
+    time). Returns ``(type, path, msgpack bytes)`` per command."""
+    meshcat = _import_meshcat()
+    import meshcat.geometry as mg
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+    from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
+
+    if not (np.isfinite(speed) and speed > 0):
+        raise ViewerError(f"speed must be > 0, got {speed!r}")
+    model, visual = robot_models(motion.robot)
+    if model.nq != motion.q.shape[1]:
+        raise ViewerError(f"{motion.robot['urdf']}: the model has {model.nq} joints, the run {motion.q.shape[1]}")
+    log = _CommandLog()
+    vis = meshcat.Visualizer(window=log)
+    layers = [("robot", visual, motion.q)]
+    if ghost:
+        ghost_visual = visual.copy()
+        for g in ghost_visual.geometryObjects:
+            g.meshColor = np.array(GHOST_RGBA)
+            g.overrideMaterial = True
+        layers.append(("reference", ghost_visual, motion.q_d))
+    drawn = []
+    for root, geom, qs in layers:
+        viz = MeshcatVisualizer(model, visual_model=geom)
+        viz.initViewer(viewer=vis)
+        viz.loadViewerModel(rootNodeName=root)
+        drawn.append((viz, geom, qs))
+
+    data = model.createData()
+    reach = 0.0
+    tip = model.nframes - 1  # the last frame of the chain: the end effector
+    if path:
+        pts = []
+        for qd in motion.q_d[_frame_indices(motion.t, fps)]:
+            pin.framesForwardKinematics(model, data, qd)
+            pts.append(data.oMf[tip].translation.copy())
+        pts = np.array(pts)
+        reach = float(np.max(np.linalg.norm(pts, axis=1))) if len(pts) else 0.0
+        vis["reference_path"].set_object(mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)),
+                                                 mg.LineBasicMaterial(color=PATH_COLOR, linewidth=3)))
+    bound = np.maximum(np.abs(motion.lower), np.abs(motion.upper))
+    radius = MARKER_SCALE * max(reach, 0.5)
+    if torque:
+        for j in range(1, model.njoints):
+            vis[f"torque/{model.names[j]}"].set_object(mg.Sphere(radius), mg.MeshLambertMaterial(color=0x00FF00))
+
+    anim = Animation(default_framerate=fps * speed)
+    for k, i in enumerate(_frame_indices(motion.t, fps)):
+        with anim.at_frame(vis, k) as frame:
+            for viz, geom, qs in drawn:
+                gdata = pin.GeometryData(geom)
+                pin.forwardKinematics(model, data, qs[i])
+                pin.updateGeometryPlacements(model, data, geom, gdata)
+                for gid, obj in enumerate(geom.geometryObjects):
+                    T = applyScalingOnHomegeneousTransform(gdata.oMg[gid].homogeneous, obj.meshScale)
+                    frame[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)].set_transform(T)
+            if torque:
+                pin.forwardKinematics(model, data, motion.q[i])
+                for j in range(1, model.njoints):
+                    node = frame[f"torque/{model.names[j]}"]
+                    node.set_transform(data.oMi[j].homogeneous)
+                    ratio = abs(motion.mu[i, j - 1]) / bound[j - 1] if bound[j - 1] > 0 else 0.0
+                    node["<object>"].set_property("material.color", "color", torque_color(ratio))
+    vis.set_animation(anim, play=True, repetitions=repetitions)
+    pin.framesForwardKinematics(model, data, motion.q[0])
+    gdata = pin.GeometryData(visual)
+    pin.updateGeometryPlacements(model, data, visual, gdata)
+    seen = [data.oMf[k].translation for k in range(model.nframes)]
+    seen += [gdata.oMg[k].translation for k in range(len(visual.geometryObjects))]
+    _frame_camera(vis, np.array(seen + ([*pts] if path else [])))
+    return log.commands
+
+
+def _frame_camera(vis, pts: np.ndarray) -> None:
+    """Point meshcat's camera at the middle of ``pts`` [m] from a distance that shows them all."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 0.5) + 0.3
+    vis["/Cameras/default"].set_transform(pin.SE3(np.eye(3), centre).homogeneous)
+    # meshcat's camera sits in a frame rotated so that its y axis is the world's z axis
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * size, 0.35 * size, 0.6 * size])
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#armbound-label {{ position: absolute; left: 8px; top: 6px; font: 13px sans-serif; color: #fff;
+  text-shadow: 0 0 3px #000; pointer-events: none; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="armbound-label">{label}</div>
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var armboundCommands = {commands};
+for (var k = 0; k < armboundCommands.length; k++) {{
+  var bin = atob(armboundCommands[k]);
+  var bytes = new Uint8Array(bin.length);
+  for (var j = 0; j < bin.length; j++) bytes[j] = bin.charCodeAt(j);
+  viewer.handle_command_bytearray(bytes);
+}}
+window.armboundReady = true;
+</script>
+</body>
+</html>
+"""
+
+_LABEL = ("{name}: the arm, its reference as a blue ghost and a green path; joint markers from green "
+          "(no torque) to red (at the bound). Open Animations in the controls to pause or scrub.")
+
+
+def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armbound") -> str:
+    """One offline page with meshcat's viewer script and the scene: no server, no network."""
+    _import_meshcat()
+    from meshcat.servers.zmqserver import VIEWER_ROOT
+
+    viewer_js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+    blobs = json.dumps([base64.b64encode(data).decode("ascii") for _, _, data in commands])
+    safe = name.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return _PAGE.format(title=f"{safe}: armbound motion", label=_LABEL.format(name=safe),
+                        viewer_js=viewer_js.replace("</script", "<\\/script"), commands=blobs)
+
+
+def _check_port(host: str, port: int) -> None:
+    """Raise :class:`ViewerError` when ``host:port`` cannot be listened on."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ViewerError(f"--host {host}: not an address of this machine ({exc.strerror})") from None
+    family, kind, proto, _, addr = infos[0]
+    with socket.socket(family, kind, proto) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise ViewerError(f"port {port} on {host} is in use: pass --port with a free one, "
+                                  "or leave it out to take the first free port from 7000") from None
+            raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+
+
+def serve(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port: int | None = None,
+          on_ready: Callable[[str], None] | None = None) -> None:
+    """Serve the scene with meshcat's server on ``host`` (default loopback only) until Ctrl-C.
+
+    ``port``: the web port (default: the first free one from 7000). ``on_ready(url)`` is called
+    once the server listens. Raises :class:`ViewerError` when the port is taken.
+    """
+    _import_meshcat()
+    from meshcat.servers.tree import find_node
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class _Bridge(ZMQWebSocketBridge):
+        """meshcat's bridge, with the web server bound to ``host`` only (meshcat binds all)."""
+
+        def make_app(self):
+            app = super().make_app()
+            listen, address = app.listen, self.host
+
+            def bound_listen(p, **kw):
+                return listen(p, address=address, **kw)
+
+            app.listen = bound_listen
+            return app
+
+    if port is not None:
+        _check_port(host, port)  # before meshcat, whose server leaks its socket on failure
+    try:
+        bridge = _Bridge(host=host, port=port)
+    except OSError as exc:
+        raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    for kind, path, data in commands:
+        node = find_node(bridge.tree, [p for p in path.split("/") if p])
+        if kind == "set_object":
+            node.object, node.properties = data, []
+        elif kind == "set_transform":
+            node.transform = data
+        elif kind == "set_property":
+            node.properties.append(data)
+        elif kind == "set_animation":
+            node.animation = data
+    if on_ready is not None:
+        on_ready(bridge.web_url)
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sys.stderr.flush()
