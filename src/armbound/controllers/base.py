@@ -148,8 +148,16 @@ class Controller(ABC):
         """``xc(0)``."""
         return np.zeros(0)
 
+    def check_inputs(self, t: float, q: np.ndarray, dq: np.ndarray | None) -> None:
+        """Raise :class:`NonFiniteInput` unless ``t``, ``q`` and ``dq`` (if given) are finite: a
+        controller never turns a NaN or infinite measurement into a torque."""
+        if not (np.isfinite(t) and np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq)))):
+            raise NonFiniteInput(f"{self.kind} controller: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
+
     def errors(self, t: float, q: np.ndarray, dq: np.ndarray):
-        """``(z1, alpha, z2, reference sample)`` at time ``t`` [s]."""
+        """``(z1, alpha, z2, reference sample)`` at time ``t`` [s]. Raises
+        :class:`NonFiniteInput` for a NaN or infinite ``t``, ``q`` or ``dq``."""
+        self.check_inputs(t, q, dq)
         ref = self.reference(t)
         z1 = q - ref.q
         alpha = ref.dq - a_function(z1, self.gains.K)

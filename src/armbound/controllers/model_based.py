@@ -61,6 +61,7 @@ class ModelBasedController(Controller):
         return z1, z2, f
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
+        self.check_inputs(t, q, dq)
         z1, z2, f = self.compensation(t, q, dq)
         term = np.clip(f, self.gains.mu_minus, self.gains.mu_plus)
         tau = bounded_torque(z1, z2, self.gains.K1, term)
