@@ -1,5 +1,5 @@
-"""URDF checks before a run: unsupported joints and bad inertias are one-line errors (exit 2);
-missing meshes, limits or masses are warnings."""
+"""URDF checks before a run: unsupported joints, bad inertias and missing meshes are one-line
+errors (exit 2); missing effort or velocity limits and massless links are warnings."""
 
 from __future__ import annotations
 
@@ -51,6 +51,7 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
     ("non_psd_inertia.urdf", "not positive semi-definite"),
     ("no_joints.urdf", "no revolute or prismatic joint"),
     ("no_inertias.urdf", "inertia matrix is singular"),
+    ("missing_mesh.urdf", "link 'a': mesh 'meshes/nothere.stl' not found"),
 ])
 def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
     path = gains(tmp_path, DATA / name, n=2 if name == "no_inertias.urdf" else 1)
@@ -61,7 +62,6 @@ def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
 
 
 @pytest.mark.parametrize("name,n,fragment", [
-    ("missing_mesh.urdf", 1, "link 'a': mesh 'meshes/nothere.stl' not found"),
     ("massless_link.urdf", 2, "link 'a' is moved by a joint but has neither mass nor inertia"),
 ])
 def test_warnings_do_not_stop_the_run(tmp_path, capsys, name, n, fragment):

@@ -106,6 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _view(args.folder, args)
     except ArmboundError as exc:
         return _fail(str(exc))
+    except KeyboardInterrupt:
+        # Runs catch Ctrl-C themselves and save what they computed; this is the rest (loading,
+        # writing the compare table): stop without a traceback.
+        print("armbound: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
     return EXIT_USAGE  # pragma: no cover
 
 

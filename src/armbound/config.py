@@ -149,6 +149,11 @@ class SimulationSection(_Section):
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
     """seed of the measurement noise"""
+    limit_margin: Annotated[float, Field(ge=0, le=1e3)] = 0.5
+    """[rad] or [m]: the run stops when a joint goes this far beyond its URDF position limits"""
+    velocity_cap: Annotated[float, Field(gt=0, le=1e6)] | None = None
+    """[rad/s] or [m/s]: the run stops when a joint moves faster; default 100 x each joint's URDF
+    velocity limit (none where the URDF gives none)"""
 
 
 class Scenario(_Section):

@@ -50,7 +50,15 @@ class Sample(NamedTuple):
 
 
 class StepFailure(RuntimeError):
-    """The integrator cannot continue (non-finite state, step size underflow)."""
+    """The integrator cannot continue (non-finite state, step size underflow).
+
+    Attributes:
+        index: the first non-finite entry of the new state ``[q, q', ...]``, when known.
+    """
+
+    def __init__(self, message: str, index: int | None = None):
+        super().__init__(message)
+        self.index = index
 
 
 def _aba_of(plant):
@@ -140,6 +148,11 @@ class NNStepper:
     def new_state_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.yf_new)))
 
+    def first_nonfinite(self) -> int | None:
+        """Index of the first non-finite entry of the new ``[q, q', ...]``, if any."""
+        bad = np.flatnonzero(~np.isfinite(self.yf_new))
+        return int(bad[0]) if bad.size else None
+
     def accept(self) -> None:
         kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
         self.yf[:] = self.yf_new  # buffers stay in place: g_stage's arguments are bound once
@@ -209,6 +222,11 @@ class GenericStepper:
     def new_state_finite(self) -> bool:
         return bool(np.all(np.isfinite(self.y_new)))
 
+    def first_nonfinite(self) -> int | None:
+        """As :meth:`NNStepper.first_nonfinite`."""
+        bad = np.flatnonzero(~np.isfinite(self.y_new))
+        return int(bad[0]) if bad.size else None
+
     def accept(self) -> None:
         self.y, self.y_new = self.y_new, self.y
         self.ks[0] = self.ks[6]
@@ -270,7 +288,7 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
         err = stepper.error_norm(h, rtol, atol)
         if not math.isfinite(err):
             if not stepper.new_state_finite():
-                raise StepFailure(f"non-finite state at t = {t + h:.6g} s")
+                raise StepFailure(f"non-finite state at t = {t + h:.6g} s", stepper.first_nonfinite())
             err = 1e10
         if err < 1.0:
             factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err**-0.2)
@@ -280,6 +298,8 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
             while j < len(t_out) and t_out[j] <= t_new:
                 stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
                 j += 1
+            if rec is not None:
+                rec.check_new()
             stepper.accept()
             stats.steps += 1
             stats.min_step = min(stats.min_step, h)

@@ -118,11 +118,13 @@ class PinocchioPlant:
         if not path.is_file():
             raise fail(f"is not a file ({path})")
         try:
-            ET.parse(path)
+            root = ET.parse(path).getroot()
         except ET.ParseError as exc:
             raise fail(f"malformed XML: {exc}") from None
         except OSError as exc:
             raise fail(f"cannot read: {exc}") from None
+        if root.tag != "robot":
+            raise fail(f"{path.name}: not a URDF: its root element is <{root.tag}>, not <robot>")
         from .urdf_checks import check_urdf
 
         errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints))

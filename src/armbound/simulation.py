@@ -123,13 +123,78 @@ class ClosedLoop:
         return np.concatenate((dq, ddq, out.xc_dot))
 
 
-class _Recorder:
-    """Keeps per-sample summaries (never the weights)."""
+#: Without ``simulation.velocity_cap``, the cap is this many times each joint's URDF velocity
+#: limit: far above anything an actuator delivers, so it catches a blow-up and nothing else (the
+#: paper's IV-C reaches 10x on joint 2 while |q3| < 0.2 m).
+VELOCITY_CAP_FACTOR = 100.0
 
-    def __init__(self, loop: ClosedLoop, n_samples: int):
+
+class LeftEnvelope(RuntimeError):
+    """The plant left the configured envelope (position limits plus a margin, a velocity cap)."""
+
+
+@dataclass
+class Envelope:
+    """Where a run may go: ``lower <= q <= upper`` and ``|q'| <= velocity_cap``, per joint.
+
+    Attributes:
+        lower, upper: the URDF position limits minus and plus ``margin`` [rad] / [m].
+        velocity_cap: [rad/s] / [m/s] (``inf``: none).
+        margin: [rad] / [m]; names, units: the joints', for the messages.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity_cap: np.ndarray
+    margin: float
+    names: list[str]
+    units: list[str]
+
+    @classmethod
+    def of(cls, plant, sim) -> "Envelope":
+        margin = float(sim.limit_margin)
+        if sim.velocity_cap is not None:
+            cap = np.full(plant.n, float(sim.velocity_cap))
+        else:
+            vl = np.asarray(plant.velocity_limit, dtype=float)
+            cap = np.where(np.isfinite(vl) & (vl > 0), VELOCITY_CAP_FACTOR * vl, np.inf)
+        return cls(plant.lower - margin, plant.upper + margin, cap, margin, list(plant.joint_names),
+                   list(plant.joint_units))
+
+    def violation(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> tuple[int, str] | None:
+        """The first sample outside the envelope: ``(row, one-line message)``, or ``None``."""
+        bad = (~np.isfinite(q) | (q < self.lower) | (q > self.upper) | ~np.isfinite(dq)
+               | (np.abs(dq) > self.velocity_cap))
+        if not bad.any():
+            return None
+        r, j = (int(x) for x in np.argwhere(bad)[0])
+        return r, self._message(t, q, dq, r, j)
+
+    def _message(self, t, q, dq, r: int, j: int) -> str:
+        name, unit, v, w = self.names[j], self.units[j], q[r, j], dq[r, j]
+        where = f"left the envelope at t = {t[r]:.6g} s: {name}"
+        if not np.isfinite(v) or not np.isfinite(w):
+            return f"{where} has a non-finite state (q = {v}, q' = {w})"
+        if v < self.lower[j]:
+            return (f"{where} q = {v:.4g} {unit}, below its lower limit {self.lower[j] + self.margin:.4g} "
+                    f"{unit} minus the margin {self.margin:g} {unit} (simulation.limit_margin)")
+        if v > self.upper[j]:
+            return (f"{where} q = {v:.4g} {unit}, above its upper limit {self.upper[j] - self.margin:.4g} "
+                    f"{unit} plus the margin {self.margin:g} {unit} (simulation.limit_margin)")
+        return (f"{where} |q'| = {abs(w):.4g} {unit}/s, above the velocity cap {self.velocity_cap[j]:.4g} "
+                f"{unit}/s (simulation.velocity_cap)")
+
+
+class _Recorder:
+    """Keeps per-sample summaries (never the weights); stops the run when a new sample leaves
+    the envelope (:meth:`check_new`)."""
+
+    def __init__(self, loop: ClosedLoop, n_samples: int, envelope: Envelope | None = None):
         n = loop.n
         c = loop.controller
         self.loop = loop
+        self.envelope = envelope
+        self.checked = 0
         self.k = 0
         self.t = np.empty(n_samples)
         self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
@@ -148,6 +213,18 @@ class _Recorder:
         if self.dq_hat is not None:
             self.dq_hat[k] = s.dq_hat
         self.k += 1
+
+    def check_new(self) -> None:
+        """Raise :class:`LeftEnvelope` if a sample recorded since the last call is outside the
+        envelope; the recording then ends with that sample."""
+        k0, k = self.checked, self.k
+        self.checked = k
+        if self.envelope is None or k == k0:
+            return
+        found = self.envelope.violation(self.t[k0:k], self.arrays["q"][k0:k], self.arrays["dq"][k0:k])
+        if found is not None:
+            self.k = self.checked = k0 + found[0] + 1
+            raise LeftEnvelope(found[1])
 
     def trajectory(self) -> Trajectory:
         k = self.k
@@ -178,7 +255,7 @@ def simulate(
     stats = SolverStats(sim.method, sim.rtol, sim.atol, sim.engine)
     complete, message = False, ""
     start = time.perf_counter()
-    rec = _Recorder(loop, len(t_out))
+    rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
     if sim.mode == "sampled":
         runner = _SampledRun(loop, setup)
     elif sim.engine == "fast":
@@ -187,8 +264,11 @@ def simulate(
         runner = _ScipyRun(loop, y0)
     try:
         complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
-    except (StepFailure, NonFiniteInput) as exc:
+    except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
         message = str(exc)
+        idx = getattr(exc, "index", None)
+        if idx is not None and idx < 2 * loop.n:
+            message += f" ({setup.plant.joint_names[idx % loop.n]}, {'q' if idx < loop.n else 'velocity'})"
     except KeyboardInterrupt:
         message = "interrupted"
     wall = time.perf_counter() - start
@@ -231,6 +311,7 @@ class _ScipyRun:
         solver = _METHODS[sim.method](self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol,
                                       max_step=sim.max_step)
         rec.record(0.0, self.sampler.output(0.0, self.y))
+        rec.check_new()
         j = 1
         while solver.status == "running":
             t_old = solver.t
@@ -238,7 +319,8 @@ class _ScipyRun:
             if solver.status == "failed":
                 return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
             if not np.all(np.isfinite(solver.y)):
-                return False, f"non-finite state at t = {solver.t:.6g} s"
+                raise StepFailure(f"non-finite state at t = {solver.t:.6g} s",
+                                  int(np.flatnonzero(~np.isfinite(solver.y))[0]))
             h = solver.t - t_old
             stats.steps += 1
             stats.min_step = min(stats.min_step, h)
@@ -249,6 +331,7 @@ class _ScipyRun:
                     y = solver.y if t_out[j] == solver.t else dense(t_out[j])
                     rec.record(float(t_out[j]), self.sampler.output(float(t_out[j]), y))
                     j += 1
+                rec.check_new()
             self.y = solver.y.copy()
             if progress is not None:
                 progress(solver.t)
@@ -299,6 +382,7 @@ class _SampledRun:
             tau = rt.step(t, q_meas, dq if uses_v else None)
             if k % every == 0:
                 rec.record(t, Sample(q, dq, tau, q - ref(t).q, rt.z2.copy(), norms, v_hat))
+                rec.check_new()
             if k == n_steps:
                 break
             self.tau[:] = tau

@@ -1,9 +1,10 @@
 """Checks of a URDF before a run, with yourdfpy (Pinocchio stays the dynamics).
 
 Errors (the run does not start): floating, planar and continuous joints (armbound needs one
-coordinate per joint: nq == nv), mimic joints, negative or non-finite masses, inertia matrices
-that are not positive semi-definite. Warnings: movable links without mass, joints without an
-effort or velocity limit, mesh files that do not exist (the dynamics do not need them).
+coordinate per joint: nq == nv), mimic joints, revolute or prismatic joints without a <limit>,
+negative or non-finite masses, a zero mass with a non-zero inertia, inertia matrices that are not
+positive semi-definite, mesh files that do not exist (the replay draws them). Warnings: movable
+links without mass or inertia, joints whose <limit> gives no effort or velocity.
 """
 
 from __future__ import annotations
@@ -43,9 +44,13 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
         if j.type in ("revolute", "prismatic"):
             movable_children.add(j.child)
             lim = j.limit
-            if lim is None or lim.effort is None or not lim.effort > 0:
+            if lim is None:
+                errors.append(f"joint {j.name!r} is {j.type} but has no <limit> (lower, upper, effort "
+                              "and velocity)")
+                continue
+            if lim.effort is None or not lim.effort > 0:
                 warnings.append(f"joint {j.name!r} has no effort limit")
-            if lim is None or lim.velocity is None or not lim.velocity > 0:
+            if lim.velocity is None or not lim.velocity > 0:
                 warnings.append(f"joint {j.name!r} has no velocity limit")
     if not movable_children and not errors:
         errors.append("it has no revolute or prismatic joint to control")
@@ -56,6 +61,8 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
                    else np.zeros((3, 3)))
         if not np.isfinite(mass) or mass < 0:
             errors.append(f"link {link.name!r} has mass {mass!r} kg")
+        elif mass == 0 and np.all(np.isfinite(inertia)) and np.any(inertia):
+            errors.append(f"link {link.name!r} has mass 0 kg but a non-zero inertia")
         if not np.all(np.isfinite(inertia)):
             errors.append(f"link {link.name!r} has a non-finite inertia")
             continue
@@ -68,7 +75,7 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
         for geom in [*link.visuals, *link.collisions]:
             mesh = getattr(geom.geometry, "mesh", None) if geom.geometry is not None else None
             if mesh is not None and mesh.filename and _resolve(mesh.filename, path, package_dirs) is None:
-                warnings.append(f"link {link.name!r}: mesh {mesh.filename!r} not found")
+                errors.append(f"link {link.name!r}: mesh {mesh.filename!r} not found")
     return errors, warnings
 
 

@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<robot name="no_limits">
+  <link name="base"/>
+  <link name="a">
+    <inertial>
+      <origin xyz="0 0 0.5"/>
+      <mass value="1.0"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
+    </inertial>
+  </link>
+  <joint name="j1" type="revolute">
+    <parent link="base"/>
+    <child link="a"/>
+    <axis xyz="0 1 0"/>
+  </joint>
+</robot>

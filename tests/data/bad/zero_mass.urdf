@@ -1,0 +1,17 @@
+<?xml version="1.0"?>
+<robot name="zero_mass">
+  <link name="base"/>
+  <link name="a">
+    <inertial>
+      <origin xyz="0 0 0.5"/>
+      <mass value="0.0"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/>
+    </inertial>
+  </link>
+  <joint name="j1" type="revolute">
+    <parent link="base"/>
+    <child link="a"/>
+    <axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="10" velocity="5"/>
+  </joint>
+</robot>

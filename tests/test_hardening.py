@@ -1,0 +1,143 @@
+"""Failures that keep the data, and a corpus of bad inputs (tests/data/bad/).
+
+Every corpus file gets exit status 2 and one line on stderr that names the file, the key and the
+value; none prints a traceback. A run that leaves its envelope, or that is interrupted, saves
+what it computed and says when, and which joint.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from armbound.cli import main
+
+from conftest import PAPER
+
+BAD = Path(__file__).parent / "data" / "bad"
+
+#: Each corpus file and what its message must contain: the key and the value, and the reason.
+CORPUS = {
+    "toml_syntax.toml": ["TOML syntax error", "Unclosed array", "line 16"],
+    "wrong_type.toml": ["controller.K = 'stiff'", "valid list"],
+    "wrong_length.toml": ["controller.K = [100.0, 100.0]", "has 2 entries, the robot has 3 joints"],
+    "nan_value.toml": ["controller.K1[1] = nan", "finite number"],
+    "inf_value.toml": ["controller.mu_plus[1] = inf", "finite number"],
+    "unknown_key.toml": ["controller.Kd = [1.0, 1.0, 1.0]", "unknown key"],
+    "unknown_section.toml": ["simulaton = {'duration': 0.1}", "unknown key"],
+    "missing_section.toml": ["controller", "is required"],
+    "negative_duration.toml": ["simulation.duration = -1.0", "greater than 0"],
+    "absurd_duration.toml": ["simulation.duration = 1000000000.0", "less than or equal to 100000"],
+    "negative_step.toml": ["simulation.max_step = -0.001", "greater than 0"],
+    "absurd_step.toml": ["simulation.output_dt = 100.0", "exceeds simulation.duration = 0.1"],
+    "missing_urdf.toml": ["robot.urdf = '../../../urdf/nothere.urdf'", "no such file"],
+    "urdf_is_a_directory.toml": ["robot.urdf = '../../../urdf'", "is not a file"],
+    "gains_is_a_directory.toml": ["is a directory, expected a TOML gains file"],
+    "urdf_malformed_xml.toml": ["robot.urdf = 'malformed.urdf'", "malformed XML: mismatched tag: line 4"],
+    "urdf_not_a_robot.toml": ["robot.urdf = 'not_a_robot.urdf'", "its root element is <html>, not <robot>"],
+    "urdf_floating_base.toml": ["robot.urdf = '../urdf/floating_base.urdf'", "floating base"],
+    "urdf_zero_mass.toml": ["robot.urdf = 'zero_mass.urdf'", "link 'a' has mass 0 kg but a non-zero inertia"],
+    "urdf_negative_mass.toml": ["robot.urdf = '../urdf/negative_mass.urdf'", "link 'a' has mass -1.0 kg"],
+    "urdf_non_pd_inertia.toml": ["robot.urdf = '../urdf/non_psd_inertia.urdf'", "not positive semi-definite"],
+    "urdf_missing_mesh.toml": ["robot.urdf = '../urdf/missing_mesh.urdf'", "mesh 'meshes/nothere.stl' not found"],
+    "urdf_joint_without_limits.toml": ["robot.urdf = 'no_limits.urdf'", "joint 'j1' is revolute but has no <limit>"],
+}
+
+
+def test_every_corpus_file_is_checked():
+    assert sorted(p.name for p in BAD.glob("*.toml")) == sorted(CORPUS)
+
+
+@pytest.mark.parametrize("name", sorted(CORPUS))
+def test_bad_input(name, tmp_path, capsys):
+    path = BAD / name
+    code = main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert err.count("\n") == 0 and "Traceback" not in err, err
+    assert err.startswith(f"armbound: error: {path}"), err
+    for fragment in CORPUS[name]:
+        assert fragment in err, (fragment, err)
+    assert not (tmp_path / "out").exists()  # nothing was run
+
+
+def test_bad_input_has_no_traceback_from_the_console_script():
+    """The installed entry point too: one line, exit 2 (a subprocess, as a user runs it)."""
+    proc = subprocess.run([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
+                           "run", str(BAD / "nan_value.toml"), "--no-progress"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+def _falling_slider(tmp_path: Path, extra: str = "") -> Path:
+    """IV-A with budgets too small to hold the slider (m3 g cos q2 = 2.4 N against 1.6 N): it
+    falls through its lower limit, -1 m."""
+    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
+    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
+    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
+    text = text.replace("duration = 20.0", "duration = 5.0" + extra)
+    p = tmp_path / "falls.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize("engine", ["fast", "scipy"])
+def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
+    path = _falling_slider(tmp_path, f'\nengine = "{engine}"')
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "left the envelope at t = " in err and "joint_3 q = " in err and "below its lower limit -1 m" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is False and metrics["message"].startswith("left the envelope")
+    with np.load(out / "timeseries.npz") as d:
+        t, q = d["t"], d["q"]
+    assert 0.5 < t[-1] < 5.0 and q[-1, 2] < -1.5  # saved up to and with the sample that left
+    assert np.all(q[:-1, 2] >= -1.5)
+    assert metrics["simulated_until_s"] == pytest.approx(t[-1])
+
+
+def test_velocity_cap(tmp_path, capsys):
+    path = _falling_slider(tmp_path, "\nvelocity_cap = 0.8")
+    assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(tmp_path / "o")]) == 1
+    assert "|q'| = " in capsys.readouterr().err and "above the velocity cap 0.8" in (tmp_path / "o" / "metrics.json").read_text()
+
+
+def test_ctrl_c_saves_the_partial_run(tmp_path):
+    """SIGINT during a long run: exit 130, the run folder complete with metrics marked
+    incomplete and no half-written file."""
+    text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
+    path = tmp_path / "long.toml"
+    path.write_text(text.replace("duration = 20.0", 'duration = 20.0\nengine = "scipy"'))  # about 40 s
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
+                             "run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted; partial results saved" in err and "Traceback" not in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["complete"] is False and metrics["message"] == "interrupted"
+    assert 0.0 < metrics["simulated_until_s"] < 20.0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["gains.toml", "metrics.json", "timeseries.csv", "timeseries.npz"], names
+
+
+def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["run", str(PAPER["A"]), "--duration", "0.05", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]
+    assert main(args) == 0
+    before = (out / "metrics.json").read_bytes()
+    assert main(args) == 2
+    assert "folder exists and is not empty (use --overwrite)" in capsys.readouterr().err
+    assert (out / "metrics.json").read_bytes() == before
+    assert main(args + ["--overwrite"]) == 0
