@@ -76,6 +76,25 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     view.add_argument("folder", type=Path, metavar="FOLDER", help="a run folder written by `armbound run`")
     _viewer_options(view)
+    sw = sub.add_parser(
+        "sweep",
+        help="run a sweep or Monte Carlo study on all cores or a Dask cluster",
+        description="Run every case of a sweep file (a base gains file and the parameters to vary: "
+        "a grid, zipped lists or random samples; gains-file keys and plant perturbations) and write "
+        "one table (sweep.csv, and sweep.parquet with pyarrow) with each case's parameters, status and "
+        "metrics, plus summary figures. Each case is recorded as it finishes (cases.jsonl), so running "
+        "the same sweep again runs only the missing cases. Runs on a local Dask cluster of one process "
+        "per core, or on the Dask scheduler given by --scheduler or $ARMBOUND_SCHEDULER.",
+    )
+    sw.add_argument("file", type=Path, metavar="FILE", help="sweep file (TOML)")
+    sw.add_argument("-o", "--out", type=Path, metavar="DIR", help="folder (default runs/<name>-sweep)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: $ARMBOUND_SCHEDULER, "
+                    "else a local cluster)")
+    sw.add_argument("--workers", type=int, metavar="N", help="local cluster size (default: the number of cores)")
+    sw.add_argument("--overwrite", action="store_true", help="discard what the folder holds and start afresh")
+    sw.add_argument("--no-figures", action="store_true", help="skip the summary figures")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
@@ -104,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _compare(args)
         if args.command == "view":
             return _view(args.folder, args)
+        if args.command == "sweep":
+            return _sweep(args)
     except ArmboundError as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:
@@ -255,6 +276,34 @@ def _compare(args) -> int:
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
     print(f"compare folder: {out}")
     return max(r[1] for r in results.values())
+
+
+def _sweep(args) -> int:
+    """`armbound sweep FILE`."""
+    import os
+    import shutil
+
+    from .sweep import load_sweep, run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise ArmboundError(f"--workers = {args.workers}: must be >= 1")
+    sweep = load_sweep(args.file)
+    out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
+    if out.exists() and not out.is_dir():
+        raise ArmboundError(f"--out {out}: exists and is not a folder")
+    if args.overwrite and out.is_dir():
+        shutil.rmtree(out)
+    scheduler = args.scheduler or os.environ.get("ARMBOUND_SCHEDULER") or None
+    rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
+                     figures=not args.no_figures)
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "incomplete", "error")}
+    print(f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, "
+          f"{counts['error']} failed")
+    for r in rows:
+        if r["status"] != "ok":
+            print(f"  {r['id']} {r['params']}: {r['status']}: {r['error']}")
+    print(f"sweep folder: {out} (sweep.csv)")
+    return EXIT_OK if counts["ok"] == len(rows) else EXIT_INCOMPLETE
 
 
 def _check_viewer_options(args) -> None:

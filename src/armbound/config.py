@@ -199,6 +199,26 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(path, None, f"TOML syntax error: {exc}") from None
+    return validate_scenario(raw, path), path
+
+
+def read_toml(path: str | Path) -> dict:
+    """The TOML table of a file; errors name the file (no such file, a directory, syntax)."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(path, None, "no such file")
+    if path.is_dir():
+        raise ConfigError(path, None, "is a directory, expected a TOML file")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, None, f"cannot read: {exc.__class__.__name__}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, None, f"TOML syntax error: {exc}") from None
+
+
+def validate_scenario(raw: dict, path: Path) -> Scenario:
+    """Validate a gains-file table read from ``path`` (errors name it, the key and the value)."""
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as exc:
@@ -212,7 +232,7 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
             raise ConfigError(path, key, "unknown key", err.get("input")) from None
         raise ConfigError(path, key, err["msg"], err.get("input")) from None
     _check_sections(scenario, path)
-    return scenario, path
+    return scenario
 
 
 def _check_sections(s: Scenario, path: Path) -> None:

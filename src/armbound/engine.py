@@ -62,9 +62,12 @@ class StepFailure(RuntimeError):
 
 
 def _aba_of(plant):
-    """Pinocchio's ABA bound to the plant's model and data (one call less per stage)."""
+    """Pinocchio's ABA bound to the plant's model and data (one call less per stage); the
+    plant's own method when it has joint friction."""
     import pinocchio as pin
 
+    if getattr(plant, "friction", None) is not None:
+        return plant.forward_dynamics
     model, data = plant.model, plant.data
     return lambda q, v, tau: pin.aba(model, data, q, v, tau)
 

@@ -85,6 +85,8 @@ class PinocchioPlant:
         self.urdf_path: Path | None = None
         self.package_dirs: list[str] = []
         self.locked_joints: list[str] = []
+        #: Viscous joint friction b [N m s/rad] / [N s/m]: the joints feel -b q' (``None``: none).
+        self.friction: np.ndarray | None = None
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         self.effort_limit = np.array(model.effortLimit, dtype=float)
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
@@ -162,8 +164,34 @@ class PinocchioPlant:
         return self.model.nv
 
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``q'' = M^-1 (tau - C q' - G)`` by the articulated-body algorithm."""
+        """``q'' = M^-1 (tau - b q' - C q' - G)`` by the articulated-body algorithm (``b``:
+        :attr:`friction`, zero unless set)."""
+        if self.friction is not None:
+            tau = tau - self.friction * dq
         return pin.aba(self.model, self.data, q, dq, tau)
+
+    def perturbed(self, mass_scale: float = 1.0, inertia_scale: float = 1.0, payload: float = 0.0,
+                  friction=None) -> "PinocchioPlant":
+        """A copy with other dynamics, for robustness studies (the controller keeps its model):
+        every link's mass and inertia times ``mass_scale``, the rotational inertias also times
+        ``inertia_scale``, a point mass ``payload`` [kg] at the last frame of the chain (the end
+        effector), and viscous joint friction ``friction`` (a scalar or one value per joint)."""
+        model = pin.Model(self.model)
+        for j in range(1, model.njoints):
+            old = model.inertias[j]
+            model.inertias[j] = pin.Inertia(old.mass * mass_scale, old.lever,
+                                            old.inertia * mass_scale * inertia_scale)
+        if payload > 0:
+            tip = model.frames[model.nframes - 1]
+            j = tip.parentJoint
+            model.inertias[j] = model.inertias[j] + pin.Inertia(payload, tip.placement.translation, np.zeros((3, 3)))
+        plant = type(self)(model, source=self.source)
+        plant.urdf_path, plant.package_dirs, plant.locked_joints = self.urdf_path, self.package_dirs, self.locked_joints
+        plant.warnings = list(getattr(self, "warnings", []))
+        if friction is not None:
+            b = np.broadcast_to(np.asarray(friction, dtype=float), (plant.n,)).copy()
+            plant.friction = b if np.any(b) else None
+        return plant
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """``M(q)``, full symmetric matrix."""

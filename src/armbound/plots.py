@@ -120,3 +120,55 @@ def compare_errors(series: dict[str, tuple[np.ndarray, np.ndarray]], names: list
         ax.set_ylabel(f"{names[i]} [{units[i]}]")
     axes[0].legend(loc="upper right", fontsize=8, ncol=3)
     return fig
+
+
+def sweep_figures(swept: list[str], header: list[str], table: list[list]) -> dict[str, Figure]:
+    """``sweep.png``: the worst joint's RMS |z1| against each swept scalar parameter (failed or
+    incomplete cases as red crosses at their last value); ``sweep_heatmap.png`` when two scalar
+    parameters are swept: that metric on their grid (the median over the other parameters)."""
+    col = {h: i for i, h in enumerate(header)}
+    scalar = [k for k in swept if all(isinstance(r[col[k]], (int, float)) and not isinstance(r[col[k]], bool)
+                                      for r in table)]
+    out: dict[str, Figure] = {}
+    if not scalar:
+        return out
+    ok = np.array([r[col["status"]] == "ok" for r in table])
+    y = np.array([np.nan if r[col["worst_rms_z1"]] is None else r[col["worst_rms_z1"]] for r in table], float)
+    fig = Figure(figsize=(4.2 * len(scalar), 3.4), layout="constrained")
+    for a, k in zip(fig.subplots(1, len(scalar), squeeze=False)[0], scalar):
+        x = np.array([r[col[k]] for r in table], float)
+        a.semilogy(x[ok], y[ok], "o", ms=4, label="completed")
+        if np.any(~ok):
+            bad_y = np.where(np.isfinite(y[~ok]), y[~ok], np.nanmax(y) if np.any(np.isfinite(y)) else 1.0)
+            a.semilogy(x[~ok], bad_y, "rx", label="failed or stopped")
+        a.set_xlabel(k)
+        a.set_ylabel("worst joint's RMS |z1|")
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7)
+    fig.suptitle("sweep: tracking error against each parameter")
+    out["sweep.png"] = fig
+    if len(scalar) == 2:
+        kx, ky = scalar
+        xs = sorted({r[col[kx]] for r in table})
+        ys = sorted({r[col[ky]] for r in table})
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                vals = [v for r, v, good in zip(table, y, ok) if r[col[kx]] == xv and r[col[ky]] == yv and good]
+                if vals:
+                    grid[i, j] = np.median(vals)
+        fig = Figure(figsize=(5.2, 4.2), layout="constrained")
+        a = fig.subplots()
+        im = a.imshow(np.log10(grid), origin="lower", aspect="auto", cmap="viridis")
+        a.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
+        a.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
+        a.set_xlabel(kx)
+        a.set_ylabel(ky)
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                a.text(j, i, "failed" if np.isnan(grid[i, j]) else f"{grid[i, j]:.1e}", ha="center", va="center",
+                       fontsize=7, color="w")
+        fig.colorbar(im, ax=a, label="log10 worst joint's RMS |z1|")
+        a.set_title("sweep: tracking error")
+        out["sweep_heatmap.png"] = fig
+    return out

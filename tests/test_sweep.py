@@ -1,0 +1,139 @@
+"""`armbound sweep`: cases on a local Dask cluster, resumption after a kill, failures recorded,
+and the plant perturbations the controller does not see."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from armbound.build import load
+from armbound.cli import main
+from armbound.sweep import Case, load_sweep, read_log, run_case, run_sweep
+
+from conftest import EXAMPLES
+
+PENDULUM = EXAMPLES / "double_pendulum.toml"
+
+
+def _sweep_file(tmp_path: Path, body: str, duration: float = 0.4) -> Path:
+    p = tmp_path / "study.toml"
+    p.write_text(f'base = "{PENDULUM}"\nduration = {duration}\n{body}')
+    return p
+
+
+def test_sweep_on_a_dask_cluster_matches_the_cases_run_one_by_one(tmp_path):
+    """Four cases on a local cluster of two worker processes over loopback give the same
+    metrics, to the last bit, as run_case called in this process."""
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0, 15.0]\n"plant.payload" = [0.0, 0.5]\n')
+    sweep = load_sweep(path)
+    assert len(sweep.cases) == 4 and sweep.swept == ["controller.K1[0]", "plant.payload"]
+    rows = run_sweep(sweep, tmp_path / "out", workers=2, progress=False, figures=True)
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    for case, row in zip(sweep.cases, rows):
+        alone = run_case(str(sweep.base), case.params, sweep.duration)
+        assert row["id"] == alone["id"] == case.id
+        assert [j["rms_z1"] for j in row["joints"]] == [j["rms_z1"] for j in alone["joints"]]
+        assert [j["peak_abs_torque"] for j in row["joints"]] == [j["peak_abs_torque"] for j in alone["joints"]]
+    table = (tmp_path / "out" / "sweep.csv").read_text().splitlines()
+    assert table[0].startswith("id,controller.K1[0],plant.payload,status,error,wall_s,worst_rms_z1")
+    assert len(table) == 5
+    assert (tmp_path / "out" / "sweep.png").is_file() and (tmp_path / "out" / "sweep_heatmap.png").is_file()
+
+
+def test_a_killed_sweep_resumes_and_runs_each_case_once(tmp_path):
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [4.0, 6.0, 8.0, 10.0, 12.0, 14.0]\n', duration=3.0)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
+           "sweep", str(path), "-o", str(out), "--workers", "1", "--no-progress", "--no-figures"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(read_log(out)) < 2:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its Dask workers, without warning
+    proc.wait()
+    before = read_log(out)
+    assert 2 <= len(before) < 6, "the kill must come halfway"
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert f"6 cases, {len(before)} already done, {6 - len(before)} to run" in proc.stdout
+    ids = [json.loads(line)["id"] for line in (out / "cases.jsonl").read_text().splitlines() if line.strip()]
+    assert sorted(ids) == sorted(c.id for c in load_sweep(path).cases)  # every case, each once
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert "6 cases, 6 already done, 0 to run" in proc.stdout
+
+
+def test_a_failing_case_is_recorded_and_the_rest_complete(tmp_path, capsys):
+    """K1 = 40 leaves no budget inside the pendulum's 30 N m (an error at build time); a 20-times
+    heavier plant swings faster than a 0.5 rad/s envelope allows (stopped early); the other case
+    completes."""
+    path = _sweep_file(tmp_path, '[zip]\n"controller.K1[0]" = [10.0, 40.0, 10.0]\n"plant.mass_scale" = [1.0, 1.0, 20.0]\n'
+                       '"simulation.velocity_cap" = [100.0, 100.0, 0.5]\n', duration=3.0)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress", "--no-figures"]) == 1
+    printed = capsys.readouterr().out
+    assert "3 cases: 1 completed, 1 stopped early, 1 failed" in printed
+    rows = {tuple(r["params"].values())[:2]: r for r in read_log(tmp_path / "out").values()}
+    assert rows[(10.0, 1.0)]["status"] == "ok"
+    assert rows[(40.0, 1.0)]["status"] == "error" and "leaves no budget" in rows[(40.0, 1.0)]["error"]
+    assert rows[(10.0, 20.0)]["status"] == "incomplete" and "left the envelope" in rows[(10.0, 20.0)]["error"]
+    assert 0.0 < rows[(10.0, 20.0)]["simulated_until_s"] < 3.0
+
+
+def test_perturbations_the_controller_does_not_see():
+    """mass_scale scales M and G; the payload adds J^T m J at the last frame; friction adds
+    -b q'; the controller keeps the nominal model."""
+    setup = load(EXAMPLES / "paper_model_based.toml")
+    plant = setup.plant
+    q, dq, tau = np.array([0.3, 0.7, 0.4]), np.array([0.2, -0.5, 0.1]), np.array([1.0, -2.0, 3.0])
+    heavy = plant.perturbed(mass_scale=2.0)
+    np.testing.assert_allclose(heavy.mass_matrix(q), 2.0 * plant.mass_matrix(q), rtol=1e-12)
+    np.testing.assert_allclose(heavy.gravity(q), 2.0 * plant.gravity(q), rtol=1e-12, atol=1e-12)
+    loaded = plant.perturbed(payload=1.5)
+    tip = plant.model.nframes - 1
+    pin.computeJointJacobians(plant.model, plant.data, q)
+    pin.framesForwardKinematics(plant.model, plant.data, q)
+    jac = pin.getFrameJacobian(plant.model, plant.data, tip, pin.LOCAL_WORLD_ALIGNED)[:3]
+    np.testing.assert_allclose(loaded.mass_matrix(q) - plant.mass_matrix(q), 1.5 * jac.T @ jac, atol=1e-12)
+    rough = plant.perturbed(friction=[0.5, 0.0, 2.0])
+    np.testing.assert_allclose(rough.forward_dynamics(q, dq, tau),
+                               plant.forward_dynamics(q, dq, tau - np.array([0.5, 0.0, 2.0]) * dq), rtol=1e-12)
+    from armbound.sweep import build_case
+
+    case = build_case(EXAMPLES / "paper_model_based.toml", {"plant.mass_scale": 2.0}, duration=0.1)
+    assert case.controller.model is not case.plant
+    np.testing.assert_allclose(case.controller.model.mass_matrix(q), plant.mass_matrix(q), rtol=1e-12)
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[grid]\n"controller.Kx" = [1.0]\n', "controller.Kx"),
+    ('[grid]\n"controller.K1" = [-1.0]\n', "controller.K1 = -1.0"),
+    ('[grid]\n"plant.payload" = [-2.0]\n', "plant.payload = -2.0: must be a mass >= 0 [kg]"),
+    ('[grid]\n"plant.gravity" = [1.0]\n', "plant.gravity = 1.0: unknown plant perturbation"),
+    ('[grid]\n"controller.K1[7]" = [1.0]\n', "controller.K1[7]: is not a key of the base gains file, or its index"),
+    ('[zip]\n"controller.K1[0]" = [1.0, 2.0]\n"plant.payload" = [1.0]\n', "zip: lists must have one length"),
+    ('[random]\nsamples = 0\n', "random.samples = 0"),
+    ('[random]\nsamples = 4\n"plant.payload" = { uniform = [2.0, 1.0] }\n', "random.plant.payload.uniform"),
+    ('speed = 3\n', "speed = 3: unknown key"),
+])
+def test_bad_sweep_files(tmp_path, capsys, body, message):
+    path = _sweep_file(tmp_path, body)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and str(path) in err and message in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_random_samples_are_reproducible(tmp_path):
+    body = '[random]\nsamples = 5\nseed = 3\n"plant.mass_scale" = { uniform = [0.8, 1.2] }\n"controller.K1[1]" = { choice = [5.0, 10.0] }\n'
+    a, b = load_sweep(_sweep_file(tmp_path, body)), load_sweep(_sweep_file(tmp_path, body))
+    assert [c.params for c in a.cases] == [c.params for c in b.cases] and len(a.cases) == 5
+    assert all(0.8 <= c.params["plant.mass_scale"] <= 1.2 for c in a.cases)
+    assert Case({"x": 1}).id == Case({"x": 1}).id != Case({"x": 2}).id
