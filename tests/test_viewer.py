@@ -158,7 +158,8 @@ def test_view_serves_on_loopback_only(run_folder, browser):
                 assert s.connect_ex((other, port)) != 0, f"the viewer also listens on {other}"
         page = browser.new_page(viewport={"width": 800, "height": 600})
         page.goto(url)
-        _check_drawn_and_animated(page)
+        seen = _check_drawn_and_animated(page)
+        print(f"armbound view: {seen['moved']:.2%} of the pixels change in 1 s; the arm covers {seen['drawn']:.2%}")
         page.close()
     finally:
         proc.send_signal(2)  # Ctrl-C

@@ -187,28 +187,16 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
         ConfigError: unreadable file, TOML syntax error, unknown key, wrong type or range.
     """
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(path, None, "no such file")
-    if path.is_dir():
-        raise ConfigError(path, None, "is a directory, expected a TOML gains file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, None, f"cannot read: {exc.__class__.__name__}: {exc}") from None
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(path, None, f"TOML syntax error: {exc}") from None
-    return validate_scenario(raw, path), path
+    return validate_scenario(read_toml(path, "a TOML gains file"), path), path
 
 
-def read_toml(path: str | Path) -> dict:
+def read_toml(path: str | Path, what: str = "a TOML file") -> dict:
     """The TOML table of a file; errors name the file (no such file, a directory, syntax)."""
     path = Path(path)
     if not path.exists():
         raise ConfigError(path, None, "no such file")
     if path.is_dir():
-        raise ConfigError(path, None, "is a directory, expected a TOML file")
+        raise ConfigError(path, None, f"is a directory, expected {what}")
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
