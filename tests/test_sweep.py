@@ -47,6 +47,26 @@ def test_sweep_on_a_dask_cluster_matches_the_cases_run_one_by_one(tmp_path):
     assert table[0].startswith("id,controller.K1[0],plant.payload,status,error,wall_s,worst_rms_z1")
     assert len(table) == 5
     assert (tmp_path / "out" / "sweep.png").is_file() and (tmp_path / "out" / "sweep_heatmap.png").is_file()
+    pq = pytest.importorskip("pyarrow.parquet")
+    frame = pq.read_table(tmp_path / "out" / "sweep.parquet").to_pydict()
+    assert frame["id"] == [c.id for c in sweep.cases] and frame["status"] == ["ok"] * 4
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path):
+    """--scheduler ADDRESS: the same tasks on a Dask cluster that was already running."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    path = _sweep_file(tmp_path, '[zip]\n"plant.friction" = [0.0, 0.5]\n')
+    sweep = load_sweep(path)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
+        rows = run_sweep(sweep, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
+                         figures=False)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    rough, smooth = rows[1]["joints"][0]["rms_z1"], rows[0]["joints"][0]["rms_z1"]
+    assert rough != smooth  # the friction reached the plant
 
 
 def test_a_killed_sweep_resumes_and_runs_each_case_once(tmp_path):

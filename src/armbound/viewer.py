@@ -170,7 +170,7 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
         viz = MeshcatVisualizer(model, visual_model=geom)
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=root)
-        drawn.append((viz, geom, qs))
+        drawn.append((viz, geom, pin.GeometryData(geom), qs))
 
     data = model.createData()
     reach = 0.0
@@ -193,8 +193,7 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
     anim = Animation(default_framerate=fps * speed)
     for k, i in enumerate(_frame_indices(motion.t, fps)):
         with anim.at_frame(vis, k) as frame:
-            for viz, geom, qs in drawn:
-                gdata = pin.GeometryData(geom)
+            for viz, geom, gdata, qs in drawn:
                 pin.forwardKinematics(model, data, qs[i])
                 pin.updateGeometryPlacements(model, data, geom, gdata)
                 for gid, obj in enumerate(geom.geometryObjects):
