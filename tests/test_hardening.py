@@ -118,11 +118,17 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     path.write_text(text.replace("duration = 20.0", 'duration = 20.0\nengine = "scipy"'))  # about 40 s
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-                             "run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(8.0)
+                             "run", str(path), "--no-figures", "--no-motion", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=0)
+    # the progress bar shows once the integration has run for 2 s: interrupt it then
+    seen = ""
+    deadline = time.monotonic() + 120
+    while "paper_output_feedback: " not in seen and time.monotonic() < deadline and proc.poll() is None:
+        seen += proc.stderr.read(1)
+    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
+    err = seen + err
     assert proc.returncode == 130, err
     assert "interrupted; partial results saved" in err and "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())

@@ -70,7 +70,7 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
 
 
 def test_a_killed_sweep_resumes_and_runs_each_case_once(tmp_path):
-    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [4.0, 6.0, 8.0, 10.0, 12.0, 14.0]\n', duration=3.0)
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [4.0, 6.0, 8.0, 10.0, 12.0, 14.0]\n', duration=6.0)
     out = tmp_path / "out"
     cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
            "sweep", str(path), "-o", str(out), "--workers", "1", "--no-progress", "--no-figures"]
