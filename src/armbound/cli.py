@@ -1,4 +1,4 @@
-"""Command line: ``armbound run [FILE ...]``, ``armbound compare FILE``, ``armbound view FOLDER``.
+"""Command line: ``armbound run [FILE ...]``, ``compare FILE``, ``view FOLDER`` and ``sweep FILE``.
 
 Errors the user can fix (a wrong gains file or URDF) print one line on stderr and exit with
 status 2; an interrupted run saves what it computed and exits with 130; a run that stopped early
