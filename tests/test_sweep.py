@@ -151,6 +151,19 @@ def test_bad_sweep_files(tmp_path, capsys, body, message):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("text, message", [
+    ('duration = 1.0\n', "base: is required"),
+    ('base = 3\n', "base = 3: must be a path (a string)"),
+    ('base = "nothere.toml"\n', "nothere.toml: no such file"),
+])
+def test_sweep_base(tmp_path, capsys, text, message):
+    path = tmp_path / "study.toml"
+    path.write_text(text)
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err, err
+
+
 def test_random_samples_are_reproducible(tmp_path):
     body = '[random]\nsamples = 5\nseed = 3\n"plant.mass_scale" = { uniform = [0.8, 1.2] }\n"controller.K1[1]" = { choice = [5.0, 10.0] }\n'
     a, b = load_sweep(_sweep_file(tmp_path, body)), load_sweep(_sweep_file(tmp_path, body))

@@ -107,9 +107,10 @@ def load_sweep(path: str | Path) -> Sweep:
     for key in raw:
         if key not in _TOP:
             raise ConfigError(path, key, f"unknown key; known: {', '.join(sorted(_TOP))}", raw[key])
-    if "base" not in raw or not isinstance(raw["base"], str):
-        raise ConfigError(path, "base", "is required: the gains file to vary, relative to this file",
-                          raw.get("base", None)) if "base" in raw else ConfigError(path, "base", "is required")
+    if "base" not in raw:
+        raise ConfigError(path, "base", "is required: the gains file to vary, relative to this file")
+    if not isinstance(raw["base"], str):
+        raise ConfigError(path, "base", "must be a path (a string), relative to this file", raw["base"])
     base = (path.parent / raw["base"]).resolve()
     base_raw = read_toml(base)
     duration = raw.get("duration")
