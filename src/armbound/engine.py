@@ -148,13 +148,10 @@ class NNStepper:
                                   self.G, self.TN, self.ell, rtol, atol)
         return math.sqrt((fast + slow) / self.size)
 
-    def new_state_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.yf_new)))
-
-    def first_nonfinite(self) -> int | None:
-        """Index of the first non-finite entry of the new ``[q, q', ...]``, if any."""
-        bad = np.flatnonzero(~np.isfinite(self.yf_new))
-        return int(bad[0]) if bad.size else None
+    @property
+    def new_state(self) -> np.ndarray:
+        """The step's new explicit state ``[q, q', (pi)]`` (the weights follow from it)."""
+        return self.yf_new
 
     def accept(self) -> None:
         kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
@@ -222,13 +219,10 @@ class GenericStepper:
     def error_norm(self, h, rtol, atol) -> float:
         return kern.error_norm(self.y, self.y_new, self.ks, _E, h, rtol, atol)
 
-    def new_state_finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.y_new)))
-
-    def first_nonfinite(self) -> int | None:
-        """As :meth:`NNStepper.first_nonfinite`."""
-        bad = np.flatnonzero(~np.isfinite(self.y_new))
-        return int(bad[0]) if bad.size else None
+    @property
+    def new_state(self) -> np.ndarray:
+        """The step's new state ``[q, q', xc]``."""
+        return self.y_new
 
     def accept(self) -> None:
         self.y, self.y_new = self.y_new, self.y
@@ -290,8 +284,9 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
         stats.nfev += 6
         err = stepper.error_norm(h, rtol, atol)
         if not math.isfinite(err):
-            if not stepper.new_state_finite():
-                raise StepFailure(f"non-finite state at t = {t + h:.6g} s", stepper.first_nonfinite())
+            bad = np.flatnonzero(~np.isfinite(stepper.new_state))
+            if bad.size:
+                raise StepFailure(f"non-finite state at t = {t + h:.6g} s", int(bad[0]))
             err = 1e10
         if err < 1.0:
             factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err**-0.2)
