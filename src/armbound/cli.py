@@ -122,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "compare":
             return _compare(args)
         if args.command == "view":
+            _check_viewer_options(args)
             return _view(args.folder, args)
         if args.command == "sweep":
             return _sweep(args)
@@ -314,10 +315,10 @@ def _check_viewer_options(args) -> None:
 
 
 def _view(folder: Path, args) -> int:
-    """Serve the replay of a run folder until Ctrl-C (`armbound view`, `armbound run --view`)."""
+    """Serve the replay of a run folder until Ctrl-C (`armbound view`, `armbound run --view`);
+    the caller has checked the options."""
     from . import viewer
 
-    _check_viewer_options(args)
     motion = viewer.Motion.from_folder(folder)
     commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost)
 

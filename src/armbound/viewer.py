@@ -173,11 +173,12 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
         drawn.append((viz, geom, pin.GeometryData(geom), qs))
 
     data = model.createData()
+    frames = _frame_indices(motion.t, fps)
     reach = 0.0
     tip = model.nframes - 1  # the last frame of the chain: the end effector
     if path:
         pts = []
-        for qd in motion.q_d[_frame_indices(motion.t, fps)]:
+        for qd in motion.q_d[frames]:
             pin.framesForwardKinematics(model, data, qd)
             pts.append(data.oMf[tip].translation.copy())
         pts = np.array(pts)
@@ -191,16 +192,17 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
             vis[f"torque/{model.names[j]}"].set_object(mg.Sphere(radius), mg.MeshLambertMaterial(color=0x00FF00))
 
     anim = Animation(default_framerate=fps * speed)
-    for k, i in enumerate(_frame_indices(motion.t, fps)):
+    for k, i in enumerate(frames):
         with anim.at_frame(vis, k) as frame:
-            for viz, geom, gdata, qs in drawn:
+            for layer, (viz, geom, gdata, qs) in enumerate(drawn):
                 pin.forwardKinematics(model, data, qs[i])
                 pin.updateGeometryPlacements(model, data, geom, gdata)
                 for gid, obj in enumerate(geom.geometryObjects):
                     T = applyScalingOnHomegeneousTransform(gdata.oMg[gid].homogeneous, obj.meshScale)
                     frame[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)].set_transform(T)
-            if torque:
-                pin.forwardKinematics(model, data, motion.q[i])
+                if layer > 0 or not torque:
+                    continue
+                # the markers sit on the robot's joints, placed by the kinematics just computed
                 for j in range(1, model.njoints):
                     node = frame[f"torque/{model.names[j]}"]
                     node.set_transform(data.oMi[j].homogeneous)
@@ -208,7 +210,7 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
                     node["<object>"].set_property("material.color", "color", torque_color(ratio))
     vis.set_animation(anim, play=True, repetitions=repetitions)
     pin.framesForwardKinematics(model, data, motion.q[0])
-    gdata = pin.GeometryData(visual)
+    gdata = drawn[0][2]
     pin.updateGeometryPlacements(model, data, visual, gdata)
     seen = [data.oMf[k].translation for k in range(model.nframes)]
     seen += [gdata.oMg[k].translation for k in range(len(visual.geometryObjects))]
