@@ -51,8 +51,9 @@ def test_model_based_file_compares_its_bounded_part(tmp_path):
 
 
 def test_compare_paper_preset(tmp_path, capsys):
-    """The paper's network learns nothing (PAPER.md fact 6): learning gain 1 to within 1 %, while
-    the model-based reference tracks far better (model gap > 10)."""
+    """The paper's network learns nothing (its corner centres sit where phi < e^-6): learning,
+    twin and frozen gains of 1 to within 1 %, a learned term that misses f_d by more than 95 %,
+    while the model-based reference tracks far better (model gap > 10)."""
     out = tmp_path / "cmp"
     assert main(["compare", str(PAPER["B"]), "--duration", "4", "-o", str(out), "--no-figures"]) == 0
     printed = capsys.readouterr().out
@@ -61,22 +62,37 @@ def test_compare_paper_preset(tmp_path, capsys):
     assert summary["window_s"] == [2.0, 4.0]
     assert summary["learning_gain"] == pytest.approx(1.0, abs=0.01)
     assert summary["model_gap"] > 10
-    assert set(summary["variants"]) == {"nn", "off", "model_based"}
+    assert summary["twin_gain"] == pytest.approx(1.0, abs=0.01)
+    assert summary["frozen_gain"] == pytest.approx(1.0, abs=0.01)
+    assert len(summary["approximation_error"]) == 3
+    assert all(e > 0.95 for e in summary["approximation_error"])
+    assert set(summary["variants"]) == {"nn", "off", "twin", "model_based", "frozen", "zero"}
+    assert summary["variants"]["frozen"]["window_s"] == [0.0, 2.0]
     rows = (out / "compare.csv").read_text().splitlines()
-    assert rows[0].startswith("variant,joint,rms_z1") and len(rows) == 1 + 3 * 3
-    for v in ("nn", "off", "model_based"):
+    assert rows[0].startswith("variant,joint,window_start_s,window_end_s,rms_z1") and len(rows) == 1 + 6 * 3
+    for v in ("nn", "off", "twin", "model_based", "frozen", "zero"):
         assert (out / v / "metrics.json").is_file()
+    assert (out / "nn" / "network.npz").is_file() and not (out / "model_based" / "network.npz").exists()
 
 
 @pytest.mark.parametrize("kind", ["state_feedback", "output_feedback"])
-def test_default_design_beats_its_ablation_on_the_rrp_arm(kind):
-    """The paper's RRP scenario with the default network (examples/rrp_default_*.toml), 4 s: at
-    the end of the run, t in [3.5, 4] s (|q3| >= 0.25 m there), every joint's max |z1| is at
-    least 2x below the same controller's with adaptation off (measured: 3.3x to 143x)."""
-    setup = load(EXAMPLES / f"rrp_default_{kind}.toml")
+def test_high_gain_design_is_feedback(kind, tmp_path):
+    """The former default (design = "high_gain": gamma = 1e4, varsigma = 1e-2) on the paper's RRP
+    scenario, 4 s: at the end of the run, t in [3.5, 4] s (|q3| >= 0.25 m there), every joint's
+    max |z1| is at least 2x below the ablation's (measured 3.3x to 143x), but the one-node twin,
+    which can represent no function of the state, does as well to within a factor 1.5 on every
+    joint: what the design buys is feedback."""
+    text = (EXAMPLES / f"rrp_default_{kind}.toml").read_text()
+    text = text.replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(EXAMPLES.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    text = text.replace("[network]\n", '[network]\ndesign = "high_gain"\n')
+    f = tmp_path / "high_gain.toml"
+    f.write_text(text)
+    setup = load(f)
+    assert setup.controller.network.gamma.tolist() == [1e4] * 3 and setup.controller.network.varsigma == 1e-2
     peaks = {}
-    for name in ("nn", "off"):
-        tr = simulate(compare.variant(setup, name), duration=4.0).trajectory
+    for name in ("nn", "off", "twin"):
+        tr = simulate(compare.variant(setup, name, duration=4.0), duration=4.0).trajectory
         late = tr.t >= 3.5
         peaks[name] = np.abs(tr.z1[late]).max(axis=0)
     assert np.all(peaks["off"] > 2.0 * peaks["nn"]), peaks
+    assert np.all(peaks["twin"] < 1.5 * peaks["nn"]), peaks

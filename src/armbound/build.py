@@ -18,7 +18,7 @@ from .controllers import (
 from .errors import ConfigError
 from .observer import HighGainObserver
 from .plant import PinocchioPlant
-from .layouts import build_network
+from .layouts import build_network, default_gamma
 from .robots import robot_urdf
 from .reference import Sinusoid
 
@@ -97,16 +97,46 @@ def build(scenario: Scenario, path: Path) -> Setup:
         controller: Controller = ModelBasedController(gains, reference, model=plant)
     else:
         net = scenario.network
-        network = build_network(net, n, reference, scenario.simulation.duration)
+        if net.load is not None:
+            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration,
+                                              gains.K1)
+        else:
+            network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
+            theta0 = net.theta0
         if c.kind == "state_feedback":
-            controller = StateFeedbackNN(gains, reference, network=network, theta0=net.theta0)
+            controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
         else:
             o = scenario.observer
             pi0 = (_arr(o.pi1, n), _arr(o.pi2, n))
-            controller = OutputFeedbackNN(gains, reference, network=network, theta0=net.theta0,
+            controller = OutputFeedbackNN(gains, reference, network=network, theta0=theta0,
                                           observer=HighGainObserver(o.lambda1, o.rho), pi0=pi0)
     layout = scenario.network.layout if scenario.network is not None else None
     return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout)
+
+
+def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):
+    """The network and weights of ``[network] load``, with this file's gamma and varsigma (or
+    their defaults, gamma from the rule along this file's reference)."""
+    from dataclasses import replace
+
+    from .netfile import NetworkFileError, read_network
+
+    where = path.parent / net.load
+    try:
+        stored = read_network(where)
+    except NetworkFileError as exc:
+        raise ConfigError(path, "network.load", f"{where}: {exc}", net.load) from None
+    if stored.joint_names != list(plant.joint_names):
+        raise ConfigError(path, "network.load", f"{where} was learned on the joints {stored.joint_names} "
+                          f"({stored.robot}); this robot has {list(plant.joint_names)}", net.load)
+    if stored.network.z_dim != 6 * plant.n:
+        raise ConfigError(path, "network.load", f"{where} reads a Z of {stored.network.z_dim} entries; "
+                          f"this robot's Z has {6 * plant.n}", net.load)
+    resolved = net.resolved()
+    network = replace(stored.network, varsigma=float(resolved.varsigma))
+    gamma = (default_gamma(resolved, network, reference, plant.n, duration, K1) if net.gamma is None
+             else np.asarray(net.gamma, dtype=float))
+    return replace(network, gamma=gamma), stored.theta
 
 
 def _budgets(c, plant: PinocchioPlant, path: Path):

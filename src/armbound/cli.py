@@ -50,20 +50,27 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _viewer_options(run)
     cmp = sub.add_parser(
         "compare",
-        help="what the learning buys: NN, adaptation off, model-based",
-        description="Run a gains file three ways, in parallel: the NN controller as configured, "
-        "the same controller with adaptation off (gamma = 0, theta = 0: the bounded PD-like part "
-        "alone), and the model-based controller (23) with the same K, K1 and budgets. Prints and "
-        "writes (compare.csv, compare.json, compare.png) the per-joint RMS and max |z1| over the "
-        "window, the torque ranges, the learning gain (geometric mean over joints of "
-        "RMS(off) / RMS(nn)) and the model gap (RMS(nn) / RMS(model-based)).",
+        help="what the learning buys: NN, adaptation off, a no-capacity twin, frozen weights, model-based",
+        description="Run a gains file four ways, in parallel: the NN controller as configured "
+        "(nn); the same with adaptation off (off: gamma = 0, theta = 0, the bounded PD-like part "
+        "alone); the same with a one-node network, phi = 1, with the network's mean adaptation "
+        "rate and leak (twin: pure feedback on z2, no capacity to learn); and the model-based "
+        "controller (23) with the same K, K1 and budgets. Then continue from the NN run's final "
+        "state for as long as the window, with its final weights frozen (frozen) and with none "
+        "(zero). Prints and writes compare.csv, compare.json, compare.png and learned.png: "
+        "per-joint RMS and max |z1|, learning_gain = RMS(off) / RMS(nn), twin_gain = "
+        "RMS(twin) / RMS(nn), frozen_gain = RMS(zero) / RMS(frozen) (geometric means over the "
+        "joints), approximation_error per joint (the learned term against Pinocchio's "
+        "f_d = M q_d'' + C q_d' + G along the reference) and the model gap "
+        "RMS(nn) / RMS(model-based).",
     )
     cmp.add_argument("file", type=Path, metavar="FILE", help="gains file (TOML)")
     cmp.add_argument("-o", "--out", type=Path, metavar="DIR",
                      help="folder (default runs/<name>-compare-<date>-<time>); one sub-folder per variant")
     cmp.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
     cmp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
-                     help="evaluation window [s] (default: the second half of the run)")
+                     help="evaluation window [s] of the run (default: its last 20 s, or its second "
+                     "half when shorter); the continuations last as long as the window")
     cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
     cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures and motion.html")
     view = sub.add_parser(
@@ -215,20 +222,22 @@ def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None
 
 
 def _worker(path: str, folder: str, duration: float | None, figures: bool, variant: str | None = None,
-            window=None, motion: bool | None = None):
+            window=None, motion: bool | None = None, start=None):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
-    (metrics, exit status, t, z1)."""
+    (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
+    continuation variant starts."""
     from .build import load
 
     setup = load(path)
     if variant is not None:
         from . import compare
 
-        setup = compare.variant(setup, variant)
+        state, t_final = start if start is not None else (None, None)
+        setup = compare.variant(setup, variant, duration, state, t_final)
     result, metrics = _simulate_and_save(setup, Path(folder), duration, figures,
                                          None if window is None else tuple(window),
                                          motion=figures if motion is None else motion)
-    return metrics, _status(result), result.trajectory.t, result.trajectory.z1
+    return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
 
 def _compare(args) -> int:
@@ -241,38 +250,63 @@ def _compare(args) -> int:
 
     from . import compare
     from .build import load
+    from .controllers import StateFeedbackNN
     from .results import _atomic_write, default_run_folder
 
     _check_duration(args.duration)
     setup = load(args.file)
     duration = args.duration if args.duration is not None else setup.simulation.duration
-    window = tuple(args.window) if args.window else (0.5 * duration, duration)
+    window = tuple(args.window) if args.window else compare.default_window(duration)
     if not (0.0 <= window[0] < window[1] <= duration):
         return _fail(f"--window = {list(window)}: must satisfy 0 <= T0 < T1 <= duration = {duration:g} s")
-    names = [v for v in compare.VARIANTS if compare.variant(setup, v) is not None]
+    nn = isinstance(setup.controller, StateFeedbackNN)
+    names = list(compare.VARIANTS) if nn else ["off", "model_based"]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
     _check_out(out, args.overwrite)
+    span = window[1] - window[0]  # the continuations last as long as the window
     workers = min(len(names), os.cpu_count() or 1)
-    print(f"comparing {', '.join(names)} on {workers} processes", flush=True)
+    print(f"comparing {', '.join(names)}" + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN "
+          f"run's end for {span:g} s" if nn else "") + f", on {workers} processes", flush=True)
+    figs = not args.no_figures
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, not args.no_figures,
-                                  v, window) for v in names}
-        results = {v: f.result() for v, f in futures.items()}
+        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window)
+                   for v in names}
+        results = {}
+        if nn:
+            results["nn"] = futures["nn"].result()
+            if results["nn"][0]["complete"]:
+                start = (results["nn"][4], duration)
+                for v in compare.CONTINUATIONS:
+                    futures[v] = pool.submit(_worker, str(args.file), str(out / v), span, figs, v, (0.0, span),
+                                             None, start)
+        for v, f in futures.items():
+            results[v] = f.result()
     metrics = {v: r[0] for v, r in results.items()}
-    summary = compare.summarize(metrics)
+    approx = None
+    if nn and "frozen" in results:
+        res_nn = results["nn"]
+        n = setup.plant.n
+        theta = res_nn[4][2 * n : 2 * n + n * setup.controller.network.n_nodes].reshape(n, -1)
+        approx = compare.approximation(setup, theta, duration, span)
+    summary = compare.summarize(metrics, approx, setup.plant.joint_names)
     summary["gains_file"] = str(args.file)
+    summary["duration_s"] = duration
     _atomic_write(out / "compare.json", (json.dumps(summary, indent=2) + "\n").encode())
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(compare.csv_rows(summary))
     _atomic_write(out / "compare.csv", buf.getvalue().encode())
-    if not args.no_figures:
-        from .plots import compare_errors
+    if figs:
+        from .plots import compare_errors, learned_term
 
-        fig = compare_errors({v: (r[2], r[3]) for v, r in results.items()}, setup.plant.joint_names,
-                             setup.plant.joint_units, window)
-        png = io.BytesIO()
-        fig.savefig(png, format="png", dpi=110)
-        _atomic_write(out / "compare.png", png.getvalue())
+        series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
+        pngs = {"compare.png": compare_errors(series, setup.plant.joint_names, setup.plant.joint_units, window,
+                                              (duration, duration + span) if "frozen" in results else None)}
+        if approx is not None:
+            pngs["learned.png"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
+        for fname, fig in pngs.items():
+            png = io.BytesIO()
+            fig.savefig(png, format="png", dpi=110)
+            _atomic_write(out / fname, png.getvalue())
     print(compare.table(summary))
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
     print(f"compare folder: {out}")

@@ -66,14 +66,26 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
 
 
-#: The default design's adaptation gain gamma_i and sigma-modification (README, "Does the
-#: network learn?"): the weights leak with rate gamma * varsigma = 100 [1/s].
-DEFAULT_GAMMA, DEFAULT_VARSIGMA = 1.0e4, 1.0e-2
+#: The default ("learning") design (README, "Does the network learn?"): without gamma, each
+#: joint's gamma_i = LEARNING_RATE * K1_i / s, where s is the mean of ||phi||^2 along the
+#: reference, so that the network's error along the path decays through the z2 feedback at
+#: LEARNING_RATE [1/s]; no sigma-modification leak, so what is learned is kept; the reference
+#: layout puts NODES_PER_PERIOD centres per period of the slowest joint.
+LEARNING_RATE, LEARNING_VARSIGMA, NODES_PER_PERIOD = 1.25, 0.0, 150
+#: The "high_gain" design (the default before 0.2): gamma = 1e4, varsigma = 1e-2 (the weights
+#: leak at gamma varsigma = 100 [1/s], they forget in about 10 ms) and 600 centres over the run.
+#: It is a bounded high-gain feedback on z2: its one-node twin tracks as well.
+HIGH_GAIN_GAMMA, HIGH_GAIN_VARSIGMA, HIGH_GAIN_NODES = 1.0e4, 1.0e-2, 600
 
 InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
 
 
 class NetworkSection(_Section):
+    design: Literal["learning", "high_gain"] = "learning"
+    """learning (the default): gamma from learning_rate, no leak, centres over one period of a
+    periodic reference: the weights converge to psi along the path and keep it. high_gain: the
+    former default (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded high-gain
+    feedback whose one-node twin tracks as well; it learns nothing that it keeps."""
     layout: Literal["grid", "halton", "reference"] = "reference"
     """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
     (the default): centres laid along the reference trajectory. Centres live in the scaled
@@ -88,7 +100,8 @@ class NetworkSection(_Section):
     levels: list[float] | None = Field(default=None, min_length=1, max_length=16)
     """grid: the levels of each input (the paper: [-1, 1])."""
     nodes: Annotated[int, Field(gt=0, le=1 << 20)] | None = None
-    """halton and reference: the number of centres l (default 600)."""
+    """halton and reference: the number of centres l (default: 150 per period of the slowest
+    joint over the span of the centres; high_gain: 600)."""
     eta2: Pos | None = None
     """Squared width eta^2 in scaled units; grid: required; else default (width x spacing)^2."""
     width: Pos = 4.0
@@ -98,10 +111,18 @@ class NetworkSection(_Section):
     seed: Annotated[int, Field(ge=0)] = 0
     """halton: the scrambling seed."""
     gamma: list[NonNeg] | None = None
-    """Gamma_i = gamma_i I; default DEFAULT_GAMMA for every joint."""
+    """Gamma_i = gamma_i I; default learning_rate * K1_i / mean ||phi||^2 along the reference
+    (high_gain: 1e4)."""
+    learning_rate: Annotated[float, Field(gt=0, le=1e4)] | None = None
+    """[1/s] the rate gamma_i mean||phi||^2 / K1_i that sets gamma when gamma is absent
+    (default 1.25)."""
     varsigma: NonNeg | None = None
-    """The sigma-modification; default DEFAULT_VARSIGMA."""
+    """The sigma-modification; default 0 (high_gain: 1e-2)."""
     theta0: float = 0.0
+    load: str | None = None
+    """A network.npz (relative to the gains file) written by an earlier run: its centres, widths,
+    inputs and scaling, and its weights as theta_hat(0). gamma and varsigma still come from this
+    section (gamma = 0 keeps the weights frozen)."""
     max_nodes: Annotated[int, Field(gt=0)] = 1 << 20
     """Refuse layouts with more nodes than this (memory: n * l weights)."""
 
@@ -111,12 +132,15 @@ class NetworkSection(_Section):
         upd = {}
         if self.inputs is None:
             upd["inputs"] = ["q", "dq", "z1", "z2"] if grid else ["qd", "dqd"]
+        high = self.design == "high_gain"
         if self.varsigma is None:
-            upd["varsigma"] = DEFAULT_VARSIGMA
+            upd["varsigma"] = HIGH_GAIN_VARSIGMA if high else LEARNING_VARSIGMA
         if self.scaling is None:
             upd["scaling"] = "none" if grid else "reference"
-        if not grid and self.nodes is None:
-            upd["nodes"] = 600
+        if high and not grid and self.nodes is None:
+            upd["nodes"] = HIGH_GAIN_NODES
+        if not high and self.gamma is None and self.learning_rate is None:
+            upd["learning_rate"] = LEARNING_RATE
         return self.model_copy(update=upd)
 
 
@@ -241,6 +265,12 @@ def _check_sections(s: Scenario, path: Path) -> None:
         if net.inputs is not None and len(set(net.inputs)) != len(net.inputs):
             raise ConfigError(path, "network.inputs", "names an input twice", net.inputs)
         needed, unused = (("levels", "eta2"), ("nodes", "width", "seed")) if net.layout == "grid" else ((), ("levels",))
+        if net.gamma is not None and net.learning_rate is not None:
+            raise ConfigError(path, "network.learning_rate", "sets gamma when gamma is absent; give one "
+                              "of network.gamma and network.learning_rate", net.learning_rate)
+        if net.design == "high_gain" and net.learning_rate is not None:
+            raise ConfigError(path, "network.learning_rate", "is not used by network.design = 'high_gain'",
+                              net.learning_rate)
         for key in needed:
             if getattr(net, key) is None:
                 raise ConfigError(path, f"network.{key}", f"is required for network.layout = {net.layout!r}")
@@ -248,6 +278,11 @@ def _check_sections(s: Scenario, path: Path) -> None:
             if key in net.model_fields_set:
                 raise ConfigError(path, f"network.{key}", f"is not used by network.layout = {net.layout!r}",
                                   getattr(net, key))
+        if net.load is not None:
+            for key in sorted(net.model_fields_set - {"load", "gamma", "varsigma", "max_nodes", "design",
+                                                      "learning_rate"}):
+                raise ConfigError(path, f"network.{key}", "is not used with network.load (the file "
+                                  "defines the network and its weights)", getattr(net, key))
         if net.layout != "halton" and "seed" in net.model_fields_set:
             raise ConfigError(path, "network.seed", f"is not used by network.layout = {net.layout!r}", net.seed)
     if s.simulation.engine == "fast" and s.simulation.method != "RK45":
@@ -298,7 +333,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         if v is not None and len(v) != n:
             raise ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
     net = s.network.resolved() if s.network is not None else None
-    if net is not None:
+    if net is not None and net.load is None:
         d = n * len(net.inputs)
         if net.layout == "grid":
             nodes = len(net.levels) ** d
@@ -309,5 +344,5 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
                     f"{net.max_nodes}; use layout = 'halton' or 'reference', or fewer inputs",
                     net.levels,
                 )
-        elif net.nodes > net.max_nodes:
+        elif net.nodes is not None and net.nodes > net.max_nodes:
             raise ConfigError(path, "network.nodes", f"above network.max_nodes = {net.max_nodes}", net.nodes)

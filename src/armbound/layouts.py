@@ -8,7 +8,8 @@ the reference velocity, z1 by 0.1 rad, z2 by 1 rad/s; ``"none"``: raw, as in the
   of Z, l = 2^{4n});
 * ``halton``: ``nodes`` scrambled Halton points in [-1, 1]^d, spacing 2 / l^{1/d};
 * ``reference``: ``nodes`` points of the reference trajectory (q_d, q_d', z1 = 0, z2 = 0) over
-  the run, spacing the median distance between consecutive centres.
+  one period of a periodic reference, else over the run; spacing the median distance between
+  consecutive centres.
 
 Without ``eta2``, the width is eta = width x spacing.
 """
@@ -18,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import qmc
 
-from .config import DEFAULT_GAMMA
+from .config import HIGH_GAIN_GAMMA, NODES_PER_PERIOD
 from .rbf import RBFNetwork
 from .reference import Sinusoid
 
@@ -52,25 +53,72 @@ def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str):
     return np.array(sel), np.array(shift, dtype=float), np.array(scale, dtype=float)
 
 
-def build_network(net, n: int, reference: Sinusoid, duration: float) -> RBFNetwork:
-    """The :class:`RBFNetwork` a ``[network]`` section describes."""
+def reference_span(reference, duration: float) -> float:
+    """The time span [s] the ``reference`` layout lays its centres over: one period of a
+    periodic reference (the path then repeats: more passes only revisit the same centres), else
+    the whole run of ``duration`` [s]."""
+    period = reference.period() if hasattr(reference, "period") else None
+    return period if period is not None and period < duration else duration
+
+
+def default_nodes(reference, span: float) -> int:
+    """NODES_PER_PERIOD centres per period of the slowest moving joint, over ``span`` [s]."""
+    w = np.abs(reference.omega[reference.amplitude != 0.0])
+    slowest = 2.0 * np.pi / w.min() if w.size else span
+    return max(NODES_PER_PERIOD, int(np.ceil(NODES_PER_PERIOD * span / slowest - 1e-9)))
+
+
+def reference_inputs(reference, n: int, t: np.ndarray) -> np.ndarray:
+    """Z along the reference, ``(len(t), 6n)``: ``[q_d, q_d', 0, 0, q_d, q_d']`` (the state on
+    the reference: z1 = 0, and z2 = 0 since alpha = q_d' there)."""
+    rows = [reference(float(tk)) for tk in t]
+    zero = np.zeros(n)
+    return np.array([np.concatenate((r.q, r.dq, zero, zero, r.q, r.dq)) for r in rows])
+
+
+def mean_phi_sq(network: RBFNetwork, reference, n: int, duration: float, samples: int = 4000) -> float:
+    """``mean ||phi(Z_d(t))||^2`` over ``t`` in [0, duration] [s] along the reference."""
+    z = reference_inputs(reference, n, np.linspace(0.0, duration, samples))
+    return float(np.mean([np.dot(p, p) for p in (network.phi(zk) for zk in z)]))
+
+
+def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, K1) -> np.ndarray:
+    """gamma of a section that gives none: ``learning_rate * K1_i / mean ||phi||^2`` along the
+    reference (the network's error along the path then decays through the z2 feedback, K1 z2,
+    at learning_rate [1/s]); the high_gain design's 1e4."""
+    if net.learning_rate is None:
+        return np.full(n, HIGH_GAIN_GAMMA)
+    s = mean_phi_sq(network, reference, n, duration)
+    return net.learning_rate * np.asarray(K1, dtype=float) / max(s, 1e-300)
+
+
+def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) -> RBFNetwork:
+    """The :class:`RBFNetwork` a ``[network]`` section describes; ``K1`` [N m] / [N] sets the
+    default gamma (see :func:`default_gamma`)."""
+    import dataclasses
+
     net = net.resolved()
     sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling)
     d = len(sel)
-    gamma = np.full(n, DEFAULT_GAMMA) if net.gamma is None else np.asarray(net.gamma, dtype=float)
+    gamma = np.zeros(n) if net.gamma is None else np.asarray(net.gamma, dtype=float)
     common = dict(inputs=sel, shift=shift, scale=scale, z_dim=6 * n, normalize=net.normalize)
     if net.layout == "grid":
         base = RBFNetwork.grid([np.asarray(net.levels, float)] * d, net.eta2, gamma, net.varsigma)
-        return RBFNetwork(base.centres, base.eta2, gamma, net.varsigma, base.grid_levels, **common)
-    if net.layout == "halton":
-        centres = 2.0 * qmc.Halton(d, scramble=True, seed=net.seed).random(net.nodes) - 1.0
-        spacing = 2.0 / net.nodes ** (1.0 / d)
+        network = RBFNetwork(base.centres, base.eta2, gamma, net.varsigma, base.grid_levels, **common)
     else:
-        t = np.linspace(0.0, duration, net.nodes, endpoint=False)
-        rows = [reference(tk) for tk in t]
-        full = np.array([np.concatenate((r.q, r.dq, np.zeros(n), np.zeros(n), r.q, r.dq)) for r in rows])
-        centres = (full[:, sel] - shift) / scale
-        gaps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
-        spacing = float(np.median(gaps)) if len(gaps) and np.median(gaps) > 0 else 1.0
-    eta2 = net.eta2 if net.eta2 is not None else (net.width * spacing) ** 2
-    return RBFNetwork(centres, np.full(len(centres), eta2), gamma, net.varsigma, **common)
+        if net.layout == "halton":
+            nodes = net.nodes if net.nodes is not None else default_nodes(reference, duration)
+            centres = 2.0 * qmc.Halton(d, scramble=True, seed=net.seed).random(nodes) - 1.0
+            spacing = 2.0 / nodes ** (1.0 / d)
+        else:
+            span = duration if net.design == "high_gain" else reference_span(reference, duration)
+            nodes = net.nodes if net.nodes is not None else default_nodes(reference, span)
+            t = np.linspace(0.0, span, nodes, endpoint=False)
+            centres = (reference_inputs(reference, n, t)[:, sel] - shift) / scale
+            gaps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+            spacing = float(np.median(gaps)) if len(gaps) and np.median(gaps) > 0 else 1.0
+        eta2 = net.eta2 if net.eta2 is not None else (net.width * spacing) ** 2
+        network = RBFNetwork(centres, np.full(len(centres), eta2), gamma, net.varsigma, **common)
+    if net.gamma is None:
+        network = dataclasses.replace(network, gamma=default_gamma(net, network, reference, n, duration, K1))
+    return network

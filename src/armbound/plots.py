@@ -108,17 +108,39 @@ def figures(setup, result: SimulationResult) -> dict[str, Figure]:
 
 
 def compare_errors(series: dict[str, tuple[np.ndarray, np.ndarray]], names: list[str],
-                   units: list[str], window: tuple[float, float]) -> Figure:
-    """|z1| of each variant per joint, on a log scale, with the evaluation window shaded;
+                   units: list[str], window: tuple[float, float],
+                   continuation: tuple[float, float] | None = None) -> Figure:
+    """|z1| of each variant per joint, on a log scale, with the evaluation window shaded (and the
+    continuation, where the frozen and zero runs go on from the NN run's end);
     ``series[variant] = (t, z1)``."""
     n = len(names)
-    fig, axes = _axes(n, "Tracking error |z1|: NN, adaptation off, model-based")
+    fig, axes = _axes(n, "Tracking error |z1|: NN, adaptation off, twin, model-based; then frozen and zero")
+    styles = {"frozen": dict(color="k"), "zero": dict(color="0.55", ls="--")}
     for i, ax in enumerate(axes):
         for label, (t, z1) in series.items():
-            ax.semilogy(t, np.abs(z1[:, i]) + 1e-16, lw=0.9, label=label)
+            ax.semilogy(t, np.abs(z1[:, i]) + 1e-16, lw=0.9, label=label, **styles.get(label, {}))
         ax.axvspan(*window, color="0.9", zorder=0)
+        if continuation is not None:
+            ax.axvspan(*continuation, color="#dde8f5", zorder=0)
         ax.set_ylabel(f"{names[i]} [{units[i]}]")
     axes[0].legend(loc="upper right", fontsize=8, ncol=3)
+    return fig
+
+
+def learned_term(approx: dict, names: list[str], units: list[str]) -> Figure:
+    """The learned term B tanh(B^-1 theta^T phi(Z_d)) against the ideal f_d along the reference,
+    per joint (``approx`` from :func:`armbound.compare.approximation`)."""
+    n = len(names)
+    fig, axes = _axes(n, "What the network learned: its term against f_d = M q_d'' + C q_d' + G")
+    t = approx["t"]
+    force = {"m": "N", "rad": "N m"}
+    for i, ax in enumerate(axes):
+        ax.plot(t, approx["f_d"][:, i], color="k", lw=1.6, label="f_d (Pinocchio)")
+        ax.plot(t, approx["learned"][:, i], color="tab:orange", lw=1.0, ls="--", label="learned (final weights)")
+        sat = " (saturated)" if approx["saturated"][i] else ""
+        ax.set_ylabel(f"{names[i]} [{force.get(units[i], 'N m')}]")
+        ax.set_title(f"relative RMS error {approx['error'][i]:.2%}{sat}", fontsize=8, loc="right")
+    axes[0].legend(loc="upper left", fontsize=8, ncol=2)
     return fig
 
 

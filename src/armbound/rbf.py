@@ -65,8 +65,8 @@ class RBFNetwork:
         for name, v in (("inputs", sel), ("shift", shift), ("scale", scale), ("z_dim", zdim)):
             object.__setattr__(self, name, v)
         e = np.broadcast_to(np.asarray(self.eta2, dtype=float), (c.shape[0],)).copy()
-        if np.any(~np.isfinite(e)) or np.any(e <= 0.0):
-            raise ValueError("eta2 must be finite and > 0")
+        if np.any(np.isnan(e)) or np.any(e <= 0.0):
+            raise ValueError("eta2 must be > 0 (inf: a node that is 1 everywhere)")
         g = np.asarray(self.gamma, dtype=float).reshape(-1)
         if np.any(g < 0.0) or not np.all(np.isfinite(g)):
             raise ValueError("gamma must be finite and >= 0")
@@ -101,6 +101,14 @@ class RBFNetwork:
     def paper(cls, n: int, gamma: np.ndarray, varsigma: float, eta2: float = 1.0) -> "RBFNetwork":
         """The paper's layout: centres on ``{-1, 1}^{4n}``, ``l = 2^{4n}``, one width ``eta^2``."""
         return cls.grid([np.array([-1.0, 1.0])] * (4 * n), eta2, gamma, varsigma)
+
+    @classmethod
+    def constant(cls, n: int, gamma: np.ndarray, varsigma: float, z_dim: int) -> "RBFNetwork":
+        """One node with ``phi = 1`` everywhere (an infinite width): ``psi_hat_i = theta_i`` and
+        the law (32) becomes the leaky integral ``theta_i' = -gamma_i (z2_i + varsigma theta_i)``.
+        It can represent no function of the state: the no-capacity twin of a network."""
+        return cls(np.zeros((1, 1)), np.full(1, np.inf), gamma, varsigma, inputs=np.zeros(1, np.int64),
+                   z_dim=z_dim)
 
     # -- sizes ------------------------------------------------------------------------------
     @property

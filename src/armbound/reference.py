@@ -59,6 +59,25 @@ class Sinusoid:
         a, w = self.amplitude, self.omega
         return ReferenceSample(a * s + self.offset, a * w * c, -a * w * w * s)
 
+    def shifted(self, t0: float) -> "Sinusoid":
+        """The same reference started at ``t0`` [s]: ``shifted(t0)(t) = self(t0 + t)`` (exactly, up
+        to rounding: only the phases change)."""
+        return Sinusoid(self.amplitude, self.omega, self.phase + self.omega * float(t0), self.offset)
+
+    def period(self, rtol: float = 1e-9, max_ratio: int = 64) -> float | None:
+        """The common period [s] of the joints that move, ``None`` when their frequencies are not
+        in a ratio of integers up to ``max_ratio`` (a quasi-periodic reference)."""
+        w = np.abs(self.omega[self.amplitude != 0.0])
+        if w.size == 0:
+            return None
+        base = 2.0 * np.pi / w  # each joint's period
+        for k in range(1, max_ratio + 1):  # the smallest multiple of the first period that all share
+            p = k * base[0]
+            m = p / base
+            if np.all(np.abs(m - np.round(m)) <= rtol * np.maximum(m, 1.0)):
+                return float(p)
+        return None
+
 
 def paper_reference() -> Sinusoid:
     """The paper's ``x_d = [0.5 sin t, 0.6 cos t, 0.7 sin t]`` (cos t = sin(t + pi/2))."""

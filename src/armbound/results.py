@@ -133,6 +133,16 @@ def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndar
     return header, np.hstack(cols)
 
 
+def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
+    """theta_hat ``(n, l)`` at the end of the run (``None`` without a network)."""
+    c = setup.controller
+    net = getattr(c, "network", None)
+    if net is None:
+        return None
+    n = setup.plant.n
+    return result.final_state[2 * n : 2 * n + n * net.n_nodes].reshape(n, net.n_nodes).copy()
+
+
 def write_run(folder: Path, setup: Setup, result: SimulationResult,
               metrics: dict[str, Any], figures: bool = True, motion: bool = True) -> list[Path]:
     """Write the run folder; returns the files written. Each file is written atomically.
@@ -163,6 +173,14 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
 
     _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
     written.append(folder / "metrics.json")
+
+    weights = final_weights(setup, result)
+    if weights is not None:
+        from .netfile import network_bytes
+
+        _atomic_write(folder / "network.npz", network_bytes(setup.controller.network, weights,
+                                                            setup.plant.source, setup.plant.joint_names))
+        written.append(folder / "network.npz")
 
     if setup.source is not None:
         _atomic_write(folder / "gains.toml", Path(setup.source).read_bytes())

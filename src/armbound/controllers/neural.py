@@ -30,7 +30,8 @@ class StateFeedbackNN(Controller):
     """Eq. (30)-(33). Internal state: ``theta_hat`` flattened, ``n * l`` values."""
 
     network: RBFNetwork | None = None
-    theta0: float = 0.0
+    #: ``theta_hat(0)``: one value for every weight, or the ``(n, l)`` weights (a stored network).
+    theta0: float | np.ndarray = 0.0
     kind = "state_feedback"
 
     def __post_init__(self) -> None:
@@ -43,13 +44,24 @@ class StateFeedbackNN(Controller):
             raise ValueError(f"network reads a Z of {self.network.z_dim} entries; Z has {4 * self.n} "
                              f"([q, q', z1, z2]) or {6 * self.n} (with [q_d, q_d'])")
         self._n_theta = self.n * self.network.n_nodes
+        th = np.asarray(self.theta0, dtype=float)
+        if th.ndim and th.shape != (self.n, self.network.n_nodes):
+            raise ValueError(f"theta0 must be a number or ({self.n}, {self.network.n_nodes}) weights, "
+                             f"got shape {th.shape}")
+        if not np.all(np.isfinite(th)):
+            raise ValueError("theta0 must be finite")
 
     @property
     def n_states(self) -> int:
         return self._n_theta
 
+    def initial_weights(self) -> np.ndarray:
+        """``theta_hat(0)`` flattened (``n * l`` values, a new array)."""
+        return np.broadcast_to(np.asarray(self.theta0, dtype=float),
+                               (self.n, self.network.n_nodes)).reshape(-1).copy()
+
     def initial_state(self) -> np.ndarray:
-        return np.full(self._n_theta, float(self.theta0))
+        return self.initial_weights()
 
     def theta(self, xc: np.ndarray) -> np.ndarray:
         """``theta_hat`` as ``(n, l)`` (a view into ``xc``)."""
@@ -96,7 +108,7 @@ class OutputFeedbackNN(StateFeedbackNN):
 
     def initial_state(self) -> np.ndarray:
         pi1, pi2 = self.pi0 if self.pi0 is not None else (np.zeros(self.n), np.zeros(self.n))
-        return np.concatenate((np.full(self._n_theta, float(self.theta0)), pi1, pi2))
+        return np.concatenate((self.initial_weights(), pi1, pi2))
 
     def _pi(self, xc):
         n, k = self.n, self._n_theta
