@@ -194,3 +194,29 @@ def test_network_file_that_does_not_fit(tmp_path, capsys, case, network, expect)
     assert len(err.splitlines()) == 1 and str(f) in err, err
     for piece in expect:
         assert piece in err, err
+
+
+def test_learned_network_beats_zero_and_its_twin(tmp_path):
+    """`armbound compare` on the double pendulum with a faster reference (omega = 2 and 3 rad/s,
+    common period 2 pi s) and learning_rate = 4 /s, 40 s of learning, window [30, 40] s. The
+    final weights, frozen, track at least 20x better than theta = 0 over the 10 s continuation
+    (measured 65x); the network beats its one-node twin at least 3x (measured 8.2x); the learned
+    term is within 10 % of Pinocchio's f_d on both joints (measured 3.8 % and 5.5 %)."""
+    text = DP.read_text().replace("omega = [1.0, 1.5]", "omega = [2.0, 3.0]")
+    text = text.replace("learning_rate = 1.25", "learning_rate = 4.0")
+    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
+    assert "omega = [2.0, 3.0]" in text and "learning_rate = 4.0" in text
+    f = tmp_path / "dp_fast.toml"
+    f.write_text(text)
+    out = tmp_path / "cmp"
+    assert main(["compare", str(f), "--duration", "40", "--window", "30", "40", "-o", str(out)]) == 0
+    s = json.loads((out / "compare.json").read_text())
+    assert s["frozen_gain"] >= 20, s["frozen_gain"]
+    assert s["twin_gain"] >= 3, s["twin_gain"]
+    assert s["learning_gain"] >= 10, s["learning_gain"]
+    assert len(s["approximation_error"]) == 2 and max(s["approximation_error"]) <= 0.10, s["approximation_error"]
+    assert s["variants"]["frozen"]["window_s"] == [0.0, 10.0]
+    for png in ("compare.png", "learned.png"):
+        assert (out / png).stat().st_size > 10_000
+    stored = read_network(out / "nn" / "network.npz")
+    assert stored.network.n_nodes == 300  # one common period, 2 pi s: 150 per period (pi s) of joint 1

@@ -88,6 +88,9 @@ def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, 
     at learning_rate [1/s]); the high_gain design's 1e4."""
     if net.learning_rate is None:
         return np.full(n, HIGH_GAIN_GAMMA)
+    if K1 is None:
+        raise ValueError("the default gamma (learning_rate x K1 / mean ||phi||^2) needs the gains' K1; "
+                         "pass K1 or give network.gamma")
     s = mean_phi_sq(network, reference, n, duration)
     return net.learning_rate * np.asarray(K1, dtype=float) / max(s, 1e-300)
 

@@ -61,7 +61,8 @@ def compute_metrics(setup: Setup, result: SimulationResult,
     net = getattr(setup.controller, "network", None)
     network = None if net is None else {
         "layout": setup.layout or "custom", "nodes": int(net.n_nodes), "inputs": int(net.n_inputs),
-        "normalize": bool(net.normalize),
+        "normalize": bool(net.normalize), "gamma": [float(g) for g in net.gamma],
+        "varsigma": float(net.varsigma),
     }
     return {
         "scenario": setup.name,
