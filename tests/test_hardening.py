@@ -48,6 +48,13 @@ CORPUS = {
     "urdf_non_pd_inertia.toml": ["robot.urdf = '../urdf/non_psd_inertia.urdf'", "not positive semi-definite"],
     "urdf_missing_mesh.toml": ["robot.urdf = '../urdf/missing_mesh.urdf'", "mesh 'meshes/nothere.stl' not found"],
     "urdf_joint_without_limits.toml": ["robot.urdf = 'no_limits.urdf'", "joint 'j1' is revolute but has no <limit>"],
+    "network_load_missing.toml": ["network.load = 'nothere.npz'", "nothere.npz: no such file"],
+    "network_load_not_a_network.toml": ["network.load = 'malformed.urdf'", "not a network file"],
+    "network_load_other_robot.toml": ["network.load = 'double_pendulum_network.npz'",
+                                      "learned on the joints ['joint_1', 'joint_2']", "this robot has"],
+    "network_load_with_layout.toml": ["network.nodes = 100", "not used with network.load"],
+    "network_gamma_and_learning_rate.toml": ["network.learning_rate = 2.0", "give one of network.gamma"],
+    "network_silent.toml": ["network:", "all but silent along the reference", "give network.gamma"],
 }
 
 

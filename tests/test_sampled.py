@@ -133,3 +133,21 @@ def test_several_files_run_in_parallel(tmp_path, capsys):
     for name, kind in (("paper_model_based", "model_based"), ("paper_state_feedback", "state_feedback")):
         m = json.loads((tmp_path / name / "metrics.json").read_text())
         assert m["complete"] and m["controller"] == kind
+
+
+@pytest.mark.parametrize("rate, every", [(500.0, 2e-3), (1000.0, 1e-3), (2500.0, 8e-4), (300.0, 1.0 / 300.0)])
+def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
+    """A sampled file without output_dt records whole control periods, the number nearest 1 ms
+    (at least one): a 500 Hz file no longer fails on the 1 ms default."""
+    text = PAPER["B"].read_text().replace('urdf = "../urdf/rrp.urdf"',
+                                          f'urdf = "{(PAPER["B"].parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    text = text.replace("output_dt = 0.001               # [s]\n", "")
+    text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n')
+    assert "output_dt" not in text
+    f = tmp_path / "sampled.toml"
+    f.write_text(text)
+    setup = load(f)
+    assert setup.simulation.output_dt == pytest.approx(every, rel=1e-12)
+    res = simulate(setup, duration=0.02)
+    assert res.complete
+    np.testing.assert_allclose(np.diff(res.trajectory.t), every, rtol=1e-9)

@@ -101,7 +101,10 @@ def build(scenario: Scenario, path: Path) -> Setup:
             network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration,
                                               gains.K1)
         else:
-            network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
+            try:
+                network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
+            except ValueError as exc:
+                raise ConfigError(path, "network", str(exc)) from None
             theta0 = net.theta0
         if c.kind == "state_feedback":
             controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)

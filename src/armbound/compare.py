@@ -86,6 +86,8 @@ def model_gap(rms_nn, rms_model_based) -> float | None:
 def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBFNetwork:
     """The one-node twin of ``network``: same leak rate and quasi-static gain on average."""
     s = mean_phi_sq(network, reference, n, duration)
+    if not s > 1e-12:  # a network silent along the reference: its twin neither adapts nor leaks
+        return RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
     return RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim)
 
 

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError
 
@@ -161,7 +161,8 @@ class SimulationSection(_Section):
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6
     atol: Annotated[float, Field(gt=0, lt=1)] = 1e-8
     output_dt: Annotated[float, Field(gt=0)] = 1e-3
-    """Sampling period of the saved time series [s]."""
+    """Sampling period of the saved time series [s]; default 1 ms, and in sampled mode the whole
+    number of control periods nearest to 1 ms (at least one)."""
     max_step: Pos = math.inf
     """[s]"""
     mode: Literal["continuous", "sampled"] = "continuous"
@@ -173,6 +174,16 @@ class SimulationSection(_Section):
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
     """seed of the measurement noise"""
+    @model_validator(mode="before")
+    @classmethod
+    def _output_dt_follows_the_control_rate(cls, data: Any) -> Any:
+        """Without output_dt, a sampled run records whole control periods (nearest 1 ms)."""
+        if isinstance(data, dict) and data.get("mode") == "sampled" and "output_dt" not in data:
+            rate = data.get("control_rate", 1000.0)
+            if isinstance(rate, (int, float)) and not isinstance(rate, bool) and math.isfinite(rate) and rate > 0:
+                data = {**data, "output_dt": max(1, round(1e-3 * rate)) / rate}
+        return data
+
     limit_margin: Annotated[float, Field(ge=0, le=1e3)] = 0.5
     """[rad] or [m]: the run stops when a joint goes this far beyond its URDF position limits"""
     velocity_cap: Annotated[float, Field(gt=0, le=1e6)] | None = None

@@ -92,7 +92,11 @@ def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, 
         raise ValueError("the default gamma (learning_rate x K1 / mean ||phi||^2) needs the gains' K1; "
                          "pass K1 or give network.gamma")
     s = mean_phi_sq(network, reference, n, duration)
-    return net.learning_rate * np.asarray(K1, dtype=float) / max(s, 1e-300)
+    if not s > 1e-6:
+        raise ValueError(f"the network is all but silent along the reference (mean ||phi||^2 = {s:.3g}), "
+                         "so no gamma follows from learning_rate; give network.gamma, or centres and "
+                         "widths that cover the reference")
+    return net.learning_rate * np.asarray(K1, dtype=float) / s
 
 
 def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) -> RBFNetwork:

@@ -13,6 +13,7 @@ Plain NumPy: the file can be read without armbound (``numpy.load``).
 from __future__ import annotations
 
 import io
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +71,8 @@ def read_network(path: str | Path) -> StoredNetwork:
     path = Path(path)
     if not path.is_file():
         raise NetworkFileError("no such file" if not path.exists() else "is not a file")
+    if not zipfile.is_zipfile(path):
+        raise NetworkFileError("not a network file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as f:
             data = {k: f[k] for k in f.files}
