@@ -119,7 +119,7 @@ def test_velocity_cap(tmp_path, capsys):
 
 def test_ctrl_c_saves_the_partial_run(tmp_path):
     """SIGINT during a long run: exit 130, the run folder complete with metrics marked
-    incomplete and no half-written file."""
+    incomplete, the weights where the run stopped (network.npz) and no half-written file."""
     text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
     path = tmp_path / "long.toml"
     path.write_text(text.replace("duration = 20.0", 'duration = 20.0\nengine = "scipy"'))  # about 40 s
@@ -142,7 +142,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     assert metrics["complete"] is False and metrics["message"] == "interrupted"
     assert 0.0 < metrics["simulated_until_s"] < 20.0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["gains.toml", "metrics.json", "timeseries.csv", "timeseries.npz"], names
+    assert names == ["gains.toml", "metrics.json", "network.npz", "timeseries.csv", "timeseries.npz"], names
 
 
 def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):

@@ -40,6 +40,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     run.add_argument("--overwrite", action="store_true",
                      help="allow writing into an existing, non-empty run folder")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-motion", action="store_true",
                      help="skip motion.html, the offline 3-D replay of the run")
@@ -73,6 +74,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
                      "half when shorter); the continuations last as long as the window")
     cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
     cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures and motion.html")
+    _strict_option(cmp)
     view = sub.add_parser(
         "view",
         help="replay a run folder in the browser (meshcat)",
@@ -103,6 +105,12 @@ def get_argument_parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-figures", action="store_true", help="skip the summary figures")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
+
+
+def _strict_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--strict", action="store_true",
+                   help="refuse (exit 2) a gains file whose z2 loop is too fast for its control rate or "
+                   "observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), which is otherwise a warning")
 
 
 def _viewer_options(p: argparse.ArgumentParser) -> None:
@@ -159,6 +167,7 @@ def _run(args: argparse.Namespace) -> int:
     for setup in setups:
         for w in setup.plant.warnings:
             print(f"armbound: warning: {w}", file=sys.stderr)
+        _check_rates(setup, args.strict)
     folders = _folders(args, setups)
     if len(setups) == 1:
         return _run_one(setups[0], folders[0], args)
@@ -255,6 +264,7 @@ def _compare(args) -> int:
 
     _check_duration(args.duration)
     setup = load(args.file)
+    _check_rates(setup, args.strict)
     duration = args.duration if args.duration is not None else setup.simulation.duration
     window = tuple(args.window) if args.window else compare.default_window(duration)
     if not (0.0 <= window[0] < window[1] <= duration):
@@ -339,6 +349,18 @@ def _sweep(args) -> int:
             print(f"  {r['id']} {r['params']}: {r['status']}: {r['error']}")
     print(f"sweep folder: {out} (sweep.csv)")
     return EXIT_OK if counts["ok"] == len(rows) else EXIT_INCOMPLETE
+
+
+def _check_rates(setup, strict: bool) -> None:
+    """Warn about each joint whose z2 loop is too fast for the control rate or the observer
+    (:mod:`armbound.rates`); with ``strict``, the first is an error."""
+    from .rates import check_rates
+
+    where = setup.source if setup.source is not None else setup.name
+    for v in check_rates(setup):
+        if strict:
+            raise ArmboundError(f"{where}: {v.message} (--strict)")
+        print(f"armbound: warning: {where}: {v.message}", file=sys.stderr)
 
 
 def _check_viewer_options(args) -> None:
