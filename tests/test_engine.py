@@ -150,3 +150,33 @@ def test_scipy_and_fast_engines_agree():
     np.testing.assert_allclose(fast.trajectory.q, ref.trajectory.q, atol=1e-9)
     np.testing.assert_allclose(fast.trajectory.theta_norm, ref.trajectory.theta_norm, rtol=1e-6, atol=1e-12)
     np.testing.assert_allclose(fast.final_state, ref.final_state, rtol=1e-6, atol=1e-9)
+
+
+def test_per_joint_rho_fast_and_scipy_engines_agree():
+    """Output feedback with one rho per joint (the double pendulum, rho = 2e-3 and 5e-4 s): the
+    fast engine's compiled observer and scipy's engine on the NumPy observer agree over 1 s to
+    1e-6 in q and 1e-3 of the peak in the velocity estimate, in step counts within 5 % (the two
+    scale the weights' error differently)."""
+    import dataclasses
+
+    from armbound.observer import HighGainObserver
+
+    from conftest import EXAMPLES
+
+    base = load(EXAMPLES / "double_pendulum.toml")
+    c = base.controller
+    from armbound.controllers import OutputFeedbackNN
+
+    of = OutputFeedbackNN(c.gains, c.reference, network=c.network, observer=HighGainObserver(1.0, np.array([2e-3, 5e-4])),
+                          pi0=(base.q0.copy(), np.zeros(2)))
+    fast = dataclasses.replace(base, controller=of)
+    slow = dataclasses.replace(base, controller=of, simulation=base.simulation.model_copy(update={"engine": "scipy"}))
+    a, b = simulate(fast, duration=1.0), simulate(slow, duration=1.0)
+    assert a.complete and b.complete and abs(a.stats.steps - b.stats.steps) <= 0.05 * b.stats.steps
+    np.testing.assert_allclose(a.trajectory.q, b.trajectory.q, atol=1e-6)
+    peak = np.abs(b.trajectory.dq_hat).max()
+    np.testing.assert_allclose(a.trajectory.dq_hat, b.trajectory.dq_hat, atol=1e-3 * peak)
+    # the rho of each joint matters: swapped, the estimates differ by far more than that
+    swapped = dataclasses.replace(of, observer=HighGainObserver(1.0, np.array([5e-4, 2e-3])))
+    c_ = simulate(dataclasses.replace(base, controller=swapped), duration=1.0)
+    assert np.abs(c_.trajectory.dq_hat - b.trajectory.dq_hat).max() > 2e-2 * peak

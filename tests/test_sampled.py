@@ -72,10 +72,18 @@ def test_weight_update_is_exact_under_zero_order_hold():
     np.testing.assert_allclose(c.theta(rt.xc), expected, rtol=1e-12, atol=1e-15)
 
 
-def test_observer_discretisation_is_exact():
-    """The observer step equals the continuous observer integrated over dt with x1 held."""
+@pytest.mark.parametrize("rho", [None, (7e-4, 2e-4, 3e-3)])
+def test_observer_discretisation_is_exact(rho):
+    """The observer step equals the continuous observer integrated over dt with x1 held (the
+    paper's rho, and one rho per joint)."""
+    import dataclasses
+
+    from armbound.observer import HighGainObserver
+
     s = load(PAPER["C"])
     c = s.controller
+    if rho is not None:
+        c = dataclasses.replace(c, observer=HighGainObserver(c.observer.lambda1, np.array(rho)))
     dt = 1e-3  # larger than rho: explicit Euler would diverge
     rt = SampledController(c, dt)
     q = np.array([0.3, -0.2, 0.5])

@@ -23,27 +23,34 @@ SHIPPED = {
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_scenario_meets_its_targets(name):
-    """Full 20 s: max |z1| over the second half below 0.02 rad, every torque inside the URDF
-    effort limits, which are also the guaranteed bounds; the network stays at 600 nodes."""
+    """The whole run (120 s of learning): max |z1| over the last 20 s below 0.01 rad (measured
+    2.4e-4 on the UR5, 1.1e-3 on the Panda, 6.5e-3 on the double pendulum), every torque inside
+    the URDF effort limits, which are also the guaranteed bounds; the default layout."""
     setup = load(EXAMPLES / f"{name}.toml")
     assert setup.plant.joint_names == SHIPPED[name]
+    assert setup.simulation.duration == 120.0
     res = simulate(setup)
-    m = compute_metrics(setup, res)
+    m = compute_metrics(setup, res, window=(100.0, 120.0))
     assert res.complete, res.message
-    assert max(j["max_abs_z1"] for j in m["joints"]) < 0.02, m["joints"]
+    assert max(j["max_abs_z1"] for j in m["joints"]) < 0.01, m["joints"]
     assert all(j["peak_abs_torque"] <= j["effort_limit"] for j in m["joints"])
     np.testing.assert_allclose(setup.controller.torque_upper, setup.plant.effort_limit)
-    assert m["network"] == {"layout": "reference", "nodes": 600, "inputs": 2 * len(SHIPPED[name]),
-                            "normalize": False}
+    nodes = 300 if name == "double_pendulum" else 150  # 150 per period of the slowest joint
+    assert {k: m["network"][k] for k in ("layout", "nodes", "inputs", "normalize", "varsigma")} == {
+        "layout": "reference", "nodes": nodes, "inputs": 2 * len(SHIPPED[name]), "normalize": False, "varsigma": 0.0}
 
 
 def test_tracking_error_shrinks_on_ur5():
-    """Over the first 6 s the UR5's worst tracking error falls by 10x from its start."""
+    """The learning design improves with time: on the UR5 the worst joint's RMS |z1| over
+    [20, 30] s is at least 5x below its RMS over [0, 10] s (measured 9x)."""
     setup = load(EXAMPLES / "ur5.toml")
-    tr = simulate(setup, duration=6.0).trajectory
-    start = np.abs(tr.z1[0]).max()
-    late = np.abs(tr.z1[tr.t >= 5.0]).max()
-    assert late * 10 < start
+    tr = simulate(setup, duration=30.0).trajectory
+
+    def worst(a, b):
+        m = (tr.t >= a) & (tr.t < b)
+        return np.sqrt(np.mean(tr.z1[m] ** 2, axis=0)).max()
+
+    assert worst(20.0, 30.0) * 5 < worst(0.0, 10.0)
 
 
 def _network_file(tmp_path, body: str):
@@ -65,13 +72,17 @@ def test_halton_layout(tmp_path):
 
 
 def test_reference_layout_lies_on_the_reference(tmp_path):
-    """Centres at (q_d(t_k), q_d'(t_k)) in scaled units: q_d scaled by centre and amplitude,
-    read from the q_d and q_d' blocks of Z = [q, q', z1, z2, q_d, q_d']."""
+    """Centres at (q_d(t_k), q_d'(t_k)) in scaled units, t_k evenly over one period (2 pi s on
+    the UR5, 150 of them): q_d scaled by centre and amplitude, q_d' by amplitude x omega, read
+    from the q_d and q_d' blocks of Z = [q, q', z1, z2, q_d, q_d']."""
     setup = load(EXAMPLES / "ur5.toml")
     net, ref = setup.controller.network, setup.controller.reference
-    t = np.linspace(0.0, 20.0, 600, endpoint=False)
-    q_scaled = (np.array([ref(tk).q for tk in t]) - ref.offset) / np.maximum(np.abs(ref.amplitude), 0.05)
+    t = np.linspace(0.0, 2 * np.pi, 150, endpoint=False)
+    amp = np.maximum(np.abs(ref.amplitude), 0.05)
+    q_scaled = (np.array([ref(tk).q for tk in t]) - ref.offset) / amp
+    dq_scaled = np.array([ref(tk).dq for tk in t]) / np.maximum(amp * ref.omega, 0.05)
     np.testing.assert_allclose(net.centres[:, :6], q_scaled, atol=1e-12)
+    np.testing.assert_allclose(net.centres[:, 6:], dq_scaled, atol=1e-12)
     np.testing.assert_array_equal(net.inputs, np.arange(24, 36))
 
 
@@ -107,17 +118,27 @@ def test_normalized_phi_sums_to_one(tmp_path):
 
 
 def test_default_network_design(tmp_path):
-    """An empty [network] gets the default design: 600 centres along the reference in the
-    scaled (q_d, q_d'), gamma = 1e4 on every joint, varsigma = 1e-2, eta = 4 x spacing."""
-    p = _network_file(tmp_path, "")
-    setup = load(p)
-    net = setup.controller.network
-    assert setup.layout == "reference" and net.n_nodes == 600
+    """An empty [network] gets the default ("learning") design: 150 centres over one period of
+    the reference in the scaled (q_d, q_d'), eta = 4 x spacing, varsigma = 0 and
+    gamma_i = 1.25 /s x K1_i / mean ||phi||^2 along the reference; design = "high_gain" gets the
+    former default, 600 centres over the run, gamma = 1e4, varsigma = 1e-2."""
+    from armbound.layouts import mean_phi_sq
+
+    setup = load(_network_file(tmp_path, ""))
+    net, c = setup.controller.network, setup.controller
+    assert setup.layout == "reference" and net.n_nodes == 150
     np.testing.assert_array_equal(net.inputs, np.arange(24, 36))
-    np.testing.assert_array_equal(net.gamma, np.full(6, 1e4))
-    assert net.varsigma == 1e-2 and not net.normalize
+    s = mean_phi_sq(net, c.reference, 6, setup.simulation.duration)
+    assert 3.0 < s < 7.0  # about sqrt(pi / 2) x 4 = 5.0 nodes' worth along a 1-D path
+    np.testing.assert_allclose(net.gamma, 1.25 * c.gains.K1 / s, rtol=1e-12)
+    assert net.varsigma == 0.0 and not net.normalize
     gaps = np.median(np.linalg.norm(np.diff(net.centres, axis=0), axis=1))
     np.testing.assert_allclose(net.eta2, (4.0 * gaps) ** 2, rtol=1e-12)
+    high = load(_network_file(tmp_path, 'design = "high_gain"')).controller.network
+    assert high.n_nodes == 600 and high.varsigma == 1e-2
+    np.testing.assert_array_equal(high.gamma, np.full(6, 1e4))
+    rate = load(_network_file(tmp_path, "learning_rate = 2.5")).controller.network
+    np.testing.assert_allclose(rate.gamma, 2.0 * net.gamma, rtol=1e-12)
 
 
 def test_network_reads_the_reference_not_the_state(tmp_path):

@@ -281,7 +281,7 @@ def _dot(a, b):
 @njit(cache=True, fastmath=_FM)
 def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
             sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1, v):
-    """Stage ``s`` at time ``t``: fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
+    """Stage ``s`` at time ``t`` (``rho``: the observer's time scale per joint [s]): fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
     observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
     the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
     amplitude, omega, phase, offset, gamma. For grid layouts ``FS[s]`` keeps phi_s's factors,
@@ -295,7 +295,7 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
                 acc += c * KF[j, p]
         yf[p] = yf0[p] + h * acc
     for i in range(n):
-        v[i] = yf[3 * n + i] / rho if observer else yf[n + i]
+        v[i] = yf[3 * n + i] / rho[i] if observer else yf[n + i]
     _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, Z2[s], zz)
     phi = PHI[s]
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FS[s])
@@ -327,8 +327,8 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
     for i in range(n):
         kf[i] = yf[n + i]
     if observer:
-        inv = 1.0 / rho
         for i in range(n):
+            inv = 1.0 / rho[i]
             p1 = yf[2 * n + i]
             p2 = yf[3 * n + i]
             kf[2 * n + i] = p2 * inv
@@ -450,7 +450,7 @@ def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, cent
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
     for i in range(n):
-        v[i] = yf[3 * n + i] / rho if observer else yf[n + i]
+        v[i] = yf[3 * n + i] / rho[i] if observer else yf[n + i]
     _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, z2, zz)
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FX)
     gx = np.zeros(7)

@@ -110,11 +110,23 @@ def build(scenario: Scenario, path: Path) -> Setup:
             controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
         else:
             o = scenario.observer
-            pi0 = (_arr(o.pi1, n), _arr(o.pi2, n))
+            pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
+            rho = (default_rho(o.lambda1, plant, reference, scenario.simulation.duration, gains.K1)
+                   if o.rho is None else np.asarray(o.rho, dtype=float))
             controller = OutputFeedbackNN(gains, reference, network=network, theta0=theta0,
-                                          observer=HighGainObserver(o.lambda1, o.rho), pi0=pi0)
+                                          observer=HighGainObserver(o.lambda1, rho), pi0=pi0)
     layout = scenario.network.layout if scenario.network is not None else None
     return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout)
+
+
+def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1) -> np.ndarray:
+    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_ii / (4 K1_i),
+    half the rate rule's limit (:mod:`armbound.rates`), with M_ii the lightest along the
+    reference, kept within [1e-5, 1e-2] s."""
+    from .rates import OBSERVER_LIMIT, lightest_inertia
+
+    m = lightest_inertia(plant, reference, duration)
+    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), 1e-5, 1e-2)
 
 
 def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):

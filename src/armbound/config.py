@@ -146,9 +146,11 @@ class NetworkSection(_Section):
 
 class ObserverSection(_Section):
     lambda1: Pos
-    rho: Pos
-    """[s]"""
+    rho: Pos | list[Pos] | None = None
+    """[s], one value or one per joint; default per joint lambda1 M_ii / (4 K1_i) with the
+    lightest M_ii along the reference (half the rate rule's limit), within [1e-5, 1e-2] s."""
     pi1: Vec | None = None
+    """pi1(0) [rad] or [m]; default the measured q(0), so the estimate starts at rest."""
     pi2: Vec | None = None
 
 
@@ -338,6 +340,8 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
     if s.network is not None:
         vectors["network.gamma"] = s.network.gamma
     if s.observer is not None:
+        if isinstance(s.observer.rho, list):
+            vectors["observer.rho"] = s.observer.rho
         vectors["observer.pi1"] = s.observer.pi1
         vectors["observer.pi2"] = s.observer.pi2
     for key, v in vectors.items():

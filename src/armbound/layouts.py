@@ -84,14 +84,14 @@ def mean_phi_sq(network: RBFNetwork, reference, n: int, duration: float, samples
 
 def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, K1) -> np.ndarray:
     """gamma of a section that gives none: ``learning_rate * K1_i / mean ||phi||^2`` along the
-    reference (the network's error along the path then decays through the z2 feedback, K1 z2,
+    reference, over one period of a periodic one (the network's error along the path then decays through the z2 feedback, K1 z2,
     at learning_rate [1/s]); the high_gain design's 1e4."""
     if net.learning_rate is None:
         return np.full(n, HIGH_GAIN_GAMMA)
     if K1 is None:
         raise ValueError("the default gamma (learning_rate x K1 / mean ||phi||^2) needs the gains' K1; "
                          "pass K1 or give network.gamma")
-    s = mean_phi_sq(network, reference, n, duration)
+    s = mean_phi_sq(network, reference, n, reference_span(reference, duration))
     if not s > 1e-6:
         raise ValueError(f"the network is all but silent along the reference (mean ||phi||^2 = {s:.3g}), "
                          "so no gamma follows from learning_rate; give network.gamma, or centres and "

@@ -21,17 +21,19 @@ import numpy as np
 class HighGainObserver:
     """Attributes:
     lambda1: damping coefficient (``s^2 + lambda1 s + 1`` Hurwitz needs ``lambda1 > 0``).
-    rho: small time scale [s].
+    rho: small time scale [s], one value or one per joint.
     """
 
     lambda1: float
-    rho: float
+    rho: float | np.ndarray
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.lambda1) and self.lambda1 > 0.0):
             raise ValueError(f"lambda1 must be > 0, got {self.lambda1}")
-        if not (np.isfinite(self.rho) and self.rho > 0.0):
-            raise ValueError(f"rho must be > 0, got {self.rho}")
+        r = np.asarray(self.rho, dtype=float)
+        if r.ndim > 1 or not (np.all(np.isfinite(r)) and np.all(r > 0.0)):
+            raise ValueError(f"rho must be > 0 (one value or one per joint), got {self.rho}")
+        object.__setattr__(self, "rho", float(r) if r.ndim == 0 else r.copy())
 
     def estimate(self, pi2: np.ndarray) -> np.ndarray:
         """Velocity estimate ``x2_hat = pi2 / rho`` [rad/s] or [m/s]."""

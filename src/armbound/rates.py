@@ -78,7 +78,8 @@ def check_rates(setup) -> list[RateViolation]:
                     f"controller.K1[{i}] <= {SAMPLED_LIMIT * m[i] / dt:.3g} or simulation.control_rate >= "
                     f"{rate / SAMPLED_LIMIT:.4g} Hz would satisfy it")))
         if observer is not None:
-            lam, rho = float(observer.lambda1), float(np.max(observer.rho))
+            lam = float(observer.lambda1)
+            rho = float(np.broadcast_to(np.asarray(observer.rho, dtype=float), (len(k1),))[i])
             v = rho * rate / lam
             if v > OBSERVER_LIMIT:
                 out.append(RateViolation(name, i, "rho K1 / M_ii", rho * rate, OBSERVER_LIMIT * lam, (

@@ -51,11 +51,15 @@ class SampledController:
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
         if self._obs:
             o = controller.observer
-            a = np.array([[0.0, 1.0 / o.rho], [-1.0 / o.rho, -o.lambda1 / o.rho]])
-            ad = expm(a * self.dt)
-            bd = np.linalg.solve(a, (ad - np.eye(2)) @ np.array([0.0, 1.0 / o.rho]))
-            self._ad, self._bd = ad, bd
-            self._inv_rho = 1.0 / o.rho
+            rho = np.broadcast_to(np.asarray(o.rho, dtype=float), (n,))
+            # per joint, the exact ZOH discretisation of rho pi' = [[0, 1], [-1, -lambda1]] pi + [0, 1] q
+            self._ad, self._bd = np.empty((n, 2, 2)), np.empty((n, 2))
+            for i, r in enumerate(rho):
+                a = np.array([[0.0, 1.0 / r], [-1.0 / r, -o.lambda1 / r]])
+                ad = expm(a * self.dt)
+                self._ad[i] = ad
+                self._bd[i] = np.linalg.solve(a, (ad - np.eye(2)) @ np.array([0.0, 1.0 / r]))
+            self._inv_rho = 1.0 / rho
 
     def velocity_estimate(self) -> np.ndarray | None:
         return self.controller.velocity_estimate(self.xc)
@@ -92,5 +96,5 @@ class SampledController:
         if not ok:
             raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
         if self._obs:
-            pi[:] = self._ad @ pi + np.outer(self._bd, q)
+            pi[:] = (np.einsum("ijk,ki->ji", self._ad, pi) + self._bd.T * q)
         return self.tau.copy()
