@@ -159,3 +159,80 @@ def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
     res = simulate(setup, duration=0.02)
     assert res.complete
     np.testing.assert_allclose(np.diff(res.trajectory.t), every, rtol=1e-9)
+
+
+def test_difference_velocity_closed_forms():
+    """Backward differences through tau v' + v = q' (backward Euler): exact differences with
+    tau = 0; on a ramp q = a t, v_k = a (1 - (1 - alpha)^k), alpha = dt / (tau + dt); on
+    q = sin(w t), the steady-state gain of H(z) = alpha (1 - 1/z) / dt / (1 - (1 - alpha) / z)."""
+    from armbound.realtime import DifferenceVelocity
+
+    dt, tau = 1e-3, 2e-3
+    raw = DifferenceVelocity(1, dt, 0.0)
+    rng = np.random.default_rng(1)
+    qs = np.cumsum(rng.normal(size=50))
+    vs = [raw.update(np.array([q]))[0] for q in qs]
+    np.testing.assert_allclose(vs[1:], np.diff(qs) / dt, rtol=1e-12)
+    ramp = DifferenceVelocity(1, dt, tau)
+    alpha = dt / (tau + dt)
+    v = [ramp.update(np.array([0.7 * k * dt]))[0] for k in range(40)]
+    np.testing.assert_allclose(v, 0.7 * (1 - (1 - alpha) ** np.arange(40)), rtol=1e-9, atol=1e-12)
+    w = 30.0
+    sine = DifferenceVelocity(1, dt, tau)
+    k = np.arange(20000)
+    v = np.array([sine.update(np.array([np.sin(w * kk * dt)]))[0] for kk in k])
+    z = np.exp(1j * w * dt)
+    h = alpha * (1 - 1 / z) / dt / (1 - (1 - alpha) / z)
+    expected = np.imag(h * np.exp(1j * w * k * dt))  # the response to Im(e^{i w t})
+    np.testing.assert_allclose(v[-2000:], expected[-2000:], atol=1e-9 * abs(h))
+
+
+def _sampled_run(**sim):
+    from armbound.simulation import ClosedLoop, _SampledRun
+
+    s = _sampled("B", **sim)
+    return _SampledRun(ClosedLoop(s.plant, s.controller), s)
+
+
+def test_quantisation_noise_and_delay():
+    """q is rounded to the encoder's resolution; with delay d the controller gets the
+    measurement of d periods ago (the first one until then); the difference velocity uses the
+    measured, quantised q."""
+    run = _sampled_run(quantization_q=1e-3, delay_samples=2, velocity="difference", velocity_filter=1e-12)
+    qs = [np.array([0.12345, -0.5, 0.0004]) + 1e-3 * k for k in range(5)]
+    got = [run._measure(q, np.zeros(3)) for q in qs]
+    quant = [np.round(q / 1e-3) * 1e-3 for q in qs]
+    for k, (qm, vm) in enumerate(got):
+        np.testing.assert_allclose(qm, quant[max(k - 2, 0)], atol=1e-15)
+        assert np.all(np.abs(np.round(qm / 1e-3) - qm / 1e-3) < 1e-9)
+    np.testing.assert_allclose(got[4][1], (quant[2] - quant[1]) / 1e-3, rtol=1e-6)
+    noisy = _sampled_run(quantization_q=1e-3, noise_q=1e-4, seed=3)
+    qm, vm = noisy._measure(qs[0], np.ones(3))
+    assert 0 < np.abs(qm - quant[0]).max() < 1e-3 and np.all(vm == 1.0)
+
+
+@pytest.mark.parametrize("kind, velocity", [("B", "difference"), ("A", "difference"), ("C", "observer")])
+def test_sampled_run_with_each_velocity(kind, velocity):
+    """Each controller at 10 kHz with its velocity estimate, quantisation and one period of delay,
+    0.3 s: it completes, and the torque stays inside the bounds."""
+    s = _sampled(kind, control_rate=1e4, velocity=velocity, quantization_q=1e-5, delay_samples=1)
+    res = simulate(s, duration=0.3)
+    assert res.complete, res.message
+    assert np.all(res.trajectory.mu >= res.torque_lower) and np.all(res.trajectory.mu <= res.torque_upper)
+
+
+@pytest.mark.parametrize("kind, extra, key", [
+    ("state_feedback", 'velocity = "observer"', "simulation.velocity"),
+    ("output_feedback", 'velocity = "measured"', "simulation.velocity"),
+    ("state_feedback", 'velocity = "measured"\nvelocity_filter = 0.01', "simulation.velocity_filter"),
+])
+def test_velocity_keys_are_checked(tmp_path, capsys, kind, extra, key):
+    src = PAPER["B"] if kind == "state_feedback" else PAPER["C"]
+    text = src.read_text().replace('urdf = "../urdf/rrp.urdf"',
+                                   f'urdf = "{(src.parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\n{extra}\n')
+    f = tmp_path / "v.toml"
+    f.write_text(text)
+    assert main(["run", str(f), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{key} = " in err, err

@@ -172,6 +172,19 @@ class SimulationSection(_Section):
     control_rate with zero-order hold and the plant is integrated between samples."""
     control_rate: Annotated[float, Field(gt=0, le=1e7)] = 1000.0
     """[Hz], sampled mode only"""
+    velocity: Literal["measured", "difference", "observer"] | None = None
+    """sampled mode only: the velocity the controller gets. measured: the true q' (the default
+    for state_feedback and model_based); difference: the backward difference of the measured q,
+    low-pass filtered (velocity_filter); observer: the high-gain observer's estimate (what
+    output_feedback uses, and its only choice)."""
+    velocity_filter: Pos | None = None
+    """[s] sampled mode, velocity = "difference": the time constant of the first-order filter
+    on the differences (default 2 control periods)."""
+    quantization_q: NonNeg = 0.0
+    """[rad] or [m] sampled mode: the encoder resolution; the measured q is rounded to it before
+    the noise is added (0: none)."""
+    delay_samples: Annotated[int, Field(ge=0, le=1000)] = 0
+    """sampled mode: the measurement reaches the controller this many control periods late."""
     noise_q: NonNeg = 0.0
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
@@ -306,11 +319,22 @@ def _check_sections(s: Scenario, path: Path) -> None:
         )
     sim = s.simulation
     if sim.mode == "continuous":
-        for key in ("control_rate", "noise_q", "seed"):
+        for key in ("control_rate", "noise_q", "seed", "velocity", "velocity_filter", "quantization_q",
+                    "delay_samples"):
             if key in sim.model_fields_set:
                 raise ConfigError(path, f"simulation.{key}", "applies to simulation.mode = 'sampled' only",
                                   getattr(sim, key))
     else:
+        of = s.controller.kind == "output_feedback"
+        if of and sim.velocity not in (None, "observer"):
+            raise ConfigError(path, "simulation.velocity", "output_feedback estimates the velocity with its "
+                              "observer; use 'observer' or leave it out", sim.velocity)
+        if not of and sim.velocity == "observer":
+            raise ConfigError(path, "simulation.velocity", "needs the observer of controller.kind = "
+                              "'output_feedback'; use 'measured' or 'difference'", sim.velocity)
+        if sim.velocity_filter is not None and sim.velocity != "difference":
+            raise ConfigError(path, "simulation.velocity_filter", "applies to simulation.velocity = "
+                              "'difference' only", sim.velocity_filter)
         ratio = sim.output_dt * sim.control_rate
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ConfigError(path, "simulation.output_dt",

@@ -98,3 +98,34 @@ class SampledController:
         if self._obs:
             pi[:] = (np.einsum("ijk,ki->ji", self._ad, pi) + self._bd.T * q)
         return self.tau.copy()
+
+
+class DifferenceVelocity:
+    """The velocity a real loop without a velocity sensor computes from its encoders: the
+    backward difference of the measured q, through a first-order low-pass filter::
+
+        d_k = (q_k - q_{k-1}) / dt,   v_k = v_{k-1} + a (d_k - v_{k-1}),   a = dt / (tau + dt)
+
+    (the backward-Euler discretisation of tau v' + v = q'). The first call returns zeros: the arm
+    is taken to start at rest.
+
+    Attributes:
+        dt: the control period [s]; tau: the filter's time constant [s].
+    """
+
+    def __init__(self, n: int, dt: float, tau: float):
+        if not (dt > 0 and np.isfinite(dt)) or not (tau >= 0 and np.isfinite(tau)):
+            raise ValueError(f"dt must be > 0 and tau >= 0, got {dt!r}, {tau!r}")
+        self.dt, self.tau = float(dt), float(tau)
+        self._a = self.dt / (self.tau + self.dt)
+        self._q = None
+        self._v = np.zeros(n)
+
+    def update(self, q: np.ndarray) -> np.ndarray:
+        """The filtered velocity [rad/s] or [m/s] after measuring ``q`` (a new array)."""
+        q = np.asarray(q, dtype=float)
+        if self._q is not None:
+            self._v = self._v + self._a * ((q - self._q) / self.dt - self._v)
+        self._q = q.copy()
+        return self._v.copy()
+

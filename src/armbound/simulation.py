@@ -20,7 +20,7 @@ from .build import Setup
 from .controllers import Controller, NonFiniteInput
 from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .plant import PinocchioPlant
-from .realtime import SampledController
+from .realtime import DifferenceVelocity, SampledController
 
 _METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
 
@@ -344,7 +344,10 @@ class _ScipyRun:
 class _SampledRun:
     """The controller as a sampled-data step at ``control_rate`` with zero-order hold; the plant
     alone is integrated between samples by the Dormand-Prince engine (restarted at each sample,
-    where the torque jumps). Optional Gaussian noise on the measured q, from ``seed``."""
+    where the torque jumps). The measurement model: q rounded to the encoder resolution
+    ``quantization_q``, plus Gaussian noise ``noise_q`` from ``seed``, reaching the controller
+    ``delay_samples`` periods late; the velocity the controller gets is the true one, the filtered
+    difference of the measured q, or (output feedback) its observer's."""
 
     def __init__(self, loop: ClosedLoop, setup: Setup):
         sim = setup.simulation
@@ -353,8 +356,13 @@ class _SampledRun:
         self.rt = SampledController(loop.controller, self.dt)
         self.rng = np.random.default_rng(sim.seed)
         self.noise = float(sim.noise_q)
+        self.quantum = float(sim.quantization_q)
+        self.delay = int(sim.delay_samples)
         n = loop.n
         self.n = n
+        tau_v = sim.velocity_filter if sim.velocity_filter is not None else 2.0 * self.dt
+        self.difference = DifferenceVelocity(n, self.dt, tau_v) if sim.velocity == "difference" else None
+        self._queue: list = []
         self.tau = np.zeros(n)
         fd = loop.plant.forward_dynamics
 
@@ -376,10 +384,10 @@ class _SampledRun:
             t = k * dt
             y = self.stepper.y
             q, dq = y[:n].copy(), y[n:].copy()
-            q_meas = q + self.noise * self.rng.standard_normal(n) if self.noise > 0 else q
+            q_meas, dq_meas = self._measure(q, dq)
             if k % every == 0:
                 norms, v_hat = rt.theta_norms(), rt.velocity_estimate()
-            tau = rt.step(t, q_meas, dq if uses_v else None)
+            tau = rt.step(t, q_meas, dq_meas if uses_v else None)
             if k % every == 0:
                 rec.record(t, Sample(q, dq, tau, q - ref(t).q, rt.z2.copy(), norms, v_hat))
                 rec.check_new()
@@ -393,6 +401,19 @@ class _SampledRun:
         if rec.k == expected:
             return True, ""
         return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+
+    def _measure(self, q: np.ndarray, dq: np.ndarray):
+        """(q, q') as the controller receives them this period."""
+        qm = np.round(q / self.quantum) * self.quantum if self.quantum > 0 else q
+        if self.noise > 0:
+            qm = qm + self.noise * self.rng.standard_normal(self.n)
+        vm = self.difference.update(qm) if self.difference is not None else dq
+        if self.delay == 0:
+            return qm, vm
+        self._queue.append((qm, vm))
+        if len(self._queue) > self.delay + 1:
+            self._queue.pop(0)
+        return self._queue[0]  # the oldest kept: delay periods ago (the first one at the start)
 
     def state(self) -> np.ndarray:
         return np.concatenate((self.stepper.y, self.rt.xc))
