@@ -45,6 +45,7 @@ from .build import Setup
 from .controllers import ModelBasedController, OutputFeedbackNN, StateFeedbackNN, budget_term
 from .layouts import mean_phi_sq, reference_inputs
 from .rbf import RBFNetwork
+from .results import default_window
 
 __all__ = ["VARIANTS", "CONTINUATIONS", "approximation", "default_window", "learning_gain", "mean_phi_sq",
            "model_gap", "reference_inputs", "summarize", "twin_network", "variant"]
@@ -52,15 +53,7 @@ __all__ = ["VARIANTS", "CONTINUATIONS", "approximation", "default_window", "lear
 #: Variants run from t = 0 (in this order), and the continuations from the NN run's final state.
 VARIANTS = ("nn", "off", "twin", "model_based")
 CONTINUATIONS = ("frozen", "zero")
-#: The default evaluation window is the last this many seconds of the run, or its second half
-#: when the run is shorter than twice that.
-DEFAULT_WINDOW_S = 20.0
 _ALONG = 4000  # samples of the reference for the approximation
-
-
-def default_window(duration: float) -> tuple[float, float]:
-    """The last ``DEFAULT_WINDOW_S`` of the run, or its second half if that is shorter [s]."""
-    return (max(0.5 * duration, duration - DEFAULT_WINDOW_S), duration)
 
 
 def geometric_mean_ratio(num, den) -> float | None:

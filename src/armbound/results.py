@@ -19,9 +19,20 @@ from .build import Setup
 from .simulation import SimulationResult
 
 
+#: The default evaluation window is the last this many seconds of the run, or its second half
+#: when the run is shorter than twice that (a learning run is judged where it has learned).
+DEFAULT_WINDOW_S = 20.0
+
+
+def default_window(duration: float) -> tuple[float, float]:
+    """The last ``DEFAULT_WINDOW_S`` of a run of ``duration`` [s], or its second half if that is
+    shorter [s]."""
+    return (max(0.5 * duration, duration - DEFAULT_WINDOW_S), duration)
+
+
 def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
-    """Samples in the evaluation window; default the second half ``[duration / 2, duration]``."""
-    lo, hi = window if window is not None else (0.5 * duration, duration)
+    """Samples in the evaluation window; default :func:`default_window`."""
+    lo, hi = window if window is not None else default_window(duration)
     return (t >= lo - 1e-12) & (t <= hi + 1e-12)
 
 
@@ -33,7 +44,7 @@ def compute_metrics(setup: Setup, result: SimulationResult,
     """
     tr = result.trajectory
     plant = setup.plant
-    lo, hi = window if window is not None else (0.5 * result.duration, result.duration)
+    lo, hi = window if window is not None else default_window(result.duration)
     m = window_mask(tr.t, result.duration, (lo, hi))
     has_window = bool(np.any(m))
     z1 = tr.z1[m]
