@@ -294,9 +294,7 @@ def _compare(args) -> int:
     metrics = {v: r[0] for v, r in results.items()}
     approx = None
     if nn and "frozen" in results:
-        res_nn = results["nn"]
-        n = setup.plant.n
-        theta = res_nn[4][2 * n : 2 * n + n * setup.controller.network.n_nodes].reshape(n, -1)
+        theta = setup.controller.theta(results["nn"][4][2 * setup.plant.n :])
         approx = compare.approximation(setup, theta, duration, span)
     summary = compare.summarize(metrics, approx, setup.plant.joint_names)
     summary["gains_file"] = str(args.file)

@@ -115,14 +115,13 @@ def variant(setup: Setup, name: str, duration: float | None = None,
     if name in CONTINUATIONS:
         if final_state is None or t_final is None:
             raise ValueError(f"the {name!r} continuation needs the NN run's final state and time")
-        n, ell = c.n, c.network.n_nodes
+        n = c.n
         y = np.asarray(final_state, dtype=float)
-        theta = y[2 * n : 2 * n + n * ell].reshape(n, ell) if name == "frozen" else 0.0
+        theta = c.theta(y[2 * n :]).copy() if name == "frozen" else 0.0
         net = dataclasses.replace(c.network, gamma=np.zeros_like(c.network.gamma))
         extra = {}
         if isinstance(c, OutputFeedbackNN):
-            pi = y[2 * n + n * ell :]
-            extra["pi0"] = (pi[:n].copy(), pi[n : 2 * n].copy())
+            extra["pi0"] = tuple(p.copy() for p in c.observer_state(y[2 * n :]))
         cont = dataclasses.replace(c, network=net, theta0=theta, reference=c.reference.shifted(t_final), **extra)
         return dataclasses.replace(setup, name=f"{setup.name}-{name}", controller=cont,
                                    q0=y[:n].copy(), dq0=y[n : 2 * n].copy())

@@ -148,11 +148,9 @@ def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndar
 def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
     """theta_hat ``(n, l)`` at the end of the run (``None`` without a network)."""
     c = setup.controller
-    net = getattr(c, "network", None)
-    if net is None:
+    if getattr(c, "network", None) is None:
         return None
-    n = setup.plant.n
-    return result.final_state[2 * n : 2 * n + n * net.n_nodes].reshape(n, net.n_nodes).copy()
+    return c.theta(result.final_state[2 * setup.plant.n :]).copy()
 
 
 def write_run(folder: Path, setup: Setup, result: SimulationResult,

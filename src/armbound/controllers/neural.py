@@ -110,15 +110,16 @@ class OutputFeedbackNN(StateFeedbackNN):
         pi1, pi2 = self.pi0 if self.pi0 is not None else (np.zeros(self.n), np.zeros(self.n))
         return np.concatenate((self.initial_weights(), pi1, pi2))
 
-    def _pi(self, xc):
+    def observer_state(self, xc):
+        """``(pi1, pi2)`` (views into ``xc``)."""
         n, k = self.n, self._n_theta
         return xc[k : k + n], xc[k + n : k + 2 * n]
 
     def velocity_estimate(self, xc: np.ndarray) -> np.ndarray:
-        return self.observer.estimate(self._pi(xc)[1])
+        return self.observer.estimate(self.observer_state(xc)[1])
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
-        pi1, pi2 = self._pi(xc)
+        pi1, pi2 = self.observer_state(xc)
         v_hat = self.observer.estimate(pi2)
         tau, dtheta, z1, z2 = self._law(t, q, v_hat, xc)
         dpi1, dpi2 = self.observer.derivative(pi1, pi2, q)
