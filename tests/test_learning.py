@@ -218,5 +218,6 @@ def test_learned_network_beats_zero_and_its_twin(tmp_path):
     assert s["variants"]["frozen"]["window_s"] == [0.0, 10.0]
     for png in ("compare.png", "learned.png"):
         assert (out / png).stat().st_size > 10_000
+    assert [v for v in ("nn", "off", "twin", "model_based", "frozen", "zero") if (out / v / "motion.html").exists()] == ["nn"]
     stored = read_network(out / "nn" / "network.npz")
     assert stored.network.n_nodes == 300  # one common period, 2 pi s: 150 per period (pi s) of joint 1

@@ -73,7 +73,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
                      help="evaluation window [s] of the run (default: its last 20 s, or its second "
                      "half when shorter); the continuations last as long as the window")
     cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
-    cmp.add_argument("--no-figures", action="store_true", help="skip the PNG figures and motion.html")
+    cmp.add_argument("--no-figures", action="store_true",
+                     help="skip the PNG figures and motion.html (written for the first variant only)")
     _strict_option(cmp)
     view = sub.add_parser(
         "view",
@@ -279,7 +280,10 @@ def _compare(args) -> int:
           f"run's end for {span:g} s" if nn else "") + f", on {workers} processes", flush=True)
     figs = not args.no_figures
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window)
+        # motion.html for the first variant only (nn, or off for a model-based file): a long
+        # replay of a mesh robot is tens of MB
+        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window,
+                                  figs and v == names[0])
                    for v in names}
         results = {}
         if nn:
@@ -288,7 +292,7 @@ def _compare(args) -> int:
                 start = (results["nn"][4], duration)
                 for v in compare.CONTINUATIONS:
                     futures[v] = pool.submit(_worker, str(args.file), str(out / v), span, figs, v, (0.0, span),
-                                             None, start)
+                                             False, start)
         for v, f in futures.items():
             results[v] = f.result()
     metrics = {v: r[0] for v, r in results.items()}
