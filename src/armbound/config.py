@@ -100,8 +100,8 @@ class NetworkSection(_Section):
     levels: list[float] | None = Field(default=None, min_length=1, max_length=16)
     """grid: the levels of each input (the paper: [-1, 1])."""
     nodes: Annotated[int, Field(gt=0, le=1 << 20)] | None = None
-    """halton and reference: the number of centres l (default: 150 per period of the slowest
-    joint over the span of the centres; high_gain: 600)."""
+    """halton and reference: the number of centres l (reference: 150 per period of the slowest
+    joint over the span of the centres, high_gain: 600; halton: 600)."""
     eta2: Pos | None = None
     """Squared width eta^2 in scaled units; grid: required; else default (width x spacing)^2."""
     width: Pos = 4.0

@@ -20,6 +20,9 @@ import numpy as np
 from scipy.stats import qmc
 
 from .config import HIGH_GAIN_GAMMA, NODES_PER_PERIOD
+
+#: halton: the default number of centres.
+HALTON_NODES = 600
 from .rbf import RBFNetwork
 from .reference import Sinusoid
 
@@ -84,8 +87,8 @@ def mean_phi_sq(network: RBFNetwork, reference, n: int, duration: float, samples
 
 def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, K1) -> np.ndarray:
     """gamma of a section that gives none: ``learning_rate * K1_i / mean ||phi||^2`` along the
-    reference, over one period of a periodic one (the network's error along the path then decays through the z2 feedback, K1 z2,
-    at learning_rate [1/s]); the high_gain design's 1e4."""
+    reference, over one period of a periodic one (the network's error along the path then
+    decays through the z2 feedback, K1 z2, at learning_rate [1/s]); the high_gain design's 1e4."""
     if net.learning_rate is None:
         return np.full(n, HIGH_GAIN_GAMMA)
     if K1 is None:
@@ -114,7 +117,7 @@ def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) ->
         network = RBFNetwork(base.centres, base.eta2, gamma, net.varsigma, base.grid_levels, **common)
     else:
         if net.layout == "halton":
-            nodes = net.nodes if net.nodes is not None else default_nodes(reference, duration)
+            nodes = net.nodes if net.nodes is not None else HALTON_NODES
             centres = 2.0 * qmc.Halton(d, scramble=True, seed=net.seed).random(nodes) - 1.0
             spacing = 2.0 / nodes ** (1.0 / d)
         else:
