@@ -4,7 +4,8 @@ all in this process, on the fast engine, numba's cache warm.
 
     python benchmarks/bench_learning.py [--duration S] [--json OUT]
 
-Each time is the median of three runs. The ratios are high_gain / learning and off / learning.
+Each time is the median of three runs, but the high_gain one is a single run (it takes minutes).
+The ratios are high_gain / learning and off / learning.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def main(argv=None) -> int:
         row = {}
         for name, setup in setups.items():
             walls, res = [], None
-            for _ in range(3):
+            for _ in range(1 if name == "high_gain" else 3):
                 t0 = time.perf_counter()
                 res = simulate(setup, duration=args.duration)
                 walls.append(time.perf_counter() - t0)

@@ -40,6 +40,7 @@ def naive_rhs_factory(setup):
         centres, eta2 = net.centres, net.eta2
         sel, shift, scale, normalize = net.inputs, net.shift, net.scale, net.normalize
         gamma, vs = net.gamma, net.varsigma
+        tanh_law = net.signal == "tanh"
         ell = centres.shape[0]
     if kind == "output_feedback":
         lam, rho = c.observer.lambda1, c.observer.rho
@@ -75,7 +76,7 @@ def naive_rhs_factory(setup):
             psi = theta @ phi
             b = np.where(psi >= 0, g.mu_plus, g.mu_minus)
             term = b * np.tanh(psi / b)
-            dtheta = -gamma[:, None] * (np.outer(z2, phi) + vs * theta)
+            dtheta = -gamma[:, None] * (np.outer(np.tanh(z2) if tanh_law else z2, phi) + vs * theta)
             dxc = dtheta.ravel()
             if kind == "output_feedback":
                 dxc = np.concatenate((dxc, pi2 / rho, (q - pi1 - lam * pi2) / rho))

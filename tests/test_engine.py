@@ -47,7 +47,7 @@ def _normalized_grid():
     return (g.centres, g.eta2, g.gamma, 0.0, g.grid_levels, None, None, None, None, True)
 
 
-def _learning_setup(key="B", reads="Z"):
+def _learning_setup(key="B", reads="Z", signal="z2"):
     """The paper scenario with a network that learns fast (200 random centres: the
     general-centres kernel), so that the weights shape the trajectory, and with q3 kept in
     [0.2, 0.6] m, away from the crossing of q3 = 0 where the loop amplifies round-off.
@@ -60,11 +60,11 @@ def _learning_setup(key="B", reads="Z"):
     rng = np.random.default_rng(5)
     if reads == "Z":
         centres = rng.uniform(-1, 1, size=(200, 12))
-        net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2)
+        net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2, signal=signal)
     else:
         centres = rng.uniform(-1, 1, size=(200, 6))
         net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2,
-                         inputs=np.arange(12, 18), z_dim=18)
+                         inputs=np.arange(12, 18), z_dim=18, signal=signal)
     kw = dict(network=net, theta0=0.0)
     if key == "C":
         kw.update(observer=c.observer, pi0=c.pi0)
@@ -72,12 +72,15 @@ def _learning_setup(key="B", reads="Z"):
     return setup
 
 
-@pytest.mark.parametrize("key,reads", [("B", "Z"), ("C", "Z"), ("B", "reference"), ("C", "reference")])
-def test_coefficient_form_step_equals_full_state_step(key, reads):
+@pytest.mark.parametrize("key,reads,signal", [("B", "Z", "z2"), ("C", "Z", "z2"), ("B", "reference", "z2"),
+                                              ("C", "reference", "z2"), ("B", "reference", "tanh"),
+                                              ("C", "Z", "tanh")])
+def test_coefficient_form_step_equals_full_state_step(key, reads, signal):
     """One Dormand-Prince step from the same state (random weights, h = 1e-3): the coefficient
     form (theta never formed per stage) and full-state stepping agree to round-off in every
-    stage, in the new state, in the fast states' error and in the dense output."""
-    setup = _learning_setup(key, reads)
+    stage, in the new state, in the fast states' error and in the dense output; with the paper's
+    law and with the one on tanh z2 (NumPy's RBFNetwork.theta_dot against the compiled stages)."""
+    setup = _learning_setup(key, reads, signal)
     c = setup.controller
     loop = ClosedLoop(setup.plant, c)
     a = NNStepper(setup.plant, c, setup.q0, setup.dq0)

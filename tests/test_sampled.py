@@ -236,3 +236,25 @@ def test_velocity_keys_are_checked(tmp_path, capsys, kind, extra, key):
     assert main(["run", str(f), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{key} = " in err, err
+
+
+def test_weight_update_on_tanh_z2_is_exact():
+    """With signal = "tanh" the sampled step advances the weights exactly under zero-order hold
+    on tanh z2: theta+ = e^{-g s dt} theta - (1 - e^{-g s dt}) / s outer(tanh z2, phi)."""
+    import dataclasses
+
+    s = load(PAPER["B"])
+    c = s.controller
+    c = dataclasses.replace(c, network=dataclasses.replace(c.network, varsigma=0.3, signal="tanh"))
+    dt = 0.01
+    rt = SampledController(c, dt)
+    rt.xc[:] = np.random.default_rng(9).normal(size=rt.xc.shape)
+    theta0 = c.theta(rt.xc).copy()
+    q, dq = s.q0 + 0.1, np.array([2.0, -1.5, 3.0])  # z2 beyond the linear range of tanh
+    z1, alpha, z2, ref = c.errors(0.4, q, dq)
+    assert np.abs(z2).max() > 1.0
+    phi = c.network.phi(np.concatenate((q, dq, z1, z2, ref.q, ref.dq)))
+    rt.step(0.4, q, dq)
+    decay = np.exp(-c.network.gamma[:, None] * 0.3 * dt)
+    expected = decay * theta0 - (1 - decay) / 0.3 * np.outer(np.tanh(z2), phi)
+    np.testing.assert_allclose(c.theta(rt.xc), expected, rtol=1e-12, atol=1e-15)

@@ -231,10 +231,10 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 
 @njit(cache=True)
 def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
-            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, gamma, varsigma, dt,
+            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, gamma, varsigma, tanh_law, dt,
             zz, phi, work, tau, z1, z2):
     """Sampled-data step: torque at (t, q, v) into ``tau``, then the weights advanced over ``dt``
-    with phi and z2 held (exact for the linear law (32) under zero-order hold). Returns False,
+    with phi and the law's signal (z2, or tanh z2 with ``tanh_law``) held (exact for the linear law (32) under zero-order hold). Returns False,
     touching nothing, when t, q or v is not finite."""
     n = q.shape[0]
     ell = phi.shape[0]
@@ -253,7 +253,7 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
         else:
             decay = 1.0 - gs
             gain = gamma[i] * dt * (1.0 - 0.5 * gs)
-        zi = z2[i]
+        zi = math.tanh(z2[i]) if tanh_law else z2[i]
         base = i * ell
         for j in range(ell):
             theta[base + j] = decay * theta[base + j] - gain * phi[j] * zi
@@ -279,9 +279,10 @@ def _dot(a, b):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
+def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma, tanh_law,
             sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1, v):
-    """Stage ``s`` at time ``t`` (``rho``: the observer's time scale per joint [s]): fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
+    """Stage ``s`` at time ``t`` (``rho``: the observer's time scale per joint [s]; ``tanh_law``:
+    the law adapts on tanh z2, so Z2[s] holds tanh z2 once the torque is computed): fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
     observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
     the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
     amplitude, omega, phase, offset, gamma. For grid layouts ``FS[s]`` keeps phi_s's factors,
@@ -323,6 +324,8 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma,
             if D[s, k, i] != 0.0:
                 psi += D[s, k, i] * G[k, s]
         tau[i] = _bounded(z1[i], Z2[s, i], P[1, i], P[2, i], P[3, i], psi)
+        if tanh_law:  # from here on Z2[s] is the law's signal (the torque above took z2 itself)
+            Z2[s, i] = math.tanh(Z2[s, i])
     kf = KF[s]
     for i in range(n):
         kf[i] = yf[n + i]

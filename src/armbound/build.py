@@ -148,7 +148,7 @@ def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration:
         raise ConfigError(path, "network.load", f"{where} reads a Z of {stored.network.z_dim} entries; "
                           f"this robot's Z has {6 * plant.n}", net.load)
     resolved = net.resolved()
-    network = replace(stored.network, varsigma=float(resolved.varsigma))
+    network = replace(stored.network, varsigma=float(resolved.varsigma), signal=resolved.signal)
     gamma = (default_gamma(resolved, network, reference, plant.n, duration, K1) if net.gamma is None
              else np.asarray(net.gamma, dtype=float))
     return replace(network, gamma=gamma), stored.theta

@@ -81,7 +81,8 @@ def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBF
     s = mean_phi_sq(network, reference, n, duration)
     if not s > 1e-12:  # a network silent along the reference: its twin neither adapts nor leaks
         return RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
-    return RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim)
+    return dataclasses.replace(RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim),
+                               signal=network.signal)
 
 
 def variant(setup: Setup, name: str, duration: float | None = None,

@@ -118,6 +118,10 @@ class NetworkSection(_Section):
     (default 1.25)."""
     varsigma: NonNeg | None = None
     """The sigma-modification; default 0 (high_gain: 1e-2)."""
+    signal: Literal["z2", "tanh"] | None = None
+    """What the law integrates: z2 (the paper's (32); the high_gain default) or tanh z2 (the
+    learning default: identical for small z2, but a pass with a large error, an arm sagging
+    under gravity, writes a bounded amount into the weights)."""
     theta0: float = 0.0
     load: str | None = None
     """A network.npz (relative to the gains file) written by an earlier run: its centres, widths,
@@ -135,6 +139,8 @@ class NetworkSection(_Section):
         high = self.design == "high_gain"
         if self.varsigma is None:
             upd["varsigma"] = HIGH_GAIN_VARSIGMA if high else LEARNING_VARSIGMA
+        if self.signal is None:
+            upd["signal"] = "z2" if high else "tanh"
         if self.scaling is None:
             upd["scaling"] = "none" if grid else "reference"
         if high and not grid and self.nodes is None:
@@ -306,7 +312,7 @@ def _check_sections(s: Scenario, path: Path) -> None:
                                   getattr(net, key))
         if net.load is not None:
             for key in sorted(net.model_fields_set - {"load", "gamma", "varsigma", "max_nodes", "design",
-                                                      "learning_rate"}):
+                                                      "learning_rate", "signal"}):
                 raise ConfigError(path, f"network.{key}", "is not used with network.load (the file "
                                   "defines the network and its weights)", getattr(net, key))
         if net.layout != "halton" and "seed" in net.model_fields_set:

@@ -88,6 +88,7 @@ class NNStepper:
         self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude,
                                                  ref.omega, ref.phase, ref.offset, net.gamma]))
         self.varsigma = float(net.varsigma)
+        self.tanh_law = net.signal == "tanh"
         xc0 = controller.initial_state()
         m = 4 * n if self.observer else 2 * n
         self.m = m
@@ -113,7 +114,7 @@ class NNStepper:
     def _bind(self) -> None:
         """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
         n = self.n
-        self._args = (self.n, self.observer, self.lam, self.rho, self.P, self.varsigma, *self.netp,
+        self._args = (self.n, self.observer, self.lam, self.rho, self.P, self.varsigma, self.tanh_law, *self.netp,
                       self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
                       self.Z2, self.zz, self.tau, self.z1, self.v)
         self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}

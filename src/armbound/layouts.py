@@ -111,7 +111,7 @@ def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) ->
     sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling)
     d = len(sel)
     gamma = np.zeros(n) if net.gamma is None else np.asarray(net.gamma, dtype=float)
-    common = dict(inputs=sel, shift=shift, scale=scale, z_dim=6 * n, normalize=net.normalize)
+    common = dict(inputs=sel, shift=shift, scale=scale, z_dim=6 * n, normalize=net.normalize, signal=net.signal)
     if net.layout == "grid":
         base = RBFNetwork.grid([np.asarray(net.levels, float)] * d, net.eta2, gamma, net.varsigma)
         network = RBFNetwork(base.centres, base.eta2, gamma, net.varsigma, base.grid_levels, **common)

@@ -4,7 +4,7 @@ Every NN run writes one into its run folder. It holds everything the network's o
 on: the centres and squared widths, which entries of Z it reads and how they are shifted and
 scaled, whether phi is normalised, the weights theta_hat ``(n, l)`` at the end of the run, and
 the robot and joint names it was learned on. ``[network] load = "PATH"`` starts a run from it.
-The adaptation gains gamma and varsigma are stored for the record only: a run that loads the
+The adaptation gains gamma and varsigma, and the law's signal, are stored for the record only: a run that loads the
 file takes them from its own gains file (``gamma = 0`` keeps the weights frozen).
 
 Plain NumPy: the file can be read without armbound (``numpy.load``).
@@ -54,6 +54,7 @@ def network_bytes(network: RBFNetwork, theta: np.ndarray, robot: str, joint_name
         "normalize": np.array(bool(network.normalize)), "theta": theta,
         "gamma": network.gamma, "varsigma": np.array(float(network.varsigma)),
         "robot": np.array(str(robot)), "joint_names": np.array([str(j) for j in joint_names]),
+        "signal": np.array(network.signal),
     }
     if network.grid_levels is not None:
         arrays["grid_levels"] = np.array(network.grid_levels)
@@ -88,7 +89,8 @@ def read_network(path: str | Path) -> StoredNetwork:
         levels = tuple(data["grid_levels"]) if "grid_levels" in data else None
         net = RBFNetwork(data["centres"], data["eta2"], data["gamma"], float(data["varsigma"]), levels,
                          inputs=data["inputs"], shift=data["shift"], scale=data["scale"],
-                         z_dim=int(data["z_dim"]), normalize=bool(data["normalize"]))
+                         z_dim=int(data["z_dim"]), normalize=bool(data["normalize"]),
+                         signal=str(data["signal"]) if "signal" in data else "z2")
     except (ValueError, TypeError) as exc:
         raise NetworkFileError(f"not a valid network: {exc}") from None
     if theta.shape != (net.n_outputs, net.n_nodes) or not np.all(np.isfinite(theta)):

@@ -28,6 +28,9 @@ class RBFNetwork:
         varsigma: sigma-modification leakage ``varsigma >= 0``.
         inputs, shift, scale, z_dim: the network reads ``(Z[inputs] - shift) / scale`` from a Z of
             ``z_dim`` entries (default: all of Z, unscaled).
+        signal: what the law integrates: ``"z2"`` (the paper's (32)) or ``"tanh"``, tanh z2 (the
+            same for small z2, but one pass with a large error writes a bounded amount into the
+            weights, as K1 tanh z2 bounds the feedback).
         normalize: divide phi by its sum (a partition of unity: ||phi||^2 <= 1, so the
             adaptation rate gamma ||phi||^2 no longer depends on the number or width of nodes).
         grid_levels: when the centres are the full tensor grid of these per-dimension levels
@@ -46,6 +49,7 @@ class RBFNetwork:
     scale: np.ndarray | None = None
     z_dim: int | None = None
     normalize: bool = False
+    signal: str = "z2"
 
     def __post_init__(self) -> None:
         c = np.ascontiguousarray(self.centres, dtype=float)
@@ -72,6 +76,8 @@ class RBFNetwork:
             raise ValueError("gamma must be finite and >= 0")
         if not (np.isfinite(self.varsigma) and self.varsigma >= 0.0):
             raise ValueError("varsigma must be finite and >= 0")
+        if self.signal not in ("z2", "tanh"):
+            raise ValueError(f"signal must be 'z2' or 'tanh', got {self.signal!r}")
         object.__setattr__(self, "centres", c)
         object.__setattr__(self, "eta2", e)
         object.__setattr__(self, "gamma", g)
@@ -167,9 +173,11 @@ class RBFNetwork:
         return theta @ phi
 
     def theta_dot(self, theta: np.ndarray, phi: np.ndarray, z2: np.ndarray) -> np.ndarray:
-        """Adaptation law (32): ``-gamma_i (phi z2_i + varsigma theta_i)``, shape ``(n, l)``."""
+        """Adaptation law (32): ``-gamma_i (phi e_i + varsigma theta_i)`` with ``e = z2`` (the
+        paper) or ``tanh z2`` (``signal = "tanh"``), shape ``(n, l)``."""
         g = self.gamma[:, None]
-        return -g * (np.multiply.outer(z2, phi) + self.varsigma * theta)
+        e = np.tanh(z2) if self.signal == "tanh" else z2
+        return -g * (np.multiply.outer(e, phi) + self.varsigma * theta)
 
 
 def _kron_rows(f: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ class SampledController:
             self._netp = net.kernel_args()
             self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude, ref.omega, ref.phase,
                            ref.offset)
-            self._law = (net.gamma, float(net.varsigma))
+            self._law = (net.gamma, float(net.varsigma), net.signal == "tanh")
             self._zz, self._phi, self._work = np.empty(6 * n), np.empty(ell), np.empty(ell + 1)
             self._theta = self.xc[: n * ell]  # views into xc, updated in place
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
