@@ -57,3 +57,28 @@ def test_warning_and_strict(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("armbound: error:") and err[0].endswith("(--strict)"), err
     assert not (tmp_path / "b").exists()
+
+
+def test_hold_rule(tmp_path):
+    """A learning controller whose feedback cannot hold the arm against gravity before it has
+    learned it: 1 + K1_i < max |G_i(q_d)| along the reference (Pinocchio's RNEA at zero velocity
+    and acceleration). The double pendulum with K1 = 1 N m breaks it on both joints; the shipped
+    K1 = 10 N m holds it."""
+    import pinocchio as pin
+
+    from conftest import EXAMPLES
+
+    text = (EXAMPLES / "double_pendulum.toml").read_text().replace("K1 = [10.0, 10.0]", "K1 = [1.0, 1.0]")
+    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
+    f = tmp_path / "weak.toml"
+    f.write_text(text)
+    s = load(f)
+    ref, plant = s.controller.reference, s.plant
+    t = np.linspace(0.0, ref.period(), 400)
+    g = np.abs([pin.rnea(plant.model, plant.data, ref(tk).q, np.zeros(2), np.zeros(2)) for tk in t]).max(axis=0)
+    v = check_rates(s)
+    assert [x.joint for x in v] == ["joint_1", "joint_2"]
+    for x in v:
+        assert x.value == pytest.approx(2.0 / g[x.index], rel=1e-9)
+        assert f"controller.K1[{x.index}] >= {g[x.index] - 1:.3g}" in x.message
+    assert check_rates(load(EXAMPLES / "double_pendulum.toml")) == []

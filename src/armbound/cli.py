@@ -110,8 +110,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
 
 def _strict_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true",
-                   help="refuse (exit 2) a gains file whose z2 loop is too fast for its control rate or "
-                   "observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), which is otherwise a warning")
+                   help="refuse (exit 2) a gains file that breaks a rate rule: a z2 loop too fast for its "
+                   "control rate or observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), or a learning "
+                   "controller whose feedback cannot hold the arm against gravity (1 + K1 < max |G|), "
+                   "which is otherwise a warning")
 
 
 def _viewer_options(p: argparse.ArgumentParser) -> None:

@@ -11,6 +11,12 @@ linear part limits how slow the rest of the loop may be:
   ``rho^2 s^3 + lambda1 rho s^2 + s + K1 / M`` is Hurwitz iff ``rho K1 / M < lambda1``. The
   rule asks half of that: ``rho K1_i / M_ii <= lambda1 / 2``.
 
+A third rule is static. Until the network has learned it, the feedback alone,
+``-tanh(z1) - K1 tanh(z2)``, must hold the arm against gravity, or the arm sags far off the
+reference and the learning starts from a large error: the rule asks
+``1 + K1_i >= max |G_i(q_d(t))|`` along the reference (the model-free controllers learn G; this
+check uses the URDF before the run only).
+
 ``M_ii`` is the smallest diagonal entry of the joint-space inertia along the reference (the
 lightest the joint gets), from the URDF, before the run. The torque bounds do not depend on any
 of this: a joint that breaks the rule chatters inside its bounds, it never leaves them.
@@ -48,23 +54,40 @@ class RateViolation:
 def lightest_inertia(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
     """``min_t M_ii(q_d(t))`` per joint [kg m^2] or [kg], over one period of a periodic
     reference, else over ``[0, duration]`` [s]."""
+    return np.array([np.diag(plant.mass_matrix(reference(float(tk)).q))
+                     for tk in _span(reference, duration, samples)]).min(axis=0)
+
+
+def heaviest_gravity(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
+    """``max_t |G_i(q_d(t))|`` per joint [N m] or [N], over the span of :func:`lightest_inertia`."""
+    return np.abs(np.array([plant.gravity(reference(float(tk)).q) for tk in _span(reference, duration, samples)])).max(axis=0)
+
+
+def _span(reference, duration: float, samples: int) -> np.ndarray:
     period = reference.period() if hasattr(reference, "period") else None
-    span = period if period is not None and period < duration else duration
-    t = np.linspace(0.0, span, samples)
-    return np.array([np.diag(plant.mass_matrix(reference(float(tk)).q)) for tk in t]).min(axis=0)
+    return np.linspace(0.0, period if period is not None and period < duration else duration, samples)
 
 
 def check_rates(setup) -> list[RateViolation]:
-    """The joints of ``setup`` that break the rule (empty when all fit)."""
+    """The joints of ``setup`` that break a rule (empty when all fit)."""
     c, plant, sim = setup.controller, setup.plant, setup.simulation
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
-    if not sampled and observer is None:
-        return []
-    m = lightest_inertia(plant, c.reference, sim.duration)
     k1 = c.gains.K1
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
+    if getattr(c, "network", None) is not None:
+        g = heaviest_gravity(plant, c.reference, sim.duration)
+        for i, name in enumerate(plant.joint_names):
+            if 1.0 + k1[i] < g[i]:
+                out.append(RateViolation(name, i, "(1 + K1) / max |G|", (1.0 + k1[i]) / g[i], 1.0, (
+                    f"joint {name!r}: 1 + K1 = {1.0 + k1[i]:.3g} {force[i]} cannot hold it against gravity "
+                    f"({g[i]:.3g} {force[i]} along the reference) until the network has learned it, so the "
+                    f"arm sags off the reference at first; controller.K1[{i}] >= {g[i] - 1.0:.3g} would "
+                    f"satisfy it")))
+    if not sampled and observer is None:
+        return out
+    m = lightest_inertia(plant, c.reference, sim.duration)
     for i, name in enumerate(plant.joint_names):
         rate = k1[i] / m[i]  # [1/s]
         where = f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest M_ii = {m[i]:.3g} along the reference)"
