@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .layouts import reference_span
+
 #: The rule's limits on dt K1 / M_ii (sampled) and on rho K1 / M_ii / lambda1 (observer).
 SAMPLED_LIMIT, OBSERVER_LIMIT = 1.0, 0.5
 
@@ -64,8 +66,8 @@ def heaviest_gravity(plant, reference, duration: float, samples: int = 400) -> n
 
 
 def _span(reference, duration: float, samples: int) -> np.ndarray:
-    period = reference.period() if hasattr(reference, "period") else None
-    return np.linspace(0.0, period if period is not None and period < duration else duration, samples)
+    """Sample times [s] over what the reference layout spans (one period, else the run)."""
+    return np.linspace(0.0, reference_span(reference, duration), samples)
 
 
 def check_rates(setup) -> list[RateViolation]:
