@@ -11,7 +11,6 @@ The ratios are high_gain / learning and off / learning.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import statistics
 import sys
