@@ -200,8 +200,8 @@ def test_learned_network_beats_zero_and_its_twin(tmp_path):
     """`armbound compare` on the double pendulum with a faster reference (omega = 2 and 3 rad/s,
     common period 2 pi s) and learning_rate = 4 /s, 40 s of learning, window [30, 40] s. The
     final weights, frozen, track at least 20x better than theta = 0 over the 10 s continuation
-    (measured 65x); the network beats its one-node twin at least 3x (measured 8.2x); the learned
-    term is within 10 % of Pinocchio's f_d on both joints (measured 3.8 % and 5.5 %)."""
+    (measured 77x); the network beats its one-node twin at least 3x (measured 10.1x); the
+    learned term is within 10 % of Pinocchio's f_d on both joints (measured 1.7 % and 2.3 %)."""
     text = DP.read_text().replace("omega = [1.0, 1.5]", "omega = [2.0, 3.0]")
     text = text.replace("learning_rate = 1.25", "learning_rate = 4.0")
     text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
