@@ -24,7 +24,7 @@ SHIPPED = {
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_scenario_meets_its_targets(name):
     """The whole run (120 s of learning): max |z1| over the last 20 s below 0.01 rad (measured
-    2.4e-4 on the UR5, 1.1e-3 on the Panda, 6.5e-3 on the double pendulum), every torque inside
+    2.1e-4 on the UR5, 7.0e-4 on the Panda, 5.8e-3 on the double pendulum), every torque inside
     the URDF effort limits, which are also the guaranteed bounds; the default layout."""
     setup = load(EXAMPLES / f"{name}.toml")
     assert setup.plant.joint_names == SHIPPED[name]
