@@ -42,7 +42,7 @@ def test_shipped_scenario_meets_its_targets(name):
 
 def test_tracking_error_shrinks_on_ur5():
     """The learning design improves with time: on the UR5 the worst joint's RMS |z1| over
-    [20, 30] s is at least 5x below its RMS over [0, 10] s (measured 9x)."""
+    [20, 30] s is at least 5x below its RMS over [0, 10] s (measured 8.5x)."""
     setup = load(EXAMPLES / "ur5.toml")
     tr = simulate(setup, duration=30.0).trajectory
 
