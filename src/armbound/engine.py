@@ -82,7 +82,7 @@ class NNStepper:
         self.observer = isinstance(controller, OutputFeedbackNN)
         obs = controller.observer if self.observer else None
         self.lam = float(obs.lambda1) if obs else 1.0
-        self.rho = np.ascontiguousarray(np.broadcast_to(np.asarray(obs.rho if obs else 1.0, dtype=float), (n,)))
+        self.rho = obs.rho_per_joint(n) if obs else np.ones(n)
         grid = net.grid_levels is not None
         self.netp = net.kernel_args()
         self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude,

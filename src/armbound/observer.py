@@ -35,6 +35,10 @@ class HighGainObserver:
             raise ValueError(f"rho must be > 0 (one value or one per joint), got {self.rho}")
         object.__setattr__(self, "rho", float(r) if r.ndim == 0 else r.copy())
 
+    def rho_per_joint(self, n: int) -> np.ndarray:
+        """``rho`` [s] as ``n`` values, one per joint (a new array)."""
+        return np.broadcast_to(np.asarray(self.rho, dtype=float), (n,)).copy()
+
     def estimate(self, pi2: np.ndarray) -> np.ndarray:
         """Velocity estimate ``x2_hat = pi2 / rho`` [rad/s] or [m/s]."""
         return pi2 / self.rho

@@ -40,8 +40,8 @@ class RateViolation:
 
     Attributes:
         joint: its name; index: its position.
-        ratio: ``"dt K1 / M_ii"`` or ``"rho K1 / M_ii"``; value: the ratio's value; limit: the
-            rule's bound on it.
+        ratio: ``"dt K1 / M_ii"``, ``"rho K1 / M_ii"`` or ``"(1 + K1) / max |G|"``; value: the
+            ratio's value; limit: the rule's bound on it.
         message: one line that names the joint, the ratio and the values that would satisfy it.
     """
 
@@ -104,7 +104,7 @@ def check_rates(setup) -> list[RateViolation]:
                     f"{rate / SAMPLED_LIMIT:.4g} Hz would satisfy it")))
         if observer is not None:
             lam = float(observer.lambda1)
-            rho = float(np.broadcast_to(np.asarray(observer.rho, dtype=float), (len(k1),))[i])
+            rho = float(observer.rho_per_joint(len(k1))[i])
             v = rho * rate / lam
             if v > OBSERVER_LIMIT:
                 out.append(RateViolation(name, i, "rho K1 / M_ii", rho * rate, OBSERVER_LIMIT * lam, (

@@ -51,7 +51,7 @@ class SampledController:
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
         if self._obs:
             o = controller.observer
-            rho = np.broadcast_to(np.asarray(o.rho, dtype=float), (n,))
+            rho = o.rho_per_joint(n)
             # per joint, the exact ZOH discretisation of rho pi' = [[0, 1], [-1, -lambda1]] pi + [0, 1] q
             self._ad, self._bd = np.empty((n, 2, 2)), np.empty((n, 2))
             for i, r in enumerate(rho):

@@ -10,6 +10,7 @@ time and its dense output is sampled on the output grid; only per-sample summari
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -362,7 +363,7 @@ class _SampledRun:
         self.n = n
         tau_v = sim.velocity_filter if sim.velocity_filter is not None else 2.0 * self.dt
         self.difference = DifferenceVelocity(n, self.dt, tau_v) if sim.velocity == "difference" else None
-        self._queue: list = []
+        self._queue: deque = deque(maxlen=self.delay + 1)  # the last delay + 1 measurements
         self.tau = np.zeros(n)
         fd = loop.plant.forward_dynamics
 
@@ -411,8 +412,6 @@ class _SampledRun:
         if self.delay == 0:
             return qm, vm
         self._queue.append((qm, vm))
-        if len(self._queue) > self.delay + 1:
-            self._queue.pop(0)
         return self._queue[0]  # the oldest kept: delay periods ago (the first one at the start)
 
     def state(self) -> np.ndarray:
