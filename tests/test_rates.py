@@ -3,6 +3,8 @@ observer, from the lightest joint-space inertia along the reference, checked bef
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -82,3 +84,150 @@ def test_hold_rule(tmp_path):
         assert x.value == pytest.approx(2.0 / g[x.index], rel=1e-9)
         assert f"controller.K1[{x.index}] >= {g[x.index] - 1:.3g}" in x.message
     assert check_rates(load(EXAMPLES / "double_pendulum.toml")) == []
+
+
+def _ur3_file(tmp_path, controller: str, sim: str = "") -> "Path":
+    """The UR3 of example-robot-data (not shipped; loaded from its URDF: its name loads the UR5
+    in example-robot-data 5.0), each joint its own frequency and phase, starting on the
+    reference."""
+    from example_robot_data import getModelPath
+
+    sub = "ur_description/urdf/ur3_robot.urdf"
+    urdf = (Path(getModelPath(sub)) / sub).as_posix()
+    off = [0.0, -1.5, 1.5, -1.5, -1.5, 0.0]
+    phase = [0.5 * i for i in range(6)]
+    q0 = [float(o + 0.3 * np.sin(p)) for o, p in zip(off, phase)]
+    f = tmp_path / "ur3.toml"
+    f.write_text(f"""
+[robot]
+urdf = "{urdf}"
+[initial]
+q = {q0}
+[reference]
+kind = "sinusoid"
+amplitude = [0.3, 0.3, 0.3, 0.3, 0.3, 0.3]
+omega = [0.6, 0.8, 1.0, 1.2, 1.4, 1.6]
+phase = {phase}
+offset = {off}
+[controller]
+kind = "state_feedback"
+{controller}
+[network]
+[simulation]
+duration = 20.0
+{sim}
+""")
+    return f
+
+
+def _pin_along(s, what):
+    """``what(M, G)`` at 400 points of the reference's span, from Pinocchio directly."""
+    import pinocchio as pin
+
+    from armbound.layouts import reference_span
+
+    p, ref = s.plant, s.controller.reference
+    out = []
+    for t in np.linspace(0.0, reference_span(ref, s.simulation.duration), 400):
+        q = ref(float(t)).q
+        m = pin.crba(p.model, p.data, q)
+        m = np.triu(m) + np.triu(m, 1).T
+        out.append(what(m, pin.computeGeneralizedGravity(p.model, p.data, q)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("rate", [None, 1000.0, 500.0])
+def test_rule_gains_on_a_light_wrist(tmp_path, rate):
+    """Without K and K1 the rule chooses, per joint, K1 = max(min(0.5 effort, 0.25 M_ii / dt),
+    1.25 max |G| - 1) with dt = 1 ms in continuous time, and K = min(20, K1 / max M_ii), with M
+    and G from Pinocchio along the reference; the bounds stay the URDF efforts exactly, and the
+    file keeps every rule (no warning)."""
+    sim = "" if rate is None else f'mode = "sampled"\ncontrol_rate = {rate}\nvelocity = "difference"'
+    s = load(_ur3_file(tmp_path, "", sim))
+    dt = 1e-3 if rate is None else 1.0 / rate
+    m_min = _pin_along(s, lambda m, g: np.diag(m)).min(axis=0)
+    m_max = _pin_along(s, lambda m, g: np.diag(m)).max(axis=0)
+    g_max = np.abs(_pin_along(s, lambda m, g: g)).max(axis=0)
+    effort = s.plant.effort_limit
+    k1 = np.maximum(np.minimum(0.5 * effort, 0.25 * m_min / dt), 1.25 * g_max - 1.0)
+    np.testing.assert_allclose(s.controller.gains.K1, k1, rtol=1e-9)
+    np.testing.assert_allclose(s.controller.gains.K, np.minimum(20.0, k1 / m_max), rtol=1e-9)
+    assert k1[-1] == pytest.approx(0.25 * m_min[-1] / dt) and k1[-1] < 0.1 * effort[-1]  # the wrist
+    np.testing.assert_allclose(s.controller.torque_upper, effort, rtol=1e-12)
+    np.testing.assert_allclose(s.controller.torque_lower, -effort, rtol=1e-12)
+    assert s.chosen == ["K", "K1"]
+    assert check_rates(s) == []
+
+
+def test_effective_inertia_against_the_inverse(tmp_path):
+    """``lightest_inertia(effective=True)`` is min 1 / (M^-1)_ii along the reference: never above
+    M_ii (a Schur complement), and on the UR3's elbow 2.5 times lighter (0.052 against 0.129)."""
+    from armbound.rates import lightest_inertia
+
+    s = load(_ur3_file(tmp_path, ""))
+    eff = lightest_inertia(s.plant, s.controller.reference, 20.0, effective=True)
+    expected = _pin_along(s, lambda m, g: 1.0 / np.diag(np.linalg.inv(m))).min(axis=0)
+    np.testing.assert_allclose(eff, expected, rtol=1e-9)
+    diag = lightest_inertia(s.plant, s.controller.reference, 20.0)
+    assert np.all(eff <= diag * (1 + 1e-12)) and diag[2] / eff[2] == pytest.approx(2.5, rel=0.02)
+
+
+def test_sampled_observer_rho_is_at_least_the_period(tmp_path):
+    """Sampled output feedback without rho: rho_i = lambda1 M_eff / (4 K1_i), at least dt; and
+    K1 fits that rho on the effective inertia, so no rule is broken."""
+    text = _ur3_file(tmp_path, "", 'mode = "sampled"\ncontrol_rate = 1000.0').read_text()
+    text = text.replace('kind = "state_feedback"', 'kind = "output_feedback"').replace(
+        "[simulation]", "[observer]\nlambda1 = 1.0\n[simulation]")
+    f = tmp_path / "of.toml"
+    f.write_text(text)
+    s = load(f)
+    rho = s.controller.observer.rho_per_joint(6)
+    assert np.all(rho >= 1e-3 - 1e-15) and np.all(rho <= 1e-2)
+    assert check_rates(s) == []
+
+
+def test_light_wrist_at_1khz_held_by_the_rule(tmp_path):
+    """The UR3 sampled at 1 kHz with filtered encoder differences and noise, 1 s. With K1 = 30 %
+    of each effort (wrist_3: 16.2 N m against M_ii = 9e-4 kg m^2, dt K1 / M = 18) the rule warns
+    and the wrist chatters: its torque jumps by 0.67 K1 per sample on average (measured) and
+    max |z1| after 0.2 s is 2e-2 rad. With the gains the rule chooses (K1 = 0.23 N m) the
+    jumps are 0.05 K1 and max |z1| is 1.8e-4 rad."""
+    sim = 'mode = "sampled"\ncontrol_rate = 1000.0\nvelocity = "difference"\nnoise_q = 1e-4'
+    eff = load(_ur3_file(tmp_path, "", sim)).plant.effort_limit
+    fixed = f"K = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0]\nK1 = {[round(0.3 * float(e), 3) for e in eff]}"
+    before = load(_ur3_file(tmp_path, fixed, sim))
+    assert "wrist_3_joint" in [v.joint for v in check_rates(before)]
+    after = load(_ur3_file(tmp_path, "", sim))
+    got = {}
+    for name, s in (("before", before), ("after", after)):
+        r = simulate_for(s, 1.0)
+        tr = r.trajectory
+        late = tr.t >= 0.2
+        mu = tr.mu[late, 5]
+        jump = np.abs(np.diff(mu)).mean() / s.controller.gains.K1[5]
+        got[name] = (jump, np.abs(tr.z1[late, 5]).max())
+        assert np.all(tr.mu >= r.torque_lower) and np.all(tr.mu <= r.torque_upper)
+    assert got["before"][0] > 0.3 and got["before"][1] > 1e-2, got
+    assert got["after"][0] < 0.1 and got["after"][1] < 1e-3, got
+
+
+def simulate_for(s, duration):
+    from armbound.simulation import simulate
+
+    r = simulate(s, duration)
+    assert r.complete, r.message
+    return r
+
+
+def test_a_file_without_gains_runs_and_says_so(tmp_path, capsys):
+    """`armbound run` on a file without K and K1: one line names the chosen gains, and
+    metrics.json records them with ``chosen_by_rule``."""
+    import json
+
+    f = _ur3_file(tmp_path, "")
+    assert main(["run", str(f), "--duration", "0.05", "--no-progress", "--no-figures", "--no-motion",
+                 "-o", str(tmp_path / "run")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "the gain rule chose K = [" in err[0] and "K1 = [" in err[0], err
+    g = json.loads((tmp_path / "run" / "metrics.json").read_text())["gains"]
+    assert g["chosen_by_rule"] == ["K", "K1"] and len(g["K1"]) == 6 and g["rho"] is None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,8 @@ class Setup:
     dq0: np.ndarray
     simulation: SimulationSection
     layout: str | None = None
+    chosen: list[str] = field(default_factory=list)
+    """the gains the rule chose (``"K"``, ``"K1"``) because the gains file left them out."""
 
 
 def setup_from_parts(plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom",
@@ -88,8 +90,18 @@ def build(scenario: Scenario, path: Path) -> Setup:
     reference = Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float),
                          _arr(r.phase, n), _arr(r.offset, n))
     c = scenario.controller
-    mu_plus, mu_minus = _budgets(c, plant, path)
-    gains = BoundedGains.make(c.K, c.K1, mu_plus, mu_minus)
+    sim = scenario.simulation
+    o = scenario.observer if c.kind == "output_feedback" else None
+    rule = None
+    if c.K is None or c.K1 is None:
+        from .rates import rule_gains
+
+        rule = rule_gains(plant, reference, sim.duration, sim.control_rate if sim.mode == "sampled" else None,
+                          None if o is None else o.lambda1, None if o is None else o.rho)
+    K = rule.K if c.K is None else np.asarray(c.K, dtype=float)
+    K1 = rule.K1 if c.K1 is None else np.asarray(c.K1, dtype=float)
+    mu_plus, mu_minus = _budgets(c, plant, path, K1)
+    gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
     q0 = np.asarray(scenario.initial.q, dtype=float)
     dq0 = _arr(scenario.initial.dq, n)
     _check_limits(plant, q0, path)
@@ -109,24 +121,29 @@ def build(scenario: Scenario, path: Path) -> Setup:
         if c.kind == "state_feedback":
             controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
         else:
-            o = scenario.observer
             pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
-            rho = (default_rho(o.lambda1, plant, reference, scenario.simulation.duration, gains.K1)
+            dt = 1.0 / sim.control_rate if sim.mode == "sampled" else 0.0
+            rho = (default_rho(o.lambda1, plant, reference, sim.duration, gains.K1, dt)
                    if o.rho is None else np.asarray(o.rho, dtype=float))
             controller = OutputFeedbackNN(gains, reference, network=network, theta0=theta0,
                                           observer=HighGainObserver(o.lambda1, rho), pi0=pi0)
     layout = scenario.network.layout if scenario.network is not None else None
-    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout)
+    chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
+    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout,
+                 chosen)
 
 
-def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1) -> np.ndarray:
-    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_ii / (4 K1_i),
-    half the rate rule's limit (:mod:`armbound.rates`), with M_ii the lightest along the
-    reference, kept within [1e-5, 1e-2] s."""
+def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1,
+                dt: float = 0.0) -> np.ndarray:
+    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_eff / (4 K1_i),
+    half the rate rule's limit (:mod:`armbound.rates`), with M_eff the lightest 1 / (M^-1)_ii
+    along the reference (the joint's inertia with the others free), kept within [max(1e-5, dt), 1e-2] s (``dt`` [s]: the control period of a sampled
+    run, 0 in continuous time)."""
     from .rates import OBSERVER_LIMIT, lightest_inertia
 
-    m = lightest_inertia(plant, reference, duration)
-    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), 1e-5, 1e-2)
+    m = lightest_inertia(plant, reference, duration, effective=True)
+    lo = max(1e-5, dt)
+    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
 
 
 def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):
@@ -154,12 +171,11 @@ def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration:
     return replace(network, gamma=gamma), stored.theta
 
 
-def _budgets(c, plant: PinocchioPlant, path: Path):
+def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
     """``mu_plus`` and ``mu_minus`` as given, or from the URDF effort limits so that the
     guaranteed bounds 1 + k1 + |mu| equal them: mu^+ = effort - 1 - k1, mu^- = -(effort - 1 - k1)."""
     if c.mu_plus is not None and c.mu_minus is not None:
         return c.mu_plus, c.mu_minus
-    k1 = np.asarray(c.K1, dtype=float)
     derived = plant.effort_limit - 1.0 - k1
     for i, name in enumerate(plant.joint_names):
         effort = plant.effort_limit[i]
@@ -167,6 +183,11 @@ def _budgets(c, plant: PinocchioPlant, path: Path):
             raise ConfigError(path, "controller.mu_plus",
                               f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})")
         if derived[i] <= 0:
+            if c.K1 is None:
+                raise ConfigError(path, "controller.K1",
+                                  f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
+                                  f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
+                                  f"effort limit {effort:g}: give K1, or a reference that needs less torque")
             raise ConfigError(path, f"controller.K1[{i}]",
                               f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
                               f"needs 1 + K1 < effort", float(k1[i]))

@@ -361,6 +361,11 @@ def _check_rates(setup, strict: bool) -> None:
     from .rates import check_rates
 
     where = setup.source if setup.source is not None else setup.name
+    if setup.chosen:
+        g = setup.controller.gains
+        picked = ", ".join(f"{k} = [{', '.join(f'{x:.3g}' for x in getattr(g, k))}]" for k in setup.chosen)
+        print(f"armbound: {where}: the gain rule chose {picked} (README, \"Gains, rates and observers\")",
+              file=sys.stderr)
     for v in check_rates(setup):
         if strict:
             raise ArmboundError(f"{where}: {v.message} (--strict)")

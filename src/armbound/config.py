@@ -58,8 +58,11 @@ class ReferenceSection(_Section):
 
 class ControllerSection(_Section):
     kind: Literal["model_based", "state_feedback", "output_feedback"]
-    K: list[Pos]
-    K1: list[Pos]
+    K: list[Pos] | None = None
+    """[1/s]; absent: chosen per joint by the gain rule (armbound.rates), min(20, K1_i / max M_ii)."""
+    K1: list[Pos] | None = None
+    """[N m] or [N]; absent: chosen per joint by the gain rule (armbound.rates) from the URDF's
+    inertia, gravity and effort along the reference, the control rate and the observer."""
     mu_plus: list[Pos] | None = None
     """Budget of the psi term; absent: effort - 1 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
@@ -153,8 +156,9 @@ class NetworkSection(_Section):
 class ObserverSection(_Section):
     lambda1: Pos
     rho: Pos | list[Pos] | None = None
-    """[s], one value or one per joint; default per joint lambda1 M_ii / (4 K1_i) with the
-    lightest M_ii along the reference (half the rate rule's limit), within [1e-5, 1e-2] s."""
+    """[s], one value or one per joint; default per joint lambda1 M_eff / (4 K1_i) with M_eff the
+    lightest 1 / (M^-1)_ii along the reference (half the rate rule's limit), within
+    [1e-5, 1e-2] s and, in sampled mode, at least the control period."""
     pi1: Vec | None = None
     """pi1(0) [rad] or [m]; default the measured q(0), so the estimate starts at rest."""
     pi2: Vec | None = None

@@ -9,7 +9,10 @@ linear part limits how slow the rest of the loop may be:
   between the torque bounds. The rule asks ``dt K1_i / M_ii <= 1``.
 * **the high-gain observer**: the estimate is ``q'/(rho^2 s^2 + lambda1 rho s + 1)``, and the loop
   ``rho^2 s^3 + lambda1 rho s^2 + s + K1 / M`` is Hurwitz iff ``rho K1 / M < lambda1``. The
-  rule asks half of that: ``rho K1_i / M_ii <= lambda1 / 2``.
+  rule asks half of that: ``rho K1_i / M_ii <= lambda1 / 2``, where M_ii is here the joint's
+  inertia with the other joints free, ``1 / (M^-1)_ii``: near a pose where two axes line up
+  (the Panda's joints 1 and 3, 14 and 30 times lighter than M_ii) the observer meets that
+  light mode, and measured, it chatters there with the diagonal M_ii.
 
 A third rule is static. Until the network has learned it, the feedback alone,
 ``-tanh(z1) - K1 tanh(z2)``, must hold the arm against gravity, or the arm sags far off the
@@ -17,9 +20,23 @@ reference and the learning starts from a large error: the rule asks
 ``1 + K1_i >= max |G_i(q_d(t))|`` along the reference (the model-free controllers learn G; this
 check uses the URDF before the run only).
 
+A fourth is the sampled observer: held between samples, its estimate of q' is a derivative
+filtered at 1 / rho, which a loop of period dt can only realise for ``rho >= dt``.
+
 ``M_ii`` is the smallest diagonal entry of the joint-space inertia along the reference (the
 lightest the joint gets), from the URDF, before the run. The torque bounds do not depend on any
 of this: a joint that breaks the rule chatters inside its bounds, it never leaves them.
+
+Where the gains file leaves ``K1`` out, :func:`rule_gains` chooses it by the same rule, per joint:
+
+    K1_i = max(min(0.5 effort_i, w M_ii, [lambda1 / (4 rho_i)] M_eff_i), 1.25 max |G_i| - 1)
+
+with ``w = 0.25 / dt``, dt the control period in sampled mode and 1 ms in continuous time (gains
+a 1 kHz loop can realise), ``M_eff_i = min 1 / (M^-1)_ii``, and the bracket only for an observer
+whose rho is given or, sampled, at least dt. Half the effort is left to the network term, which
+must learn gravity. Without ``K``, ``K_i = min(20, K1_i / max M_ii)``: the z1 loop (rate K / 2)
+stays at most half as fast as the slowest z2 loop. Without ``observer.rho``,
+``rho_i = lambda1 M_eff_i / (4 K1_i)``, at least dt in sampled mode.
 """
 
 from __future__ import annotations
@@ -32,6 +49,10 @@ from .layouts import reference_span
 
 #: The rule's limits on dt K1 / M_ii (sampled) and on rho K1 / M_ii / lambda1 (observer).
 SAMPLED_LIMIT, OBSERVER_LIMIT = 1.0, 0.5
+#: :func:`rule_gains`: the share of a joint's effort given to the feedback K1, the chosen
+#: dt K1 / M_ii (a quarter of the limit), the rate [Hz] continuous runs are chosen for, the
+#: margin on gravity, and the largest K [1/s].
+EFFORT_SHARE, CHOSEN_DT_RATIO, CONTINUOUS_RATE, HOLD_MARGIN, K_MAX = 0.5, 0.25, 1000.0, 1.25, 20.0
 
 
 @dataclass(frozen=True)
@@ -53,16 +74,74 @@ class RateViolation:
     message: str
 
 
-def lightest_inertia(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
+def lightest_inertia(plant, reference, duration: float, samples: int = 400,
+                     effective: bool = False) -> np.ndarray:
     """``min_t M_ii(q_d(t))`` per joint [kg m^2] or [kg], over one period of a periodic
-    reference, else over ``[0, duration]`` [s]."""
-    return np.array([np.diag(plant.mass_matrix(reference(float(tk)).q))
-                     for tk in _span(reference, duration, samples)]).min(axis=0)
+    reference, else over ``[0, duration]`` [s]; with ``effective``, ``min_t 1 / (M^-1)_ii``,
+    the joint's inertia while the others move freely (lighter than M_ii where two axes nearly
+    line up)."""
+    ms = [plant.mass_matrix(reference(float(tk)).q) for tk in _span(reference, duration, samples)]
+    if effective:
+        return np.array([1.0 / np.diag(np.linalg.inv(m)) for m in ms]).min(axis=0)
+    return np.array([np.diag(m) for m in ms]).min(axis=0)
 
 
 def heaviest_gravity(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
     """``max_t |G_i(q_d(t))|`` per joint [N m] or [N], over the span of :func:`lightest_inertia`."""
     return np.abs(np.array([plant.gravity(reference(float(tk)).q) for tk in _span(reference, duration, samples)])).max(axis=0)
+
+
+def heaviest_inertia(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
+    """``max_t M_ii(q_d(t))`` per joint [kg m^2] or [kg], over the span of :func:`lightest_inertia`."""
+    return np.array([np.diag(plant.mass_matrix(reference(float(tk)).q))
+                     for tk in _span(reference, duration, samples)]).max(axis=0)
+
+
+@dataclass(frozen=True)
+class RuleGains:
+    """Gains chosen by the rule (module docstring).
+
+    Attributes:
+        K: [1/s] per joint; K1: [N m] or [N] per joint.
+        limited_by: per joint, what set K1: ``"effort"``, ``"rate"`` or ``"gravity"``.
+    """
+
+    K: np.ndarray
+    K1: np.ndarray
+    limited_by: list[str]
+
+
+def rule_gains(plant, reference, duration: float, control_rate: float | None = None,
+               lambda1: float | None = None, rho=None) -> RuleGains:
+    """``K`` and ``K1`` per joint by the rule (module docstring).
+
+    Args:
+        plant: the robot (its M, G and effort limits are read along the reference).
+        reference: the joint reference; duration: the run's length [s].
+        control_rate: [Hz] in sampled mode; None: continuous time (chosen for 1 kHz).
+        lambda1, rho: the observer's, where ``rho`` [s] is given (one value or one per joint).
+    """
+    n = plant.n
+    m = lightest_inertia(plant, reference, duration)
+    m_max = heaviest_inertia(plant, reference, duration)
+    g = heaviest_gravity(plant, reference, duration)
+    rate = CONTINUOUS_RATE if control_rate is None else float(control_rate)
+    w = np.full(n, CHOSEN_DT_RATIO * rate)
+    by_rate = w * m
+    if lambda1 is not None and (rho is not None or control_rate is not None):
+        # the observer's rho is given, or at least the control period: K1 must fit it, on the
+        # joint's inertia with the others free
+        r = np.broadcast_to(np.asarray(1.0 / rate if rho is None else rho, float), (n,))
+        m_eff = lightest_inertia(plant, reference, duration, effective=True)
+        by_rate = np.minimum(by_rate, 0.5 * OBSERVER_LIMIT * lambda1 / r * m_eff)
+    effort = np.asarray(plant.effort_limit, dtype=float)
+    share = np.where(np.isfinite(effort) & (effort > 0), EFFORT_SHARE * effort, np.inf)
+    k1 = np.minimum(share, by_rate)
+    hold = HOLD_MARGIN * g - 1.0
+    limited = ["gravity" if hold[i] > k1[i] else ("rate" if by_rate[i] < share[i] else "effort") for i in range(n)]
+    k1 = np.maximum(k1, hold)
+    k = np.minimum(K_MAX, k1 / m_max)
+    return RuleGains(k, k1, limited)
 
 
 def _span(reference, duration: float, samples: int) -> np.ndarray:
@@ -90,6 +169,7 @@ def check_rates(setup) -> list[RateViolation]:
     if not sampled and observer is None:
         return out
     m = lightest_inertia(plant, c.reference, sim.duration)
+    m_eff = lightest_inertia(plant, c.reference, sim.duration, effective=True) if observer is not None else m
     for i, name in enumerate(plant.joint_names):
         rate = k1[i] / m[i]  # [1/s]
         where = f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest M_ii = {m[i]:.3g} along the reference)"
@@ -105,11 +185,20 @@ def check_rates(setup) -> list[RateViolation]:
         if observer is not None:
             lam = float(observer.lambda1)
             rho = float(observer.rho_per_joint(len(k1))[i])
+            rate = k1[i] / m_eff[i]  # the joint with the others free
+            where = (f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} "
+                     f"along the reference)")
             v = rho * rate / lam
+            if sampled and rho < 1.0 / sim.control_rate:
+                dt = 1.0 / sim.control_rate
+                out.append(RateViolation(name, i, "rho / dt", rho / dt, 1.0, (
+                    f"joint {name!r}: observer rho = {rho:.3g} s is shorter than the control period "
+                    f"{dt:.3g} s, so between samples its estimate of q' decays towards 0; "
+                    f"observer.rho >= {dt:.3g} s would satisfy it")))
             if v > OBSERVER_LIMIT:
                 out.append(RateViolation(name, i, "rho K1 / M_ii", rho * rate, OBSERVER_LIMIT * lam, (
                     f"{where}: rho K1 / M_ii = {rho * rate:.3g} > lambda1 / 2 = {OBSERVER_LIMIT * lam:.3g}, so "
                     f"the observer lags its z2 loop (unstable above lambda1, then it chatters between its "
                     f"bounds); observer.rho <= {OBSERVER_LIMIT * lam / rate:.3g} s or controller.K1[{i}] <= "
-                    f"{OBSERVER_LIMIT * lam * m[i] / rho:.3g} would satisfy it")))
+                    f"{OBSERVER_LIMIT * lam * m_eff[i] / rho:.3g} would satisfy it")))
     return out

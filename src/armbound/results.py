@@ -36,6 +36,10 @@ def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | No
     return (t >= lo - 1e-12) & (t <= hi + 1e-12)
 
 
+#: A torque beyond this fraction of its bound counts in ``near_bound_fraction``.
+NEAR_BOUND = 0.9
+
+
 def compute_metrics(setup: Setup, result: SimulationResult,
                     window: tuple[float, float] | None = None) -> dict[str, Any]:
     """Per-joint RMS and max ``|z1|`` over the window, torque range against the bounds, timing.
@@ -66,6 +70,9 @@ def compute_metrics(setup: Setup, result: SimulationResult,
             "peak_over_effort": (float(np.abs(mu).max() / plant.effort_limit[i])
                                  if plant.effort_limit[i] > 0 else None),
             "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
+            "near_bound_fraction": (float(np.mean((tr.mu[m, i] > NEAR_BOUND * result.torque_upper[i])
+                                                  | (tr.mu[m, i] < NEAR_BOUND * result.torque_lower[i])))
+                                    if has_window else None),
             "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
         })
     st = result.stats
@@ -75,6 +82,12 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "normalize": bool(net.normalize), "gamma": [float(g) for g in net.gamma],
         "varsigma": float(net.varsigma),
     }
+    c = setup.controller
+    obs = getattr(c, "observer", None)
+    gains = {"K": c.gains.K.tolist(), "K1": c.gains.K1.tolist(), "mu_plus": c.gains.mu_plus.tolist(),
+             "mu_minus": c.gains.mu_minus.tolist(),
+             "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),
+             "chosen_by_rule": list(getattr(setup, "chosen", []))}
     return {
         "scenario": setup.name,
         "gains_file": str(setup.source) if setup.source else None,
@@ -82,6 +95,7 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "robot": plant.source,
         "robot_model": ({"urdf": str(plant.urdf_path), "package_dirs": list(plant.package_dirs),
                          "locked_joints": list(plant.locked_joints)} if plant.urdf_path else None),
+        "gains": gains,
         "network": network,
         "complete": result.complete,
         "message": result.message,
