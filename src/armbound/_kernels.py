@@ -67,15 +67,50 @@ def _da_over_k(z):
     return 1.0 - _logcosh(z) * sech2 / (t * t)
 
 
-@njit(cache=True)
-def backstep_errors(t, q, dq, K, amp, omega, phase, offset, z1, z2, alpha, dalpha):
-    """z1, z2, alpha and alpha' (eq. 16-18) for the sinusoidal reference, into the buffers."""
-    for i in range(q.shape[0]):
+@njit(cache=True, inline="always")
+def ref_segment(t, RK, RPER):
+    """``(segment, u, hold)`` of a piecewise reference at ``t`` [s] (armbound.reference.Piecewise):
+    the time wrapped into one cycle when ``RPER > 0``, and ``hold`` where it rests before the
+    first knot or after the last (``u`` then points at that end)."""
+    m = RK.shape[0] - 1
+    t0 = RK[0]
+    tt = t
+    if RPER > 0.0:
+        tt = t0 + (t - t0) - RPER * math.floor((t - t0) / RPER)
+    if tt <= t0:
+        return 0, 0.0, True
+    if tt >= RK[m]:
+        return m - 1, RK[m] - RK[m - 1], True
+    seg = np.searchsorted(RK, tt, side="right") - 1
+    if seg > m - 1:
+        seg = m - 1
+    return seg, tt - RK[seg], False
+
+
+@njit(cache=True, inline="always")
+def ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold):
+    """``(q_d, q_d', q_d'')`` of joint ``i`` at ``t`` [s]: the sinusoid when ``RK`` is empty,
+    else segment ``seg`` of the piecewise quintic at local time ``u`` (from :func:`ref_segment`)."""
+    if RK.shape[0] == 0:
         arg = omega[i] * t + phase[i]
         s, c = math.sin(arg), math.cos(arg)
-        qd = amp[i] * s + offset[i]
-        dqd = amp[i] * omega[i] * c
-        ddqd = -amp[i] * omega[i] * omega[i] * s
+        return amp[i] * s + offset[i], amp[i] * omega[i] * c, -amp[i] * omega[i] * omega[i] * s
+    c = RC[seg, i]
+    q = ((((c[0] * u + c[1]) * u + c[2]) * u + c[3]) * u + c[4]) * u + c[5]
+    if hold:
+        return q, 0.0, 0.0
+    dq = (((5.0 * c[0] * u + 4.0 * c[1]) * u + 3.0 * c[2]) * u + 2.0 * c[3]) * u + c[4]
+    ddq = ((20.0 * c[0] * u + 12.0 * c[1]) * u + 6.0 * c[2]) * u + 2.0 * c[3]
+    return q, dq, ddq
+
+
+@njit(cache=True)
+def backstep_errors(t, q, dq, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, alpha, dalpha):
+    """z1, z2, alpha and alpha' (eq. 16-18) for the reference (sinusoid or piecewise), into the
+    buffers."""
+    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
+    for i in range(q.shape[0]):
+        qd, dqd, ddqd = ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold)
         e1 = q[i] - qd
         z1[i] = e1
         alpha[i] = dqd - K[i] * _a_over_k(e1)
@@ -154,14 +189,14 @@ def rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, norm
 
 
 @njit(cache=True, inline="always")
-def _errors_and_z(t, q, v, K, amp, omega, phase, offset, z1, z2, zz):
+def _errors_and_z(t, q, v, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, zz):
     """z1 = q - q_d, z2 = v - alpha (eq. 16-18) and Z = [q, v, z1, z2, q_d, q_d'] (6n) into the
-    buffers, for the sinusoidal reference; ``v`` is the measured or the estimated velocity."""
+    buffers, for the reference (sinusoid or piecewise); ``v`` is the measured or the estimated
+    velocity."""
     n = q.shape[0]
+    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
     for i in range(n):
-        arg = omega[i] * t + phase[i]
-        qd = amp[i] * math.sin(arg) + offset[i]
-        dqd = amp[i] * omega[i] * math.cos(arg)
+        qd, dqd, _ = ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold)
         e1 = q[i] - qd
         z1[i] = e1
         z2[i] = v[i] - (dqd - K[i] * _a_over_k(e1))
@@ -181,13 +216,13 @@ def _bounded(z1, z2, k1, mu_plus, mu_minus, psi):
 
 
 @njit(cache=True, fastmath=_FM)
-def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
+def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
                sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2):
     """Torque of eq. (30) (v = measured q') or (43) (v = observer estimate) into ``tau``;
     z1, z2 and phi(Z) are left in their buffers for the adaptation law."""
     n = q.shape[0]
     ell = phi.shape[0]
-    _errors_and_z(t, q, v, K, amp, omega, phase, offset, z1, z2, zz)
+    _errors_and_z(t, q, v, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, zz)
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, np.empty(levels.shape))
     for i in range(n):
         psi = 0.0
@@ -230,7 +265,7 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 
 
 @njit(cache=True)
-def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
+def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
             sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, gamma, varsigma, tanh_law, dt,
             zz, phi, work, tau, z1, z2):
     """Sampled-data step: torque at (t, q, v) into ``tau``, then the weights advanced over ``dt``
@@ -243,7 +278,7 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(v[i])):
             return False
-    nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset,
+    nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
                sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2)
     for i in range(n):
         gs = gamma[i] * varsigma * dt
@@ -279,7 +314,7 @@ def _dot(a, b):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma, tanh_law,
+def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, RK, RC, RPER, varsigma, tanh_law,
             sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1, v):
     """Stage ``s`` at time ``t`` (``rho``: the observer's time scale per joint [s]; ``tanh_law``:
     the law adapts on tanh z2, so Z2[s] holds tanh z2 once the torque is computed): fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
@@ -297,7 +332,7 @@ def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, varsigma, tanh
         yf[p] = yf0[p] + h * acc
     for i in range(n):
         v[i] = yf[3 * n + i] / rho[i] if observer else yf[n + i]
-    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, Z2[s], zz)
+    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], RK, RC, RPER, z1, Z2[s], zz)
     phi = PHI[s]
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FS[s])
     for k in range(s + 1):
@@ -448,13 +483,13 @@ def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0
 
 
 @njit(cache=True, fastmath=_FM)
-def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
+def g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
              G, U, TN, zz, phi, work, tau, z1, z2, norms, v):
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
     for i in range(n):
         v[i] = yf[3 * n + i] / rho[i] if observer else yf[n + i]
-    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], z1, z2, zz)
+    _errors_and_z(t, yf[:n], v, P[0], P[4], P[5], P[6], P[7], RK, RC, RPER, z1, z2, zz)
     rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, FX)
     gx = np.zeros(7)
     for k in range(7):
@@ -477,18 +512,19 @@ def g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, cent
 
 
 @njit(cache=True, fastmath=_FM)
-def g_record(k, t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
+def g_record(k, t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
              G, U, TN, zz, phi, work, tau, z1, z2, norms, v, Q, DQ, QD, DQD, Z1, Z2o, MU, TNORM, DQH):
     """g_output at ``yf`` and the reference at ``t``, written into row ``k`` of the recorder's
     arrays (``DQH`` is written only with an observer)."""
-    g_output(t, yf, n, observer, rho, P, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx, G,
+    g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx, G,
              U, TN, zz, phi, work, tau, z1, z2, norms, v)
+    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
     for i in range(n):
-        arg = P[5, i] * t + P[6, i]
+        qd, dqd, _ = ref_at(t, i, P[4], P[5], P[6], P[7], RK, RC, seg, u, hold)
         Q[k, i] = yf[i]
         DQ[k, i] = yf[n + i]
-        QD[k, i] = P[4, i] * math.sin(arg) + P[7, i]
-        DQD[k, i] = P[4, i] * P[5, i] * math.cos(arg)
+        QD[k, i] = qd
+        DQD[k, i] = dqd
         Z1[k, i] = z1[i]
         Z2o[k, i] = z2[i]
         MU[k, i] = tau[i]

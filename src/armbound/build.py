@@ -21,6 +21,7 @@ from .plant import PinocchioPlant
 from .layouts import build_network, default_gamma
 from .robots import robot_urdf
 from .reference import Sinusoid
+from .trajectories import check_limits
 
 
 @dataclass
@@ -47,6 +48,9 @@ class Setup:
     layout: str | None = None
     chosen: list[str] = field(default_factory=list)
     """the gains the rule chose (``"K"``, ``"K1"``) because the gains file left them out."""
+    reference_peaks: dict | None = None
+    """``peak_velocity`` and ``peak_acceleration`` of the reference per joint, from the
+    pre-run limit check."""
 
 
 def setup_from_parts(plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom",
@@ -86,9 +90,8 @@ def build(scenario: Scenario, path: Path) -> Setup:
                                          locked_joints=rob.locked_joints)
     n = plant.n
     check_lengths(scenario, n, path)
-    r = scenario.reference
-    reference = Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float),
-                         _arr(r.phase, n), _arr(r.offset, n))
+    reference = make_reference(scenario, plant, path)
+    reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
     c = scenario.controller
     sim = scenario.simulation
     o = scenario.observer if c.kind == "output_feedback" else None
@@ -102,8 +105,12 @@ def build(scenario: Scenario, path: Path) -> Setup:
     K1 = rule.K1 if c.K1 is None else np.asarray(c.K1, dtype=float)
     mu_plus, mu_minus = _budgets(c, plant, path, K1)
     gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
-    q0 = np.asarray(scenario.initial.q, dtype=float)
-    dq0 = _arr(scenario.initial.dq, n)
+    start = reference(0.0)
+    q0 = start.q.copy() if scenario.initial.q is None else np.asarray(scenario.initial.q, dtype=float)
+    if scenario.initial.dq is not None:
+        dq0 = np.asarray(scenario.initial.dq, dtype=float)
+    else:
+        dq0 = start.dq.copy() if scenario.initial.q is None else np.zeros(n)
     _check_limits(plant, q0, path)
     if c.kind == "model_based":
         controller: Controller = ModelBasedController(gains, reference, model=plant)
@@ -130,7 +137,24 @@ def build(scenario: Scenario, path: Path) -> Setup:
     layout = scenario.network.layout if scenario.network is not None else None
     chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
     return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout,
-                 chosen)
+                 chosen, reference_peaks)
+
+
+def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
+    """The joint reference of ``[reference]``: a sinusoid, or a :class:`Piecewise` from
+    waypoints, a trajectory file or a Cartesian path (inverse kinematics on ``plant``)."""
+    from . import trajectories as tj
+
+    r, n = scenario.reference, plant.n
+    if r.kind == "sinusoid":
+        return Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float), _arr(r.phase, n), _arr(r.offset, n))
+    if r.kind == "waypoints":
+        return tj.waypoints(r, n, path)
+    if r.kind == "file":
+        return tj.file_reference(r, list(plant.joint_names), path)
+    seed = (np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None
+            else np.clip(np.zeros(n), plant.lower, plant.upper))
+    return tj.cartesian_reference(r, plant, seed, path)
 
 
 def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1,

@@ -42,18 +42,54 @@ class RobotSection(_Section):
 
 
 class InitialSection(_Section):
-    q: Vec
-    """x1(0) [rad] or [m]."""
+    q: Vec | None = None
+    """x1(0) [rad] or [m]; absent: q_d(0), the run starts on the reference."""
     dq: Vec | None = None
-    """x2(0) [rad/s] or [m/s]; zeros when absent."""
+    """x2(0) [rad/s] or [m/s]; absent: q_d'(0) when q is absent too, else zeros."""
 
 
 class ReferenceSection(_Section):
-    kind: Literal["sinusoid"]
-    amplitude: Vec
-    omega: list[Pos]
+    kind: Literal["sinusoid", "waypoints", "file", "cartesian"]
+    amplitude: Vec | None = None
+    """sinusoid: [rad] or [m] per joint"""
+    omega: list[Pos] | None = None
+    """sinusoid: [rad/s] per joint"""
     phase: Vec | None = None
+    """sinusoid: [rad] per joint (default zeros)"""
     offset: Vec | None = None
+    """sinusoid: [rad] or [m] per joint (default zeros)"""
+    points: list[Vec] | None = None
+    """waypoints: joint-space points, one row of n values each [rad] or [m]"""
+    times: list[NonNeg] | None = None
+    """waypoints, cartesian: the time of each point [s], increasing"""
+    durations: list[Pos] | None = None
+    """waypoints, cartesian: instead of times, each segment's duration [s] (the first point at 0)"""
+    interpolation: Literal["quintic", "spline"] | None = None
+    """waypoints, cartesian: quintic segments that rest at each point (default), or a C2 cubic
+    spline through the points"""
+    dwell: NonNeg | list[NonNeg] | None = None
+    """waypoints, cartesian (quintic): the rest at each point [s], one value or one per point"""
+    repeat: bool = False
+    """waypoints, file, cartesian: the path cycles (its last point must equal its first)"""
+    path: str | None = None
+    """file: a CSV or NPZ trajectory, relative to the gains file"""
+    frame: str | None = None
+    """cartesian: the URDF frame that follows the positions (an end effector)"""
+    positions: list[Vec] | None = None
+    """cartesian: the frame's positions [x, y, z] [m] in the world frame"""
+    orientations: list[Vec] | None = None
+    """cartesian: the frame's orientation at each position, roll-pitch-yaw [rad]; absent: only
+    the position is followed"""
+
+
+#: The keys each reference kind takes (beside ``kind``), and those it needs.
+REFERENCE_KEYS = {
+    "sinusoid": ({"amplitude", "omega", "phase", "offset"}, {"amplitude", "omega"}),
+    "waypoints": ({"points", "times", "durations", "interpolation", "dwell", "repeat"}, {"points"}),
+    "file": ({"path", "repeat"}, {"path"}),
+    "cartesian": ({"frame", "positions", "orientations", "times", "durations", "interpolation", "dwell",
+                   "repeat"}, {"frame", "positions"}),
+}
 
 
 class ControllerSection(_Section):
@@ -222,7 +258,7 @@ class Scenario(_Section):
     name: str | None = None
     description: str = ""
     robot: RobotSection
-    initial: InitialSection
+    initial: InitialSection = InitialSection()
     reference: ReferenceSection
     controller: ControllerSection
     network: NetworkSection | None = None
@@ -283,7 +319,65 @@ def validate_scenario(raw: dict, path: Path) -> Scenario:
     return scenario
 
 
+def _check_reference(r: ReferenceSection, path: Path) -> None:
+    allowed, needed = REFERENCE_KEYS[r.kind]
+    given = set(r.model_fields_set) - {"kind"}
+    for key in sorted(given - allowed):
+        raise ConfigError(path, f"reference.{key}", f"is not a key of reference.kind = {r.kind!r} "
+                          f"(its keys: {', '.join(sorted(allowed))})", getattr(r, key))
+    for key in sorted(needed - given):
+        raise ConfigError(path, f"reference.{key}", f"is required for reference.kind = {r.kind!r}")
+    if r.kind in ("waypoints", "cartesian"):
+        if (r.times is None) == (r.durations is None):
+            raise ConfigError(path, "reference.times", "give exactly one of reference.times and "
+                              "reference.durations")
+        pts = r.points if r.kind == "waypoints" else r.positions
+        key = "reference.points" if r.kind == "waypoints" else "reference.positions"
+        if len(pts) < 2:
+            raise ConfigError(path, key, f"needs at least two points, got {len(pts)}", pts)
+        widths = {len(p) for p in pts}
+        if r.kind == "cartesian" and widths != {3}:
+            bad = next(i for i, p in enumerate(pts) if len(p) != 3)
+            raise ConfigError(path, f"{key}[{bad}]", "must be [x, y, z] in m", pts[bad])
+        if len(widths) > 1:
+            bad = next(i for i, p in enumerate(pts) if len(p) != len(pts[0]))
+            raise ConfigError(path, f"{key}[{bad}]", f"has {len(pts[bad])} entries, the first point "
+                              f"{len(pts[0])}", pts[bad])
+        if r.times is not None:
+            if len(r.times) != len(pts):
+                raise ConfigError(path, "reference.times", f"has {len(r.times)} entries for {len(pts)} points",
+                                  r.times)
+            for i in range(1, len(r.times)):
+                if not r.times[i] > r.times[i - 1]:
+                    raise ConfigError(path, f"reference.times[{i}]", f"must be above the time before it, "
+                                      f"{r.times[i - 1]:g} s", r.times[i])
+        elif len(r.durations) != len(pts) - 1:
+            raise ConfigError(path, "reference.durations", f"has {len(r.durations)} entries for "
+                              f"{len(pts) - 1} segments", r.durations)
+        if isinstance(r.dwell, list) and len(r.dwell) != len(pts):
+            raise ConfigError(path, "reference.dwell", f"has {len(r.dwell)} entries for {len(pts)} points", r.dwell)
+        if r.dwell is not None and r.interpolation == "spline":
+            raise ConfigError(path, "reference.dwell", "needs interpolation = 'quintic' (a spline does "
+                              "not rest at its points)", r.dwell)
+        if r.orientations is not None and len(r.orientations) != len(pts):
+            raise ConfigError(path, "reference.orientations", f"has {len(r.orientations)} entries for "
+                              f"{len(pts)} positions", r.orientations)
+        if r.orientations is not None:
+            for i, o in enumerate(r.orientations):
+                if len(o) != 3:
+                    raise ConfigError(path, f"reference.orientations[{i}]", "must be roll-pitch-yaw [rad], "
+                                      "3 values", o)
+        if r.repeat:
+            last = pts[-1] if r.kind == "waypoints" else pts[-1]
+            if any(abs(a - b) > 1e-9 for a, b in zip(pts[0], last)) or (
+                    r.orientations is not None and any(abs(a - b) > 1e-9
+                                                       for a, b in zip(r.orientations[0], r.orientations[-1]))):
+                raise ConfigError(path, key, "with repeat = true the path must close: its last point "
+                                  "must equal its first", pts[-1])
+
+
 def _check_sections(s: Scenario, path: Path) -> None:
+    _check_reference(s.reference, path)
     if (s.robot.urdf is None) == (s.robot.name is None):
         raise ConfigError(path, "robot", "give exactly one of robot.urdf (a file) and robot.name "
                           "(an example-robot-data robot)", {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v})

@@ -26,6 +26,7 @@ import numpy as np
 from scipy.integrate import RK45
 
 from . import _kernels as kern
+from .reference import kernel_reference
 from .controllers import Controller, OutputFeedbackNN, StateFeedbackNN
 
 _C = np.asarray(RK45.C, dtype=float)
@@ -75,7 +76,7 @@ def _aba_of(plant):
 class NNStepper:
     """Dormand-Prince stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN`."""
 
-    def __init__(self, plant, controller: StateFeedbackNN, q0, dq0):
+    def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
         net, g, ref = controller.network, controller.gains, controller.reference
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
@@ -85,8 +86,9 @@ class NNStepper:
         self.rho = obs.rho_per_joint(n) if obs else np.ones(n)
         grid = net.grid_levels is not None
         self.netp = net.kernel_args()
-        self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude,
-                                                 ref.omega, ref.phase, ref.offset, net.gamma]))
+        amp, omega, phase, offset, *self.refp = kernel_reference(ref, horizon)
+        self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset,
+                                                 net.gamma]))
         self.varsigma = float(net.varsigma)
         self.tanh_law = net.signal == "tanh"
         xc0 = controller.initial_state()
@@ -114,7 +116,8 @@ class NNStepper:
     def _bind(self) -> None:
         """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
         n = self.n
-        self._args = (self.n, self.observer, self.lam, self.rho, self.P, self.varsigma, self.tanh_law, *self.netp,
+        self._args = (self.n, self.observer, self.lam, self.rho, self.P, *self.refp, self.varsigma, self.tanh_law,
+                      *self.netp,
                       self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
                       self.Z2, self.zz, self.tau, self.z1, self.v)
         self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
@@ -175,7 +178,7 @@ class NNStepper:
             yf = self.yf_x
         k = rec.k
         a = rec.arrays
-        kern.g_record(k, t, yf, n, self.observer, self.rho, self.P, *self.netp, self.TH, self.PHI,
+        kern.g_record(k, t, yf, n, self.observer, self.rho, self.P, *self.refp, *self.netp, self.TH, self.PHI,
                       self.FS, self.FX, self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
                       self.tau, self.z1, self.z2, self.norms, self.v, a["q"], a["dq"], a["q_d"],
                       a["dq_d"], a["z1"], a["z2"], a["mu"], rec.theta_norm,
@@ -250,10 +253,12 @@ class GenericStepper:
         return self.y.copy()
 
 
-def make_stepper(loop, q0, dq0):
+def make_stepper(loop, q0, dq0, horizon: float = 600.0):
+    """The stepper of ``loop``'s controller; ``horizon`` [s]: how far a user's own reference
+    (one without ``kernel_args``) is tabulated for the kernels."""
     c = loop.controller
     if isinstance(c, StateFeedbackNN):
-        return NNStepper(loop.plant, c, q0, dq0)
+        return NNStepper(loop.plant, c, q0, dq0, horizon)
     return GenericStepper(loop, loop.initial_state(q0, dq0))
 
 

@@ -24,7 +24,7 @@ from .config import HIGH_GAIN_GAMMA, NODES_PER_PERIOD
 #: halton: the default number of centres.
 HALTON_NODES = 600
 from .rbf import RBFNetwork
-from .reference import Sinusoid
+from .reference import Sinusoid, scaling_of, slowest_period
 
 #: The blocks of Z = [q, q', z1, z2, q_d, q_d'] (n entries each); the paper's Z is the first four.
 _GROUPS = ("q", "dq", "z1", "z2", "qd", "dqd")
@@ -34,10 +34,11 @@ Z1_SCALE, Z2_SCALE = 0.1, 1.0
 Q_FLOOR, DQ_FLOOR = 0.05, 0.05
 
 
-def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str):
-    """(indices into Z, shift, scale) of the selected inputs."""
+def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str, span: float = 20.0):
+    """(indices into Z, shift, scale) of the selected inputs; a reference other than a sinusoid
+    is measured over ``[0, span]`` [s] (:func:`armbound.reference.scaling_of`)."""
     sel, shift, scale = [], [], []
-    amp = np.abs(reference.amplitude)
+    centre, amp, speed = scaling_of(reference, span)
     for name in inputs:
         g = _GROUPS.index(name)
         sel.extend(range(g * n, (g + 1) * n))
@@ -45,11 +46,11 @@ def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str):
             shift.extend([0.0] * n)
             scale.extend([1.0] * n)
         elif name in ("q", "qd"):
-            shift.extend(reference.offset)
+            shift.extend(centre)
             scale.extend(np.maximum(amp, Q_FLOOR))
         elif name in ("dq", "dqd"):
             shift.extend([0.0] * n)
-            scale.extend(np.maximum(amp * np.abs(reference.omega), DQ_FLOOR))
+            scale.extend(np.maximum(speed, DQ_FLOOR))
         else:
             shift.extend([0.0] * n)
             scale.extend([Z1_SCALE if name == "z1" else Z2_SCALE] * n)
@@ -65,9 +66,9 @@ def reference_span(reference, duration: float) -> float:
 
 
 def default_nodes(reference, span: float) -> int:
-    """NODES_PER_PERIOD centres per period of the slowest moving joint, over ``span`` [s]."""
-    w = np.abs(reference.omega[reference.amplitude != 0.0])
-    slowest = 2.0 * np.pi / w.min() if w.size else span
+    """NODES_PER_PERIOD centres per period of the slowest moving joint (2 pi s for a reference
+    that is not a sinusoid), over ``span`` [s]."""
+    slowest = slowest_period(reference, span)
     return max(NODES_PER_PERIOD, int(np.ceil(NODES_PER_PERIOD * span / slowest - 1e-9)))
 
 
@@ -108,7 +109,7 @@ def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) ->
     import dataclasses
 
     net = net.resolved()
-    sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling)
+    sel, shift, scale = input_map(list(net.inputs), n, reference, net.scaling, reference_span(reference, duration))
     d = len(sel)
     gamma = np.zeros(n) if net.gamma is None else np.asarray(net.gamma, dtype=float)
     common = dict(inputs=sel, shift=shift, scale=scale, z_dim=6 * n, normalize=net.normalize, signal=net.signal)

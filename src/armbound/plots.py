@@ -93,11 +93,42 @@ def velocity_estimate(result: SimulationResult, names: list[str], units: list[st
     return fig
 
 
+def ee_path(setup, result: SimulationResult) -> Figure | None:
+    """A Cartesian reference: the frame's path against its reference path, seen from above
+    (x, y) and from the side (x, z) [m], and the distance between them over time [m]."""
+    ref = setup.controller.reference
+    tr = result.trajectory
+    if not hasattr(ref, "ee_position") or len(tr.t) == 0:
+        return None
+    from .ik import frame_positions
+
+    plant = setup.plant
+    actual = frame_positions(plant, plant.model.getFrameId(ref.frame), tr.q)
+    wanted = ref.ee_position(tr.t)
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    a, b, c = fig.subplots(1, 3)
+    fig.suptitle(f"End effector {ref.frame!r}: path against its reference")
+    for ax, (i, j) in ((a, (0, 1)), (b, (0, 2))):
+        ax.plot(wanted[:, i], wanted[:, j], "--", color="tab:blue", label="reference")
+        ax.plot(actual[:, i], actual[:, j], color="tab:orange", lw=0.8, label="the arm")
+        ax.set_xlabel(f"{'xyz'[i]} [m]")
+        ax.set_ylabel(f"{'xyz'[j]} [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    a.legend(loc="best", fontsize="small")
+    c.semilogy(tr.t, np.maximum(np.linalg.norm(actual - wanted, axis=1), 1e-12))
+    c.set_xlabel("t [s]")
+    c.set_ylabel("position error [m]")
+    c.grid(True, alpha=0.3)
+    return fig
+
+
 def figures(setup, result: SimulationResult) -> dict[str, Figure]:
     """All the figures of a run, by file name (``tracking.png``, ``z1.png``, ``mu.png`` and, where
-    they apply, ``theta_norm.png`` and ``velocity_estimate.png``)."""
+    they apply, ``theta_norm.png``, ``velocity_estimate.png`` and ``ee_path.png``)."""
     names, units = setup.plant.joint_names, setup.plant.joint_units
     out = {
+        "ee_path.png": ee_path(setup, result),
         "tracking.png": tracking(result, names, units),
         "z1.png": tracking_error(result, names, units),
         "mu.png": torque(result, names, units),

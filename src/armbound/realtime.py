@@ -14,6 +14,7 @@ from scipy.linalg import expm
 
 from . import _kernels as kern
 from .controllers import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
+from .reference import kernel_reference
 
 
 class SampledController:
@@ -26,7 +27,7 @@ class SampledController:
         z1, z2: the errors of the last step.
     """
 
-    def __init__(self, controller: Controller, dt: float):
+    def __init__(self, controller: Controller, dt: float, horizon: float = 600.0):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be > 0, got {dt!r}")
         self.controller = controller
@@ -43,8 +44,8 @@ class SampledController:
             ell = net.n_nodes
             self._ell = ell
             self._netp = net.kernel_args()
-            self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, ref.amplitude, ref.omega, ref.phase,
-                           ref.offset)
+            # a user's own reference is tabulated over ``horizon`` [s] for the kernel
+            self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, *kernel_reference(ref, horizon))
             self._law = (net.gamma, float(net.varsigma), net.signal == "tanh")
             self._zz, self._phi, self._work = np.empty(6 * n), np.empty(ell), np.empty(ell + 1)
             self._theta = self.xc[: n * ell]  # views into xc, updated in place

@@ -64,6 +64,12 @@ class Sinusoid:
         to rounding: only the phases change)."""
         return Sinusoid(self.amplitude, self.omega, self.phase + self.omega * float(t0), self.offset)
 
+    def kernel_args(self):
+        """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots,
+        coeffs, cycle)``, with no segments (the kernels then evaluate the sinusoid exactly)."""
+        return (self.amplitude, self.omega, self.phase, self.offset, np.empty(0),
+                np.empty((0, self.n, DEGREE + 1)), 0.0)
+
     def period(self, rtol: float = 1e-9, max_ratio: int = 64) -> float | None:
         """The common period [s] of the joints that move, ``None`` when their frequencies are not
         in a ratio of integers up to ``max_ratio`` (a quasi-periodic reference)."""
@@ -87,3 +93,159 @@ def paper_reference() -> Sinusoid:
         phase=np.array([0.0, np.pi / 2, 0.0]),
         offset=np.zeros(3),
     )
+
+
+#: Polynomial degree of every segment of a :class:`Piecewise` reference (quintic: C2 joins).
+DEGREE = 5
+
+
+@dataclass(frozen=True)
+class Piecewise:
+    """A joint reference made of polynomial segments, C2 where the constructors join them.
+
+    Segment ``k`` covers ``[knots[k], knots[k+1]]``; on it joint ``i`` follows
+    ``q_d,i = sum_p coeffs[k, i, p] u^(5 - p)``, ``u = t - knots[k]`` [s]. Before the first knot
+    the reference rests at its first point and after the last at its last point (q_d' = q_d'' = 0),
+    unless ``cycle`` [s] is set: then it repeats with that period (``cycle = knots[-1] - knots[0]``).
+
+    Attributes:
+        knots: ``(m + 1,)`` increasing times [s].
+        coeffs: ``(m, n, 6)``, in joint units per power of [s].
+        cycle: the period [s] of a repeating reference, or ``None``.
+    """
+
+    knots: np.ndarray
+    coeffs: np.ndarray
+    cycle: float | None = None
+
+    def __post_init__(self) -> None:
+        k = np.ascontiguousarray(self.knots, dtype=float).reshape(-1)
+        c = np.ascontiguousarray(self.coeffs, dtype=float)
+        if k.size < 2 or c.ndim != 3 or c.shape[0] != k.size - 1 or c.shape[2] != DEGREE + 1:
+            raise ValueError(f"knots (m + 1,) and coeffs (m, n, {DEGREE + 1}) expected, got {k.shape} and {c.shape}")
+        if not (np.all(np.isfinite(k)) and np.all(np.isfinite(c)) and np.all(np.diff(k) > 0)):
+            raise ValueError("knots must increase and every value be finite")
+        if self.cycle is not None and not np.isclose(self.cycle, k[-1] - k[0], rtol=1e-12, atol=0.0):
+            raise ValueError(f"cycle = {self.cycle} must be knots[-1] - knots[0] = {k[-1] - k[0]}")
+        object.__setattr__(self, "knots", k)
+        object.__setattr__(self, "coeffs", c)
+
+    @property
+    def n(self) -> int:
+        return self.coeffs.shape[1]
+
+    @property
+    def duration(self) -> float:
+        """[s] from the first knot to the last."""
+        return float(self.knots[-1] - self.knots[0])
+
+    def period(self) -> float | None:
+        """The period [s] of a repeating reference, else ``None``."""
+        return self.cycle
+
+    def shifted(self, t0: float) -> "Piecewise":
+        """The same reference started at ``t0`` [s]: ``shifted(t0)(t) = self(t0 + t)``."""
+        return Piecewise(self.knots - float(t0), self.coeffs, self.cycle)
+
+    def __call__(self, t: float) -> ReferenceSample:
+        k, c = self.knots, self.coeffs
+        t0, t_end = k[0], k[-1]
+        tt = float(t)
+        if self.cycle is not None:
+            tt = t0 + (tt - t0) - self.cycle * np.floor((tt - t0) / self.cycle)
+        if tt <= t0 or tt >= t_end:
+            seg, u = (0, 0.0) if tt <= t0 else (len(k) - 2, t_end - k[-2])
+            q = _horner(c[seg], u)
+            return ReferenceSample(q, np.zeros(self.n), np.zeros(self.n))
+        seg = min(int(np.searchsorted(k, tt, side="right")) - 1, len(k) - 2)
+        u = tt - k[seg]
+        cs = c[seg]
+        d1 = cs[:, :-1] * np.arange(DEGREE, 0, -1)
+        d2 = d1[:, :-1] * np.arange(DEGREE - 1, 0, -1)
+        return ReferenceSample(_horner(cs, u), _horner(d1, u), _horner(d2, u))
+
+    def kernel_args(self):
+        """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset,
+        knots, coeffs, cycle)``, the sinusoid's four unused (zeros), cycle 0 for none."""
+        z = np.zeros(self.n)
+        return z, z, z, z, self.knots, self.coeffs, float(self.cycle or 0.0)
+
+    @classmethod
+    def hermite(cls, t, q, dq, ddq, cycle: float | None = None) -> "Piecewise":
+        """The quintic through ``(t_k, q_k, q_k', q_k'')`` (``(K,)`` and ``(K, n)`` arrays): each
+        segment matches position, velocity and acceleration at both ends, so the whole is C2 and
+        reproduces any quintic exactly."""
+        t = np.asarray(t, dtype=float)
+        q, dq, ddq = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (q, dq, ddq))
+        h = np.diff(t)[:, None]
+        p0, v0, a0, p1, v1, a1 = q[:-1], dq[:-1], ddq[:-1], q[1:], dq[1:], ddq[1:]
+        # q(u) = p0 + v0 u + a0/2 u^2 + c3 u^3 + c4 u^4 + c5 u^5, the end conditions solved
+        d = p1 - p0 - v0 * h - 0.5 * a0 * h**2
+        e = v1 - v0 - a0 * h
+        f = a1 - a0
+        c3 = (10.0 * d - 4.0 * e * h + 0.5 * f * h**2) / h**3
+        c4 = (-15.0 * d + 7.0 * e * h - f * h**2) / h**4
+        c5 = (6.0 * d - 3.0 * e * h + 0.5 * f * h**2) / h**5
+        coeffs = np.stack([c5, c4, c3, 0.5 * a0, v0, p0], axis=2)
+        return cls(t, coeffs, cycle)
+
+    @classmethod
+    def from_ppoly(cls, x, c, cycle: float | None = None) -> "Piecewise":
+        """From scipy's piecewise-polynomial layout: breakpoints ``x`` (m + 1,) and ``c``
+        ``(k, m, n)`` with k <= 6 powers, highest first (CubicSpline.c, PPoly.c)."""
+        c = np.asarray(c, dtype=float)
+        pad = np.zeros((DEGREE + 1 - c.shape[0], *c.shape[1:]))
+        return cls(np.asarray(x, dtype=float), np.moveaxis(np.concatenate([pad, c]), 0, 2), cycle)
+
+
+def _horner(c: np.ndarray, u: float) -> np.ndarray:
+    """``sum_p c[:, p] u^(deg - p)`` per row."""
+    out = c[:, 0].copy()
+    for p in range(1, c.shape[1]):
+        out = out * u + c[:, p]
+    return out
+
+
+def tabulate(reference, duration: float, step: float = 1e-2) -> Piecewise:
+    """A user's reference (anything with ``n`` and ``__call__(t) -> (q, dq, ddq)``) as the
+    quintic Hermite through its samples every ``step`` [s] over ``[0, duration]``: C2, and within
+    ``O(step^6)`` of it (exact on polynomials up to degree 5)."""
+    k = max(2, int(np.ceil(duration / step)) + 1)
+    t = np.linspace(0.0, duration, k)
+    rows = [reference(float(tk)) for tk in t]
+    q, dq, ddq = (np.array([np.asarray(r[j], dtype=float) for r in rows]) for j in range(3))
+    return Piecewise.hermite(t, q, dq, ddq)
+
+
+def kernel_reference(reference, duration: float):
+    """The kernels' reference arguments for any reference: its own ``kernel_args()``, or those
+    of its :func:`tabulate` over ``[0, duration]`` [s] (with 1 s to spare)."""
+    if hasattr(reference, "kernel_args"):
+        return reference.kernel_args()
+    return tabulate(reference, duration + 1.0).kernel_args()
+
+
+def scaling_of(reference, span: float, samples: int = 2000):
+    """``(centre, half_range, speed)`` per joint of the reference over ``[0, span]`` [s]: for a
+    sinusoid exactly (offset, |amplitude|, |amplitude omega|), else from samples: the middle and
+    half the range of q_d, and the largest |q_d'|."""
+    if isinstance(reference, Sinusoid):
+        a = np.abs(reference.amplitude)
+        return reference.offset, a, a * np.abs(reference.omega)
+    t = np.linspace(0.0, span, samples)
+    if isinstance(reference, Piecewise):
+        t = np.union1d(t, reference.knots[(reference.knots >= 0.0) & (reference.knots <= span)])
+    rows = [reference(float(tk)) for tk in t]
+    q = np.array([r.q for r in rows])
+    dq = np.array([r.dq for r in rows])
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    return 0.5 * (lo + hi), 0.5 * (hi - lo), np.abs(dq).max(axis=0)
+
+
+def slowest_period(reference, span: float) -> float:
+    """[s] the period of the slowest moving joint of a sinusoid; 2 pi s for any other reference
+    (the period of a 1 rad/s sinusoid: the reference layout then has the same centre density)."""
+    if isinstance(reference, Sinusoid):
+        w = np.abs(reference.omega[reference.amplitude != 0.0])
+        return 2.0 * np.pi / w.min() if w.size else span
+    return 2.0 * np.pi

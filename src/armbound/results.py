@@ -88,6 +88,15 @@ def compute_metrics(setup: Setup, result: SimulationResult,
              "mu_minus": c.gains.mu_minus.tolist(),
              "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),
              "chosen_by_rule": list(getattr(setup, "chosen", []))}
+    ref = c.reference
+    reference = {"kind": type(ref).__name__, **(getattr(setup, "reference_peaks", None) or {})}
+    ee = None
+    if hasattr(ref, "ee_position") and has_window:
+        from .ik import frame_positions
+
+        fid = plant.model.getFrameId(ref.frame)
+        err = np.linalg.norm(frame_positions(plant, fid, tr.q[m]) - ref.ee_position(tr.t[m]), axis=1)
+        ee = {"frame": ref.frame, "rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
     return {
         "scenario": setup.name,
         "gains_file": str(setup.source) if setup.source else None,
@@ -96,6 +105,8 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "robot_model": ({"urdf": str(plant.urdf_path), "package_dirs": list(plant.package_dirs),
                          "locked_joints": list(plant.locked_joints)} if plant.urdf_path else None),
         "gains": gains,
+        "reference": reference,
+        **({"ee_position_error": ee} if ee is not None else {}),
         "network": network,
         "complete": result.complete,
         "message": result.message,

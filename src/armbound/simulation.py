@@ -258,9 +258,9 @@ def simulate(
     start = time.perf_counter()
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
     if sim.mode == "sampled":
-        runner = _SampledRun(loop, setup)
+        runner = _SampledRun(loop, setup, t_end)
     elif sim.engine == "fast":
-        runner = _FastRun(loop, setup)
+        runner = _FastRun(loop, setup, t_end)
     else:
         runner = _ScipyRun(loop, y0)
     try:
@@ -289,8 +289,8 @@ def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:
 class _FastRun:
     """armbound's Dormand-Prince engine (:mod:`armbound.engine`)."""
 
-    def __init__(self, loop: ClosedLoop, setup: Setup):
-        self.stepper = make_stepper(loop, setup.q0, setup.dq0)
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+        self.stepper = make_stepper(loop, setup.q0, setup.dq0, t_end + 1.0)
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
         dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
@@ -350,11 +350,11 @@ class _SampledRun:
     ``delay_samples`` periods late; the velocity the controller gets is the true one, the filtered
     difference of the measured q, or (output feedback) its observer's."""
 
-    def __init__(self, loop: ClosedLoop, setup: Setup):
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
         sim = setup.simulation
         self.loop = loop
         self.dt = 1.0 / sim.control_rate
-        self.rt = SampledController(loop.controller, self.dt)
+        self.rt = SampledController(loop.controller, self.dt, t_end + 1.0)
         self.rng = np.random.default_rng(sim.seed)
         self.noise = float(sim.noise_q)
         self.quantum = float(sim.quantization_q)

@@ -20,6 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from .._kernels import backstep_errors
+from ..reference import kernel_reference
 from .base import ControlOutput, Controller, NonFiniteInput, bounded_torque
 
 
@@ -47,8 +48,7 @@ class ModelBasedController(Controller):
         super().__post_init__()
         if self.model is None:
             raise ValueError("the model-based controller needs a model (M, C, G)")
-        ref = self.reference
-        self._ref = (self.gains.K, ref.amplitude, ref.omega, ref.phase, ref.offset)
+        self._ref = (self.gains.K, *kernel_reference(self.reference, 600.0))
 
     def compensation(self, t: float, q: np.ndarray, dq: np.ndarray):
         """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N]."""
