@@ -85,7 +85,7 @@ def test_compiled_errors_match_numpy():
             q = r.q + rng.normal(scale=scale, size=3)
             dq = rng.normal(size=3)
             out = [np.empty(3) for _ in range(4)]
-            backstep_errors(t, q, dq, k, ref.amplitude, ref.omega, ref.phase, ref.offset, *out)
+            backstep_errors(t, q, dq, k, *ref.kernel_args(), *out)
             z1 = q - r.q
             alpha = r.dq - a_function(z1, k)
             dalpha = -a_derivative(z1, k) * (dq - r.dq) + r.ddq

@@ -191,7 +191,7 @@ def _sampled_run(**sim):
     from armbound.simulation import ClosedLoop, _SampledRun
 
     s = _sampled("B", **sim)
-    return _SampledRun(ClosedLoop(s.plant, s.controller), s)
+    return _SampledRun(ClosedLoop(s.plant, s.controller), s, 1.0)
 
 
 def test_quantisation_noise_and_delay():

@@ -152,8 +152,8 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
         return tj.waypoints(r, n, path)
     if r.kind == "file":
         return tj.file_reference(r, list(plant.joint_names), path)
-    seed = (np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None
-            else np.clip(np.zeros(n), plant.lower, plant.upper))
+    mid = np.where(np.isfinite(plant.lower) & np.isfinite(plant.upper), 0.5 * (plant.lower + plant.upper), 0.0)
+    seed = np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None else mid
     return tj.cartesian_reference(r, plant, seed, path)
 
 

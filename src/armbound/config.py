@@ -372,8 +372,8 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
             if any(abs(a - b) > 1e-9 for a, b in zip(pts[0], last)) or (
                     r.orientations is not None and any(abs(a - b) > 1e-9
                                                        for a, b in zip(r.orientations[0], r.orientations[-1]))):
-                raise ConfigError(path, key, "with repeat = true the path must close: its last point "
-                                  "must equal its first", pts[-1])
+                raise ConfigError(path, f"{key}[{len(pts) - 1}]", "with repeat = true the path must close: "
+                                  "its last point must equal its first", pts[-1])
 
 
 def _check_sections(s: Scenario, path: Path) -> None:

@@ -238,17 +238,19 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
     t_pts = _times(r)
     dwell = _dwell(r, len(pos))
     # sample times along the path, resting at each waypoint (and dwelling there)
-    samples_t, samples_p, samples_r = [], [], []
+    samples_t, samples_p, samples_r, samples_w = [], [], [], []  # w: the waypoint a sample heads for
     t = t_pts[0]
     for j in range(len(pos)):
         if dwell[j] > 0 and (j < len(pos) - 1 or r.repeat):
             for u in np.linspace(0.0, 1.0, max(2, int(np.ceil(dwell[j] / IK_STEP)) + 1))[:-1]:
                 samples_t.append(t + u * dwell[j])
+                samples_w.append(j)
                 samples_p.append(pos[j])
                 samples_r.append(None if rots is None else rots[j])
             t += dwell[j]
         if j == len(pos) - 1:
             samples_t.append(t)
+            samples_w.append(j)
             samples_p.append(pos[j])
             samples_r.append(None if rots is None else rots[j])
             break
@@ -256,18 +258,28 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
         for u in np.linspace(0.0, 1.0, max(2, int(np.ceil(h / IK_STEP)) + 1))[:-1]:
             s = _smooth(u)
             samples_t.append(t + u * h)
+            samples_w.append(j if u == 0.0 else j + 1)
             samples_p.append((1 - s) * pos[j] + s * pos[j + 1])
             samples_r.append(None if rots is None else ik.slerp(rots[j], rots[j + 1], s))
         t += h
     q = np.asarray(q_seed, dtype=float)
     qs = []
     for k, (p, rot) in enumerate(zip(samples_p, samples_r)):
-        q, err = ik.solve(plant, frame_id, p, rot, q)
+        q_prev = q
+        q, err = ik.solve(plant, frame_id, p, rot, q_prev)
+        if k == 0 and err > ik.TOLERANCE:  # the first pose: try other starting guesses
+            rng = np.random.default_rng(0)
+            lo = np.where(np.isfinite(plant.lower), plant.lower, -np.pi)
+            hi = np.where(np.isfinite(plant.upper), plant.upper, np.pi)
+            for _ in range(16):
+                q, err = ik.solve(plant, frame_id, p, rot, rng.uniform(lo, hi))
+                if err <= ik.TOLERANCE:
+                    break
         if err > ik.TOLERANCE:
-            wp = _waypoint_of(samples_p, k, pos)
+            wp = samples_w[k]
             raise ConfigError(path, f"reference.positions[{wp}]",
                               f"cannot be reached by frame {r.frame!r} within the joint limits: the nearest "
-                              f"pose found is {err:.3g} m (or rad) away on the way there", list(pos[wp]))
+                              f"pose found is {err:.3g} m (or rad) away on the way there", [float(x) for x in pos[wp]])
         qs.append(q.copy())
     st = np.asarray(samples_t)
     qs = np.asarray(qs)
@@ -286,13 +298,6 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
     object.__setattr__(out, "_pose_knots", st)
     object.__setattr__(out, "_pose_positions", np.asarray(samples_p))
     return out
-
-
-def _waypoint_of(samples_p, k: int, pos: np.ndarray) -> int:
-    """The waypoint a sample heads for (the first one it reaches or passes)."""
-    p = samples_p[k]
-    d = np.linalg.norm(pos - p, axis=1)
-    return int(np.argmin(d))
 
 
 def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
