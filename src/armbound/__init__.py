@@ -14,7 +14,7 @@ from .controllers import (
 from .errors import ArmboundError, ConfigError
 from .observer import HighGainObserver
 from .rbf import RBFNetwork
-from .reference import Sinusoid, paper_reference
+from .reference import Piecewise, ReferenceSample, Sinusoid, paper_reference, tabulate
 
 __version__ = "0.1.0"
 
@@ -35,6 +35,9 @@ def __getattr__(name: str):
 
 __all__ = [
     "ArmboundError",
+    "Piecewise",
+    "ReferenceSample",
+    "tabulate",
     "BoundedGains",
     "ConfigError",
     "Controller",

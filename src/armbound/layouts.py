@@ -103,6 +103,17 @@ def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, 
     return net.learning_rate * np.asarray(K1, dtype=float) / s
 
 
+def _even_along_path(reference, n: int, span: float, nodes: int, sel, shift, scale) -> np.ndarray:
+    """``nodes`` times in ``[0, span)`` [s] that split the reference's path in the scaled inputs
+    into equal lengths (a sinusoid's time grid does nearly that; a path that rests does not)."""
+    fine = np.linspace(0.0, span, 20 * nodes + 1)
+    z = (reference_inputs(reference, n, fine)[:, sel] - shift) / scale
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(z, axis=0), axis=1))))
+    if not arc[-1] > 0:
+        return np.linspace(0.0, span, nodes, endpoint=False)
+    return np.interp(np.linspace(0.0, arc[-1], nodes, endpoint=False), arc, fine)
+
+
 def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) -> RBFNetwork:
     """The :class:`RBFNetwork` a ``[network]`` section describes; ``K1`` [N m] / [N] sets the
     default gamma (see :func:`default_gamma`)."""
@@ -124,7 +135,10 @@ def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) ->
         else:
             span = duration if net.design == "high_gain" else reference_span(reference, duration)
             nodes = net.nodes if net.nodes is not None else default_nodes(reference, span)
-            t = np.linspace(0.0, span, nodes, endpoint=False)
+            if isinstance(reference, Sinusoid):
+                t = np.linspace(0.0, span, nodes, endpoint=False)
+            else:  # evenly along the path's length in the scaled inputs (a rest adds no centres)
+                t = _even_along_path(reference, n, span, nodes, sel, shift, scale)
             centres = (reference_inputs(reference, n, t)[:, sel] - shift) / scale
             gaps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
             spacing = float(np.median(gaps)) if len(gaps) and np.median(gaps) > 0 else 1.0
