@@ -91,7 +91,6 @@ def build(scenario: Scenario, path: Path) -> Setup:
     n = plant.n
     check_lengths(scenario, n, path)
     reference = make_reference(scenario, plant, path)
-    reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
     c = scenario.controller
     sim = scenario.simulation
     o = scenario.observer if c.kind == "output_feedback" else None
@@ -105,6 +104,7 @@ def build(scenario: Scenario, path: Path) -> Setup:
     K1 = rule.K1 if c.K1 is None else np.asarray(c.K1, dtype=float)
     mu_plus, mu_minus = _budgets(c, plant, path, K1)
     gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
+    reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
     start = reference(0.0)
     q0 = start.q.copy() if scenario.initial.q is None else np.asarray(scenario.initial.q, dtype=float)
     if scenario.initial.dq is not None:
