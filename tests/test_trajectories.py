@@ -221,3 +221,17 @@ def test_initial_state_defaults_to_the_reference(tmp_path):
     r0 = s.controller.reference(0.0)
     np.testing.assert_allclose(s.q0, r0.q)
     np.testing.assert_allclose(s.dq0, r0.dq)
+
+
+def test_continuations_of_a_users_reference_start_where_it_was():
+    """compare's frozen and zero continuations shift the reference: a user's reference without
+    ``shifted`` is wrapped, and the wrapped one at t equals the original at t0 + t."""
+    from armbound.compare import shifted
+
+    own = _MinimumJerkPendulum()
+    later = shifted(own, 3.25)
+    for t in (0.0, 0.4, 2.0):
+        np.testing.assert_allclose(later(t).q, own(3.25 + t).q, atol=0.0)
+    assert later.n == 2
+    ref = load(EXAMPLES / "ur5_waypoints.toml").controller.reference
+    np.testing.assert_allclose(shifted(ref, 4.0)(1.5).q, ref(5.5).q, atol=1e-12)

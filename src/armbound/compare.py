@@ -85,6 +85,27 @@ def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBF
                                signal=network.signal)
 
 
+@dataclasses.dataclass(frozen=True)
+class _Shifted:
+    """A user's own reference started at ``t0`` [s]: ``self(t) = reference(t0 + t)``."""
+
+    reference: object
+    t0: float
+
+    @property
+    def n(self) -> int:
+        return self.reference.n
+
+    def __call__(self, t: float):
+        return self.reference(self.t0 + float(t))
+
+
+def shifted(reference, t0: float):
+    """``reference`` started at ``t0`` [s]: its own ``shifted`` (exact for the built-in kinds),
+    else a wrapper."""
+    return reference.shifted(t0) if hasattr(reference, "shifted") else _Shifted(reference, float(t0))
+
+
 def variant(setup: Setup, name: str, duration: float | None = None,
             final_state: np.ndarray | None = None, t_final: float | None = None) -> Setup | None:
     """The setup of one variant, or ``None`` where it does not apply (``nn``, ``twin`` and the
@@ -123,7 +144,7 @@ def variant(setup: Setup, name: str, duration: float | None = None,
         extra = {}
         if isinstance(c, OutputFeedbackNN):
             extra["pi0"] = tuple(p.copy() for p in c.observer_state(y[2 * n :]))
-        cont = dataclasses.replace(c, network=net, theta0=theta, reference=c.reference.shifted(t_final), **extra)
+        cont = dataclasses.replace(c, network=net, theta0=theta, reference=shifted(c.reference, t_final), **extra)
         return dataclasses.replace(setup, name=f"{setup.name}-{name}", controller=cont,
                                    q0=y[:n].copy(), dq0=y[n : 2 * n].copy())
     raise ValueError(f"unknown variant {name!r}; known: {', '.join(VARIANTS + CONTINUATIONS)}")
