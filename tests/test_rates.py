@@ -139,7 +139,7 @@ def _pin_along(s, what):
 @pytest.mark.parametrize("rate", [None, 1000.0, 500.0])
 def test_rule_gains_on_a_light_wrist(tmp_path, rate):
     """Without K and K1 the rule chooses, per joint, K1 = max(min(0.5 effort, 0.25 M_ii / dt),
-    1.25 max |G| - 1) with dt = 1 ms in continuous time, and K = min(20, K1 / max M_ii), with M
+    1.25 max |G| - 1) with dt = 1 ms in continuous time, and K = min(50, 3 K1 / max M_ii), with M
     and G from Pinocchio along the reference; the bounds stay the URDF efforts exactly, and the
     file keeps every rule (no warning)."""
     sim = "" if rate is None else f'mode = "sampled"\ncontrol_rate = {rate}\nvelocity = "difference"'
@@ -151,7 +151,7 @@ def test_rule_gains_on_a_light_wrist(tmp_path, rate):
     effort = s.plant.effort_limit
     k1 = np.maximum(np.minimum(0.5 * effort, 0.25 * m_min / dt), 1.25 * g_max - 1.0)
     np.testing.assert_allclose(s.controller.gains.K1, k1, rtol=1e-9)
-    np.testing.assert_allclose(s.controller.gains.K, np.minimum(20.0, k1 / m_max), rtol=1e-9)
+    np.testing.assert_allclose(s.controller.gains.K, np.minimum(50.0, 3.0 * k1 / m_max), rtol=1e-9)
     assert k1[-1] == pytest.approx(0.25 * m_min[-1] / dt) and k1[-1] < 0.1 * effort[-1]  # the wrist
     np.testing.assert_allclose(s.controller.torque_upper, effort, rtol=1e-12)
     np.testing.assert_allclose(s.controller.torque_lower, -effort, rtol=1e-12)

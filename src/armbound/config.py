@@ -95,7 +95,7 @@ REFERENCE_KEYS = {
 class ControllerSection(_Section):
     kind: Literal["model_based", "state_feedback", "output_feedback"]
     K: list[Pos] | None = None
-    """[1/s]; absent: chosen per joint by the gain rule (armbound.rates), min(20, K1_i / max M_ii)."""
+    """[1/s]; absent: chosen per joint by the gain rule (armbound.rates), min(50, 3 K1_i / max M_ii)."""
     K1: list[Pos] | None = None
     """[N m] or [N]; absent: chosen per joint by the gain rule (armbound.rates) from the URDF's
     inertia, gravity and effort along the reference, the control rate and the observer."""

@@ -12,7 +12,8 @@ linear part limits how slow the rest of the loop may be:
   rule asks half of that: ``rho K1_i / M_ii <= lambda1 / 2``, where M_ii is here the joint's
   inertia with the other joints free, ``1 / (M^-1)_ii``: near a pose where two axes line up
   (the Panda's joints 1 and 3, 14 and 30 times lighter than M_ii) the observer meets that
-  light mode, and measured, it chatters there with the diagonal M_ii.
+  light mode: checked on the diagonal M_ii, the Panda's joint 1 tracked 1.6 times worse with
+  the network learning than without.
 
 A third rule is static. Until the network has learned it, the feedback alone,
 ``-tanh(z1) - K1 tanh(z2)``, must hold the arm against gravity, or the arm sags far off the
@@ -34,8 +35,8 @@ Where the gains file leaves ``K1`` out, :func:`rule_gains` chooses it by the sam
 with ``w = 0.25 / dt``, dt the control period in sampled mode and 1 ms in continuous time (gains
 a 1 kHz loop can realise), ``M_eff_i = min 1 / (M^-1)_ii``, and the bracket only for an observer
 whose rho is given or, sampled, at least dt. Half the effort is left to the network term, which
-must learn gravity. Without ``K``, ``K_i = min(20, K1_i / max M_ii)``: the z1 loop (rate K / 2)
-stays at most half as fast as the slowest z2 loop. Without ``observer.rho``,
+must learn gravity. Without ``K``, ``K_i = min(50, 3 K1_i / max M_ii)``: the z1 loop (rate K / 2)
+stays at most 1.5 times as fast as the slowest z2 loop. Without ``observer.rho``,
 ``rho_i = lambda1 M_eff_i / (4 K1_i)``, at least dt in sampled mode.
 """
 
@@ -52,7 +53,11 @@ SAMPLED_LIMIT, OBSERVER_LIMIT = 1.0, 0.5
 #: :func:`rule_gains`: the share of a joint's effort given to the feedback K1, the chosen
 #: dt K1 / M_ii (a quarter of the limit), the rate [Hz] continuous runs are chosen for, the
 #: margin on gravity, and the largest K [1/s].
-EFFORT_SHARE, CHOSEN_DT_RATIO, CONTINUOUS_RATE, HOLD_MARGIN, K_MAX = 0.5, 0.25, 1000.0, 1.25, 20.0
+EFFORT_SHARE, CHOSEN_DT_RATIO, CONTINUOUS_RATE, HOLD_MARGIN, K_MAX = 0.5, 0.25, 1000.0, 1.25, 50.0
+#: :func:`rule_gains`: K_i <= K_RATIO K1_i / max M_ii: the z1 loop (rate K / 2) at most 1.5 times
+#: as fast as the slowest z2 loop (K1 / max M_ii). Measured on six arms, K_RATIO = 1 and K_MAX = 20
+#: left max |z1| over [10, 20] s at 0.035-0.085 rad on four of them; 3 and 50 at 0.014-0.027.
+K_RATIO = 3.0
 
 
 @dataclass(frozen=True)
@@ -140,7 +145,7 @@ def rule_gains(plant, reference, duration: float, control_rate: float | None = N
     hold = HOLD_MARGIN * g - 1.0
     limited = ["gravity" if hold[i] > k1[i] else ("rate" if by_rate[i] < share[i] else "effort") for i in range(n)]
     k1 = np.maximum(k1, hold)
-    k = np.minimum(K_MAX, k1 / m_max)
+    k = np.minimum(K_MAX, K_RATIO * k1 / m_max)
     return RuleGains(k, k1, limited)
 
 
