@@ -89,9 +89,10 @@ def ref_segment(t, RK, RPER):
 
 @njit(cache=True, inline="always")
 def ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold):
-    """``(q_d, q_d', q_d'')`` of joint ``i`` at ``t`` [s]: the sinusoid when ``RK`` is empty,
-    else segment ``seg`` of the piecewise quintic at local time ``u`` (from :func:`ref_segment`)."""
-    if RK.shape[0] == 0:
+    """``(q_d, q_d', q_d'')`` of joint ``i`` at ``t`` [s]: the sinusoid when ``RK`` is None (a
+    branch numba removes at compile time), else segment ``seg`` of the piecewise quintic at local
+    time ``u`` (from :func:`ref_segment`)."""
+    if RK is None:
         arg = omega[i] * t + phase[i]
         s, c = math.sin(arg), math.cos(arg)
         return amp[i] * s + offset[i], amp[i] * omega[i] * c, -amp[i] * omega[i] * omega[i] * s
@@ -108,7 +109,7 @@ def ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold):
 def backstep_errors(t, q, dq, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, alpha, dalpha):
     """z1, z2, alpha and alpha' (eq. 16-18) for the reference (sinusoid or piecewise), into the
     buffers."""
-    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
+    seg, u, hold = (0, 0.0, False) if RK is None else ref_segment(t, RK, RPER)
     for i in range(q.shape[0]):
         qd, dqd, ddqd = ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold)
         e1 = q[i] - qd
@@ -194,7 +195,7 @@ def _errors_and_z(t, q, v, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, z
     buffers, for the reference (sinusoid or piecewise); ``v`` is the measured or the estimated
     velocity."""
     n = q.shape[0]
-    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
+    seg, u, hold = (0, 0.0, False) if RK is None else ref_segment(t, RK, RPER)
     for i in range(n):
         qd, dqd, _ = ref_at(t, i, amp, omega, phase, offset, RK, RC, seg, u, hold)
         e1 = q[i] - qd
@@ -518,7 +519,7 @@ def g_record(k, t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale,
     arrays (``DQH`` is written only with an observer)."""
     g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx, G,
              U, TN, zz, phi, work, tau, z1, z2, norms, v)
-    seg, u, hold = ref_segment(t, RK, RPER) if RK.shape[0] else (0, 0.0, False)
+    seg, u, hold = (0, 0.0, False) if RK is None else ref_segment(t, RK, RPER)
     for i in range(n):
         qd, dqd, _ = ref_at(t, i, P[4], P[5], P[6], P[7], RK, RC, seg, u, hold)
         Q[k, i] = yf[i]

@@ -66,9 +66,8 @@ class Sinusoid:
 
     def kernel_args(self):
         """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots,
-        coeffs, cycle)``, with no segments (the kernels then evaluate the sinusoid exactly)."""
-        return (self.amplitude, self.omega, self.phase, self.offset, np.empty(0),
-                np.empty((0, self.n, DEGREE + 1)), 0.0)
+        coeffs, cycle)``, with no segments (None: the kernels then evaluate the sinusoid exactly)."""
+        return (self.amplitude, self.omega, self.phase, self.offset, None, None, 0.0)
 
     def period(self, rtol: float = 1e-9, max_ratio: int = 64) -> float | None:
         """The common period [s] of the joints that move, ``None`` when their frequencies are not
