@@ -8,6 +8,7 @@ what it computed and says when, and which joint.
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -145,14 +146,21 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
                              "run", str(path), "--no-figures", "--no-motion", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=0)
-    # the progress bar shows once the integration has run for 2 s: interrupt it then
+    # the progress bar shows once the integration has run for 2 s; interrupt once it reports
+    # 1 s simulated, well past any first-call compilation (on a loaded machine that can take
+    # tens of seconds, and an interrupt inside numba's compiler is not a Ctrl-C of the run)
     seen = ""
-    deadline = time.monotonic() + 120
-    while "paper_output_feedback: " not in seen and time.monotonic() < deadline and proc.poll() is None:
+    deadline = time.monotonic() + 300
+    progressed = re.compile(r"\| ([1-9]\d*\.\d+)/20\.00 s")
+    while not progressed.search(seen) and time.monotonic() < deadline and proc.poll() is None:
         seen += proc.stderr.read(1)
-    time.sleep(1.0)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    try:
+        _, err = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
     err = seen + err
     assert proc.returncode == 130, err
     assert "interrupted; partial results saved" in err and "Traceback" not in err

@@ -163,7 +163,12 @@ def test_view_serves_on_loopback_only(run_folder, browser):
         page.close()
     finally:
         proc.send_signal(2)  # Ctrl-C
-        out, err = proc.communicate(timeout=20)
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # never leave the server behind for the next tests
+            proc.kill()
+            proc.communicate()
+            raise
     assert proc.returncode == 0, err
 
 
