@@ -26,3 +26,12 @@ PAPER = {
 @pytest.fixture(scope="session")
 def rrp_urdf() -> Path:
     return URDF / "rrp.urdf"
+
+
+def as_in_a_terminal() -> None:
+    """``preexec_fn`` for a child that a test interrupts with SIGINT: the default handler, as in
+    a terminal's foreground job. A shell that starts the suite in the background hands its
+    children SIGINT ignored, and Python then never raises KeyboardInterrupt."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

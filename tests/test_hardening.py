@@ -20,7 +20,7 @@ import pytest
 
 from armbound.cli import main
 
-from conftest import PAPER
+from conftest import PAPER, as_in_a_terminal
 
 BAD = Path(__file__).parent / "data" / "bad"
 
@@ -145,7 +145,8 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
                              "run", str(path), "--no-figures", "--no-motion", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=0)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=0,
+                            preexec_fn=as_in_a_terminal)
     # the progress bar shows once the integration has run for 2 s; interrupt once it reports
     # 1 s simulated, well past any first-call compilation (on a loaded machine that can take
     # tens of seconds, and an interrupt inside numba's compiler is not a Ctrl-C of the run)

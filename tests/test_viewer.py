@@ -21,7 +21,7 @@ import pytest
 from armbound import viewer
 from armbound.cli import main
 
-from conftest import PAPER
+from conftest import PAPER, as_in_a_terminal
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 #: Headless chromium on a machine without a GPU or network: software WebGL, no background traffic.
@@ -123,7 +123,8 @@ def _free_port() -> int:
 def _start_view(folder: Path, port: int) -> tuple[subprocess.Popen, str]:
     cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
            "view", str(folder), "--port", str(port)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=as_in_a_terminal)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         line = proc.stdout.readline()

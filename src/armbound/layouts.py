@@ -24,7 +24,7 @@ from .config import HIGH_GAIN_GAMMA, NODES_PER_PERIOD
 #: halton: the default number of centres.
 HALTON_NODES = 600
 from .rbf import RBFNetwork
-from .reference import Sinusoid, scaling_of, slowest_period
+from .reference import Sinusoid, sample, scaling_of, slowest_period
 
 #: The blocks of Z = [q, q', z1, z2, q_d, q_d'] (n entries each); the paper's Z is the first four.
 _GROUPS = ("q", "dq", "z1", "z2", "qd", "dqd")
@@ -75,9 +75,9 @@ def default_nodes(reference, span: float) -> int:
 def reference_inputs(reference, n: int, t: np.ndarray) -> np.ndarray:
     """Z along the reference, ``(len(t), 6n)``: ``[q_d, q_d', 0, 0, q_d, q_d']`` (the state on
     the reference: z1 = 0, and z2 = 0 since alpha = q_d' there)."""
-    rows = [reference(float(tk)) for tk in t]
-    zero = np.zeros(n)
-    return np.array([np.concatenate((r.q, r.dq, zero, zero, r.q, r.dq)) for r in rows])
+    q, dq, _ = sample(reference, t)
+    zero = np.zeros_like(q)
+    return np.concatenate((q, dq, zero, zero, q, dq), axis=1)
 
 
 def mean_phi_sq(network: RBFNetwork, reference, n: int, duration: float, samples: int = 4000) -> float:

@@ -224,6 +224,18 @@ def kernel_reference(reference, duration: float):
     return tabulate(reference, duration + 1.0).kernel_args()
 
 
+def sample(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(q_d, q_d', q_d'')`` of any reference at the times ``t`` [s], ``(len(t), n)`` each
+    (vectorised for a sinusoid)."""
+    t = np.asarray(t, dtype=float)
+    if isinstance(reference, Sinusoid):
+        arg = np.outer(t, reference.omega) + reference.phase
+        a, w = reference.amplitude, reference.omega
+        return a * np.sin(arg) + reference.offset, a * w * np.cos(arg), -a * w * w * np.sin(arg)
+    rows = [reference(float(tk)) for tk in t]
+    return tuple(np.array([np.asarray(r[j], dtype=float) for r in rows]).reshape(len(t), -1) for j in range(3))
+
+
 def scaling_of(reference, span: float, samples: int = 2000):
     """``(centre, half_range, speed)`` per joint of the reference over ``[0, span]`` [s]: for a
     sinusoid exactly (offset, |amplitude|, |amplitude omega|), else from samples: the middle and
@@ -234,9 +246,7 @@ def scaling_of(reference, span: float, samples: int = 2000):
     t = np.linspace(0.0, span, samples)
     if isinstance(reference, Piecewise):
         t = np.union1d(t, reference.knots[(reference.knots >= 0.0) & (reference.knots <= span)])
-    rows = [reference(float(tk)) for tk in t]
-    q = np.array([r.q for r in rows])
-    dq = np.array([r.dq for r in rows])
+    q, dq, _ = sample(reference, t)
     lo, hi = q.min(axis=0), q.max(axis=0)
     return 0.5 * (lo + hi), 0.5 * (hi - lo), np.abs(dq).max(axis=0)
 

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .errors import ConfigError
-from .reference import Piecewise
+from .reference import Piecewise, sample
 
 #: [s] between the inverse-kinematics samples of a Cartesian path.
 IK_STEP = 0.02
@@ -308,7 +308,7 @@ def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
     t = np.linspace(0.0, duration, max(2001, int(np.ceil(duration / 5e-3)) + 1))
     if isinstance(reference, Piecewise):
         t = np.union1d(t, reference.knots[(reference.knots >= 0.0) & (reference.knots <= duration)])
-    q, dq, ddq = _sample(reference, t)
+    q, dq, ddq = sample(reference, t)
     names = plant.joint_names
     for i, name in enumerate(names):
         lo, hi = plant.lower[i], plant.upper[i]
@@ -326,15 +326,3 @@ def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
             raise ConfigError(path, "reference", f"q_d' of joint {name!r} reaches {dq[k_v, i]:.6g} {unit}/s at "
                               f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s")
     return {"peak_velocity": np.abs(dq).max(axis=0).tolist(), "peak_acceleration": np.abs(ddq).max(axis=0).tolist()}
-
-
-def _sample(reference, t: np.ndarray):
-    """``(q_d, q_d', q_d'')`` at ``t``, ``(len(t), n)`` each (vectorised for a sinusoid)."""
-    from .reference import Sinusoid
-
-    if isinstance(reference, Sinusoid):
-        arg = np.outer(t, reference.omega) + reference.phase
-        a, w = reference.amplitude, reference.omega
-        return a * np.sin(arg) + reference.offset, a * w * np.cos(arg), -a * w * w * np.sin(arg)
-    rows = [reference(float(tk)) for tk in t]
-    return tuple(np.array([np.asarray(r[j], dtype=float) for r in rows]) for j in range(3))
