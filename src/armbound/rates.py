@@ -79,27 +79,50 @@ class RateViolation:
     message: str
 
 
+@dataclass(frozen=True)
+class AlongReference:
+    """The robot's inertia and gravity along the reference, from one pass over it.
+
+    Attributes (per joint):
+        m_min, m_max: ``min_t`` and ``max_t M_ii(q_d(t))`` [kg m^2] or [kg].
+        m_eff: ``min_t 1 / (M^-1)_ii``, the joint's inertia while the others move freely
+            (lighter than M_ii where two axes nearly line up).
+        g_max: ``max_t |G_i(q_d(t))|`` [N m] or [N].
+    """
+
+    m_min: np.ndarray
+    m_max: np.ndarray
+    m_eff: np.ndarray
+    g_max: np.ndarray
+
+
+def along_reference(plant, reference, duration: float, samples: int = 400) -> AlongReference:
+    """:class:`AlongReference` over one period of a periodic reference, else over
+    ``[0, duration]`` [s], from ``samples`` points."""
+    qs = [reference(float(tk)).q for tk in _span(reference, duration, samples)]
+    ms = np.array([plant.mass_matrix(q) for q in qs])
+    diag = np.diagonal(ms, axis1=1, axis2=2)
+    eff = 1.0 / np.diagonal(np.linalg.inv(ms), axis1=1, axis2=2)
+    g = np.abs(np.array([plant.gravity(q) for q in qs]))
+    return AlongReference(diag.min(axis=0), diag.max(axis=0), eff.min(axis=0), g.max(axis=0))
+
+
 def lightest_inertia(plant, reference, duration: float, samples: int = 400,
                      effective: bool = False) -> np.ndarray:
-    """``min_t M_ii(q_d(t))`` per joint [kg m^2] or [kg], over one period of a periodic
-    reference, else over ``[0, duration]`` [s]; with ``effective``, ``min_t 1 / (M^-1)_ii``,
-    the joint's inertia while the others move freely (lighter than M_ii where two axes nearly
-    line up)."""
-    ms = [plant.mass_matrix(reference(float(tk)).q) for tk in _span(reference, duration, samples)]
-    if effective:
-        return np.array([1.0 / np.diag(np.linalg.inv(m)) for m in ms]).min(axis=0)
-    return np.array([np.diag(m) for m in ms]).min(axis=0)
+    """``min_t M_ii(q_d(t))`` per joint [kg m^2] or [kg] (:func:`along_reference`); with
+    ``effective``, ``min_t 1 / (M^-1)_ii``."""
+    a = along_reference(plant, reference, duration, samples)
+    return a.m_eff if effective else a.m_min
 
 
 def heaviest_gravity(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
-    """``max_t |G_i(q_d(t))|`` per joint [N m] or [N], over the span of :func:`lightest_inertia`."""
-    return np.abs(np.array([plant.gravity(reference(float(tk)).q) for tk in _span(reference, duration, samples)])).max(axis=0)
+    """``max_t |G_i(q_d(t))|`` per joint [N m] or [N] (:func:`along_reference`)."""
+    return along_reference(plant, reference, duration, samples).g_max
 
 
 def heaviest_inertia(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
-    """``max_t M_ii(q_d(t))`` per joint [kg m^2] or [kg], over the span of :func:`lightest_inertia`."""
-    return np.array([np.diag(plant.mass_matrix(reference(float(tk)).q))
-                     for tk in _span(reference, duration, samples)]).max(axis=0)
+    """``max_t M_ii(q_d(t))`` per joint [kg m^2] or [kg] (:func:`along_reference`)."""
+    return along_reference(plant, reference, duration, samples).m_max
 
 
 @dataclass(frozen=True)
@@ -127,9 +150,8 @@ def rule_gains(plant, reference, duration: float, control_rate: float | None = N
         lambda1, rho: the observer's, where ``rho`` [s] is given (one value or one per joint).
     """
     n = plant.n
-    m = lightest_inertia(plant, reference, duration)
-    m_max = heaviest_inertia(plant, reference, duration)
-    g = heaviest_gravity(plant, reference, duration)
+    along = along_reference(plant, reference, duration)
+    m, m_max, g = along.m_min, along.m_max, along.g_max
     rate = CONTINUOUS_RATE if control_rate is None else float(control_rate)
     w = np.full(n, CHOSEN_DT_RATIO * rate)
     by_rate = w * m
@@ -137,8 +159,7 @@ def rule_gains(plant, reference, duration: float, control_rate: float | None = N
         # the observer's rho is given, or at least the control period: K1 must fit it, on the
         # joint's inertia with the others free
         r = np.broadcast_to(np.asarray(1.0 / rate if rho is None else rho, float), (n,))
-        m_eff = lightest_inertia(plant, reference, duration, effective=True)
-        by_rate = np.minimum(by_rate, 0.5 * OBSERVER_LIMIT * lambda1 / r * m_eff)
+        by_rate = np.minimum(by_rate, 0.5 * OBSERVER_LIMIT * lambda1 / r * along.m_eff)
     effort = np.asarray(plant.effort_limit, dtype=float)
     share = np.where(np.isfinite(effort) & (effort > 0), EFFORT_SHARE * effort, np.inf)
     k1 = np.minimum(share, by_rate)
@@ -162,8 +183,9 @@ def check_rates(setup) -> list[RateViolation]:
     k1 = c.gains.K1
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
+    along = along_reference(plant, c.reference, sim.duration)
     if getattr(c, "network", None) is not None:
-        g = heaviest_gravity(plant, c.reference, sim.duration)
+        g = along.g_max
         for i, name in enumerate(plant.joint_names):
             if 1.0 + k1[i] < g[i]:
                 out.append(RateViolation(name, i, "(1 + K1) / max |G|", (1.0 + k1[i]) / g[i], 1.0, (
@@ -173,8 +195,7 @@ def check_rates(setup) -> list[RateViolation]:
                     f"satisfy it")))
     if not sampled and observer is None:
         return out
-    m = lightest_inertia(plant, c.reference, sim.duration)
-    m_eff = lightest_inertia(plant, c.reference, sim.duration, effective=True) if observer is not None else m
+    m, m_eff = along.m_min, along.m_eff
     for i, name in enumerate(plant.joint_names):
         rate = k1[i] / m[i]  # [1/s]
         where = f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest M_ii = {m[i]:.3g} along the reference)"
