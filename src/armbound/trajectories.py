@@ -46,24 +46,19 @@ def _dwell(r, k: int) -> np.ndarray:
 
 def quintic_through(times: np.ndarray, points: np.ndarray, dwell: np.ndarray, repeat: bool) -> Piecewise:
     """Rest-to-rest quintic segments through ``points`` ``(k, n)`` at ``times`` [s], resting
-    ``dwell[j]`` [s] at point j (the later times shift by it)."""
-    knots, rows = [times[0]], []
-    t = times[0]
-    zero = np.zeros_like(points[0])
+    ``dwell[j]`` [s] at point j (the later times shift by it): the quintic Hermite with
+    q' = q'' = 0 at every point, where a dwell is a point repeated."""
+    knots, rows = [times[0]], [points[0]]
     for j in range(len(points)):
         if dwell[j] > 0 and (j < len(points) - 1 or repeat):
-            rows.append(np.stack([zero] * 5 + [points[j]], axis=1))
-            t += dwell[j]
-            knots.append(t)
-        if j == len(points) - 1:
-            break
-        h = times[j + 1] - times[j]
-        d = points[j + 1] - points[j]
-        rows.append(np.stack([6 * d / h**5, -15 * d / h**4, 10 * d / h**3, zero, zero, points[j]], axis=1))
-        t += h
-        knots.append(t)
-    knots = np.asarray(knots)
-    return Piecewise(knots, np.asarray(rows), float(knots[-1] - knots[0]) if repeat else None)
+            knots.append(knots[-1] + dwell[j])
+            rows.append(points[j])
+        if j < len(points) - 1:
+            knots.append(knots[-1] + times[j + 1] - times[j])
+            rows.append(points[j + 1])
+    knots, rows = np.asarray(knots), np.asarray(rows)
+    zero = np.zeros_like(rows)
+    return Piecewise.hermite(knots, rows, zero, zero, float(knots[-1] - knots[0]) if repeat else None)
 
 
 def spline_through(times: np.ndarray, points: np.ndarray, repeat: bool) -> Piecewise:
