@@ -1,29 +1,39 @@
-"""Speed and accuracy of armbound's engine against the naive baseline, in one process.
+"""Speed and accuracy of armbound's engines against the naive baseline, in one process.
 
-    python benchmarks/bench_engine.py [--duration S] [--scenarios A B C] [--json FILE]
+    python benchmarks/bench_engine.py [--duration S] [--scenarios A B C UR5 Panda xArm7] [--json FILE]
 
-For each paper scenario (IV-A, IV-B, IV-C; 20 s) and the 6-joint UR5 scenario
-(examples/ur5.toml: 600 centres along the reference, 20 s) it runs the naive reference of
-``benchmarks/naive.py`` (solve_ivp RK45, rtol 1e-6, atol 1e-8, NumPy right-hand side calling
-Pinocchio's ABA, the network evaluated directly) and armbound's simulator on the same scenario,
-both sampled on the same 0.01 s output grid, and prints wall time, the speed-up ratio, right-hand-side calls and steps, peak memory and the
-largest |q| differences: between the two, and of each against a tight-tolerance solution
-(armbound's engine at rtol 1e-10, atol 1e-12). It also times one sampled-data controller step
-(state and time in, torque out, internal state advanced) for the paper's network
-(n = 3, l = 4096), the call a 1 kHz real-time loop would make.
+Scenarios (20 s each): the paper's IV-A (model-based), IV-B (state feedback, l = 4096) and IV-C
+(output feedback); the shipped UR5 and Panda files (the learning network, 600 and 700 centres);
+and the xArm7 (not shipped: light wrist links against K1 = 30 % of each effort and K = 10, the
+gains of a file copied from another arm; the default network; each joint its own frequency),
+built as in benchmarks/arms_rates.py.
 
-The numba kernels are compiled (or loaded from their cache) by a short warm-up run before any
-timing; armbound's wall time is the median of three runs, the naive one a single run (it takes
-half a minute). A benchmark, not a test: it asserts nothing.
+For each it runs, on the same 0.01 s output grid:
+
+* naive: ``benchmarks/naive.py`` (solve_ivp RK45 at the file's rtol 1e-6, atol 1e-8, NumPy
+  right-hand side calling Pinocchio's ABA, the network evaluated directly); one run;
+* rk45: armbound's compiled Dormand-Prince (engine = "fast"), at the file's tolerances;
+* implicit: armbound's RODAS4 (engine = "implicit"), at the file's tolerances, and at rtol 1e-4
+  (atol 1e-6), the loosest tolerance the README quotes;
+
+and reports wall time (armbound: the median of three runs, after a warm-up that compiles or
+loads the kernels), right-hand-side and Jacobian evaluations, steps and rejected steps, and
+max |q - q_tight| where q_tight is the implicit engine's solution at rtol 1e-10, atol 1e-12 (the
+tests check it against the compiled RK45's at the same tolerances). IV-C is compared where
+|q3| >= 0.2 m: near q3 = 0 its loop chatters (the README, "Deviations"). The speed-up of a row
+is the naive wall time over its own. It also records the implicit engine's traced peak memory
+and times one sampled-data controller step (state and time in, torque out, internal state
+advanced) for the paper's network (n = 3, l = 4096), the call a 1 kHz real-time loop would make.
+
+A benchmark, not a test: it asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
-import gc
 import json
-import resource
 import sys
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
@@ -35,97 +45,100 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from naive import run_naive  # noqa: E402
 
-from armbound.build import load  # noqa: E402
+from armbound.build import build, load  # noqa: E402
+from armbound.config import validate_scenario  # noqa: E402
 from armbound.realtime import SampledController  # noqa: E402
 from armbound.simulation import simulate  # noqa: E402
 
-SCENARIOS = {
+FILES = {
     "A": ROOT / "examples" / "paper_model_based.toml",
     "B": ROOT / "examples" / "paper_state_feedback.toml",
     "C": ROOT / "examples" / "paper_output_feedback.toml",
     "UR5": ROOT / "examples" / "ur5.toml",
+    "Panda": ROOT / "examples" / "panda.toml",
 }
-COMPARE_DT = 0.01  # [s] grid on which trajectories are compared (and the naive one is stored)
-REPEATS = 3  # armbound runs per scenario; the median wall time is reported (the naive: one run)
+SCENARIOS = (*FILES, "xArm7")
+COMPARE_DT = 0.01  # [s] grid on which trajectories are compared
+REPEATS = 3
+FILE_TOL = (1e-6, 1e-8)
+LOOSE_TOL = (1e-4, 1e-6)
+TIGHT_TOL = (1e-10, 1e-12)
 
 
-def _with(setup, **update):
-    setup.simulation = setup.simulation.model_copy(update=update)
-    return setup
+#: The xArm7's URDF efforts [N m]; its K1 is 30 % of them and K = 10, what a file copied from
+#: another arm gives (the gain rule's K1 would make its light wrist far less stiff).
+XARM7_EFFORT = (50.0, 50.0, 30.0, 30.0, 30.0, 20.0, 20.0)
 
 
-def _on_grid(setup):
-    """Both solutions give their samples on the same grid (the naive one through t_eval)."""
-    return _with(setup, output_dt=COMPARE_DT)
+def _xarm7_raw() -> dict:
+    import arms_rates
+
+    arms_rates.MODES["sf"] = {"kind": "state_feedback"}
+    raw = arms_rates._raw("xarm7", "sf")
+    raw["controller"].update(K=[10.0] * 7, K1=[0.3 * e for e in XARM7_EFFORT])
+    return raw
 
 
-def _grid(result, dt=COMPARE_DT):
-    t = result.trajectory.t
-    every = int(round(dt / (t[1] - t[0])))
-    return result.trajectory.q[::every]
+def setup_of(key: str, engine: str, tol: tuple[float, float]):
+    """A fresh setup of scenario ``key`` with the engine and tolerances, on the compare grid."""
+    if key in FILES:
+        s = load(FILES[key])
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "xarm7.toml"
+            s = build(validate_scenario(_xarm7_raw(), path), path)
+    s.simulation = s.simulation.model_copy(update={"engine": engine, "rtol": tol[0], "atol": tol[1],
+                                                   "output_dt": COMPARE_DT})
+    return s
 
 
-def _rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+def _timed(key, engine, tol, duration, repeats=REPEATS):
+    simulate(setup_of(key, engine, tol), duration=0.05)  # compile or load the kernels
+    runs = [simulate(setup_of(key, engine, tol), duration=duration) for _ in range(repeats)]
+    walls = sorted(r.wall_time for r in runs)
+    return runs[0], walls[len(walls) // 2], walls
 
 
 def bench_scenario(key: str, duration: float) -> dict:
-    path = SCENARIOS[key]
-    simulate(load(path), duration=0.01)  # compile / load the kernels
-    gc.collect()
-    runs = [simulate(_on_grid(load(path)), duration=duration) for _ in range(REPEATS)]
-    walls = sorted(r.wall_time for r in runs)
-    res = runs[0]
+    tight = simulate(setup_of(key, "implicit", TIGHT_TOL), duration=duration)
+    q_tight = tight.trajectory.q
+    away = np.abs(q_tight[:, 2]) >= 0.2 if key == "C" else np.ones(len(q_tight), bool)
+
+    def err(q):
+        return float(np.abs(q - q_tight)[away].max()) if q.shape == q_tight.shape else float("nan")
+
+    rows = {}
+    for name, engine, tol in (("rk45", "fast", FILE_TOL), ("implicit", "implicit", FILE_TOL),
+                              ("implicit_loose", "implicit", LOOSE_TOL)):
+        res, wall, walls = _timed(key, engine, tol, duration)
+        st = res.stats
+        rows[name] = {"engine": engine, "rtol": tol[0], "atol": tol[1], "wall_s": wall, "wall_all_s": walls,
+                      "complete": res.complete, "rhs_calls": st.nfev, "jacobian_calls": st.njev,
+                      "steps": st.steps, "rejected": st.rejected, "max_dq_vs_tight": err(res.trajectory.q)}
     tracemalloc.start()
-    simulate(_on_grid(load(path)), duration=duration / 10)
-    peak_short = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.reset_peak()
-    simulate(_on_grid(load(path)), duration=duration)
-    peak_full = tracemalloc.get_traced_memory()[1] / 2**20
+    simulate(setup_of(key, "implicit", FILE_TOL), duration=duration)
+    rows["implicit"]["peak_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
-    tight_tol = dict(rtol=1e-10, atol=1e-12) if key != "A" else dict(rtol=1e-9, atol=1e-11)
-    tight = simulate(_with(load(path), output_dt=COMPARE_DT, **tight_tol), duration=duration)
-    q_fast, q_tight = _grid(res), _grid(tight)
 
-    setup = load(path)
-    t_eval = np.arange(0.0, duration + 1e-9, COMPARE_DT)
-    gc.collect()
-    rss0 = _rss_mb()
+    setup = setup_of(key, "fast", FILE_TOL)
+    t_eval = np.arange(len(q_tight)) * COMPARE_DT
     t0 = time.perf_counter()
-    q_naive, nfev_naive, status = run_naive(setup, duration, t_eval)
+    q_naive, nfev_naive, status = run_naive(setup, duration, t_eval, *FILE_TOL)
     wall_naive = time.perf_counter() - t0
-    rss_naive = _rss_mb() - rss0
-
-    q3 = q_tight[:, 2]
-    away = np.abs(q3) >= 0.2 if key in ("A", "B", "C") else np.ones(len(q3), bool)
-    out = {
-        "scenario": key,
-        "duration_s": duration,
-        "naive_wall_s": wall_naive,
-        "naive_rhs_calls": int(nfev_naive),
-        "naive_status": int(status),
-        "naive_peak_rss_growth_mb": rss_naive,
-        "armbound_wall_s": walls[len(walls) // 2],
-        "armbound_wall_all_s": walls,
-        "armbound_rhs_calls": res.stats.nfev,
-        "armbound_steps": res.stats.steps,
-        "armbound_peak_mb": peak_full,
-        "armbound_peak_mb_tenth_duration": peak_short,
-        "speedup": wall_naive / walls[len(walls) // 2],
-        "max_dq_armbound_vs_naive": float(np.abs(q_fast - q_naive).max()),
-        "max_dq_armbound_vs_tight": float(np.abs(q_fast - q_tight).max()),
-        "max_dq_naive_vs_tight": float(np.abs(q_naive - q_tight).max()),
-        "max_dq_armbound_vs_tight_away_from_q3_0": float(np.abs(q_fast - q_tight)[away].max()),
-        "max_dq_naive_vs_tight_away_from_q3_0": float(np.abs(q_naive - q_tight)[away].max()),
-        "tight_tolerances": tight_tol,
-    }
-    return out
+    rows["naive"] = {"engine": "solve_ivp RK45", "rtol": FILE_TOL[0], "atol": FILE_TOL[1], "wall_s": wall_naive,
+                     "complete": status == 0, "rhs_calls": int(nfev_naive), "jacobian_calls": 0, "steps": None,
+                     "rejected": None, "max_dq_vs_tight": err(q_naive)}
+    for r in rows.values():
+        r["speedup_over_naive"] = wall_naive / r["wall_s"]
+    return {"scenario": key, "duration_s": duration, "tight": {"engine": "implicit", "rtol": TIGHT_TOL[0],
+            "atol": TIGHT_TOL[1], "steps": tight.stats.steps, "complete": tight.complete},
+            "compared": "|q3| >= 0.2 m" if key == "C" else "all samples", "runs": rows}
 
 
 def bench_controller_step(n_calls: int = 20000) -> dict:
     out = {}
     for key in ("B", "C"):
-        setup = load(SCENARIOS[key])
+        setup = load(FILES[key])
         c = setup.controller
         rt = SampledController(c, 1e-3)
         rng = np.random.default_rng(0)
@@ -143,37 +156,40 @@ def bench_controller_step(n_calls: int = 20000) -> dict:
 
 
 def _label(key: str) -> str:
-    return key if key == "UR5" else f"IV-{key}"
+    return f"IV-{key}" if key in ("A", "B", "C") else key
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time per scenario [s]")
-    ap.add_argument("--scenarios", nargs="+", default=["A", "B", "C", "UR5"], choices=sorted(SCENARIOS))
+    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     ap.add_argument("--json", type=Path, help="also write the results to this file")
     args = ap.parse_args(argv)
 
-    rows = [bench_scenario(k, args.duration) for k in args.scenarios]
+    results = []
+    print(f"{'scenario':<9}{'run':<16}{'rtol':>7}{'wall [s]':>10}{'x naive':>9}{'RHS':>9}{'Jac':>7}{'steps':>8}"
+          f"{'rej':>7}{'|q-q_tight|':>13}", flush=True)
+    for key in args.scenarios:
+        r = bench_scenario(key, args.duration)
+        results.append(r)
+        for name in ("naive", "rk45", "implicit", "implicit_loose"):
+            x = r["runs"][name]
+            steps = "" if x["steps"] is None else str(x["steps"])
+            rej = "" if x["rejected"] is None else str(x["rejected"])
+            print(f"{_label(key):<9}{name:<16}{x['rtol']:>7.0e}{x['wall_s']:>10.3f}{x['speedup_over_naive']:>9.1f}"
+                  f"{x['rhs_calls']:>9d}{x['jacobian_calls']:>7d}{steps:>8}{rej:>7}{x['max_dq_vs_tight']:>13.1e}",
+                  flush=True)
+    print("(|q - q_tight|: largest |q| difference on the 0.01 s grid against the implicit engine at rtol 1e-10; "
+          "IV-C where |q3| >= 0.2 m)")
+    for r in results:
+        print(f"{_label(r['scenario'])}: implicit engine traced peak {r['runs']['implicit']['peak_traced_mb']:.1f} MB "
+              f"for {args.duration:g} s")
     step = bench_controller_step()
-    print(f"\n{'':<4}{'naive [s]':>10}{'armbound [s]':>13}{'ratio':>7}{'RHS naive':>11}{'RHS armb.':>11}"
-          f"{'steps':>7}{'|dq| a-n':>10}{'|dq| a-t':>10}{'|dq| n-t':>10}{'a-t away':>10}{'mem a [MB]':>11}")
-    for r in rows:
-        print(f"{_label(r['scenario']):<5}{r['naive_wall_s']:>10.2f}{r['armbound_wall_s']:>13.2f}{r['speedup']:>7.1f}"
-              f"{r['naive_rhs_calls']:>11d}{r['armbound_rhs_calls']:>11d}{r['armbound_steps']:>7d}"
-              f"{r['max_dq_armbound_vs_naive']:>10.1e}{r['max_dq_armbound_vs_tight']:>10.1e}"
-              f"{r['max_dq_naive_vs_tight']:>10.1e}{r['max_dq_armbound_vs_tight_away_from_q3_0']:>10.1e}"
-              f"{r['armbound_peak_mb']:>11.1f}")
-    print("(|dq|: largest |q| difference over the run on a 0.01 s grid; a = armbound, n = naive, "
-          "t = tight tolerances; 'away': samples with |q3| >= 0.2 m)")
-    for r in rows:
-        print(f"{_label(r['scenario'])} memory: armbound peak {r['armbound_peak_mb_tenth_duration']:.1f} MB for "
-              f"{args.duration / 10:g} s, {r['armbound_peak_mb']:.1f} MB for {args.duration:g} s (traced); "
-              f"naive grew the process by {r['naive_peak_rss_growth_mb']:.0f} MB")
     for key, s in step.items():
         print(f"controller step IV-{key} (n = {s['joints']}, l = {s['n_nodes']}): median {s['median_us']:.1f} us, "
               f"p99 {s['p99_us']:.1f} us")
     if args.json:
-        args.json.write_text(json.dumps({"scenarios": rows, "controller_step": step}, indent=2) + "\n")
+        args.json.write_text(json.dumps({"scenarios": results, "controller_step": step}, indent=2) + "\n")
     return 0
 
 

@@ -35,3 +35,9 @@ def as_in_a_terminal() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def with_engine(setup, engine: str):
+    """``setup`` with ``simulation.engine`` set (``"implicit"``, ``"fast"`` or ``"scipy"``)."""
+    setup.simulation = setup.simulation.model_copy(update={"engine": engine})
+    return setup

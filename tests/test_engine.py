@@ -15,7 +15,7 @@ from armbound.rbf import RBFNetwork
 from armbound.reference import Sinusoid
 from armbound.simulation import ClosedLoop, SolverStats, _Recorder, simulate
 
-from conftest import PAPER, ROOT
+from conftest import PAPER, ROOT, with_engine
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from naive import run_naive  # noqa: E402
@@ -132,7 +132,7 @@ def test_fast_engine_agrees_with_naive_reference(key, duration):
     """armbound's simulator and the naive solve_ivp baseline agree to 1e-5 in q (both RK45,
     rtol 1e-6, atol 1e-8). IV-C: compared where |q3| >= 0.2 m, outside the sensitive window
     around its first crossing of q3 = 0 (README, "Deviations")."""
-    setup = load(PAPER[key])
+    setup = with_engine(load(PAPER[key]), "fast")
     res = simulate(setup, duration=duration)
     t_eval = res.trajectory.t[::10]
     q_naive, _, status = run_naive(load(PAPER[key]), duration, t_eval)
@@ -145,7 +145,7 @@ def test_fast_engine_agrees_with_naive_reference(key, duration):
 
 def test_scipy_and_fast_engines_agree():
     """engine = 'fast' and engine = 'scipy' take the same Dormand-Prince steps on IV-B."""
-    fast = simulate(load(PAPER["B"]), duration=1.0)
+    fast = simulate(with_engine(load(PAPER["B"]), "fast"), duration=1.0)
     s = load(PAPER["B"])
     s.simulation = s.simulation.model_copy(update={"engine": "scipy"})
     ref = simulate(s, duration=1.0)
@@ -172,7 +172,7 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
 
     of = OutputFeedbackNN(c.gains, c.reference, network=c.network, observer=HighGainObserver(1.0, np.array([2e-3, 5e-4])),
                           pi0=(base.q0.copy(), np.zeros(2)))
-    fast = dataclasses.replace(base, controller=of)
+    fast = dataclasses.replace(with_engine(base, "fast"), controller=of)
     slow = dataclasses.replace(base, controller=of, simulation=base.simulation.model_copy(update={"engine": "scipy"}))
     a, b = simulate(fast, duration=1.0), simulate(slow, duration=1.0)
     assert a.complete and b.complete and abs(a.stats.steps - b.stats.steps) <= 0.05 * b.stats.steps
@@ -181,5 +181,5 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
     np.testing.assert_allclose(a.trajectory.dq_hat, b.trajectory.dq_hat, atol=1e-3 * peak)
     # the rho of each joint matters: swapped, the estimates differ by far more than that
     swapped = dataclasses.replace(of, observer=HighGainObserver(1.0, np.array([5e-4, 2e-3])))
-    c_ = simulate(dataclasses.replace(base, controller=swapped), duration=1.0)
+    c_ = simulate(dataclasses.replace(fast, controller=swapped), duration=1.0)
     assert np.abs(c_.trajectory.dq_hat - b.trajectory.dq_hat).max() > 2e-2 * peak

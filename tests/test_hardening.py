@@ -114,7 +114,7 @@ def _falling_slider(tmp_path: Path, extra: str = "") -> Path:
     return p
 
 
-@pytest.mark.parametrize("engine", ["fast", "scipy"])
+@pytest.mark.parametrize("engine", ["implicit", "fast", "scipy"])
 def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
     path = _falling_slider(tmp_path, f'\nengine = "{engine}"')
     out = tmp_path / "out"

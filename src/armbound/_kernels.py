@@ -532,3 +532,29 @@ def g_record(k, t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale,
         TNORM[k, i] = norms[i]
         if observer:
             DQH[k, i] = v[i]
+
+
+@njit(cache=True, fastmath=_FM)
+def mb_torque(t, q, dq, Mq, Cq, Gq, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER, tau, z1, z2):
+    """Eq. (23) with the model's M(q), C(q, q'), G(q) given: ``f = G + C alpha + M alpha'``
+    clipped into [mu-, mu+] (the paper's ``B tanh(B^-1 psi)`` where it is defined), plus
+    ``-tanh z1 - K1 tanh z2``, into ``tau``; z1, z2 into their buffers. Returns False, with
+    ``tau`` not finite, when an input or the torque is not finite."""
+    n = q.shape[0]
+    if not math.isfinite(t):
+        return False
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(dq[i])):
+            return False
+    alpha = np.empty(n)
+    dalpha = np.empty(n)
+    backstep_errors(t, q, dq, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, alpha, dalpha)
+    ok = True
+    for i in range(n):
+        f = Gq[i]
+        for j in range(n):
+            f += Cq[i, j] * alpha[j] + Mq[i, j] * dalpha[j]
+        term = min(max(f, mum[i]), mup[i])
+        tau[i] = (-math.tanh(z1[i]) - K1[i] * math.tanh(z2[i])) + term
+        ok = ok and math.isfinite(tau[i])
+    return ok

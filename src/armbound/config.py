@@ -203,9 +203,13 @@ class ObserverSection(_Section):
 class SimulationSection(_Section):
     duration: Annotated[float, Field(gt=0, le=1e5)]
     """[s]"""
-    engine: Literal["fast", "scipy"] = "fast"
-    """fast: armbound's compiled Dormand-Prince 5(4); scipy: scipy's solver classes."""
+    engine: Literal["implicit", "fast", "scipy"] = "implicit"
+    """implicit: armbound's RODAS4 (L-stable Rosenbrock, order 4, one Jacobian per step: the
+    default); fast: armbound's compiled Dormand-Prince 5(4), step for step scipy's RK45; scipy:
+    scipy's solver classes (method). Continuous mode only: a sampled run integrates the plant
+    between samples with Dormand-Prince."""
     method: Literal["RK45", "DOP853", "RK23"] = "RK45"
+    """scipy's method (engine = "scipy"); the fast engine is RK45."""
     rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6
     atol: Annotated[float, Field(gt=0, lt=1)] = 1e-8
     output_dt: Annotated[float, Field(gt=0)] = 1e-3
@@ -420,6 +424,12 @@ def _check_sections(s: Scenario, path: Path) -> None:
             path, "simulation.method",
             "the fast engine implements RK45 (Dormand-Prince 5(4)) only; set simulation.engine = 'scipy'",
             s.simulation.method,
+        )
+    if s.simulation.engine == "implicit" and "method" in s.simulation.model_fields_set:
+        raise ConfigError(
+            path, "simulation.method",
+            "applies to simulation.engine = 'scipy' (and 'fast', which is RK45); the implicit engine is "
+            "RODAS4", s.simulation.method,
         )
     sim = s.simulation
     if sim.mode == "continuous":

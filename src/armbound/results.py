@@ -117,7 +117,7 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "within_bounds": all(j["within_bounds"] for j in joints),
         "wall_time_s": result.wall_time,
         "solver": {"engine": st.engine, "method": st.method, "rtol": st.rtol, "atol": st.atol, "rhs_calls": st.nfev,
-                   "steps": st.steps, "rejected_steps": st.rejected, "min_step_s": float(st.min_step) if st.steps else None,
+                   "jacobian_calls": st.njev, "steps": st.steps, "rejected_steps": st.rejected, "min_step_s": float(st.min_step) if st.steps else None,
                    "max_step_s": float(st.max_step) if st.steps else None},
     }
 

@@ -20,6 +20,7 @@ from scipy.integrate import DOP853, RK23, RK45
 from .build import Setup
 from .controllers import Controller, NonFiniteInput
 from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
+from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
 
@@ -59,8 +60,9 @@ class SolverStats:
     method: str
     rtol: float
     atol: float
-    engine: str = "fast"
+    engine: str = "implicit"
     nfev: int = 0
+    njev: int = 0
     steps: int = 0
     rejected: int = 0
     min_step: float = float("inf")
@@ -253,12 +255,14 @@ def simulate(
     t_out = np.arange(n_out) * sim.output_dt
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
-    stats = SolverStats(sim.method, sim.rtol, sim.atol, sim.engine)
+    stats = SolverStats("RODAS4" if sim.engine == "implicit" else sim.method, sim.rtol, sim.atol, sim.engine)
     complete, message = False, ""
     start = time.perf_counter()
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
     if sim.mode == "sampled":
         runner = _SampledRun(loop, setup, t_end)
+    elif sim.engine == "implicit":
+        runner = _ImplicitRun(loop, setup, t_end)
     elif sim.engine == "fast":
         runner = _FastRun(loop, setup, t_end)
     else:
@@ -273,8 +277,10 @@ def simulate(
     except KeyboardInterrupt:
         message = "interrupted"
     wall = time.perf_counter() - start
-    if sim.engine != "fast" and sim.mode == "continuous":
+    if sim.engine == "scipy" and sim.mode == "continuous":
         stats.nfev = loop.nfev
+    if sim.engine == "implicit" and sim.mode == "continuous":
+        stats.nfev, stats.njev = runner.stepper.nfev, runner.stepper.njev
     return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
                             setup.controller.torque_lower, setup.controller.torque_upper,
                             runner.state())
@@ -294,6 +300,21 @@ class _FastRun:
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
         dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.stepper.state()
+
+
+class _ImplicitRun:
+    """armbound's RODAS4 engine (:mod:`armbound.implicit`)."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+        gen = GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0))
+        self.stepper = make_implicit_stepper(loop, setup.q0, setup.dq0, t_end + 1.0, gen.output)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        rodas(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
         return _finished(rec, len(t_out))
 
     def state(self) -> np.ndarray:

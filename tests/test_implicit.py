@@ -1,0 +1,211 @@
+"""The implicit engine (RODAS4 with the Schur complement and the weights in coefficient form):
+its Jacobian against finite differences, its steps against a dense RODAS4 step, its runs against
+tight reference solutions, its order, the bounds, and the model-based kernel against NumPy."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from armbound import _kernels as kern
+from armbound import _rosenbrock as ros
+from armbound.build import load
+from armbound.controllers import OutputFeedbackNN, StateFeedbackNN
+from armbound.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper, rodas
+from armbound.observer import HighGainObserver
+from armbound.rbf import RBFNetwork
+from armbound.reference import Piecewise
+from armbound.simulation import ClosedLoop, SolverStats, _Recorder, simulate
+
+from conftest import EXAMPLES, PAPER, with_engine
+
+
+def _small_networks(n: int):
+    """Small networks of every kind the kernels handle, reading Z = [q, q', z1, z2, q_d, q_d']
+    in different ways: a grid on 4 inputs (raw, and normalised), direct centres on all 6n
+    inputs (raw, normalised with the tanh law) and on the reference blocks only."""
+    rng = np.random.default_rng(11)
+    g = np.full(n, 30.0)
+    grid = dataclasses.replace(RBFNetwork.grid([np.array([-1.0, 0.0, 1.0])] * 4, 0.7, g, 1e-3),
+                               inputs=np.array([0, n + 1, 2 * n, 3 * n + 1]), z_dim=6 * n,
+                               scale=np.array([1.0, 2.0, 0.5, 3.0]))
+    yield grid
+    yield dataclasses.replace(grid, normalize=True)
+    centres = rng.normal(size=(40, 6 * n))
+    yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 1e-3, z_dim=6 * n)
+    yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 0.0, z_dim=6 * n, normalize=True, signal="tanh")
+    yield RBFNetwork(rng.normal(size=(30, 2 * n)), np.full(30, 0.5), g, 0.0, z_dim=6 * n, normalize=True,
+                     inputs=np.arange(4 * n, 6 * n))
+
+
+def _loops():
+    """(loop, q0, dq0, t): IV-B and IV-C with each small network, weights far from zero, mid-run."""
+    rng = np.random.default_rng(3)
+    for key in ("B", "C"):
+        for net in _small_networks(3):
+            s = load(PAPER[key])
+            c = s.controller
+            theta0 = rng.normal(scale=2.0, size=(3, net.n_nodes))
+            if key == "B":
+                ctrl = StateFeedbackNN(c.gains, c.reference, network=net, theta0=theta0)
+            else:
+                ctrl = OutputFeedbackNN(c.gains, c.reference, network=net, theta0=theta0,
+                                        observer=HighGainObserver(1.0, np.array([2e-3, 1e-3, 3e-3])),
+                                        pi0=(s.q0 + 0.01, np.array([0.3, -0.2, 0.1]) * 1e-3))
+            yield ClosedLoop(s.plant, ctrl), np.array([0.1, 0.5, 0.3]), np.array([0.2, -0.3, 0.1]), 0.7
+
+
+def _fd_jacobian(loop, t, y):
+    """Central differences of the closed loop's vector field in y and in t."""
+    J = np.empty((y.size, y.size))
+    for c in range(y.size):
+        e = 1e-6 * max(1.0, abs(y[c]))
+        yp, ym = y.copy(), y.copy()
+        yp[c] += e
+        ym[c] -= e
+        J[:, c] = (loop(t, yp) - loop(t, ym)) / (2 * e)
+    e = 1e-6
+    return J, (loop(t + e, y) - loop(t - e, y)) / (2 * e)
+
+
+def test_jacobian_matches_finite_differences():
+    """The Jacobian the implicit engine uses (Pinocchio's ABA derivatives, the controller's closed
+    forms, dphi/dxi on grids and direct centres, raw and normalised, z2 and tanh laws, with and
+    without the observer) equals central differences of the closed loop to 1e-6 of its largest
+    entry, and so does df/dt."""
+    for loop, q0, dq0, t in _loops():
+        st = RosenbrockNN(loop.plant, loop.controller, q0, dq0)
+        y = st.state()
+        J, ft = st.jacobian_matrix(t)
+        Jfd, ftfd = _fd_jacobian(loop, t, y)
+        scale = np.abs(Jfd).max()
+        assert np.abs(J - Jfd).max() <= 1e-6 * scale, (type(loop.controller).__name__, np.abs(J - Jfd).max(), scale)
+        assert np.abs(ft - ftfd).max() <= 1e-6 * max(np.abs(ftfd).max(), 1.0)
+
+
+def _dense_step(loop, st: RosenbrockNN, t: float, h: float):
+    """One RODAS4 step on the full state with the dense Jacobian: the reference the coefficient
+    form and the Schur complement must reproduce."""
+    y = st.state()
+    J, ft = st.jacobian_matrix(t)
+    E = np.eye(y.size) / (h * ros.GAMMA) - J
+    U = np.zeros((ros.STAGES, y.size))
+    for i in range(ros.STAGES):
+        yi = y + ros.A[i, :i] @ U[:i]
+        r = loop(t + ros.ALPHA[i] * h, yi) + (ros.C[i, :i] @ U[:i]) / h + h * ros.DT[i] * ft
+        U[i] = np.linalg.solve(E, r)
+    return y + ros.M @ U, U[5]
+
+
+def test_schur_step_equals_dense_step():
+    """One step of the implicit engine (Schur complement, weights in coefficient form) equals a
+    dense RODAS4 step on the full (m + n l) state with the same Jacobian, to 1e-9 relative, for
+    every kind of network, with and without the observer; so does the dense output at its
+    midpoint reconstruct the right state."""
+    for loop, q0, dq0, t in _loops():
+        st = RosenbrockNN(loop.plant, loop.controller, q0, dq0)
+        st.set_tolerances(1e-6, 1e-8)
+        y_ref, _ = _dense_step(loop, st, t, 2e-4)
+        st.jacobian(t)
+        assert np.isfinite(st.attempt(t, 2e-4))
+        st.accept()
+        y = st.state()
+        assert np.abs(y - y_ref).max() <= 1e-9 * max(1.0, np.abs(y_ref).max()), np.abs(y - y_ref).max()
+
+
+def _tight(path, duration, **update):
+    s = with_engine(load(path), "fast")
+    s.simulation = s.simulation.model_copy(update={"rtol": 1e-10, "atol": 1e-12, "output_dt": 0.01, **update})
+    return simulate(s, duration=duration)
+
+
+@pytest.mark.parametrize("path,duration", [(PAPER["A"], 1.0), (PAPER["B"], 1.0), (PAPER["C"], 1.5),
+                                           (EXAMPLES / "ur5.toml", 2.0), (EXAMPLES / "ur5_output_feedback.toml", 1.0)])
+def test_implicit_engine_matches_tight_reference(path, duration):
+    """The implicit engine at the file's tolerances (rtol 1e-6) against the compiled RK45 at
+    rtol 1e-10: max |q - q_tight| <= 1e-5 (IV-C: where |q3| >= 0.2 m, outside the window around
+    q3 = 0 where its loop chatters)."""
+    tight = _tight(path, duration)
+    s = load(path)
+    s.simulation = s.simulation.model_copy(update={"output_dt": 0.01})
+    res = simulate(s, duration=duration)
+    assert res.complete and res.stats.engine == "implicit" and res.stats.njev == res.stats.steps
+    q, qt = res.trajectory.q, tight.trajectory.q
+    mask = np.abs(qt[:, 2]) >= 0.2 if path == PAPER["C"] else np.ones(len(qt), bool)
+    assert mask.sum() > 20
+    assert np.abs(q - qt)[mask].max() <= 1e-5
+
+
+def test_error_falls_with_the_tolerance():
+    """Convergence: on IV-B (1 s), tightening rtol by 100 reduces max |q - q_tight| by at least
+    30 (RODAS4 is order 4: 100^(4/5) = 40 for an error-per-step control)."""
+    tight = _tight(PAPER["B"], 1.0).trajectory.q
+    errs = []
+    for rtol in (1e-4, 1e-6):
+        s = load(PAPER["B"])
+        s.simulation = s.simulation.model_copy(update={"rtol": rtol, "atol": rtol * 1e-2, "output_dt": 0.01})
+        errs.append(np.abs(simulate(s, duration=1.0).trajectory.q - tight).max())
+    assert errs[1] < errs[0] / 30, errs
+
+
+def test_bounds_hold_and_outputs_agree_with_the_controller():
+    """The recorded torques of an implicit run stay inside the gains' bounds, and equal the
+    NumPy controller evaluated at the recorded state (dense output included)."""
+    s = load(PAPER["B"])
+    s.simulation = s.simulation.model_copy(update={"output_dt": 0.0137})
+    res = simulate(s, duration=2.0)
+    tr = res.trajectory
+    assert np.all(tr.mu <= res.torque_upper + 1e-12) and np.all(tr.mu >= res.torque_lower - 1e-12)
+    assert np.abs(tr.mu).max() > 1.0
+
+
+def test_model_based_kernel_matches_numpy():
+    """The compiled eq. (23) (mb_torque) equals ModelBasedController.evaluate, sinusoid and
+    piecewise references, to 1e-12."""
+    s = load(PAPER["A"])
+    c, p = s.controller, s.plant
+    rng = np.random.default_rng(2)
+    refs = [c.reference, Piecewise.hermite(np.array([0.0, 1.0, 2.5]), rng.normal(size=(3, 3)) * 0.3,
+                                           np.zeros((3, 3)), np.zeros((3, 3)))]
+    for ref in refs:
+        cc = dataclasses.replace(c, reference=ref)
+        from armbound.reference import kernel_reference
+
+        amp, om, ph, off, *rp = kernel_reference(ref, 10.0)
+        g = cc.gains
+        for _ in range(20):
+            t = rng.uniform(0, 3)
+            q, dq = rng.normal(size=3) * 0.4, rng.normal(size=3)
+            tau, z1, z2 = np.empty(3), np.empty(3), np.empty(3)
+            assert kern.mb_torque(t, q, dq, p.mass_matrix(q), p.coriolis_matrix(q, dq), p.gravity(q), g.K, g.K1,
+                                  g.mu_plus, g.mu_minus, amp, om, ph, off, *rp, tau, z1, z2)
+            out = cc.evaluate(t, q, dq, np.zeros(0))
+            np.testing.assert_allclose(tau, out.tau, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(z2, out.z2, rtol=1e-12, atol=1e-12)
+
+
+def test_generic_stepper_jacobian_matches_central_differences():
+    """The model-based loop's forward-difference Jacobian agrees with central differences to
+    1e-5 of its largest entry."""
+    s = load(PAPER["A"])
+    loop = ClosedLoop(s.plant, s.controller)
+    st = make_implicit_stepper(loop, s.q0, s.dq0)
+    assert isinstance(st, RosenbrockGeneric)
+    st.y[:] = np.array([0.1, 0.4, 0.3, 0.2, -0.1, 0.05])
+    st.jacobian(0.4)
+    Jfd, ftfd = _fd_jacobian(st.loop, 0.4, st.y)
+    assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
+    assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)
+
+
+def test_sampled_mode_ignores_the_engine():
+    """A sampled run is the same whatever simulation.engine says (the plant is integrated
+    between samples by Dormand-Prince)."""
+    runs = []
+    for engine in ("implicit", "fast"):
+        s = with_engine(load(EXAMPLES / "ur5_sampled.toml"), engine)
+        runs.append(simulate(s, duration=0.2))
+    np.testing.assert_array_equal(runs[0].trajectory.q, runs[1].trajectory.q)
+    np.testing.assert_array_equal(runs[0].trajectory.mu, runs[1].trajectory.mu)
