@@ -11,7 +11,8 @@ middle of its limits), starting 0.05 rad off it, and two sets of gains:
 
 Each is run with the implicit engine (the default) and the compiled RK45 (engine = "fast").
 Reported per run: complete, wall time [s] (after a warm-up run that compiles the kernels), steps,
-and the ratio of the wall time to the UR5's with the same gains and engine.
+and the ratio of the wall time to the UR5's with the same gains and engine. A run is stopped
+after ``--max-wall`` seconds (default 120) and reported with the time it reached.
 
     python benchmarks/arms_engine.py [--arms ur5 z1 ...] [--duration S] [--json FILE]
 """
@@ -22,6 +23,7 @@ import argparse
 import json
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +83,7 @@ def raw_for(arm: str, gains: str, engine: str, duration: float) -> dict:
     return raw
 
 
-def run(arm: str, gains: str, engine: str, duration: float) -> dict:
+def run(arm: str, gains: str, engine: str, duration: float, max_wall: float = 120.0) -> dict:
     from armbound.build import build
     from armbound.config import validate_scenario
     from armbound.simulation import simulate
@@ -93,10 +95,19 @@ def run(arm: str, gains: str, engine: str, duration: float) -> dict:
             setup = build(validate_scenario(raw, path), path)
             warm = build(validate_scenario(raw, path), path)
         simulate(warm, duration=0.05)
-        res = simulate(setup)
+        start = time.perf_counter()
+
+        def cap(t):  # stop a run that would take longer than max_wall (simulate keeps what it has)
+            if time.perf_counter() - start > max_wall:
+                raise KeyboardInterrupt
+
+        res = simulate(setup, progress=cap)
     except Exception as exc:  # a robot armbound cannot drive yet: reported, not fatal
         return {"arm": arm, "gains": gains, "engine": engine, "error": " ".join(str(exc).split())[:200]}
-    return {"arm": arm, "gains": gains, "engine": engine, "complete": res.complete, "message": res.message,
+    message = res.message
+    if message == "interrupted":
+        message = f"stopped after {max_wall:g} s of wall time at t = {res.trajectory.t[-1]:.3g} s"
+    return {"arm": arm, "gains": gains, "engine": engine, "complete": res.complete, "message": message,
             "joints": setup.plant.n, "wall_s": res.wall_time, "steps": res.stats.steps,
             "rhs_calls": res.stats.nfev}
 
@@ -106,6 +117,7 @@ def main(argv=None) -> int:
     ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--engines", nargs="+", default=["implicit", "fast"], choices=["implicit", "fast"])
+    ap.add_argument("--max-wall", type=float, default=120.0, help="stop a run after this wall time [s]")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     arms = ["ur5"] + [a for a in args.arms if a != "ur5"]
@@ -115,7 +127,7 @@ def main(argv=None) -> int:
     for gains in ("rule", "copied"):
         for engine in args.engines:
             for arm in arms:
-                r = run(arm, gains, engine, args.duration)
+                r = run(arm, gains, engine, args.duration, args.max_wall)
                 if arm == "ur5" and "wall_s" in r:
                     base[(gains, engine)] = r["wall_s"]
                 if "wall_s" in r and (gains, engine) in base:

@@ -141,7 +141,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     incomplete, the weights where the run stopped (network.npz) and no half-written file."""
     text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
     path = tmp_path / "long.toml"
-    path.write_text(text.replace("duration = 20.0", 'duration = 20.0\nengine = "scipy"'))  # about 40 s
+    path.write_text(text.replace('engine = "fast"', 'engine = "scipy"'))  # about 40 s
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
                              "run", str(path), "--no-figures", "--no-motion", "-o", str(out)],

@@ -128,7 +128,7 @@ def test_implicit_engine_matches_tight_reference(path, duration):
     rtol 1e-10: max |q - q_tight| <= 1e-5 (IV-C: where |q3| >= 0.2 m, outside the window around
     q3 = 0 where its loop chatters)."""
     tight = _tight(path, duration)
-    s = load(path)
+    s = with_engine(load(path), "implicit")
     s.simulation = s.simulation.model_copy(update={"output_dt": 0.01})
     res = simulate(s, duration=duration)
     assert res.complete and res.stats.engine == "implicit" and res.stats.njev == res.stats.steps
@@ -144,7 +144,7 @@ def test_error_falls_with_the_tolerance():
     tight = _tight(PAPER["B"], 1.0).trajectory.q
     errs = []
     for rtol in (1e-4, 1e-6):
-        s = load(PAPER["B"])
+        s = with_engine(load(PAPER["B"]), "implicit")
         s.simulation = s.simulation.model_copy(update={"rtol": rtol, "atol": rtol * 1e-2, "output_dt": 0.01})
         errs.append(np.abs(simulate(s, duration=1.0).trajectory.q - tight).max())
     assert errs[1] < errs[0] / 30, errs
@@ -153,7 +153,7 @@ def test_error_falls_with_the_tolerance():
 def test_bounds_hold_and_outputs_agree_with_the_controller():
     """The recorded torques of an implicit run stay inside the gains' bounds, and equal the
     NumPy controller evaluated at the recorded state (dense output included)."""
-    s = load(PAPER["B"])
+    s = with_engine(load(PAPER["B"]), "implicit")
     s.simulation = s.simulation.model_copy(update={"output_dt": 0.0137})
     res = simulate(s, duration=2.0)
     tr = res.trajectory

@@ -11,7 +11,7 @@ import armbound
 SRC = Path(armbound.__file__).parent
 MODEL_FREE = ["controllers/base.py", "controllers/neural.py", "rbf.py", "observer.py",
               "numerics.py", "reference.py", "controllers/model_based.py", "_kernels.py",
-              "layouts.py", "realtime.py", "netfile.py"]
+              "layouts.py", "realtime.py", "netfile.py", "_rosenbrock.py"]
 
 
 def test_sources_do_not_import_pinocchio():
@@ -27,7 +27,7 @@ def test_sources_do_not_import_pinocchio():
 def test_importing_controllers_loads_no_pinocchio():
     code = (
         "import sys, armbound.controllers, armbound.rbf, armbound.observer, armbound.reference,"
-        " armbound.realtime, armbound.layouts, armbound.netfile;"
+        " armbound.realtime, armbound.layouts, armbound.netfile, armbound._rosenbrock;"
         "from armbound.controllers import StateFeedbackNN, OutputFeedbackNN, ModelBasedController;"
         "print('pinocchio' in sys.modules)"
     )

@@ -432,33 +432,15 @@ def _row_dots(TH, BV, TU, b0, b1):
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")
-def _combine_rows(TH, BV, cts, coef, TN):
-    """TH[j] = cts[j] TH[j] + sum_b coef[j, b] BV[b], and TN[j] = ||TH[j]||^2."""
-    n, ell = TH.shape
-    for j in range(n):
-        row = TH[j]
-        ct = cts[j]
-        for l in range(ell):
-            row[l] *= ct
-        for b in range(BV.shape[0]):
-            c = coef[j, b]
-            if c != 0.0:
-                vb = BV[b]
-                for l in range(ell):
-                    row[l] += c * vb[l]
-        acc = 0.0
-        for l in range(ell):
-            acc += row[l] * row[l]
-        TN[j] = acc
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _combine_grid(row, BV, ct, coef, eff, TN, j):
-    """row = ct row + sum_{b < 6} coef[b] BV[b] + eff, and TN[j] = ||row||^2."""
+def _combine_row(row, BV, ct, coef, nrows, eff, with_eff):
+    """row = ct row + sum_{b < nrows} coef[b] BV[b] (+ eff); returns ||row||^2."""
     ell = row.shape[0]
     for l in range(ell):
-        row[l] = ct * row[l] + eff[l]
-    for b in range(STAGES):
+        row[l] *= ct
+    if with_eff:
+        for l in range(ell):
+            row[l] += eff[l]
+    for b in range(nrows):
         c = coef[b]
         if c != 0.0:
             vb = BV[b]
@@ -467,7 +449,7 @@ def _combine_grid(row, BV, ct, coef, eff, TN, j):
     acc = 0.0
     for l in range(ell):
         acc += row[l] * row[l]
-    TN[j] = acc
+    return acc
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")
@@ -893,7 +875,8 @@ def ros_accept(w):
         for b in range(nb):
             coef[j, b] = cb[b]
     if not w.grid:
-        _combine_rows(w.TH, w.BV, cts, coef, w.TN)
+        for j in range(n):
+            w.TN[j] = _combine_row(w.TH[j], w.BV, cts[j], coef[j], nb, w.phi_x, False)
         return
     # the derivative rows' part: phi_0 (Kronecker sum of sum_c coef_c EK ZX[:, c] - sum_c coef_c MU_c)
     nc = w.cols.shape[0]
@@ -915,7 +898,7 @@ def ros_accept(w):
                         tab[k, ii] += z * w.EK[k, ii]
         _kron_sum_row(eff, tab, d, L, -mu)
         _times(eff, w.BV[0], 0.0)
-        _combine_grid(w.TH[j], w.BV, cts[j], coef[j], eff, w.TN, j)
+        w.TN[j] = _combine_row(w.TH[j], w.BV, cts[j], coef[j], STAGES, eff, True)
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")

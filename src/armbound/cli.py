@@ -466,7 +466,8 @@ def summary_table(metrics: dict) -> str:
     lines = [
         f"{metrics['scenario']} ({metrics['controller']}): "
         f"{'complete' if metrics['complete'] else 'INCOMPLETE: ' + metrics['message']}, "
-        f"wall {metrics['wall_time_s']:.1f} s, {s['rhs_calls']} RHS calls, {s['steps']} steps",
+        f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
+        + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "") + f", {s['steps']} steps",
         f"{'joint':<12} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
         f"{'':<12} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
     ]

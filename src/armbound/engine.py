@@ -300,15 +300,7 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
             if rejected:
                 factor = min(1.0, factor)
             t_new = t_end if last else t + h
-            while j < len(t_out) and t_out[j] <= t_new:
-                stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
-                j += 1
-            if rec is not None:
-                rec.check_new()
-            stepper.accept()
-            stats.steps += 1
-            stats.min_step = min(stats.min_step, h)
-            stats.max_step = max(stats.max_step, h)
+            j = accept_step(stepper, rec, t_out, j, t, h, t_new, stats)
             t = t_new
             h *= factor
             rejected = False
@@ -319,6 +311,22 @@ def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_o
             rejected = True
             stats.rejected += 1
     return h
+
+
+def accept_step(stepper, rec, t_out: np.ndarray, j: int, t: float, h: float, t_new: float, stats) -> int:
+    """Record the outputs ``t_out[j:]`` up to ``t_new`` by the dense output of the step from
+    ``t`` of size ``h``, check them against the envelope, accept the step and count it. Returns
+    the index of the next output."""
+    while j < len(t_out) and t_out[j] <= t_new:
+        stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
+        j += 1
+    if rec is not None:
+        rec.check_new()
+    stepper.accept()
+    stats.steps += 1
+    stats.min_step = min(stats.min_step, h)
+    stats.max_step = max(stats.max_step, h)
+    return j
 
 
 def _initial_step(stepper, rtol, atol, t0, t_end) -> float:

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _rosenbrock as ros
 from .controllers import OutputFeedbackNN, StateFeedbackNN
-from .engine import StepFailure
+from .engine import StepFailure, accept_step
 from .reference import kernel_reference
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
@@ -438,15 +438,7 @@ def rodas(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_ou
             if rejected:
                 factor = min(1.0, factor)
             t_new = t_end if last else t + h
-            while j < len(t_out) and t_out[j] <= t_new:
-                stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
-                j += 1
-            if rec is not None:
-                rec.check_new()
-            stepper.accept()
-            stats.steps += 1
-            stats.min_step = min(stats.min_step, h)
-            stats.max_step = max(stats.max_step, h)
+            j = accept_step(stepper, rec, t_out, j, t, h, t_new, stats)
             t = t_new
             if t < t_end:
                 stepper.jacobian(t)

@@ -255,7 +255,9 @@ def simulate(
     t_out = np.arange(n_out) * sim.output_dt
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
-    stats = SolverStats("RODAS4" if sim.engine == "implicit" else sim.method, sim.rtol, sim.atol, sim.engine)
+    implicit = sim.engine == "implicit" and sim.mode == "continuous"
+    stats = SolverStats("RODAS4" if implicit else sim.method, sim.rtol, sim.atol,
+                        sim.engine if sim.mode == "continuous" else "fast")
     complete, message = False, ""
     start = time.perf_counter()
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
