@@ -136,9 +136,11 @@ def test_velocity_cap(tmp_path, capsys):
     assert "|q'| = " in capsys.readouterr().err and "above the velocity cap 0.8" in (tmp_path / "o" / "metrics.json").read_text()
 
 
-def test_ctrl_c_saves_the_partial_run(tmp_path):
-    """SIGINT during a long run: exit 130, the run folder complete with metrics marked
-    incomplete, the weights where the run stopped (network.npz) and no half-written file."""
+@pytest.mark.parametrize("signame,status", [("SIGINT", 130), ("SIGTERM", 143), ("SIGHUP", 129)])
+def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
+    """SIGINT, SIGTERM or SIGHUP during a long run: exit 128 + the signal's number, the run
+    folder complete with metrics marked incomplete, the weights where the run stopped
+    (network.npz), armbound's marker, no lock left and no half-written file."""
     text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
     path = tmp_path / "long.toml"
     path.write_text(text.replace('engine = "fast"', 'engine = "scipy"'))  # about 40 s
@@ -155,7 +157,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
     progressed = re.compile(r"\| ([1-9]\d*\.\d+)/20\.00 s")
     while not progressed.search(seen) and time.monotonic() < deadline and proc.poll() is None:
         seen += proc.stderr.read(1)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, signame))
     try:
         _, err = proc.communicate(timeout=120)
     except subprocess.TimeoutExpired:
@@ -163,13 +165,14 @@ def test_ctrl_c_saves_the_partial_run(tmp_path):
         proc.communicate()
         raise
     err = seen + err
-    assert proc.returncode == 130, err
+    assert proc.returncode == status, err
     assert "interrupted; partial results saved" in err and "Traceback" not in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"] is False and metrics["message"] == "interrupted"
     assert 0.0 < metrics["simulated_until_s"] < 20.0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["gains.toml", "metrics.json", "network.npz", "timeseries.csv", "timeseries.npz"], names
+    assert names == [".armbound", "gains.toml", "metrics.json", "network.npz", "timeseries.csv",
+                     "timeseries.npz"], names
 
 
 def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):

@@ -38,7 +38,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, metavar="S",
                      help="simulated time [s], overriding simulation.duration")
     run.add_argument("--overwrite", action="store_true",
-                     help="allow writing into an existing, non-empty run folder")
+                     help="empty and reuse a run folder armbound created (never a foreign one)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -72,7 +72,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
                      help="evaluation window [s] of the run (default: its last 20 s, or its second "
                      "half when shorter); the continuations last as long as the window")
-    cmp.add_argument("--overwrite", action="store_true", help="allow a non-empty output folder")
+    cmp.add_argument("--overwrite", action="store_true",
+                     help="empty and reuse a folder armbound created (never a foreign one)")
     cmp.add_argument("--no-figures", action="store_true",
                      help="skip the PNG figures and motion.html (written for the first variant only)")
     _strict_option(cmp)
@@ -102,7 +103,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
                     help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: $ARMBOUND_SCHEDULER, "
                     "else a local cluster)")
     sw.add_argument("--workers", type=int, metavar="N", help="local cluster size (default: the number of cores)")
-    sw.add_argument("--overwrite", action="store_true", help="discard what the folder holds and start afresh")
+    sw.add_argument("--overwrite", action="store_true",
+                    help="discard an earlier sweep in the folder and start afresh (never a foreign folder)")
     sw.add_argument("--no-figures", action="store_true", help="skip the summary figures")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -132,8 +134,44 @@ def _fail(message: str) -> int:
     return EXIT_USAGE
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, handled as Ctrl-C is (the run saves what it computed); ``signum``
+    gives the exit status 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+#: The signal that stopped this process's run (0: none, or Ctrl-C).
+_STOPPED_BY = [0]
+
+
+def _on_terminate(signum, frame) -> None:
+    _STOPPED_BY[0] = signum
+    raise Terminated(signum)
+
+
+def _install_signal_handlers() -> None:
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread (no-op elsewhere)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            signal.signal(sig, _on_terminate)
+
+
+def _interrupt_status() -> int:
+    return 128 + _STOPPED_BY[0] if _STOPPED_BY[0] else EXIT_INTERRUPT
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = get_argument_parser().parse_args(argv)
+    _install_signal_handlers()
     try:
         if args.command == "run":
             return _run(args)
@@ -150,7 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Runs catch Ctrl-C themselves and save what they computed; this is the rest (loading,
         # writing the compare table): stop without a traceback.
         print("armbound: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPT
+        return _interrupt_status()
     return EXIT_USAGE  # pragma: no cover
 
 
@@ -206,7 +244,7 @@ def _run_parallel(files, setups, folders, args) -> int:
                     pass
         finally:
             bar.close()
-    status = EXIT_INTERRUPT if interrupted else EXIT_OK
+    status = _interrupt_status() if interrupted else EXIT_OK
     for setup, folder, res in zip(setups, folders, results):
         if res is None:
             print(f"{setup.name}: no result", file=sys.stderr)
@@ -227,9 +265,22 @@ def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None
     from .results import compute_metrics, write_run
     from .simulation import simulate
 
-    result = simulate(setup, duration=duration, progress=progress)
-    metrics = compute_metrics(setup, result, window=window)
-    write_run(folder, setup, result, metrics, figures=figures, motion=motion)
+    from . import outdir
+
+    outdir.lock(folder)
+    try:
+        result = simulate(setup, duration=duration, progress=progress)
+        metrics = compute_metrics(setup, result, window=window)
+        try:
+            write_run(folder, setup, result, metrics, figures=figures, motion=motion)
+        except OSError as exc:  # the folder was writable before the run; keep what was computed
+            spare = outdir.fallback_folder(setup.name)
+            write_run(spare, setup, result, metrics, figures=figures, motion=motion)
+            print(f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
+                  f"saved it in {spare}", file=sys.stderr)
+            metrics["saved_in"] = str(spare)
+    finally:
+        outdir.unlock(folder)
     return result, metrics
 
 
@@ -275,7 +326,7 @@ def _compare(args) -> int:
     nn = isinstance(setup.controller, StateFeedbackNN)
     names = list(compare.VARIANTS) if nn else ["off", "model_based"]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
-    _check_out(out, args.overwrite)
+    _check_out(out, args.overwrite, "compare")
     span = window[1] - window[0]  # the continuations last as long as the window
     workers = min(len(names), os.cpu_count() or 1)
     print(f"comparing {', '.join(names)}" + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN "
@@ -330,7 +381,6 @@ def _compare(args) -> int:
 def _sweep(args) -> int:
     """`armbound sweep FILE`."""
     import os
-    import shutil
 
     from .sweep import load_sweep, run_sweep
 
@@ -338,10 +388,9 @@ def _sweep(args) -> int:
         raise ArmboundError(f"--workers = {args.workers}: must be >= 1")
     sweep = load_sweep(args.file)
     out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
-    if out.exists() and not out.is_dir():
-        raise ArmboundError(f"--out {out}: exists and is not a folder")
-    if args.overwrite and out.is_dir():
-        shutil.rmtree(out)
+    from . import outdir
+
+    outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite)
     scheduler = args.scheduler or os.environ.get("ARMBOUND_SCHEDULER") or None
     rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
                      figures=not args.no_figures)
@@ -396,7 +445,7 @@ def _view(folder: Path, args) -> int:
 
 def _status(result) -> int:
     if result.message == "interrupted":
-        return EXIT_INTERRUPT
+        return _interrupt_status()
     return EXIT_OK if result.complete else EXIT_INCOMPLETE
 
 
@@ -404,7 +453,10 @@ def _folders(args, setups) -> list[Path]:
     from .results import default_run_folder
 
     if args.out is None:
-        return [default_run_folder(s.name) for s in setups]
+        folders = [default_run_folder(s.name) for s in setups]
+        for f in folders:
+            _check_out(f, False)
+        return folders
     if len(setups) == 1:
         folders = [args.out]
     else:
@@ -421,12 +473,12 @@ def _check_duration(duration: float | None) -> None:
         raise ArmboundError(f"--duration = {duration!r}: must be in (0, 1e5] s")
 
 
-def _check_out(folder: Path, overwrite: bool) -> None:
-    """An output folder must be new or empty, unless ``overwrite``."""
-    if folder.exists() and not folder.is_dir():
-        raise ArmboundError(f"--out {folder}: exists and is not a folder")
-    if folder.is_dir() and any(folder.iterdir()) and not overwrite:
-        raise ArmboundError(f"--out {folder}: folder exists and is not empty (use --overwrite)")
+def _check_out(folder: Path, overwrite: bool, kind: str = "run") -> None:
+    """An output folder must be new or empty, or (with ``overwrite``) one armbound wrote and no
+    other run holds; it is created and checked writable now (:func:`armbound.outdir.prepare`)."""
+    from . import outdir
+
+    outdir.prepare(folder, kind, overwrite)
 
 
 def _run_one(setup, folder: Path, args) -> int:
@@ -450,9 +502,9 @@ def _run_one(setup, folder: Path, args) -> int:
     print(summary_table(metrics))
     print(f"run folder: {folder}")
     code = _status(result)
-    if args.view and code != EXIT_INTERRUPT:
+    if args.view and result.message != "interrupted":
         _view(folder, args)
-    if code == EXIT_INTERRUPT:
+    if code == _interrupt_status() and result.message == "interrupted":
         print("armbound: interrupted; partial results saved", file=sys.stderr)
     elif code == EXIT_INCOMPLETE:
         print(f"armbound: run incomplete: {result.message}; partial results saved", file=sys.stderr)

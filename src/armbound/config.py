@@ -381,6 +381,12 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
 
 
 def _check_sections(s: Scenario, path: Path) -> None:
+    if s.name is not None:
+        from .outdir import check_name
+
+        why = check_name(s.name)
+        if why is not None:
+            raise ConfigError(path, "name", f"{why} (it names the run folder)", s.name)
     _check_reference(s.reference, path)
     if (s.robot.urdf is None) == (s.robot.name is None):
         raise ConfigError(path, "robot", "give exactly one of robot.urdf (a file) and robot.name "

@@ -137,8 +137,11 @@ def load_sweep(path: str | Path) -> Sweep:
             params.update(p)
         cases.append(Case(params))
     name = raw.get("name", path.stem)
-    if not isinstance(name, str) or not name:
-        raise ConfigError(path, "name", "must be a non-empty string", name)
+    from .outdir import check_name
+
+    why = check_name(name)
+    if why is not None:
+        raise ConfigError(path, "name", why, name)
     sweep = Sweep(path, base, name, duration, window, lg, cases, swept)
     for case in cases:
         _validate_case(sweep, base_raw, case)
