@@ -143,3 +143,144 @@ def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkey
     assert "No space left on device" in line and "Traceback" not in err
     assert json.loads((spare / "metrics.json").read_text())["complete"]
     assert spare != out and spare.parent == Path(tempfile.gettempdir())
+
+
+def test_compare_table_reports_a_variant_that_stopped_early():
+    """A variant that stopped before its window (no samples there: every value None) is printed
+    as stopped early, with the other variants' numbers, instead of crashing the table."""
+    from armbound import compare
+
+    def variant(values, complete=True, message=""):
+        joints = [{"name": "joint_1", "rms_z1": values, "max_abs_z1": values, "torque_min": values,
+                   "torque_max": values}]
+        return {"window_s": [10.0, 20.0], "joints": joints, "complete": complete, "message": message}
+
+    summary = {"variants": {"nn": variant(1e-3), "off": variant(None, False, "left the envelope at t = 0.5 s")},
+               "learning_gain": None, "frozen_gain": None, "twin_gain": None, "model_gap": None,
+               "approximation": {"joints": [{"name": "joint_1", "error": None, "saturated": False}]}}
+    text = compare.table(summary)
+    assert "off          STOPPED EARLY: left the envelope at t = 0.5 s" in text
+    assert "1.000e-03" in text and "learned term" in text
+
+
+@pytest.mark.parametrize("address", ["tcp//nohost:8786", "tcp://host:99999", "http://host:8786", "tcp://:8786",
+                                     "nonsense"])
+def test_a_malformed_scheduler_address_is_refused_before_anything_is_written(tmp_path, capsys, address):
+    s = tmp_path / "s.toml"
+    s.write_text(f'base = "{PAPER["B"]}"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n')
+    out = tmp_path / "o"
+    assert main(["sweep", str(s), "--no-progress", "-o", str(out), "--scheduler", address]) == 2
+    line = _one_line_error(capsys)
+    assert "--scheduler" in line and "not a scheduler address" in line
+    assert not out.exists()
+
+
+def test_a_listener_that_is_not_dask_fails_within_the_timeout(tmp_path, capsys):
+    """A TCP listener that accepts and never speaks: one line, within the stated timeout."""
+    import socket
+    import threading
+    import time
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    held = []
+    stop = threading.Event()
+
+    def accept():
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                pass
+
+    threading.Thread(target=accept, daemon=True).start()
+    s = tmp_path / "s.toml"
+    s.write_text(f'base = "{PAPER["B"]}"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n')
+    start = time.monotonic()
+    try:
+        code = main(["sweep", str(s), "--no-progress", "-o", str(tmp_path / "o"), "--scheduler",
+                     f"tcp://127.0.0.1:{srv.getsockname()[1]}", "--scheduler-timeout", "2"])
+    finally:
+        stop.set()
+        for c in held:
+            c.close()
+        srv.close()
+    assert code == 2
+    assert "--scheduler tcp://127.0.0.1:" in _one_line_error(capsys)
+    assert time.monotonic() - start < 2 + 5 + 10
+
+
+def test_a_sweep_case_says_which_of_its_runs_stopped_early(tmp_path, monkeypatch):
+    """learning_gain = true: when the learning-off run leaves its envelope, the case is
+    incomplete, its error says it was that run and why, and both runs' outcomes are recorded."""
+    from armbound import compare
+    from armbound.build import load
+    from armbound.sweep import run_case
+
+    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
+    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
+    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
+    text = text.replace("duration = 20.0", "duration = 3.0")
+    falls = tmp_path / "falls.toml"
+    falls.write_text(text)
+    monkeypatch.setattr(compare, "variant", lambda setup, name, *a, **k: load(falls))
+    row = run_case(str(PAPER["B"]), {}, duration=0.2, window=(0.1, 0.2), learning_gain=True)
+    assert row["runs"]["nn"]["complete"] and not row["runs"]["off"]["complete"]
+    assert row["status"] == "incomplete"
+    assert row["error"].startswith("the learning-off run: left the envelope")
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("view") / "run"
+    assert main(["run", str(PAPER["B"]), "--duration", "0.02", "--no-progress", "--no-figures", "--no-motion",
+                 "-o", str(out)]) == 0
+    return out
+
+
+def _damaged(run_folder: Path, tmp_path: Path, how: str) -> Path:
+    import shutil
+
+    import numpy as np
+
+    d = tmp_path / how
+    shutil.copytree(run_folder, d)
+    if how == "metrics_garbage":
+        (d / "metrics.json").write_bytes(b"\x00\xff{not json")
+    elif how == "metrics_list":
+        (d / "metrics.json").write_text("[1, 2]")
+    elif how == "npz_truncated":
+        data = (d / "timeseries.npz").read_bytes()
+        (d / "timeseries.npz").write_bytes(data[: len(data) // 3])
+    elif how == "npz_missing_q":
+        with np.load(d / "timeseries.npz") as z:
+            arrays = {k: z[k] for k in z.files if k != "q"}
+        np.savez(d / "timeseries.npz", **arrays)
+    elif how == "npz_wrong_shape":
+        with np.load(d / "timeseries.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["q"] = arrays["q"][:, :2]
+        np.savez(d / "timeseries.npz", **arrays)
+    elif how == "robot_not_a_dict":
+        m = json.loads((d / "metrics.json").read_text())
+        m["robot_model"] = 7
+        (d / "metrics.json").write_text(json.dumps(m))
+    return d
+
+
+@pytest.mark.parametrize("how", ["metrics_garbage", "metrics_list", "npz_truncated", "npz_missing_q",
+                                 "npz_wrong_shape", "robot_not_a_dict"])
+def test_view_of_a_damaged_folder_is_one_line(run_folder, tmp_path, capsys, how):
+    d = _damaged(run_folder, tmp_path, how)
+    assert main(["view", str(d)]) == 2
+    line = _one_line_error(capsys)
+    assert str(d) in line
+
+
+def test_view_with_a_host_that_is_not_here_is_one_line(run_folder, capsys):
+    assert main(["view", str(run_folder), "--host", "no-such-host.invalid"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--host no-such-host.invalid" in err[0], err

@@ -122,8 +122,13 @@ def build(scenario: Scenario, path: Path) -> Setup:
         else:
             try:
                 network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
-            except ValueError as exc:
+            except (ValueError, OverflowError) as exc:
+                if "eta2" in str(exc) or isinstance(exc, OverflowError):  # a square double precision cannot hold
+                    key, value = ("network.eta2", net.eta2) if net.eta2 is not None else ("network.width", net.width)
+                    raise ConfigError(path, key, f"gives a squared width eta^2 that double precision cannot use "
+                                      f"({exc})", value) from None
                 raise ConfigError(path, "network", str(exc)) from None
+            _check_widths(network, net, path)
             theta0 = net.theta0
         if c.kind == "state_feedback":
             controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
@@ -168,6 +173,19 @@ def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: floa
     m = lightest_inertia(plant, reference, duration, effective=True)
     lo = max(1e-5, dt)
     return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
+
+
+def _check_widths(network, net, path: Path) -> None:
+    """The squared widths the layout derived must be finite and > 0 in double precision (a width
+    of 1e-200 squares to 0, and 1e200 to inf)."""
+    eta2 = np.asarray(network.eta2, dtype=float)
+    inv = 1.0 / np.where(eta2 > 0, eta2, np.nan)
+    bad = ~(np.isfinite(eta2) & (eta2 > 0) & np.isfinite(inv)) & np.isfinite(network.centres[:, :1]).all(axis=1)
+    if network.n_nodes > 1 and bad.any():
+        key = "network.eta2" if net.eta2 is not None else "network.width"
+        value = net.eta2 if net.eta2 is not None else net.width
+        raise ConfigError(path, key, f"gives a squared width eta^2 = {eta2[bad][0]:.3g}, which double precision "
+                          "cannot use (it must be finite and > 0, and so must 1 / eta^2)", value)
 
 
 def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):

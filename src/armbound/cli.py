@@ -99,6 +99,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("file", type=Path, metavar="FILE", help="sweep file (TOML)")
     sw.add_argument("-o", "--out", type=Path, metavar="DIR", help="folder (default runs/<name>-sweep)")
+    sw.add_argument("--scheduler-timeout", type=float, default=30.0, metavar="S",
+                    help="seconds to connect to the scheduler and finish its handshake (default 30)")
     sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
                     help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: $ARMBOUND_SCHEDULER, "
                     "else a local cluster)")
@@ -205,7 +207,10 @@ def _run(args: argparse.Namespace) -> int:
         raise ArmboundError("--view and --no-motion: the replay needs the motion; drop one of them")
     _check_viewer_options(args)
     setups = [load(f) for f in files]  # validate every file before running any
+    from .simulation import check_budget
+
     for setup in setups:
+        check_budget(setup, args.duration)
         for w in setup.plant.warnings:
             print(f"armbound: warning: {w}", file=sys.stderr)
         _check_rates(setup, args.strict)
@@ -318,6 +323,9 @@ def _compare(args) -> int:
 
     _check_duration(args.duration)
     setup = load(args.file)
+    from .simulation import check_budget
+
+    check_budget(setup, args.duration)
     _check_rates(setup, args.strict)
     duration = args.duration if args.duration is not None else setup.simulation.duration
     window = tuple(args.window) if args.window else compare.default_window(duration)
@@ -386,14 +394,19 @@ def _sweep(args) -> int:
 
     if args.workers is not None and args.workers < 1:
         raise ArmboundError(f"--workers = {args.workers}: must be >= 1")
+    from . import outdir
+    from .sweep import parse_scheduler
+
+    if not (args.scheduler_timeout > 0 and args.scheduler_timeout <= 3600):
+        raise ArmboundError(f"--scheduler-timeout = {args.scheduler_timeout!r}: must be in (0, 3600] s")
+    scheduler = args.scheduler or os.environ.get("ARMBOUND_SCHEDULER") or None
+    if scheduler is not None:  # before anything is written
+        parse_scheduler(scheduler)
     sweep = load_sweep(args.file)
     out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
-    from . import outdir
-
     outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite)
-    scheduler = args.scheduler or os.environ.get("ARMBOUND_SCHEDULER") or None
     rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
-                     figures=not args.no_figures)
+                     figures=not args.no_figures, scheduler_timeout=args.scheduler_timeout)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "incomplete", "error")}
     print(f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, "
           f"{counts['error']} failed")

@@ -37,6 +37,8 @@ Figures of merit, with RMS_j the per-joint RMS of z1, geometric means over the j
 
 from __future__ import annotations
 
+import math
+
 import dataclasses
 
 import numpy as np
@@ -230,6 +232,13 @@ def _fmt(v) -> str:
     return "-" if v is None else f"{v:.3g}"
 
 
+def _num(x, spec: str) -> str:
+    """``x`` formatted, or "-" where a variant that stopped early has no value."""
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, spec)
+
+
 def table(summary: dict) -> str:
     """The comparison as printed text."""
     lines = []
@@ -240,10 +249,9 @@ def table(summary: dict) -> str:
                          + (" of the continuation" if k in CONTINUATIONS else ""))
             lines.append(f"{'variant':<12} {'joint':<14} {'RMS z1':>10} {'max|z1|':>10} {'torque range':>20}")
         for j in v["joints"]:
-            rms = "-" if j["rms_z1"] is None else f"{j['rms_z1']:.3e}"
-            mx = "-" if j["max_abs_z1"] is None else f"{j['max_abs_z1']:.3e}"
+            rms, mx = _num(j.get("rms_z1"), ".3e"), _num(j.get("max_abs_z1"), ".3e")
             lines.append(f"{k:<12} {j['name'][:14]:<14} {rms:>10} {mx:>10} "
-                         f"[{j['torque_min']:8.3f}, {j['torque_max']:8.3f}]")
+                         f"[{_num(j.get('torque_min'), '8.3f'):>8}, {_num(j.get('torque_max'), '8.3f'):>8}]")
         if not v["complete"]:
             lines.append(f"{k:<12} STOPPED EARLY: {v['message']}")
     lines.append("learning gain (off / nn): " + _fmt(summary["learning_gain"])
@@ -253,7 +261,8 @@ def table(summary: dict) -> str:
     ap = summary.get("approximation")
     if ap:
         lines.append("learned term against f_d along the reference, relative RMS error: " + ", ".join(
-            f"{j['name']} {j['error']:.2%}" + (" (saturated)" if j["saturated"] else "") for j in ap["joints"]))
+            f"{j['name']} {_num(j.get('error'), '.2%')}" + (" (saturated)" if j.get("saturated") else "")
+            for j in ap["joints"]))
     return "\n".join(lines)
 
 

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import ConfigError
@@ -138,7 +139,7 @@ class NetworkSection(_Section):
     0.1 rad, z2 by 1 rad/s."""
     levels: list[float] | None = Field(default=None, min_length=1, max_length=16)
     """grid: the levels of each input (the paper: [-1, 1])."""
-    nodes: Annotated[int, Field(gt=0, le=1 << 20)] | None = None
+    nodes: Annotated[int, Field(gt=0, le=1 << 16)] | None = None
     """halton and reference: the number of centres l (reference: 150 per period of the slowest
     joint over the span of the centres, high_gain: 600; halton: 600)."""
     eta2: Pos | None = None
@@ -166,7 +167,7 @@ class NetworkSection(_Section):
     """A network.npz (relative to the gains file) written by an earlier run: its centres, widths,
     inputs and scaling, and its weights as theta_hat(0). gamma and varsigma still come from this
     section (gamma = 0 keeps the weights frozen)."""
-    max_nodes: Annotated[int, Field(gt=0)] = 1 << 20
+    max_nodes: Annotated[int, Field(gt=0, le=1 << 16)] = 1 << 16
     """Refuse layouts with more nodes than this (memory: n * l weights)."""
 
     def resolved(self) -> "NetworkSection":
@@ -220,8 +221,8 @@ class SimulationSection(_Section):
     mode: Literal["continuous", "sampled"] = "continuous"
     """continuous: controller states integrated with the plant; sampled: the controller runs at
     control_rate with zero-order hold and the plant is integrated between samples."""
-    control_rate: Annotated[float, Field(gt=0, le=1e7)] = 1000.0
-    """[Hz], sampled mode only"""
+    control_rate: Annotated[float, Field(gt=0, le=1e5)] = 1000.0
+    """[Hz], sampled mode only (at most 100 kHz)"""
     velocity: Literal["measured", "difference", "observer"] | None = None
     """sampled mode only: the velocity the controller gets. measured: the true q' (the default
     for state_feedback and model_based); difference: the backward difference of the measured q,
@@ -380,7 +381,14 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
                                   "its last point must equal its first", pts[-1])
 
 
+#: The smallest rtol a double-precision step can honour: 10 machine epsilons.
+MIN_RTOL = 10 * float(np.finfo(float).eps)
+
+
 def _check_sections(s: Scenario, path: Path) -> None:
+    if s.simulation.rtol < MIN_RTOL:
+        raise ConfigError(path, "simulation.rtol", f"is below what double precision resolves; at least "
+                          f"{MIN_RTOL:.2g} (10 machine epsilons)", s.simulation.rtol)
     if s.name is not None:
         from .outdir import check_name
 

@@ -9,6 +9,7 @@ time and its dense output is sampled on the output grid; only per-sample summari
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -236,6 +237,42 @@ class _Recorder:
                           dq_hat=None if self.dq_hat is None else self.dq_hat[:k], **a)
 
 
+#: What a run may need before it starts: the output samples' memory [bytes] and the number of
+#: steps the step limit or the control rate forces (a lower bound of the steps taken).
+MAX_SAMPLE_BYTES = 2 * 2**30
+MAX_FORCED_STEPS = 10**8
+
+
+def check_budget(setup: Setup, duration: float | None = None) -> None:
+    """Raise :class:`armbound.errors.ConfigError` when a run of ``duration`` [s] (default: the
+    file's) would need more than :data:`MAX_SAMPLE_BYTES` for its output samples or more than
+    :data:`MAX_FORCED_STEPS` steps forced by ``max_step`` or ``control_rate``; the message gives
+    what it would need."""
+    from .errors import ConfigError
+
+    sim = setup.simulation
+    t_end = float(sim.duration if duration is None else duration)
+    where = setup.source if setup.source is not None else setup.name
+    n = setup.plant.n
+    samples = math.floor(t_end / sim.output_dt + 1e-9) + 2
+    need = samples * (10 * n + 1) * 8
+    if need > MAX_SAMPLE_BYTES:
+        raise ConfigError(where, "simulation.output_dt",
+                          f"{samples:,} samples of {n} joints over {t_end:g} s would need about "
+                          f"{need / 2**30:.3g} GiB; at most {MAX_SAMPLE_BYTES / 2**30:g} GiB: raise output_dt or "
+                          "shorten the run", sim.output_dt)
+    if sim.mode == "sampled":
+        periods = t_end * sim.control_rate
+        if periods > MAX_FORCED_STEPS:
+            raise ConfigError(where, "simulation.control_rate",
+                              f"{periods:.3g} control periods over {t_end:g} s; at most {MAX_FORCED_STEPS:.0e}: "
+                              "lower the rate or shorten the run", sim.control_rate)
+    if math.isfinite(sim.max_step) and t_end / sim.max_step > MAX_FORCED_STEPS:
+        raise ConfigError(where, "simulation.max_step",
+                          f"forces at least {t_end / sim.max_step:.3g} steps over {t_end:g} s; at most "
+                          f"{MAX_FORCED_STEPS:.0e}: raise max_step or shorten the run", sim.max_step)
+
+
 def simulate(
     setup: Setup,
     duration: float | None = None,
@@ -249,6 +286,7 @@ def simulate(
     """
     sim = setup.simulation
     t_end = float(sim.duration if duration is None else duration)
+    check_budget(setup, t_end)
     loop = ClosedLoop(setup.plant, setup.controller)
     y0 = loop.initial_state(setup.q0, setup.dq0)
     n_out = int(np.floor(t_end / sim.output_dt + 1e-9)) + 1

@@ -308,11 +308,18 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
         row["joints"] = [{k: j[k] for k in ("name", "rms_z1", "max_abs_z1", "peak_abs_torque", "bound_lower",
                                              "bound_upper", "effort_limit")} for j in metrics["joints"]]
         row["simulated_until_s"] = metrics["simulated_until_s"]
+        row["runs"] = {"nn": {"complete": result.complete, "message": result.message}}
         if learning_gain:
             off = variant(setup, "off")
-            off_metrics = compute_metrics(off, simulate(off), window=window)
+            off_result = simulate(off)
+            off_metrics = compute_metrics(off, off_result, window=window)
+            row["runs"]["off"] = {"complete": off_result.complete, "message": off_result.message}
             row["learning_gain"] = gain([j["rms_z1"] for j in off_metrics["joints"]],
                                         [j["rms_z1"] for j in metrics["joints"]])
+            if not off_result.complete and row["status"] == "ok":
+                # the learning gain needs both runs: say which one stopped, and why
+                row["status"] = "incomplete"
+                row["error"] = f"the learning-off run: {off_result.message}"
     except Exception as exc:  # noqa: BLE001 - a failing case is recorded, not raised
         row["status"] = "error"
         row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
@@ -344,7 +351,58 @@ def _append(folder: Path, row: dict) -> None:
         os.fsync(f.fileno())
 
 
-def _client(scheduler: str | None, workers: int | None):
+#: Seconds to connect to a Dask scheduler and finish its handshake (``--scheduler-timeout``).
+SCHEDULER_TIMEOUT = 30.0
+_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc")
+
+
+def parse_scheduler(address: str) -> str:
+    """``address`` if it reads as a Dask scheduler address (``tcp://HOST:PORT``; also tls, ws,
+    wss), else :class:`ArmboundError` naming it. Nothing is contacted."""
+    from urllib.parse import urlsplit
+
+    text = address.strip()
+    try:
+        u = urlsplit(text)
+        port = u.port
+    except ValueError:
+        port, u = None, None
+    if (u is None or u.scheme not in _SCHEMES or not u.hostname or port is None or not (0 < port < 65536)
+            or u.path not in ("", "/") or u.query or u.fragment):
+        raise ArmboundError(f"--scheduler {address!r}: not a scheduler address; give tcp://HOST:PORT "
+                            "(or tls://, ws://, wss://)")
+    return text
+
+
+def _connect(scheduler: str, timeout: float):
+    """A Client on ``scheduler``, connected and past its handshake within ``timeout`` seconds
+    (the whole attempt is bounded: a listener that is not Dask cannot hold it longer)."""
+    import threading
+
+    from dask.distributed import Client
+
+    box: dict = {}
+
+    def attempt():
+        try:
+            box["client"] = Client(scheduler, timeout=f"{timeout}s")
+        except BaseException as exc:  # noqa: BLE001 - reported as one line below
+            box["error"] = exc
+
+    th = threading.Thread(target=attempt, daemon=True)
+    th.start()
+    th.join(timeout + 5.0)
+    if th.is_alive():
+        raise ArmboundError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
+                            "(--scheduler-timeout)")
+    if "error" in box:
+        exc = box["error"]
+        why = " ".join(str(exc).split()) or exc.__class__.__name__
+        raise ArmboundError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there: {why[:300]}")
+    return box["client"]
+
+
+def _client(scheduler: str | None, workers: int | None, timeout: float = SCHEDULER_TIMEOUT):
     """A Dask client: on ``scheduler`` (an address), else on a local cluster of ``workers``
     single-threaded processes (default: one per core) on 127.0.0.1."""
     import logging
@@ -352,10 +410,7 @@ def _client(scheduler: str | None, workers: int | None):
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
-        try:
-            return Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ArmboundError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there: {exc}") from None
+        return _connect(parse_scheduler(scheduler), timeout)
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
@@ -364,7 +419,7 @@ def _client(scheduler: str | None, workers: int | None):
 
 def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers: int | None = None,
               progress: bool = True, figures: bool = True,
-              on_row: Callable[[dict], None] | None = None) -> list[dict]:
+              on_row: Callable[[dict], None] | None = None, scheduler_timeout: float = SCHEDULER_TIMEOUT) -> list[dict]:
     """Run the missing cases of ``sweep`` into ``folder`` and write the table; returns the rows
     in the order of the cases."""
     from dask.distributed import as_completed
@@ -386,7 +441,7 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
     print(f"{sweep.name}: {len(sweep.cases)} cases, {len(sweep.cases) - len(pending)} already done, "
           f"{len(pending)} to run", flush=True)
     if pending:
-        with _client(scheduler, workers) as client:
+        with _client(scheduler, workers, scheduler_timeout) as client:
             where = scheduler or f"a local Dask cluster of {len(client.scheduler_info()['workers'])} processes"
             print(f"running on {where}", flush=True)
             futures = {client.submit(run_case, str(sweep.base), c.params, sweep.duration, sweep.window,

@@ -72,15 +72,37 @@ class Motion:
         for f in ("timeseries.npz", "metrics.json"):
             if not (folder / f).is_file():
                 raise ViewerError(f"{folder}: not a run folder (no {f})")
-        metrics = json.loads((folder / "metrics.json").read_text())
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ViewerError(f"{folder / 'metrics.json'}: cannot read it as JSON ({_why(exc)})") from None
+        if not isinstance(metrics, dict):
+            raise ViewerError(f"{folder / 'metrics.json'}: not a run's metrics (a JSON {type(metrics).__name__})")
         robot = metrics.get("robot_model")
         if not robot:
             raise ViewerError(f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
                               "loaded from a URDF, so there is nothing to draw")
-        with np.load(folder / "timeseries.npz") as d:
-            arrays = {k: d[k] for k in ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")}
-        if len(arrays["t"]) == 0:
+        if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
+            raise ViewerError(f"{folder / 'metrics.json'}: robot_model = {robot!r}: not a robot description")
+        keys = ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")
+        try:
+            with open(folder / "timeseries.npz", "rb") as fh, np.load(fh, allow_pickle=False) as d:
+                arrays = {k: np.asarray(d[k], dtype=float) for k in keys}
+        except KeyError as exc:
+            raise ViewerError(f"{folder / 'timeseries.npz'}: {exc.args[0].split()[0] if exc.args else ''} "
+                              "missing: not a run's time series") from None
+        except Exception as exc:  # noqa: BLE001 - a damaged file: zip, header or data errors
+            raise ViewerError(f"{folder / 'timeseries.npz'}: cannot read it ({_why(exc)})") from None
+        t = arrays["t"]
+        if t.ndim != 1 or len(t) == 0:
             raise ViewerError(f"{folder / 'timeseries.npz'}: t: the run has no samples")
+        n = arrays["torque_lower"].shape[0] if arrays["torque_lower"].ndim == 1 else -1
+        for k in ("q", "q_d", "mu"):
+            if arrays[k].shape != (len(t), n):
+                raise ViewerError(f"{folder / 'timeseries.npz'}: {k}: shape {arrays[k].shape}, expected "
+                                  f"({len(t)}, {n}): not a run's time series")
+        if arrays["torque_upper"].shape != (n,) or not np.all(np.isfinite(t)):
+            raise ViewerError(f"{folder / 'timeseries.npz'}: damaged (bounds or times)")
         return cls(arrays["t"], arrays["q"], arrays["q_d"], arrays["mu"], arrays["torque_lower"],
                    arrays["torque_upper"], robot, metrics.get("scenario", folder.name))
 
@@ -272,6 +294,26 @@ def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armboun
                         viewer_js=viewer_js.replace("</script", "<\\/script"), commands=blobs)
 
 
+def _why(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or exc.__class__.__name__
+
+
+def check_host(host: str) -> None:
+    """Raise :class:`ViewerError` (one line) when ``host`` is not an address this machine can
+    listen on (checked on a free port, before meshcat tries its ports one by one)."""
+    _check_port(host, 0)
+
+
+def is_loopback(host: str) -> bool:
+    import ipaddress
+
+    try:
+        return all(ipaddress.ip_address(info[4][0]).is_loopback
+                   for info in socket.getaddrinfo(host, None, type=socket.SOCK_STREAM))
+    except (socket.gaierror, ValueError):
+        return False
+
+
 def _check_port(host: str, port: int) -> None:
     """Raise :class:`ViewerError` when ``host:port`` cannot be listened on."""
     try:
@@ -314,12 +356,17 @@ def serve(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port:
             app.listen = bound_listen
             return app
 
+    check_host(host)  # before meshcat, which would try and report its ports one by one
     if port is not None:
         _check_port(host, port)  # before meshcat, whose server leaks its socket on failure
     try:
         bridge = _Bridge(host=host, port=port)
     except OSError as exc:
         raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    if not is_loopback(host):
+        print(f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
+              f"command port ({bridge.zmq_url}, which takes scene commands from anyone and has no "
+              "authentication) are open to the network", file=sys.stderr, flush=True)
     for kind, path, data in commands:
         node = find_node(bridge.tree, [p for p in path.split("/") if p])
         if kind == "set_object":
