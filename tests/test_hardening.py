@@ -47,6 +47,7 @@ CORPUS = {
     "name_is_a_path.toml": ["name = '../../escape'", "not a path"],
     "network_width_underflows.toml": ["network.width = 1e-200", "squared width"],
     "network_width_overflows.toml": ["network.width = 1e+200", "squared width"],
+    "locked_joints_twice.toml": ["robot.locked_joints = ['joint_3', 'joint_3']", "names 'joint_3' twice"],
     "missing_urdf.toml": ["robot.urdf = '../../../urdf/nothere.urdf'", "no such file"],
     "urdf_is_a_directory.toml": ["robot.urdf = '../../../urdf'", "is not a file"],
     "gains_is_a_directory.toml": ["is a directory, expected a TOML gains file"],

@@ -396,6 +396,10 @@ def _check_sections(s: Scenario, path: Path) -> None:
         if why is not None:
             raise ConfigError(path, "name", f"{why} (it names the run folder)", s.name)
     _check_reference(s.reference, path)
+    locked = s.robot.locked_joints
+    if len(set(locked)) != len(locked):
+        twice = next(j for j in locked if locked.count(j) > 1)
+        raise ConfigError(path, "robot.locked_joints", f"names {twice!r} twice", locked)
     if (s.robot.urdf is None) == (s.robot.name is None):
         raise ConfigError(path, "robot", "give exactly one of robot.urdf (a file) and robot.name "
                           "(an example-robot-data robot)", {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v})
