@@ -173,6 +173,7 @@ def _interrupt_status() -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = get_argument_parser().parse_args(argv)
+    _STOPPED_BY[0] = 0
     _install_signal_handlers()
     try:
         if args.command == "run":

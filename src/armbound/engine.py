@@ -188,8 +188,12 @@ class NNStepper:
 
     def state(self) -> np.ndarray:
         """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
-        n = self.n
-        return np.concatenate((self.yf[: 2 * n], self.TH.reshape(-1), self.yf[2 * n :]))
+        return full_state(self.yf, self.TH, self.n)
+
+
+def full_state(yf: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
+    """``[q, q', theta, (pi)]`` from the fast state ``yf = [q, q', (pi)]`` and the weights."""
+    return np.concatenate((yf[: 2 * n], theta.reshape(-1), yf[2 * n :]))
 
 
 class GenericStepper:

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import _rosenbrock as ros
 from .controllers import OutputFeedbackNN, StateFeedbackNN
-from .engine import StepFailure, accept_step
+from .engine import StepFailure, accept_step, full_state
 from .reference import kernel_reference
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
@@ -223,8 +223,7 @@ class RosenbrockNN:
 
     def state(self) -> np.ndarray:
         """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
-        n = self.n
-        return np.concatenate((self.yf[: 2 * n], self.TH.reshape(-1), self.yf[2 * n :]))
+        return full_state(self.yf, self.TH, self.n)
 
 
 class ModelBasedLoop:
