@@ -327,6 +327,7 @@ class RosenbrockGeneric:
         if hasattr(self.loop, "jacobian"):
             self.f0[:], self.J, self.ft = self.loop.jacobian(t, self.y)
             self.njev += 1
+            self.nfev += self.size + 2  # its base point, one per state entry and one for time
             return
         y, f = self.y, self.loop
         f0 = np.asarray(f(t, y), dtype=float)
