@@ -303,7 +303,6 @@ def ros_jacobian(w, t):
     _stage_products(w, 0, STAGES)
     seg, u, hold = _ref_seg(w, t)
     d = w.sel.shape[0]
-    ell = w.BV.shape[1]
     z1, z2, zs = w.z1, w.z2, w.zs
     # d(network input)/dxi along the active columns
     for k in range(d):
@@ -862,7 +861,6 @@ def ros_error(w, rtol, atol):
 def ros_accept(w):
     """theta_n+1 = theta_n + sum_k M_k u_k formed in place (and ||theta||^2 into TN); the fast
     state becomes ``ynew``."""
-    ell = w.TH.shape[1]
     cb = w.cb
     nb = cb.shape[0]
     for p in range(w.yf.shape[0]):
