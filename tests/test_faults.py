@@ -284,3 +284,317 @@ def test_view_with_a_host_that_is_not_here_is_one_line(run_folder, capsys):
     assert main(["view", str(run_folder), "--host", "no-such-host.invalid"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--host no-such-host.invalid" in err[0], err
+
+
+# ---- meshes: containment, decoding, --no-motion ----------------------------------------------
+
+_TETRA = """# made by hand; SECRET-COMMENT-7f3a must never reach a page
+o tetra
+v 0 0 0
+v 0.1 0 0
+v 0 0.1 0
+v 0 0 0.1
+f 1 3 2
+f 1 2 4
+f 1 4 3
+f 2 3 4
+"""
+
+
+def _one_joint_robot(folder: Path, mesh_filename: str) -> Path:
+    """A one-joint arm whose link is drawn by ``mesh_filename`` (as written in the URDF)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    urdf = folder / "arm.urdf"
+    urdf.write_text(f"""<?xml version="1.0"?>
+<robot name="one">
+  <link name="base"/>
+  <link name="a"><inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+    <visual><geometry><mesh filename="{mesh_filename}"/></geometry></visual></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="20" velocity="5"/></joint>
+</robot>
+""")
+    gains = folder / "g.toml"
+    gains.write_text(f"""name = "one"
+[robot]
+urdf = "{urdf}"
+[initial]
+q = [0.1]
+[reference]
+kind = "sinusoid"
+amplitude = [0.3]
+omega = [1.0]
+[controller]
+kind = "model_based"
+K = [10.0]
+K1 = [5.0]
+[simulation]
+duration = 0.05
+""")
+    return gains
+
+
+def _run(gains: Path, out: Path, *extra: str) -> int:
+    return main(["run", str(gains), "--no-progress", "--no-figures", "-o", str(out), *extra])
+
+
+@pytest.mark.parametrize("how", ["absolute", "dotdot", "symlink", "package_above", "file_url"])
+def test_a_mesh_outside_the_known_roots_is_an_error_naming_it(tmp_path, capsys, how):
+    """A mesh is read only from the URDF's folder, its package and the known package roots: an
+    absolute path, '..', a symbolic link out of the folder, or a package:// name that would be
+    found by searching the folders above the URDF are refused, with or without --no-motion."""
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    (outside / "tetra.obj").write_text(_TETRA)
+    robot = tmp_path / "pkg" / "robot"
+    robot.mkdir(parents=True)
+    name = {"absolute": str(outside / "tetra.obj"), "dotdot": "../../elsewhere/tetra.obj",
+            "symlink": "link.obj", "package_above": "package://elsewhere/tetra.obj",
+            "file_url": f"file://{outside / 'tetra.obj'}"}[how]
+    if how == "symlink":
+        (robot / "link.obj").symlink_to(outside / "tetra.obj")
+    gains = _one_joint_robot(robot, name)
+    for extra in ([], ["--no-motion"]):
+        out = tmp_path / f"out{len(extra)}"
+        if how == "package_above" and extra:
+            # not found under any root, so a warning when nothing will draw it
+            assert _run(gains, out, *extra) == 0
+            assert f"{name!r} not found" in capsys.readouterr().err
+            continue
+        assert _run(gains, out, *extra) == 2
+        line = _one_line_error(capsys)
+        assert repr(name) in line, line
+        assert not out.exists()
+
+
+def test_a_package_mesh_resolves_through_ros_package_path(tmp_path, capsys, monkeypatch):
+    share = tmp_path / "share"
+    (share / "my_pkg" / "meshes").mkdir(parents=True)
+    (share / "my_pkg" / "meshes" / "tetra.obj").write_text(_TETRA)
+    gains = _one_joint_robot(tmp_path / "robot", "package://my_pkg/meshes/tetra.obj")
+    assert _run(gains, tmp_path / "refused") == 2  # no root holds my_pkg
+    assert "'package://my_pkg/meshes/tetra.obj' not found" in _one_line_error(capsys)
+    monkeypatch.setenv("ROS_PACKAGE_PATH", str(share))
+    assert _run(gains, tmp_path / "out") == 0
+    assert (tmp_path / "out" / "motion.html").is_file()
+
+
+def test_a_missing_mesh_is_a_warning_with_no_motion(tmp_path, capsys):
+    gains = _one_joint_robot(tmp_path / "robot", "meshes/nothere.stl")
+    assert _run(gains, tmp_path / "drawn") == 2
+    assert "'meshes/nothere.stl' not found" in _one_line_error(capsys)
+    assert _run(gains, tmp_path / "out", "--no-motion") == 0
+    err = capsys.readouterr().err
+    assert "warning" in err and "'meshes/nothere.stl' not found" in err and "Traceback" not in err
+    assert (tmp_path / "out" / "metrics.json").is_file()
+
+
+def _page_blobs(html: str) -> list[bytes]:
+    """The msgpack bytes of each meshcat command embedded in a motion.html."""
+    import base64
+    import re
+
+    blobs = json.loads(re.search(r"var armboundCommands = (\[.*?\]);", html, re.S).group(1))
+    return [base64.b64decode(b) for b in blobs]
+
+
+def test_motion_html_embeds_decoded_geometry_not_the_file(tmp_path):
+    """The page carries the mesh's vertices, faces and normals, and none of the file's bytes (its
+    comment, its object name)."""
+    import numpy as np
+
+    robot = tmp_path / "robot"
+    (robot / "meshes").mkdir(parents=True)
+    (robot / "meshes" / "tetra.obj").write_text(_TETRA)
+    gains = _one_joint_robot(robot, "meshes/tetra.obj")
+    assert _run(gains, tmp_path / "out") == 0
+    import umsgpack
+
+    html = (tmp_path / "out" / "motion.html").read_text()
+    blobs = _page_blobs(html)
+    assert "SECRET-COMMENT" not in html and not any(b"SECRET-COMMENT" in b or b"tetra" in b for b in blobs)
+    commands = [umsgpack.unpackb(b) for b in blobs]
+    meshes = [g for c in commands if c["type"] == "set_object"
+              for g in c["object"].get("geometries", [])
+              if g.get("type") == "BufferGeometry" and "normal" in g["data"]["attributes"]]
+    assert len(meshes) == 2  # the arm and its ghost
+    attrs = meshes[0]["data"]["attributes"]
+    # meshcat packs (3, V) arrays in Fortran order: one (x, y, z) after another
+    pos = np.frombuffer(attrs["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
+    normals = np.frombuffer(attrs["normal"]["array"].data, dtype=np.float32).reshape(-1, 3)
+    faces = np.frombuffer(meshes[0]["data"]["index"]["array"].data, dtype=np.uint32).reshape(-1, 3)
+    expected = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], dtype=np.float32)
+    assert sorted(map(tuple, pos.round(6))) == sorted(map(tuple, expected))
+    assert faces.shape == (4, 3) and set(faces.ravel()) == {0, 1, 2, 3}
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    # the normal at the origin points away from the solid, along -(1, 1, 1)
+    origin = int(np.argmin(np.linalg.norm(pos, axis=1)))
+    np.testing.assert_allclose(normals[origin], -np.ones(3) / np.sqrt(3), atol=1e-5)
+
+
+def test_an_example_robot_data_urdf_given_by_path_finds_its_package_meshes(tmp_path, capsys):
+    """package://example-robot-data/... resolves for the URDF given by path: its package is the
+    folder above it that holds example-robot-data's package.xml."""
+    from armbound.robots import robot_urdf
+
+    urdf, _ = robot_urdf("ur5")
+    text = Path(PAPER["B"].parent / "ur5.toml").read_text()
+    gains = tmp_path / "ur5_by_path.toml"
+    gains.write_text(text.replace('[robot]\nname = "ur5"', f'[robot]\nurdf = "{urdf}"'))
+    assert f'urdf = "{urdf}"' in gains.read_text()
+    assert main(["run", str(gains), "--no-progress", "--no-figures", "--duration", "0.01",
+                 "-o", str(tmp_path / "out")]) == 0
+    assert "could not be found" not in capsys.readouterr().err
+    assert (tmp_path / "out" / "motion.html").is_file()
+
+
+# ---- a signal to the parent of parallel runs ---------------------------------------------------
+
+def _long_rrp(tmp_path: Path, name: str) -> Path:
+    """The paper's IV-C file on the NumPy engine (no compilation; about 40 s for its 20 s)."""
+    text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"',
+                                          f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = text.replace('engine = "fast"', 'engine = "scipy"').replace('name = "paper_output_feedback"',
+                                                                        f'name = "{name}"')
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text)
+    return p
+
+
+def _terminate_when_running(proc, folders, count: int, timeout: float = 300) -> tuple[str, str]:
+    """Send SIGTERM to ``proc`` alone once ``count`` run folders under ``folders`` are locked (their
+    simulations have started), and return its output."""
+    import signal
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if len(list(Path(folders).glob("*/.armbound.lock"))) >= count:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()
+    time.sleep(1.0)  # into the integration, past loading the URDF
+    proc.send_signal(signal.SIGTERM)
+    try:
+        return proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
+                             *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_sigterm_to_parallel_runs_reaches_the_workers(tmp_path):
+    """SIGTERM sent to the parent of two parallel runs (not to its process group) stops both
+    workers' simulations, which save their partial runs; the parent exits 143 within seconds."""
+    files = [_long_rrp(tmp_path, n) for n in ("first", "second")]
+    proc = _cli("run", *map(str, files), "--no-figures", "--no-motion", "--no-progress", cwd=tmp_path)
+    out, err = _terminate_when_running(proc, tmp_path / "runs", 2)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    folders = sorted((tmp_path / "runs").iterdir())
+    assert len(folders) == 2
+    for f in folders:
+        metrics = json.loads((f / "metrics.json").read_text())
+        assert metrics["complete"] is False and metrics["message"] == "interrupted", f
+        assert not (f / ".armbound.lock").exists()
+
+
+def test_sigterm_to_compare_keeps_the_variants_that_ran(tmp_path):
+    """SIGTERM to `armbound compare`: the two running variants save their partial runs, the
+    queued ones never start, and compare.json reports which stopped early and which are missing."""
+    gains = _long_rrp(tmp_path, "cmp")
+    proc = _cli("compare", str(gains), "--no-figures", "-o", str(tmp_path / "c"), cwd=tmp_path)
+    out, err = _terminate_when_running(proc, tmp_path / "c", 2)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err and "interrupted" in err
+    summary = json.loads((tmp_path / "c" / "compare.json").read_text())
+    ran = set(summary["variants"])
+    assert len(ran) == 2 and all(summary["variants"][v]["complete"] is False for v in ran)
+    assert set(summary["stopped_early"]) == ran
+    assert summary["missing"] and not ran & set(summary["missing"])
+
+
+# ---- sweeps: an interrupt or a failed write keeps the finished cases -------------------------
+
+def _small_sweep(tmp_path: Path) -> Path:
+    s = tmp_path / "s.toml"
+    s.write_text(f'base = "{PAPER["B"]}"\nname = "small"\nduration = 0.05\n[grid]\n'
+                 '"controller.K1[0:3]" = [5.0, 6.0, 7.0]\n')
+    return s
+
+
+def test_an_interrupted_sweep_writes_its_finished_cases(tmp_path, capsys, monkeypatch):
+    """Ctrl-C, SIGTERM or SIGHUP during a sweep (here raised after the first finished case): the
+    table holds the finished cases, the message says how to resume, the status is the signal's."""
+    from armbound import sweep as sweep_mod
+
+    real = sweep_mod.run_sweep
+
+    def interrupted_after_one(*a, **k):
+        def on_row(row):
+            raise KeyboardInterrupt
+
+        return real(*a, **{**k, "on_row": on_row})
+
+    monkeypatch.setattr(sweep_mod, "run_sweep", interrupted_after_one)
+    out = tmp_path / "o"
+    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
+                 "-o", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted; 1 of 3 cases finished" in err and "resumes" in err and "Traceback" not in err
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 2 and ",ok," in lines[1]
+    monkeypatch.setattr(sweep_mod, "run_sweep", real)
+    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
+                 "-o", str(out)]) == 0
+    assert "1 already done, 2 to run" in capsys.readouterr().out
+    assert len((out / "sweep.csv").read_text().splitlines()) == 4
+
+
+def test_a_sweep_table_that_cannot_be_written_goes_to_a_fallback(tmp_path, capsys, monkeypatch):
+    from armbound import sweep as sweep_mod
+
+    real = sweep_mod.write_table
+    calls = []
+
+    def flaky(s, rows, folder, figures=True):
+        calls.append(folder)
+        if len(calls) == 1:
+            raise OSError(28, "No space left on device")
+        return real(s, rows, folder, figures)
+
+    monkeypatch.setattr(sweep_mod, "write_table", flaky)
+    out = tmp_path / "o"
+    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
+                 "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    line = next(x for x in err.splitlines() if "cannot write the sweep" in x)
+    spare = Path(line.rsplit("cases in ", 1)[1])
+    assert "No space left on device" in line and "saved its 3 finished cases" in line
+    assert len((spare / "sweep.csv").read_text().splitlines()) == 4
+    assert len((spare / "cases.jsonl").read_text().splitlines()) == 3
+
+
+def test_a_compare_that_cannot_write_its_table_goes_to_a_fallback(tmp_path, capsys, monkeypatch):
+    from armbound import results
+
+    real = results._atomic_write
+
+    def flaky(path, data):
+        if Path(path).name == "compare.json" and Path(path).parent == tmp_path / "c":
+            raise OSError(28, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(results, "_atomic_write", flaky)
+    assert main(["compare", str(PAPER["B"]), "--duration", "0.2", "--window", "0.1", "0.2", "--no-figures",
+                 "-o", str(tmp_path / "c")]) == 0
+    err = capsys.readouterr().err
+    line = next(x for x in err.splitlines() if "cannot write the comparison" in x)
+    spare = Path(line.rsplit("saved it in ", 1)[1])
+    assert set(json.loads((spare / "compare.json").read_text())["variants"]) >= {"nn", "off"}

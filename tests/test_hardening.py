@@ -58,6 +58,8 @@ CORPUS = {
     "urdf_negative_mass.toml": ["robot.urdf = '../urdf/negative_mass.urdf'", "link 'a' has mass -1.0 kg"],
     "urdf_non_pd_inertia.toml": ["robot.urdf = '../urdf/non_psd_inertia.urdf'", "not positive semi-definite"],
     "urdf_missing_mesh.toml": ["robot.urdf = '../urdf/missing_mesh.urdf'", "mesh 'meshes/nothere.stl' not found"],
+    "urdf_mesh_outside.toml": ["robot.urdf = '../urdf/mesh_outside.urdf'",
+                               "mesh '../bad/malformed.urdf' is outside the URDF's folder"],
     "urdf_joint_without_limits.toml": ["robot.urdf = 'no_limits.urdf'", "joint 'j1' is revolute but has no <limit>"],
     "network_load_missing.toml": ["network.load = 'nothere.npz'", "nothere.npz: no such file"],
     "network_load_not_a_network.toml": ["network.load = 'malformed.urdf'", "not a network file"],

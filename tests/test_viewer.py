@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -120,9 +121,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _start_view(folder: Path, port: int) -> tuple[subprocess.Popen, str]:
+def _start_view(folder: Path, port: int, *extra: str) -> tuple[subprocess.Popen, str]:
     cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-           "view", str(folder), "--port", str(port)]
+           "view", str(folder), "--port", str(port), *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=as_in_a_terminal)
     deadline = time.monotonic() + 60
@@ -171,6 +172,25 @@ def test_view_serves_on_loopback_only(run_folder, browser):
             proc.communicate()
             raise
     assert proc.returncode == 0, err
+
+
+def test_view_on_all_interfaces_warns_of_both_ports(run_folder):
+    """--host 0.0.0.0: one warning line names the web page's port and meshcat's unauthenticated
+    command port, which are then open to the network."""
+    port = _free_port()
+    proc, url = _start_view(run_folder, port, "--host", "0.0.0.0")
+    proc.send_signal(2)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise
+    warning = [line for line in err.splitlines() if "warning" in line]
+    assert len(warning) == 1, err
+    zmq = re.search(r"tcp://[^:]+:(\d+)", warning[0])
+    assert f":{port}" in warning[0] and zmq and int(zmq.group(1)) != port, warning
+    assert "no authentication" in warning[0] and "Traceback" not in err
 
 
 def test_view_port_in_use(run_folder, capsys):

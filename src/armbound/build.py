@@ -75,8 +75,9 @@ def _arr(v, n, default=0.0):
     return np.full(n, default) if v is None else np.asarray(v, dtype=float)
 
 
-def build(scenario: Scenario, path: Path) -> Setup:
-    """Construct the run described by ``scenario`` (read from ``path``)."""
+def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup:
+    """Construct the run described by ``scenario`` (read from ``path``). ``meshes_required=False``:
+    the robot will not be drawn, so a missing mesh is a warning."""
     rob = scenario.robot
     if rob.name is not None:
         try:
@@ -84,10 +85,11 @@ def build(scenario: Scenario, path: Path) -> Setup:
         except ValueError as exc:
             raise ConfigError(path, "robot.name", str(exc), rob.name) from None
         plant = PinocchioPlant.from_urdf(urdf, origin=path, key="robot.name", written=rob.name,
-                                         locked_joints=rob.locked_joints, package_dirs=[package_dir])
+                                         locked_joints=rob.locked_joints, package_dirs=[package_dir],
+                                         meshes_required=meshes_required)
     else:
         plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
-                                         locked_joints=rob.locked_joints)
+                                         locked_joints=rob.locked_joints, meshes_required=meshes_required)
     n = plant.n
     check_lengths(scenario, n, path)
     reference = make_reference(scenario, plant, path)
@@ -247,7 +249,7 @@ def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
             )
 
 
-def load(path: str | Path) -> Setup:
-    """Read, validate and build a gains file."""
+def load(path: str | Path, meshes_required: bool = True) -> Setup:
+    """Read, validate and build a gains file (``meshes_required``: see :func:`build`)."""
     scenario, resolved = load_scenario(path)
-    return build(scenario, resolved)
+    return build(scenario, resolved, meshes_required)

@@ -171,6 +171,62 @@ def _interrupt_status() -> int:
     return 128 + _STOPPED_BY[0] if _STOPPED_BY[0] else EXIT_INTERRUPT
 
 
+#: In a worker process: the stop every worker sees (set by the parent), and whether a simulation
+#: is running (a signal then stops it as Ctrl-C does; between runs it only stops the next one).
+_WORKER_STOP: list = [None]
+_IN_RUN = [False]
+
+
+def _worker_init(stop) -> None:
+    """Initializer of the run and compare workers: a signal interrupts a running simulation, which
+    saves its partial run; a worker between tasks does not die of it (that would break the pool
+    and lose the other workers' runs), it only skips the tasks still queued."""
+    import signal
+
+    _WORKER_STOP[0] = stop
+
+    def on_signal(signum, frame):
+        stop.set()
+        if _IN_RUN[0]:
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            _STOPPED_BY[0] = signum
+            raise Terminated(signum)
+
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), on_signal)
+
+
+def _stop_workers(pool, futures, stop) -> None:
+    """After Ctrl-C, SIGTERM or SIGHUP in the parent: no queued task starts, and the signal is
+    passed on to the workers (Ctrl-C reaches them already: the terminal signals the whole group),
+    whose running simulations save their partial runs and return them."""
+    import os
+    import signal
+
+    stop.set()
+    for f in futures:
+        f.cancel()
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            os.kill(proc.pid, _STOPPED_BY[0] or signal.SIGINT)
+        except (OSError, AttributeError):
+            pass
+
+
+def _pool(workers: int):
+    """A process pool whose workers handle signals as :func:`_worker_init` says; returns
+    ``(pool, stop)``."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context()
+    stop = ctx.Event()
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(stop,)), stop
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = get_argument_parser().parse_args(argv)
     _STOPPED_BY[0] = 0
@@ -207,7 +263,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.view and args.no_motion:
         raise ArmboundError("--view and --no-motion: the replay needs the motion; drop one of them")
     _check_viewer_options(args)
-    setups = [load(f) for f in files]  # validate every file before running any
+    setups = [load(f, meshes_required=not args.no_motion) for f in files]  # validate every file before running any
     from .simulation import check_budget
 
     for setup in setups:
@@ -224,7 +280,7 @@ def _run(args: argparse.Namespace) -> int:
 def _run_parallel(files, setups, folders, args) -> int:
     """One process per gains file, as many at once as there are cores."""
     import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     from tqdm import tqdm
 
@@ -232,7 +288,8 @@ def _run_parallel(files, setups, folders, args) -> int:
     print(f"running {len(files)} scenarios on {workers} processes", flush=True)
     results = [None] * len(files)
     interrupted = False
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    pool, stop = _pool(workers)
+    with pool:
         futures = {pool.submit(_worker, str(f), str(d), args.duration, not args.no_figures, None, None,
                                not args.no_motion): k
                    for k, (f, d) in enumerate(zip(files, folders))}
@@ -243,6 +300,7 @@ def _run_parallel(files, setups, folders, args) -> int:
                 bar.update(1)
         except KeyboardInterrupt:
             interrupted = True  # the workers save their partial results and return
+            _stop_workers(pool, futures, stop)
             for fut, k in futures.items():
                 try:
                     results[k] = fut.result()
@@ -275,7 +333,14 @@ def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None
 
     outdir.lock(folder)
     try:
-        result = simulate(setup, duration=duration, progress=progress)
+        stop = _WORKER_STOP[0]
+        if stop is not None and stop.is_set():  # a worker's queued task, after an interrupt
+            raise KeyboardInterrupt
+        _IN_RUN[0] = True
+        try:
+            result = simulate(setup, duration=duration, progress=progress)
+        finally:
+            _IN_RUN[0] = False
         metrics = compute_metrics(setup, result, window=window)
         try:
             write_run(folder, setup, result, metrics, figures=figures, motion=motion)
@@ -297,7 +362,7 @@ def _worker(path: str, folder: str, duration: float | None, figures: bool, varia
     continuation variant starts."""
     from .build import load
 
-    setup = load(path)
+    setup = load(path, meshes_required=bool(figures if motion is None else motion))
     if variant is not None:
         from . import compare
 
@@ -315,7 +380,6 @@ def _compare(args) -> int:
     import io
     import json
     import os
-    from concurrent.futures import ProcessPoolExecutor
 
     from . import compare
     from .build import load
@@ -323,7 +387,7 @@ def _compare(args) -> int:
     from .results import _atomic_write, default_run_folder
 
     _check_duration(args.duration)
-    setup = load(args.file)
+    setup = load(args.file, meshes_required=not args.no_figures)
     from .simulation import check_budget
 
     check_budget(setup, args.duration)
@@ -341,22 +405,37 @@ def _compare(args) -> int:
     print(f"comparing {', '.join(names)}" + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN "
           f"run's end for {span:g} s" if nn else "") + f", on {workers} processes", flush=True)
     figs = not args.no_figures
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    interrupted = False
+    results = {}
+    pool, stop = _pool(workers)
+    with pool:
         # motion.html for the first variant only (nn, or off for a model-based file): a long
         # replay of a mesh robot is tens of MB
         futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window,
                                   figs and v == names[0])
                    for v in names}
-        results = {}
-        if nn:
-            results["nn"] = futures["nn"].result()
-            if results["nn"][0]["complete"]:
-                start = (results["nn"][4], duration)
-                for v in compare.CONTINUATIONS:
-                    futures[v] = pool.submit(_worker, str(args.file), str(out / v), span, figs, v, (0.0, span),
-                                             False, start)
-        for v, f in futures.items():
-            results[v] = f.result()
+        try:
+            if nn:
+                results["nn"] = futures["nn"].result()
+                if results["nn"][0]["complete"]:
+                    start = (results["nn"][4], duration)
+                    for v in compare.CONTINUATIONS:
+                        futures[v] = pool.submit(_worker, str(args.file), str(out / v), span, figs, v,
+                                                 (0.0, span), False, start)
+            for v, f in futures.items():
+                results[v] = f.result()
+        except KeyboardInterrupt:
+            # the workers save their partial runs and return them; the table reports what came back
+            interrupted = True
+            _stop_workers(pool, futures.values(), stop)
+            for v, f in futures.items():
+                try:
+                    results.setdefault(v, f.result())
+                except BaseException:  # noqa: BLE001 - a worker killed by the interrupt
+                    pass
+    if not results:
+        print("armbound: interrupted before any variant returned", file=sys.stderr)
+        return _interrupt_status()
     metrics = {v: r[0] for v, r in results.items()}
     approx = None
     if nn and "frozen" in results:
@@ -365,10 +444,11 @@ def _compare(args) -> int:
     summary = compare.summarize(metrics, approx, setup.plant.joint_names)
     summary["gains_file"] = str(args.file)
     summary["duration_s"] = duration
-    _atomic_write(out / "compare.json", (json.dumps(summary, indent=2) + "\n").encode())
+    summary["missing"] = [v for v in futures if v not in results]  # variants that never returned
+    files = {"compare.json": (json.dumps(summary, indent=2) + "\n").encode()}
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerows(compare.csv_rows(summary))
-    _atomic_write(out / "compare.csv", buf.getvalue().encode())
+    files["compare.csv"] = buf.getvalue().encode()
     if figs:
         from .plots import compare_errors, learned_term
 
@@ -380,10 +460,25 @@ def _compare(args) -> int:
         for fname, fig in pngs.items():
             png = io.BytesIO()
             fig.savefig(png, format="png", dpi=110)
-            _atomic_write(out / fname, png.getvalue())
+            files[fname] = png.getvalue()
+    try:
+        for fname, data in files.items():
+            _atomic_write(out / fname, data)
+    except OSError as exc:  # keep the comparison: the variants' folders may be gone with it
+        from . import outdir
+
+        spare = outdir.fallback_folder(f"{setup.name}-compare")
+        for fname, data in files.items():
+            _atomic_write(spare / fname, data)
+        print(f"armbound: {out}: cannot write the comparison ({exc.strerror or exc.__class__.__name__}); "
+              f"saved it in {spare}", file=sys.stderr)
+        out = spare
     print(compare.table(summary))
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
     print(f"compare folder: {out}")
+    if interrupted:
+        print(f"armbound: interrupted; the variants that returned are in {out}", file=sys.stderr)
+        return _interrupt_status()
     return max(r[1] for r in results.values())
 
 
@@ -406,8 +501,15 @@ def _sweep(args) -> int:
     sweep = load_sweep(args.file)
     out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
     outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite)
-    rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
-                     figures=not args.no_figures, scheduler_timeout=args.scheduler_timeout)
+    from .sweep import SweepInterrupted
+
+    try:
+        rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
+                         figures=not args.no_figures, scheduler_timeout=args.scheduler_timeout)
+    except SweepInterrupted as stop:
+        print(f"armbound: interrupted; {stop.done} of {stop.total} cases finished, kept in {stop.folder} "
+              "(the same command resumes the rest)", file=sys.stderr)
+        return _interrupt_status()
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "incomplete", "error")}
     print(f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, "
           f"{counts['error']} failed")

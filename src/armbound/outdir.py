@@ -115,8 +115,10 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
 
 
 def lock(folder: Path) -> None:
-    """Hold ``folder`` for this process (see :func:`prepare`)."""
+    """Hold ``folder`` for this process (see :func:`prepare`); a compare variant's folder is made
+    here, inside the comparison's prepared folder."""
     try:
+        Path(folder).mkdir(parents=True, exist_ok=True)
         (Path(folder) / LOCK).write_text(f"{os.getpid()}\n")
     except OSError:
         pass  # prepare() has checked the folder is writable; a lost lock only weakens the guard

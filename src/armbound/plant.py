@@ -100,9 +100,11 @@ class PinocchioPlant:
     def from_urdf(cls, path: str | Path, origin: str | Path | None = None, key: str = "robot.urdf",
                   written: str | None = None, locked_joints: Sequence[str] = (),
                   locked_key: str = "robot.locked_joints",
-                  package_dirs: Sequence[Path] = ()) -> "PinocchioPlant":
+                  package_dirs: Sequence[Path] = (), meshes_required: bool = True) -> "PinocchioPlant":
         """Load a URDF; ``locked_joints`` (names) are fixed at their neutral position, clipped to
-        their limits, in a reduced model.
+        their limits, in a reduced model. ``package_dirs``: package folders for its meshes (see
+        :mod:`armbound.meshes`); ``meshes_required=False``: a missing mesh is a warning (nothing
+        will draw the robot).
 
         Errors name ``origin`` (the gains file), ``key`` and ``written`` (the value as written
         there) when given, else the URDF path itself.
@@ -129,7 +131,7 @@ class PinocchioPlant:
             raise fail(f"{path.name}: not a URDF: its root element is <{root.tag}>, not <robot>")
         from .urdf_checks import check_urdf
 
-        errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints))
+        errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints), meshes_required)
         if errors:
             raise fail(f"{path.name}: {errors[0]}" + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
         with _captured_stderr() as log:

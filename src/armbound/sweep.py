@@ -39,6 +39,7 @@ import json
 import math
 import os
 import re
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -282,7 +283,7 @@ def build_case(base: str | Path, params: dict, duration: float | None = None):
     raw, plant_args = _apply(read_toml(base), params)
     if duration is not None:
         raw.setdefault("simulation", {})["duration"] = duration
-    setup = build(validate_scenario(raw, base), base)
+    setup = build(validate_scenario(raw, base), base, meshes_required=False)  # a sweep draws no robot
     if plant_args:
         setup.plant = setup.plant.perturbed(**plant_args)
     return setup
@@ -438,6 +439,8 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
                                   "cases": len(sweep.cases)}, indent=2) + "\n")
     done = read_log(folder)
     pending = [c for c in sweep.cases if c.id not in done]
+    interrupted: BaseException | None = None
+    unlogged: OSError | None = None
     print(f"{sweep.name}: {len(sweep.cases)} cases, {len(sweep.cases) - len(pending)} already done, "
           f"{len(pending)} to run", flush=True)
     if pending:
@@ -456,16 +459,44 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
                     except Exception as exc:  # noqa: BLE001 - a worker that died
                         row = {"id": case.id, "params": case.params, "status": "error",
                                "error": f"{type(exc).__name__}: {exc}", "wall_s": None}
-                    _append(folder, row)
+                    try:
+                        _append(folder, row)
+                    except OSError as exc:  # the table below goes to a fallback folder
+                        unlogged = unlogged or exc
                     done[row["id"]] = row
                     if on_row is not None:
                         on_row(row)
                     bar.update(1)
+            except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM or SIGHUP: keep the finished cases
+                interrupted = exc
             finally:
                 bar.close()
     rows = [done[c.id] for c in sweep.cases if c.id in done]
-    write_table(sweep, rows, folder, figures)
+    try:
+        if unlogged is not None:
+            raise unlogged
+        write_table(sweep, rows, folder, figures)
+    except OSError as exc:
+        from . import outdir
+
+        spare = outdir.fallback_folder(f"{sweep.name}-sweep")
+        for row in rows:
+            _append(spare, row)
+        write_table(sweep, rows, spare, figures)
+        print(f"armbound: {folder}: cannot write the sweep ({exc.strerror or exc.__class__.__name__}); "
+              f"saved its {len(rows)} finished cases in {spare}", file=sys.stderr)
+        folder = spare
+    if interrupted is not None:
+        raise SweepInterrupted(folder, len(rows), len(sweep.cases)) from interrupted
     return rows
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by Ctrl-C, SIGTERM or SIGHUP after its finished cases were written."""
+
+    def __init__(self, folder: Path, done: int, total: int):
+        super().__init__(folder, done, total)
+        self.folder, self.done, self.total = folder, done, total
 
 
 def _write(path: Path, text: str | bytes) -> None:

@@ -3,8 +3,10 @@
 Errors (the run does not start): floating, planar and continuous joints (armbound needs one
 coordinate per joint: nq == nv), mimic joints, revolute or prismatic joints without a <limit>,
 negative or non-finite masses, a zero mass with a non-zero inertia, inertia matrices that are not
-positive semi-definite, mesh files that do not exist (the replay draws them). Warnings: movable
-links without mass or inertia, joints whose <limit> gives no effort or velocity.
+positive semi-definite, meshes outside the URDF's folder and the known package roots (see
+:mod:`armbound.meshes`), mesh files that do not exist (the replay draws them; a warning when
+nothing will draw them). Warnings: movable links without mass or inertia, joints whose <limit>
+gives no effort or velocity.
 """
 
 from __future__ import annotations
@@ -21,10 +23,14 @@ _UNSUPPORTED = {
 }
 
 
-def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...] = ()) -> tuple[list[str], list[str]]:
+def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...] = (),
+               meshes_required: bool = True) -> tuple[list[str], list[str]]:
     """``(errors, warnings)`` for the URDF at ``path``, each a short sentence. Joints in
-    ``locked`` are fixed by the caller and not checked."""
+    ``locked`` are fixed by the caller and not checked. ``meshes_required=False`` (nothing will
+    draw the robot) makes a missing mesh a warning; a mesh outside the known roots stays an error."""
     import yourdfpy
+
+    from .meshes import MeshError, resolve
 
     try:
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
@@ -74,22 +80,13 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
             warnings.append(f"link {link.name!r} is moved by a joint but has neither mass nor inertia")
         for geom in [*link.visuals, *link.collisions]:
             mesh = getattr(geom.geometry, "mesh", None) if geom.geometry is not None else None
-            if mesh is not None and mesh.filename and _resolve(mesh.filename, path, package_dirs) is None:
-                errors.append(f"link {link.name!r}: mesh {mesh.filename!r} not found")
+            if mesh is None or not mesh.filename:
+                continue
+            try:
+                resolve(mesh.filename, path, package_dirs)
+            except MeshError as exc:
+                missing = " not found" in str(exc)
+                (warnings if missing and not meshes_required else errors).append(
+                    f"link {link.name!r}: {exc}" + (" (nothing will draw it)" if missing and not meshes_required else ""))
     return errors, warnings
 
-
-def _resolve(filename: str, urdf: Path, package_dirs) -> Path | None:
-    """The mesh file, or None. ``package://pkg/rest`` is looked up in ``package_dirs`` and in the
-    URDF's parent folders; other names are relative to the URDF."""
-    if filename.startswith("package://"):
-        rest = filename[len("package://"):]
-        for base in [*package_dirs, *urdf.resolve().parents]:
-            candidate = Path(base) / rest
-            if candidate.is_file():
-                return candidate
-        return None
-    if filename.startswith("file://"):
-        filename = filename[len("file://"):]
-    candidate = Path(filename) if Path(filename).is_absolute() else urdf.parent / filename
-    return candidate if candidate.is_file() else None

@@ -133,14 +133,34 @@ class _CommandLog:
 
 
 def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
-    """The kinematic model and the visual geometry of a run's robot (joints locked as in the run)."""
+    """The kinematic model and the visual geometry of a run's robot (joints locked as in the run).
+
+    Each mesh name in the URDF is resolved by :func:`armbound.meshes.resolve` (inside the URDF's
+    folder or a known package root, or an error), and Pinocchio is handed the URDF with those
+    files written in, so that it reads exactly the files that were checked."""
+    import xml.etree.ElementTree as ET
+
+    from .meshes import MeshError, resolve
+
     urdf = Path(robot["urdf"])
     if not urdf.is_file():
         raise ViewerError(f"{urdf}: the run's URDF is gone (no such file)")
+    package_dirs = [str(d) for d in robot.get("package_dirs", []) if isinstance(d, str)]
     try:
-        model, visual = pin.buildModelsFromUrdf(str(urdf), package_dirs=list(robot.get("package_dirs", [])),
-                                                geometry_types=pin.GeometryType.VISUAL)
-    except (ValueError, RuntimeError) as exc:  # a mesh that cannot be found or read
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ViewerError(f"{urdf}: cannot read the URDF ({_why(exc)})") from None
+    try:
+        for mesh in root.iter("mesh"):
+            if mesh.get("filename"):
+                mesh.set("filename", str(resolve(mesh.get("filename"), urdf, package_dirs)))
+    except MeshError as exc:
+        raise ViewerError(f"{urdf}: {exc}") from None
+    xml = ET.tostring(root, encoding="unicode")
+    try:
+        model = pin.buildModelFromXML(xml)
+        visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+    except (ValueError, RuntimeError) as exc:  # a mesh that cannot be read
         raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
     locked = list(robot.get("locked_joints", []))
     if locked:
@@ -148,6 +168,70 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
         q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
         model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
     return model, visual
+
+
+def _decoded_visualizer():
+    """Pinocchio's MeshcatVisualizer, drawing each mesh from its decoded geometry
+    (:func:`armbound.meshes.decode`) instead of sending the file's bytes to the page."""
+    import meshcat.geometry as mg
+    from pinocchio.visualize import MeshcatVisualizer
+
+    from .meshes import MeshError, decode
+
+    class _Geometry(mg.Geometry):
+        """A triangle mesh with vertex normals and, when it has them, vertex colours."""
+
+        def __init__(self, mesh) -> None:
+            super().__init__()
+            self.mesh = mesh
+
+        def lower(self, object_data):
+            m = self.mesh
+            attrs = {"position": mg.pack_numpy_array(m.vertices.T), "normal": mg.pack_numpy_array(m.normals.T)}
+            if m.colors is not None:
+                attrs["color"] = mg.pack_numpy_array(m.colors.T)
+            return {"uuid": self.uuid, "type": "BufferGeometry",
+                    "data": {"attributes": attrs, "index": mg.pack_numpy_array(m.faces.T)}}
+
+    class _Visualizer(MeshcatVisualizer):
+        cache: dict = {}
+        #: The first mesh that could not be decoded (Pinocchio turns the error into a warning).
+        failed: str | None = None
+
+        def loadMeshFromFile(self, geometry_object):
+            path = Path(geometry_object.meshPath)
+            mesh = self.cache.get(path)
+            if mesh is None:
+                try:
+                    mesh = self.cache[path] = decode(path)
+                except MeshError as exc:
+                    self.failed = self.failed or str(exc)
+                    raise
+            rgba = np.asarray(geometry_object.meshColor, dtype=float)
+            ghost = geometry_object.overrideMaterial
+            if ghost or mesh.colors is None:
+                # the URDF's colour (or the ghost's), unless the file gives the mesh one colour
+                rgb = rgba[:3] if ghost or mesh.color is None or _has_urdf_color(geometry_object) else mesh.color
+                material = mg.MeshPhongMaterial(color=_hex(rgb))
+            else:
+                material = mg.MeshPhongMaterial(color=0xFFFFFF, vertexColors=True)
+            if rgba[3] < 1.0:
+                material.transparent, material.opacity = True, float(rgba[3])
+            return mg.Mesh(_Geometry(mesh), material)
+
+    return _Visualizer
+
+
+_DEFAULT_MESH_COLOR = (0.9, 0.9, 0.9, 1.0)  # Pinocchio's colour for a visual without a <material>
+
+
+def _has_urdf_color(geometry_object) -> bool:
+    return not np.allclose(np.asarray(geometry_object.meshColor, dtype=float), _DEFAULT_MESH_COLOR)
+
+
+def _hex(rgb) -> int:
+    r, g, b = (int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgb[:3])
+    return (r << 16) | (g << 8) | b
 
 
 def _frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
@@ -170,7 +254,6 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
     meshcat = _import_meshcat()
     import meshcat.geometry as mg
     from meshcat.animation import Animation
-    from pinocchio.visualize import MeshcatVisualizer
     from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
     if not (np.isfinite(speed) and speed > 0):
@@ -188,10 +271,15 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
             g.overrideMaterial = True
         layers.append(("reference", ghost_visual, motion.q_d))
     drawn = []
+    MeshcatVisualizer = _decoded_visualizer()
     for root, geom, qs in layers:
         viz = MeshcatVisualizer(model, visual_model=geom)
         viz.initViewer(viewer=vis)
-        viz.loadViewerModel(rootNodeName=root)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # Pinocchio's report of a failed mesh
+            viz.loadViewerModel(rootNodeName=root)
+        if viz.failed:
+            raise ViewerError(viz.failed)
         drawn.append((viz, geom, pin.GeometryData(geom), qs))
 
     data = model.createData()
