@@ -124,3 +124,40 @@ def test_config_error_survives_a_process_boundary():
         back = pickle.loads(pickle.dumps(err))
         assert (back.path, back.key, back.reason, str(back)) == (err.path, err.key, err.reason, str(err))
         assert back.value == err.value or (back.value is ConfigError._MISSING and err.value is ConfigError._MISSING)
+
+
+def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
+    """One pass reports every error found without running, one line each: here the schema's
+    (two values out of range and an unknown key), then, once those are fixed, the build's (a
+    start outside the limits on two joints, a reference beyond both limits and the velocity limit
+    of one joint, and a K1 that leaves no budget)."""
+    from conftest import PAPER
+
+    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"',
+                                          f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    bad = text.replace("K = [", "K = [-1.0, ", 1).replace("[simulation]", "[simulation]\nspeed = 3", 1).replace("rtol = 1e-6", "rtol = -1.0")
+    p = tmp_path / "schema.toml"
+    p.write_text(bad)
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) >= 3 and all(line.startswith(f"armbound: error: {p}: ") for line in err), err
+    joined = "\n".join(err)
+    assert "simulation.speed = 3: unknown key" in joined and "simulation.rtol" in joined and "controller.K" in joined
+    assert err[0].startswith(f"armbound: error: {p}: simulation.speed"), err  # unknown keys first
+    ur5 = (PAPER["A"].parent / "ur5.toml").read_text()
+    ur5 = ur5.replace("q = [0.1, -1.4, 1.4, -1.5, -1.5, 0.1]", "q = [10.0, -10.0, 1.4, -1.5, -1.5, 0.1]")
+    ur5 = ur5.replace("amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 0.3]", "amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 7.0]")
+    ur5 = ur5.replace("K1 = [40.0, 40.0, 40.0, 10.0, 10.0, 10.0]", "K1 = [40.0, 40.0, 40.0, 30.0, 10.0, 10.0]")
+    p = tmp_path / "build.toml"
+    p.write_text(ur5)
+    assert main(["run", str(p), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    errors = [line for line in err if line.startswith("armbound: error:")]
+    joined = "\n".join(errors)
+    assert len(errors) == 6, err
+    assert "controller.K1[3] = 30.0: leaves no budget" in joined
+    assert "reference: q_d of joint 'wrist_3_joint' reaches 7 rad" in joined
+    assert "reference: q_d of joint 'wrist_3_joint' reaches -7 rad" in joined
+    assert "reference: q_d' of joint 'wrist_3_joint' reaches 7 rad/s" in joined
+    assert "initial.q[0] = 10.0: outside joint 'shoulder_pan_joint' limits" in joined
+    assert "initial.q[1] = -10.0: outside joint 'shoulder_lift_joint' limits" in joined

@@ -1,6 +1,6 @@
 """Gains files drawn across the schema's accepted ranges and just outside them, each run for a few
 milliseconds: whatever the values, armbound exits 0, 1 or 2, a status-2 failure is one line on
-stderr, and nothing prints a traceback."""
+stderr per error found (a file's errors come all at once), and nothing prints a traceback."""
 
 from __future__ import annotations
 
@@ -122,7 +122,9 @@ def test_any_gains_file_runs_or_fails_in_one_line(raw, tmp_path_factory, capsys)
     assert "Traceback" not in err, err
     errors = [line for line in err.splitlines() if line.startswith("armbound: error:")]
     if code == 2:
-        assert len(errors) == 1, err
+        # one line per error: a file's errors come all at once (a budget on several joints)
+        assert errors, err
+        assert all(line.startswith(("armbound: error:", "armbound: warning:")) for line in err.splitlines()), err
     else:
         assert not errors, err
         assert (d / "out" / "metrics.json").is_file()

@@ -125,8 +125,12 @@ def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
                      ("offset", "[0.0, 0.0]"), ("K", "[10.0, 10.0]"), ("K1", "[2.0, 2.0]")):
         lines = text.splitlines()
         text = "\n".join(f"{key} = {vec}" if ln.startswith(f"{key} = ") else ln for ln in lines)
-    line = run_bad(write(tmp_path, text), capsys)
-    assert "controller.mu_plus" in line and "no effort limit" in line and "joint1" in line
+    path = write(tmp_path, text)
+    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "Traceback" not in "\n".join(err), err  # one line per joint
+    for line, joint in zip(err, ("joint1", "joint2")):
+        assert "controller.mu_plus" in line and "no effort limit" in line and repr(joint) in line, line
 
 
 def test_metrics_report_torque_against_effort(tmp_path, capsys):

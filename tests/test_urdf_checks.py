@@ -45,11 +45,11 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
 
 @pytest.mark.parametrize("name,fragment", [
     ("floating_base.urdf", "floating base"),
-    ("continuous_joint.urdf", "continuous joint"),
+    ("planar_joint.urdf", "planar joint"),
     ("mimic_joint.urdf", "mimics 'j1'"),
     ("negative_mass.urdf", "mass -1.0"),
     ("non_psd_inertia.urdf", "not positive semi-definite"),
-    ("no_joints.urdf", "no revolute or prismatic joint"),
+    ("no_joints.urdf", "no revolute, prismatic or continuous joint"),
     ("no_inertias.urdf", "inertia matrix is singular"),
     ("missing_mesh.urdf", "link 'a': mesh 'meshes/nothere.stl' not found"),
 ])
@@ -84,3 +84,49 @@ def test_bundled_and_standard_robots_pass_cleanly():
     semi-definite inertias are allowed)."""
     for urdf in (ROOT / "urdf").glob("*.urdf"):
         assert check_urdf(urdf) == ([], []), urdf
+
+
+def test_a_mimic_joint_whose_leader_is_locked_passes_and_is_locked_with_it(tmp_path, capsys):
+    """Locking finger_1 locks finger_2, which mimics it; without the lock the mimic joint is an
+    error. The antenna, fixed to the base, has an inertia that is not positive semi-definite
+    (principal moments -3.5e-8 .. 9e-8 kg m^2): it never moves, so it is not checked."""
+    from armbound.plant import PinocchioPlant
+
+    urdf = DATA / "mimic_locked.urdf"
+    errors, _ = check_urdf(urdf)
+    assert any("'finger_2' mimics 'finger_1'" in e for e in errors) and not any("antenna" in e for e in errors)
+    assert check_urdf(urdf, locked=("finger_1",)) == ([], [])
+    plant = PinocchioPlant.from_urdf(urdf, locked_joints=["finger_1"])
+    assert plant.joint_names == ["j1"] and plant.locked_joints == ["finger_1", "finger_2"]
+
+
+def test_a_continuous_joint_is_one_angle_without_limits(tmp_path, capsys):
+    """A continuous joint is driven as one angle [rad] with no position limit, with the dynamics
+    of Pinocchio's own (cos, sin) model of it."""
+    import numpy as np
+    import pinocchio as pin
+
+    from armbound.plant import PinocchioPlant
+
+    urdf = DATA / "continuous_joint.urdf"
+    plant = PinocchioPlant.from_urdf(urdf)
+    assert plant.n == 1 and plant.model.nq == 1 and plant.continuous.tolist() == [True]
+    assert plant.lower[0] == -np.inf and plant.upper[0] == np.inf
+    native = pin.buildModelFromUrdf(str(urdf))
+    assert native.nq == 2 and native.nv == 1
+    data = native.createData()
+    for theta, dtheta, tau in [(0.3, -1.2, 0.7), (7.1, 2.0, -3.0), (-40.0, 0.5, 0.0)]:
+        qn = np.array([np.cos(theta), np.sin(theta)])
+        expected = pin.aba(native, data, qn, np.array([dtheta]), np.array([tau]))
+        got = plant.forward_dynamics(np.array([theta]), np.array([dtheta]), np.array([tau]))
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+    # it runs (a warning for the missing effort), far beyond one turn
+    path = gains(tmp_path, urdf)
+    text = path.read_text().replace("q = [0.0]", "q = [12.6]")  # two turns and 0.03 rad from q_d(0) = 0
+    path.write_text(text)
+    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 0
+    assert "joint 'wheel' has no effort limit" in capsys.readouterr().err
+    with np.load(tmp_path / "out" / "timeseries.npz") as d:
+        q, q_d = d["q"], d["q_d"]
+    # the error is the shortest angle: the start is taken two turns back, 0.034 rad off q_d
+    assert abs((q[0, 0] - q_d[0, 0]) - (12.6 - 4 * np.pi)) < 1e-9

@@ -15,7 +15,7 @@ from .controllers import (
     OutputFeedbackNN,
     StateFeedbackNN,
 )
-from .errors import ConfigError
+from .errors import Collector, ConfigError
 from .observer import HighGainObserver
 from .plant import PinocchioPlant
 from .layouts import build_network, default_gamma
@@ -91,29 +91,44 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
                                          locked_joints=rob.locked_joints, meshes_required=meshes_required)
     n = plant.n
+    # the checks that need no run, all at once (one line each): lengths first, as the others need them
     check_lengths(scenario, n, path)
-    reference = make_reference(scenario, plant, path)
+    found = Collector()
+    reference = None
+    with found:
+        reference = make_reference(scenario, plant, path)
     c = scenario.controller
     sim = scenario.simulation
     o = scenario.observer if c.kind == "output_feedback" else None
     rule = None
-    if c.K is None or c.K1 is None:
+    if reference is not None and (c.K is None or c.K1 is None):
         from .rates import rule_gains
 
         rule = rule_gains(plant, reference, sim.duration, sim.control_rate if sim.mode == "sampled" else None,
                           None if o is None else o.lambda1, None if o is None else o.rho)
-    K = rule.K if c.K is None else np.asarray(c.K, dtype=float)
-    K1 = rule.K1 if c.K1 is None else np.asarray(c.K1, dtype=float)
-    mu_plus, mu_minus = _budgets(c, plant, path, K1)
+    K = rule.K if c.K is None and rule is not None else (None if c.K is None else np.asarray(c.K, dtype=float))
+    K1 = rule.K1 if c.K1 is None and rule is not None else (None if c.K1 is None else np.asarray(c.K1, dtype=float))
+    mu_plus = mu_minus = None
+    if K1 is not None:
+        with found:
+            mu_plus, mu_minus = _budgets(c, plant, path, K1)
+    reference_peaks = None
+    if reference is not None:
+        with found:
+            reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
+    start = reference(0.0) if reference is not None else None
+    given_q = scenario.initial.q is not None
+    q0 = np.asarray(scenario.initial.q, dtype=float) if given_q else (start.q.copy() if start is not None else None)
+    if given_q:  # a start taken from the reference is checked with it
+        with found:
+            _check_limits(plant, q0, path)
+    found.raise_any()
     gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
-    reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
-    start = reference(0.0)
-    q0 = start.q.copy() if scenario.initial.q is None else np.asarray(scenario.initial.q, dtype=float)
     if scenario.initial.dq is not None:
         dq0 = np.asarray(scenario.initial.dq, dtype=float)
     else:
-        dq0 = start.dq.copy() if scenario.initial.q is None else np.zeros(n)
-    _check_limits(plant, q0, path)
+        dq0 = start.dq.copy() if not given_q else np.zeros(n)
+    q0 = wrap_continuous(plant, q0, start.q)
     if c.kind == "model_based":
         controller: Controller = ModelBasedController(gains, reference, model=plant)
     else:
@@ -221,32 +236,50 @@ def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
     if c.mu_plus is not None and c.mu_minus is not None:
         return c.mu_plus, c.mu_minus
     derived = plant.effort_limit - 1.0 - k1
+    found = Collector()
     for i, name in enumerate(plant.joint_names):
         effort = plant.effort_limit[i]
         if not (np.isfinite(effort) and effort > 0):
-            raise ConfigError(path, "controller.mu_plus",
-                              f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})")
-        if derived[i] <= 0:
+            found.add(ConfigError(path, "controller.mu_plus",
+                                  f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})"))
+        elif derived[i] <= 0:
             if c.K1 is None:
-                raise ConfigError(path, "controller.K1",
-                                  f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
-                                  f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
-                                  f"effort limit {effort:g}: give K1, or a reference that needs less torque")
-            raise ConfigError(path, f"controller.K1[{i}]",
-                              f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
-                              f"needs 1 + K1 < effort", float(k1[i]))
+                found.add(ConfigError(path, "controller.K1",
+                                      f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
+                                      f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
+                                      f"effort limit {effort:g}: give K1, or a reference that needs less torque"))
+            else:
+                found.add(ConfigError(path, f"controller.K1[{i}]",
+                                      f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
+                                      f"needs 1 + K1 < effort", float(k1[i])))
+    found.raise_any()
     mu_plus = c.mu_plus if c.mu_plus is not None else derived
     mu_minus = c.mu_minus if c.mu_minus is not None else -derived
     return mu_plus, mu_minus
 
 
+def wrap_continuous(plant: PinocchioPlant, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
+    """``q0`` with each continuous joint moved by whole turns to within pi of the reference's start
+    ``qd0`` [rad]: the tracking error starts as the shortest angle, and stays that angle while
+    |z1| < pi, because the angle counts turns."""
+    cont = np.asarray(getattr(plant, "continuous", np.zeros(len(q0), bool)), dtype=bool)
+    if not cont.any():
+        return q0
+    out = np.array(q0, dtype=float)
+    e = out[cont] - qd0[cont]
+    out[cont] = qd0[cont] + (e - 2.0 * np.pi * np.round(e / (2.0 * np.pi)))
+    return out
+
+
 def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
+    found = Collector()
     for i, name in enumerate(plant.joint_names):
         if not plant.lower[i] <= q0[i] <= plant.upper[i]:
-            raise ConfigError(
+            found.add(ConfigError(
                 path, f"initial.q[{i}]",
                 f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]", float(q0[i]),
-            )
+            ))
+    found.raise_any()
 
 
 def load(path: str | Path, meshes_required: bool = True) -> Setup:

@@ -1,4 +1,5 @@
-"""Command line: ``armbound run [FILE ...]``, ``compare FILE``, ``view FOLDER`` and ``sweep FILE``.
+"""Command line: ``armbound run [FILE ...]``, ``compare FILE``, ``view FOLDER``, ``sweep FILE``,
+``robots``, ``inspect ROBOT|URDF`` and ``init ROBOT|URDF``.
 
 Errors the user can fix (a wrong gains file or URDF) print one line on stderr and exit with
 status 2; an interrupted run saves what it computed and exits with 130; a run that stopped early
@@ -22,7 +23,27 @@ def get_argument_parser() -> argparse.ArgumentParser:
         prog="armbound",
         description="Tracking control of robot manipulators under torque bounds known in advance.",
     )
+    parser.add_argument("--version", action="version", version=f"armbound {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub.add_parser("robots", help="list the example-robot-data robots armbound can drive",
+                   description="List the robots of example-robot-data: the joints armbound drives, the "
+                   "joints a gains file must lock (grippers, wheels, heads), and why the others cannot be driven.")
+    insp = sub.add_parser("inspect", help="show a robot's joints, limits, masses and default bounds",
+                          description="Show each joint of a robot (an example-robot-data name or a URDF "
+                          "file): its type, position, velocity and effort limits, the mass of the link it "
+                          "moves, and the gains and torque bounds of the gains file `armbound init` writes.")
+    insp.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
+    init = sub.add_parser("init", help="write a gains file that runs as is on a robot",
+                          description="Write a commented gains file for a robot (an example-robot-data name "
+                          "or a URDF file): grippers locked, a sinusoidal reference inside the joint limits "
+                          "about the pose gravity loads least, bounds from the URDF's efforts, K and K1 from "
+                          "the gain rule. It is checked as `armbound run` would check it before it is written.")
+    init.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
+    init.add_argument("-o", "--out", type=Path, metavar="FILE", help="the gains file (default ./ROBOT.toml); "
+                      "an existing file is never replaced")
+    init.add_argument("--controller", default="state_feedback",
+                      choices=["state_feedback", "output_feedback", "model_based"],
+                      help="the controller (default state_feedback)")
     run = sub.add_parser(
         "run",
         help="simulate one or more gains files",
@@ -39,7 +60,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
                      help="simulated time [s], overriding simulation.duration")
     run.add_argument("--overwrite", action="store_true",
                      help="empty and reuse a run folder armbound created (never a foreign one)")
-    run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--no-figures", action="store_true", help="skip the figures")
+    _format_option(run)
     _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-motion", action="store_true",
@@ -75,7 +97,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--overwrite", action="store_true",
                      help="empty and reuse a folder armbound created (never a foreign one)")
     cmp.add_argument("--no-figures", action="store_true",
-                     help="skip the PNG figures and motion.html (written for the first variant only)")
+                     help="skip the figures and motion.html (written for the first variant only)")
+    _format_option(cmp)
     _strict_option(cmp)
     view = sub.add_parser(
         "view",
@@ -108,8 +131,50 @@ def get_argument_parser() -> argparse.ArgumentParser:
     sw.add_argument("--overwrite", action="store_true",
                     help="discard an earlier sweep in the folder and start afresh (never a foreign folder)")
     sw.add_argument("--no-figures", action="store_true", help="skip the summary figures")
+    _format_option(sw)
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("armbound")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        from . import __version__
+
+        return __version__
+
+
+def _init(args) -> int:
+    """`armbound init ROBOT|URDF`."""
+    from .results import _atomic_write
+    from .starter import gains_file
+
+    out = args.out if args.out is not None else Path(f"{Path(args.target).stem}.toml")
+    if out.exists():
+        raise ArmboundError(f"-o {out}: already exists; init never replaces a file (give another name)")
+    if not out.parent.is_dir():
+        raise ArmboundError(f"-o {out}: no such folder {out.parent}")
+    text = gains_file(args.target, args.controller, out)
+    try:
+        _atomic_write(out, text.encode())
+    except OSError as exc:
+        raise ArmboundError(f"-o {out}: cannot write it ({exc.strerror or exc.__class__.__name__})") from None
+    print(f"wrote {out}: {args.controller.replace('_', '-')} control of {args.target}; "
+          f"run it with `armbound run {out}`")
+    return EXIT_OK
+
+
+def _format_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--format", default="png", choices=["png", "svg", "pdf"],
+                   help="file format of the figures (default png)")
+
+
+def _figures(args) -> str | bool:
+    """What the figures option says: ``False`` (none) or the file format."""
+    return False if args.no_figures else args.format
 
 
 def _strict_option(p: argparse.ArgumentParser) -> None:
@@ -132,7 +197,9 @@ def _viewer_options(p: argparse.ArgumentParser) -> None:
 
 
 def _fail(message: str) -> int:
-    print(f"armbound: error: {message}", file=sys.stderr)
+    """One line per error (a gains file's errors found in one pass come several at once)."""
+    for line in message.splitlines() or [message]:
+        print(f"armbound: error: {line}", file=sys.stderr)
     return EXIT_USAGE
 
 
@@ -241,6 +308,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _view(args.folder, args)
         if args.command == "sweep":
             return _sweep(args)
+        if args.command == "robots":
+            from .starter import robots_text
+
+            print(robots_text())
+            return EXIT_OK
+        if args.command == "inspect":
+            from .starter import inspect_text
+
+            print(inspect_text(args.target))
+            return EXIT_OK
+        if args.command == "init":
+            return _init(args)
     except ArmboundError as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:
@@ -290,7 +369,7 @@ def _run_parallel(files, setups, folders, args) -> int:
     interrupted = False
     pool, stop = _pool(workers)
     with pool:
-        futures = {pool.submit(_worker, str(f), str(d), args.duration, not args.no_figures, None, None,
+        futures = {pool.submit(_worker, str(f), str(d), args.duration, _figures(args), None, None,
                                not args.no_motion): k
                    for k, (f, d) in enumerate(zip(files, folders))}
         bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
@@ -323,9 +402,10 @@ def _run_parallel(files, setups, folders, args) -> int:
     return status
 
 
-def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None, progress=None,
+def _simulate_and_save(setup, folder: Path, duration, figures: str | bool, window=None, progress=None,
                        motion: bool = True):
-    """Simulate, compute the metrics and write the run folder; returns (result, metrics)."""
+    """Simulate, compute the metrics and write the run folder; returns (result, metrics).
+    ``figures``: False, or the figures' file format (True: png)."""
     from .results import compute_metrics, write_run
     from .simulation import simulate
 
@@ -343,10 +423,12 @@ def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None
             _IN_RUN[0] = False
         metrics = compute_metrics(setup, result, window=window)
         try:
-            write_run(folder, setup, result, metrics, figures=figures, motion=motion)
+            write_run(folder, setup, result, metrics, figures=bool(figures), motion=motion,
+                      figure_format=figures if isinstance(figures, str) else "png")
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             spare = outdir.fallback_folder(setup.name)
-            write_run(spare, setup, result, metrics, figures=figures, motion=motion)
+            write_run(spare, setup, result, metrics, figures=bool(figures), motion=motion,
+                      figure_format=figures if isinstance(figures, str) else "png")
             print(f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
                   f"saved it in {spare}", file=sys.stderr)
             metrics["saved_in"] = str(spare)
@@ -355,7 +437,7 @@ def _simulate_and_save(setup, folder: Path, duration, figures: bool, window=None
     return result, metrics
 
 
-def _worker(path: str, folder: str, duration: float | None, figures: bool, variant: str | None = None,
+def _worker(path: str, folder: str, duration: float | None, figures: str | bool, variant: str | None = None,
             window=None, motion: bool | None = None, start=None):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
@@ -404,7 +486,7 @@ def _compare(args) -> int:
     workers = min(len(names), os.cpu_count() or 1)
     print(f"comparing {', '.join(names)}" + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN "
           f"run's end for {span:g} s" if nn else "") + f", on {workers} processes", flush=True)
-    figs = not args.no_figures
+    figs = _figures(args)
     interrupted = False
     results = {}
     pool, stop = _pool(workers)
@@ -412,7 +494,7 @@ def _compare(args) -> int:
         # motion.html for the first variant only (nn, or off for a model-based file): a long
         # replay of a mesh robot is tens of MB
         futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window,
-                                  figs and v == names[0])
+                                  bool(figs) and v == names[0])
                    for v in names}
         try:
             if nn:
@@ -453,14 +535,15 @@ def _compare(args) -> int:
         from .plots import compare_errors, learned_term
 
         series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
-        pngs = {"compare.png": compare_errors(series, setup.plant.joint_names, setup.plant.joint_units, window,
+        from .plots import close, encode
+
+        pngs = {"compare": compare_errors(series, setup.plant.joint_names, setup.plant.joint_units, window,
                                               (duration, duration + span) if "frozen" in results else None)}
         if approx is not None:
-            pngs["learned.png"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
-        for fname, fig in pngs.items():
-            png = io.BytesIO()
-            fig.savefig(png, format="png", dpi=110)
-            files[fname] = png.getvalue()
+            pngs["learned"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
+        for stem, fig in pngs.items():
+            files[f"{stem}.{figs}"] = encode(fig, figs)
+            close(fig)
     try:
         for fname, data in files.items():
             _atomic_write(out / fname, data)
@@ -505,7 +588,7 @@ def _sweep(args) -> int:
 
     try:
         rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
-                         figures=not args.no_figures, scheduler_timeout=args.scheduler_timeout)
+                         figures=_figures(args), scheduler_timeout=args.scheduler_timeout)
     except SweepInterrupted as stop:
         print(f"armbound: interrupted; {stop.done} of {stop.total} cases finished, kept in {stop.folder} "
               "(the same command resumes the rest)", file=sys.stderr)
@@ -611,7 +694,7 @@ def _run_one(setup, folder: Path, args) -> int:
             last[0] = t
 
     try:
-        result, metrics = _simulate_and_save(setup, folder, duration, not args.no_figures, progress=progress,
+        result, metrics = _simulate_and_save(setup, folder, duration, _figures(args), progress=progress,
                                              motion=not args.no_motion)
     finally:
         bar.close()

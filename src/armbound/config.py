@@ -8,6 +8,7 @@ are listed in the README).
 
 from __future__ import annotations
 
+import difflib
 import math
 import sys
 from pathlib import Path
@@ -16,7 +17,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .errors import ConfigError
+from .errors import ConfigError, ConfigErrors
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -311,15 +312,32 @@ def validate_scenario(raw: dict, path: Path) -> Scenario:
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as exc:
-        # An unknown key explains a "missing" one (a misspelled section): report it first.
+        # Every error at once, one per line; an unknown key explains a "missing" one (a misspelled
+        # section), so unknown keys come first.
         order = {"extra_forbidden": 0, "missing": 2}
-        err = min(exc.errors(), key=lambda e: order.get(e["type"], 1))
-        key = _key(err["loc"])
-        if err["type"] == "missing":
-            raise ConfigError(path, key, "is required") from None
-        if err["type"] == "extra_forbidden":
-            raise ConfigError(path, key, "unknown key", err.get("input")) from None
-        raise ConfigError(path, key, err["msg"], err.get("input")) from None
+        errs = sorted(exc.errors(), key=lambda e: order.get(e["type"], 1))
+        unknown = [e for e in errs if e["type"] == "extra_forbidden"]
+        meant: dict[int, str] = {}  # an unknown key that is a misspelling of a missing one
+        for m in [e for e in errs if e["type"] == "missing"]:
+            for u in unknown:
+                if (u["loc"][:-1] == m["loc"][:-1] and isinstance(u["loc"][-1], str) and isinstance(m["loc"][-1], str)
+                        and difflib.SequenceMatcher(None, u["loc"][-1], m["loc"][-1]).ratio() >= 0.6):
+                    meant[id(u)] = m["loc"][-1]
+                    m["type"] = "explained"
+        found = []
+        for err in errs:
+            key = _key(err["loc"])
+            if err["type"] == "explained":
+                continue
+            if err["type"] == "missing":
+                found.append(ConfigError(path, key, "is required"))
+            elif err["type"] == "extra_forbidden":
+                hint = f" (did you mean {meant[id(err)]!r}?)" if id(err) in meant else ""
+                found.append(ConfigError(path, key, "unknown key" + hint, err.get("input")))
+            else:
+                found.append(ConfigError(path, key, err["msg"], err.get("input")))
+        unique = list({e.key: e for e in reversed(found)}.values())[::-1]  # one per key (union branches)
+        raise (unique[0] if len(unique) == 1 else ConfigErrors(unique)) from None
     _check_sections(scenario, path)
     return scenario
 
@@ -500,9 +518,10 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
             vectors["observer.rho"] = s.observer.rho
         vectors["observer.pi1"] = s.observer.pi1
         vectors["observer.pi2"] = s.observer.pi2
-    for key, v in vectors.items():
-        if v is not None and len(v) != n:
-            raise ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
+    wrong = [ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
+             for key, v in vectors.items() if v is not None and len(v) != n]
+    if wrong:
+        raise wrong[0] if len(wrong) == 1 else ConfigErrors(wrong)
     net = s.network.resolved() if s.network is not None else None
     if net is not None and net.load is None:
         d = n * len(net.inputs)

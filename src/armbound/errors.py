@@ -42,3 +42,50 @@ def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)
     text = " ".join(text.split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class ConfigErrors(ArmboundError):
+    """Several errors of one gains file, found in one pass; printed one per line.
+
+    Attributes:
+        errors: the :class:`ConfigError` s, in the file's order of checks.
+    """
+
+    def __init__(self, errors: list[ConfigError]):
+        self.errors = list(errors)
+        super().__init__("\n".join(str(e) for e in self.errors))
+
+    def __reduce__(self):
+        return (ConfigErrors, (self.errors,))
+
+
+class Collector:
+    """Gathers the :class:`ConfigError` s of independent checks, so that one pass reports them all.
+
+    ``with collector:`` around a check records its error and goes on; :meth:`raise_any` raises
+    one :class:`ConfigError` or a :class:`ConfigErrors`.
+    """
+
+    def __init__(self) -> None:
+        self.errors: list[ConfigError] = []
+
+    def __enter__(self) -> "Collector":
+        return self
+
+    def __exit__(self, kind, exc, tb) -> bool:
+        if isinstance(exc, ConfigErrors):
+            self.errors.extend(exc.errors)
+            return True
+        if isinstance(exc, ConfigError):
+            self.errors.append(exc)
+            return True
+        return False
+
+    def add(self, error: ConfigError) -> None:
+        self.errors.append(error)
+
+    def raise_any(self) -> None:
+        if len(self.errors) == 1:
+            raise self.errors[0]
+        if self.errors:
+            raise ConfigErrors(self.errors)

@@ -33,6 +33,72 @@ def _reduce(model: pin.Model, names: Sequence[str], where, key: str) -> pin.Mode
     return pin.buildReducedModel(model, ids, q_ref)
 
 
+#: The position limit a continuous joint is written with for Pinocchio [rad]; the model then gets
+#: -inf and +inf (no position limit).
+_UNBOUNDED = 1e10
+
+
+def pinocchio_urdf(root: ET.Element) -> tuple[str, list[str]]:
+    """The URDF text Pinocchio is given, and the names of its continuous joints.
+
+    A continuous joint becomes a revolute joint without position limits: one angle [rad] that
+    counts turns, instead of Pinocchio's (cos, sin) pair, so that every joint has one coordinate
+    and its velocity is that coordinate's derivative. The dynamics are the same. A link named as
+    a joint is renamed ``<name>_link`` (Pinocchio cannot lock a joint whose name a link shares).
+    ``root`` is changed in place.
+    """
+    joint_names = {j.get("name") for j in root.iter("joint")}
+    link_names = {ln.get("name") for ln in root.iter("link")}
+    renamed = {}
+    for name in sorted(joint_names & link_names):
+        new = f"{name}_link"
+        while new in link_names or new in joint_names:
+            new += "_"
+        renamed[name] = new
+    if renamed:
+        for ln in root.iter("link"):
+            if ln.get("name") in renamed:
+                ln.set("name", renamed[ln.get("name")])
+        for j in root.iter("joint"):
+            for end in ("parent", "child"):
+                e = j.find(end)
+                if e is not None and e.get("link") in renamed:
+                    e.set("link", renamed[e.get("link")])
+    continuous = []
+    for j in root.iter("joint"):
+        if j.get("type") != "continuous":
+            continue
+        continuous.append(j.get("name", ""))
+        j.set("type", "revolute")
+        lim = j.find("limit")
+        if lim is None:
+            lim = ET.SubElement(j, "limit", effort="0", velocity="0")
+        lim.set("lower", f"{-_UNBOUNDED:g}")
+        lim.set("upper", f"{_UNBOUNDED:g}")
+    return ET.tostring(root, encoding="unicode"), continuous
+
+
+def unbound_continuous(model: pin.Model, names: Sequence[str]) -> None:
+    """Set the position limits of the named joints of ``model`` to -inf and +inf."""
+    lower, upper = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    for name in names:
+        if model.existJointName(name):
+            i = model.joints[model.getJointId(name)].idx_q
+            lower[i], upper[i] = -np.inf, np.inf
+    model.lowerPositionLimit, model.upperPositionLimit = lower, upper
+
+
+def mimic_followers(root: ET.Element, locked: Sequence[str]) -> list[str]:
+    """Movable joints that mimic a joint in ``locked`` (they are locked with it)."""
+    out = []
+    for j in root.iter("joint"):
+        m = j.find("mimic")
+        if (m is not None and m.get("joint") in locked and j.get("type") in ("revolute", "prismatic", "continuous")
+                and j.get("name") not in locked):
+            out.append(j.get("name", ""))
+    return out
+
+
 @contextlib.contextmanager
 def _captured_stderr():
     """Capture what C++ code writes on file descriptor 2; yields a function returning the lines."""
@@ -94,6 +160,8 @@ class PinocchioPlant:
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
         self._lower = np.tril_indices(model.nv, -1)
         self.warnings: list[str] = []  # from the URDF checks, for the user
+        #: Continuous joints (one angle [rad] that counts turns, no position limit), per joint.
+        self.continuous = np.zeros(model.nv, dtype=bool)
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
 
     @classmethod
@@ -134,17 +202,32 @@ class PinocchioPlant:
         errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints), meshes_required)
         if errors:
             raise fail(f"{path.name}: {errors[0]}" + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
+        followers = mimic_followers(root, locked_joints)
+        xml, continuous = pinocchio_urdf(root)
         with _captured_stderr() as log:
             try:
-                model = pin.buildModelFromUrdf(str(path))
+                model = pin.buildModelFromXML(xml)
             except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
                 model, error = None, " ".join(str(exc).split()) or type(exc).__name__
         if model is None:
             # urdfdom explains itself on the C-level stderr; keep its first "Error:" line.
             why = next((ln.split("Error:", 1)[1].strip() for ln in log() if "Error:" in ln), "")
             raise fail(f"not a valid URDF: {why or error}") from None
+        unbound_continuous(model, continuous)
+        # lower = upper on a revolute joint: the URDF's way of saying "no limit" in some files
+        # (example-robot-data's double pendulums); a joint that could not move is no use either
+        degenerate = []
+        for j in range(1, model.njoints):
+            i = model.joints[j].idx_q
+            if model.joints[j].nq == 1 and model.lowerPositionLimit[i] == model.upperPositionLimit[i] \
+                    and model.joints[j].shortname().startswith("JointModelR"):
+                degenerate.append(model.names[j])
+        if degenerate:
+            unbound_continuous(model, degenerate)
+            warnings = [*warnings, *(f"joint {nm!r} has lower = upper limit: taken as no position limit"
+                                     for nm in degenerate if nm not in locked_joints)]
         if locked_joints:
-            model = _reduce(model, locked_joints, origin or path, locked_key)
+            model = _reduce(model, [*locked_joints, *followers], origin or path, locked_key)
         try:
             plant = cls(model, source=str(path))
         except ValueError as exc:
@@ -157,7 +240,8 @@ class PinocchioPlant:
         plant.warnings = [f"{path}: {w}" for w in warnings]
         plant.urdf_path = path.resolve()
         plant.package_dirs = [str(Path(d).resolve()) for d in package_dirs]
-        plant.locked_joints = list(locked_joints)
+        plant.locked_joints = [*locked_joints, *followers]
+        plant.continuous = np.array([name in continuous for name in plant.joint_names], dtype=bool)
         return plant
 
     @property
@@ -189,6 +273,7 @@ class PinocchioPlant:
             model.inertias[j] = model.inertias[j] + pin.Inertia(payload, tip.placement.translation, np.zeros((3, 3)))
         plant = type(self)(model, source=self.source)
         plant.urdf_path, plant.package_dirs, plant.locked_joints = self.urdf_path, self.package_dirs, self.locked_joints
+        plant.continuous = self.continuous.copy()
         plant.warnings = list(getattr(self, "warnings", []))
         if friction is not None:
             b = np.broadcast_to(np.asarray(friction, dtype=float), (plant.n,)).copy()

@@ -179,11 +179,16 @@ def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
 
 
 def write_run(folder: Path, setup: Setup, result: SimulationResult,
-              metrics: dict[str, Any], figures: bool = True, motion: bool = True) -> list[Path]:
+              metrics: dict[str, Any], figures: bool = True, motion: bool = True,
+              figure_format: str = "png") -> list[Path]:
     """Write the run folder; returns the files written. Each file is written atomically.
+
+    ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
+    (png, svg, pdf; another is :class:`ValueError` before anything is written).
 
     ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viewer`);
     a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
+    plots.check_format(figure_format)
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
     written = []
@@ -222,11 +227,15 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:
-        for fname, fig in plots.figures(setup, result).items():
-            buf = io.BytesIO()
-            fig.savefig(buf, format="png", dpi=110)
-            _atomic_write(folder / fname, buf.getvalue())
-            written.append(folder / fname)
+        figs = plots.figures(setup, result)
+        try:
+            for stem, fig in figs.items():
+                path = folder / f"{stem}.{figure_format}"
+                _atomic_write(path, plots.encode(fig, figure_format))
+                written.append(path)
+        finally:  # every figure released, also when a write fails
+            for fig in figs.values():
+                plots.close(fig)
 
     if motion and len(tr.t) > 0:
         from . import viewer

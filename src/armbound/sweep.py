@@ -48,7 +48,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .config import read_toml, validate_scenario
-from .errors import ArmboundError, ConfigError
+from .errors import ArmboundError, ConfigError, ConfigErrors
 
 #: Plant perturbations (not gains-file keys): name -> (check, what it must be).
 PLANT_KEYS = {
@@ -265,12 +265,17 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
         raw.setdefault("simulation", {})["duration"] = sweep.duration
     try:
         validate_scenario(raw, sweep.base)
-    except ConfigError as exc:
-        swept = next((k for k in case.params if exc.key and (exc.key == k or exc.key.startswith(k + "["))), None)
-        key = swept or exc.key
-        value = case.params[swept] if swept else exc.value
-        args = (sweep.path, key, f"{exc.reason} (in the case {case.params})")
-        raise (ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args)) from None
+    except (ConfigError, ConfigErrors) as exc:
+        # each error names the sweep file and the swept key it comes from (once per key)
+        found = {}
+        for e in exc.errors if isinstance(exc, ConfigErrors) else [exc]:
+            swept = next((k for k in case.params if e.key and (e.key == k or e.key.startswith(k + "["))), None)
+            key = swept or e.key
+            value = case.params[swept] if swept else e.value
+            args = (sweep.path, key, f"{e.reason} (in the case {case.params})")
+            found.setdefault(key, ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args))
+        errors = list(found.values())
+        raise (errors[0] if len(errors) == 1 else ConfigErrors(errors)) from None
 
 
 def build_case(base: str | Path, params: dict, duration: float | None = None):
@@ -419,9 +424,10 @@ def _client(scheduler: str | None, workers: int | None, timeout: float = SCHEDUL
 
 
 def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, figures: bool = True,
+              progress: bool = True, figures: str | bool = True,
               on_row: Callable[[dict], None] | None = None, scheduler_timeout: float = SCHEDULER_TIMEOUT) -> list[dict]:
-    """Run the missing cases of ``sweep`` into ``folder`` and write the table; returns the rows
+    """Run the missing cases of ``sweep`` into ``folder`` and write the table (``figures``: False,
+    or the summary figures' file format; True: png); returns the rows
     in the order of the cases."""
     from dask.distributed import as_completed
     from tqdm import tqdm
@@ -475,14 +481,14 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
     try:
         if unlogged is not None:
             raise unlogged
-        write_table(sweep, rows, folder, figures)
+        write_table(sweep, rows, folder, bool(figures), figure_format=figures if isinstance(figures, str) else "png")
     except OSError as exc:
         from . import outdir
 
         spare = outdir.fallback_folder(f"{sweep.name}-sweep")
         for row in rows:
             _append(spare, row)
-        write_table(sweep, rows, spare, figures)
+        write_table(sweep, rows, spare, bool(figures), figure_format=figures if isinstance(figures, str) else "png")
         print(f"armbound: {folder}: cannot write the sweep ({exc.strerror or exc.__class__.__name__}); "
               f"saved its {len(rows)} finished cases in {spare}", file=sys.stderr)
         folder = spare
@@ -538,11 +544,16 @@ def table_rows(sweep: Sweep, rows: list[dict]) -> tuple[list[str], list[list]]:
     return header, out
 
 
-def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = True) -> None:
-    """sweep.csv (and sweep.parquet when pyarrow is installed) and the summary figures."""
+def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = True,
+                figure_format: str = "png") -> None:
+    """sweep.csv (and sweep.parquet when pyarrow is installed) and the summary figures,
+    ``sweep.<figure_format>`` and ``sweep_heatmap.<figure_format>`` (png, svg or pdf)."""
     import csv
     import io
 
+    from .plots import check_format
+
+    check_format(figure_format)
     header, table = table_rows(sweep, rows)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -560,9 +571,18 @@ def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = Tr
         pq.write_table(pa.table(cols), sink)
         _write(folder / "sweep.parquet", sink.getvalue().to_pybytes())
     if figures and rows:
-        from .plots import sweep_figures
+        from .plots import close, encode, sweep_figures
 
-        for name, fig in sweep_figures(sweep.swept, header, table).items():
-            png = io.BytesIO()
-            fig.savefig(png, format="png", dpi=110)
-            _write(folder / name, png.getvalue())
+        units = None  # the joints' units label the error and per-joint gains; a swept robot has none
+        if not any(k.startswith("robot.") for k in sweep.swept):
+            try:
+                units = build_case(sweep.base, {}, sweep.duration).plant.joint_units
+            except Exception:  # noqa: BLE001 - the labels then say "rad or m"
+                units = None
+        figs = sweep_figures(sweep.swept, header, table, units)
+        try:
+            for stem, fig in figs.items():
+                _write(folder / f"{stem}.{figure_format}", encode(fig, figure_format))
+        finally:
+            for fig in figs.values():
+                close(fig)

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from .errors import ConfigError
+from .errors import Collector, ConfigError
 from .reference import Piecewise, sample
 
 #: [s] between the inverse-kinematics samples of a Cartesian path.
@@ -305,19 +305,21 @@ def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
         t = np.union1d(t, reference.knots[(reference.knots >= 0.0) & (reference.knots <= duration)])
     q, dq, ddq = sample(reference, t)
     names = plant.joint_names
+    found = Collector()
     for i, name in enumerate(names):
         lo, hi = plant.lower[i], plant.upper[i]
         k_hi, k_lo = int(np.argmax(q[:, i])), int(np.argmin(q[:, i]))
         unit = "m" if plant.joint_units[i] == "m" else "rad"
         if np.isfinite(hi) and q[k_hi, i] > hi + LIMIT_TOL:
-            raise ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_hi, i]:.6g} {unit} at "
-                              f"t = {t[k_hi]:.4g} s, above its upper limit {hi:.6g} {unit}")
+            found.add(ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_hi, i]:.6g} {unit} at "
+                                  f"t = {t[k_hi]:.4g} s, above its upper limit {hi:.6g} {unit}"))
         if np.isfinite(lo) and q[k_lo, i] < lo - LIMIT_TOL:
-            raise ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_lo, i]:.6g} {unit} at "
-                              f"t = {t[k_lo]:.4g} s, below its lower limit {lo:.6g} {unit}")
+            found.add(ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_lo, i]:.6g} {unit} at "
+                                  f"t = {t[k_lo]:.4g} s, below its lower limit {lo:.6g} {unit}"))
         vmax = plant.velocity_limit[i]
         k_v = int(np.argmax(np.abs(dq[:, i])))
         if np.isfinite(vmax) and vmax > 0 and abs(dq[k_v, i]) > vmax * (1 + VELOCITY_RTOL):
-            raise ConfigError(path, "reference", f"q_d' of joint {name!r} reaches {dq[k_v, i]:.6g} {unit}/s at "
-                              f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s")
+            found.add(ConfigError(path, "reference", f"q_d' of joint {name!r} reaches {dq[k_v, i]:.6g} {unit}/s at "
+                                  f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s"))
+    found.raise_any()
     return {"peak_velocity": np.abs(dq).max(axis=0).tolist(), "peak_acceleration": np.abs(ddq).max(axis=0).tolist()}

@@ -156,10 +156,13 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
                 mesh.set("filename", str(resolve(mesh.get("filename"), urdf, package_dirs)))
     except MeshError as exc:
         raise ViewerError(f"{urdf}: {exc}") from None
-    xml = ET.tostring(root, encoding="unicode")
+    from .plant import pinocchio_urdf, unbound_continuous
+
+    xml, continuous = pinocchio_urdf(root)  # one angle per continuous joint, as in the run
     try:
         model = pin.buildModelFromXML(xml)
         visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+        unbound_continuous(model, continuous)
     except (ValueError, RuntimeError) as exc:  # a mesh that cannot be read
         raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
     locked = list(robot.get("locked_joints", []))
