@@ -61,3 +61,27 @@ def test_default_scenario_is_iv_b(tmp_path, capsys):
     assert main(["run", "--duration", "0.05", "-o", str(out), "--no-progress", "--no-figures"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["scenario"] == "paper_state_feedback" and m["controller"] == "state_feedback"
+
+
+def test_a_slow_first_step_prints_one_compile_line(capsys, monkeypatch):
+    """The compile notice: one line when the first step takes longer than AFTER (numba compiling),
+    none when the step comes first, and never twice in a process."""
+    import time
+
+    from armbound import simulation
+
+    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 0.02)
+    monkeypatch.setattr(simulation._CompileNotice, "shown", False)
+    fast = simulation._CompileNotice()
+    fast.wrap(None)(0.0)  # the first step arrives at once
+    time.sleep(0.5)
+    assert capsys.readouterr().err == ""
+    slow = simulation._CompileNotice()
+    time.sleep(0.5)
+    slow.cancel()
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("armbound: compiling the numerical kernels")
+    again = simulation._CompileNotice()
+    time.sleep(0.5)
+    again.cancel()
+    assert capsys.readouterr().err == ""

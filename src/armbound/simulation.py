@@ -10,6 +10,7 @@ time and its dense output is sampled on the output grid; only per-sample summari
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -298,6 +299,9 @@ def simulate(
                         sim.engine if sim.mode == "continuous" else "fast")
     complete, message = False, ""
     start = time.perf_counter()
+    notice = _CompileNotice() if (sim.mode == "sampled" or sim.engine != "scipy") else None
+    if notice is not None:
+        progress = notice.wrap(progress)
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
     if sim.mode == "sampled":
         runner = _SampledRun(loop, setup, t_end)
@@ -309,6 +313,8 @@ def simulate(
         runner = _ScipyRun(loop, y0)
     try:
         complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
+        if notice is not None:
+            notice.cancel()
     except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
         message = str(exc)
         idx = getattr(exc, "index", None)
@@ -316,6 +322,9 @@ def simulate(
             message += f" ({setup.plant.joint_names[idx % loop.n]}, {'q' if idx < loop.n else 'velocity'})"
     except KeyboardInterrupt:
         message = "interrupted"
+    finally:
+        if notice is not None:
+            notice.cancel()
     wall = time.perf_counter() - start
     if sim.engine == "scipy" and sim.mode == "continuous":
         stats.nfev = loop.nfev
@@ -324,6 +333,44 @@ def simulate(
     return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
                             setup.controller.torque_lower, setup.controller.torque_upper,
                             runner.state())
+
+
+class _CompileNotice:
+    """One line on stderr when a run's first step takes longer than :attr:`AFTER` [s]: numba is
+    compiling the kernels, which happens once after an install (they are cached on disk) and
+    takes 20-60 s; a warm cache loads in about 1 s. Printed at most once per process."""
+
+    AFTER = 3.0
+    shown = False
+
+    def __init__(self) -> None:
+        import threading
+
+        self._timer = threading.Timer(self.AFTER, self._show)
+        self._timer.daemon = True
+        if not _CompileNotice.shown:
+            self._timer.start()
+
+    def _show(self) -> None:
+        _CompileNotice.shown = True
+        print("armbound: compiling the numerical kernels; once after an install (numba caches them), "
+              "20-60 s", file=sys.stderr, flush=True)
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+    def wrap(self, progress):
+        """``progress`` with the notice cancelled at the first accepted step."""
+        pending = [True]
+
+        def first(t: float) -> None:
+            if pending[0]:
+                pending[0] = False
+                self._timer.cancel()
+            if progress is not None:
+                progress(t)
+
+        return first
 
 
 def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:
