@@ -65,23 +65,26 @@ def test_default_scenario_is_iv_b(tmp_path, capsys):
 
 def test_a_slow_first_step_prints_one_compile_line(capsys, monkeypatch):
     """The compile notice: one line when the first step takes longer than AFTER (numba compiling),
-    none when the step comes first, and never twice in a process."""
-    import time
-
+    none when the step comes first, and never twice in a process. The test waits for the notice's
+    timer thread to end (join), not for a length of time."""
     from armbound import simulation
 
-    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 0.02)
     monkeypatch.setattr(simulation._CompileNotice, "shown", False)
+    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 600.0)  # never reached before the step
     fast = simulation._CompileNotice()
     fast.wrap(None)(0.0)  # the first step arrives at once
-    time.sleep(0.5)
+    fast._timer.join(timeout=60)
+    assert not fast._timer.is_alive()
     assert capsys.readouterr().err == ""
+    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 0.02)
     slow = simulation._CompileNotice()
-    time.sleep(0.5)
+    slow._timer.join(timeout=60)  # it fires after 0.02 s: no step came
+    assert not slow._timer.is_alive()
     slow.cancel()
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("armbound: compiling the numerical kernels")
-    again = simulation._CompileNotice()
-    time.sleep(0.5)
+    again = simulation._CompileNotice()  # AFTER is still 0.02 s and no step comes
+    if again._timer.ident is not None:  # a started timer: let it run out
+        again._timer.join(timeout=60)
     again.cancel()
     assert capsys.readouterr().err == ""

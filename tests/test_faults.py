@@ -563,11 +563,11 @@ def test_a_sweep_table_that_cannot_be_written_goes_to_a_fallback(tmp_path, capsy
     real = sweep_mod.write_table
     calls = []
 
-    def flaky(s, rows, folder, figures=True):
+    def flaky(s, rows, folder, figures=True, **kw):
         calls.append(folder)
         if len(calls) == 1:
             raise OSError(28, "No space left on device")
-        return real(s, rows, folder, figures)
+        return real(s, rows, folder, figures, **kw)
 
     monkeypatch.setattr(sweep_mod, "write_table", flaky)
     out = tmp_path / "o"

@@ -11,7 +11,7 @@ from .controllers import (
     OutputFeedbackNN,
     StateFeedbackNN,
 )
-from .errors import ArmboundError, ConfigError
+from .errors import ArmboundError, ConfigError, InputError, RunError
 from .observer import HighGainObserver
 from .rbf import RBFNetwork
 from .reference import Piecewise, ReferenceSample, Sinusoid, paper_reference, tabulate
@@ -35,6 +35,8 @@ def __getattr__(name: str):
 
 __all__ = [
     "ArmboundError",
+    "InputError",
+    "RunError",
     "Piecewise",
     "ReferenceSample",
     "tabulate",

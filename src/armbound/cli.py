@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .errors import ArmboundError
+from .errors import ArmboundError, InputError, RunError, Terminated
 
 EXIT_OK, EXIT_INCOMPLETE, EXIT_USAGE, EXIT_INTERRUPT = 0, 1, 2, 130
 
@@ -154,14 +154,14 @@ def _init(args) -> int:
 
     out = args.out if args.out is not None else Path(f"{Path(args.target).stem}.toml")
     if out.exists():
-        raise ArmboundError(f"-o {out}: already exists; init never replaces a file (give another name)")
+        raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
-        raise ArmboundError(f"-o {out}: no such folder {out.parent}")
+        raise InputError(f"-o {out}: no such folder {out.parent}")
     text = gains_file(args.target, args.controller, out)
     try:
         _atomic_write(out, text.encode())
     except OSError as exc:
-        raise ArmboundError(f"-o {out}: cannot write it ({exc.strerror or exc.__class__.__name__})") from None
+        raise InputError(f"-o {out}: cannot write it ({exc.strerror or exc.__class__.__name__})") from None
     print(f"wrote {out}: {args.controller.replace('_', '-')} control of {args.target}; "
           f"run it with `armbound run {out}`")
     return EXIT_OK
@@ -201,15 +201,6 @@ def _fail(message: str) -> int:
     for line in message.splitlines() or [message]:
         print(f"armbound: error: {line}", file=sys.stderr)
     return EXIT_USAGE
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP, handled as Ctrl-C is (the run saves what it computed); ``signum``
-    gives the exit status 128 + signum."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
 
 
 #: The signal that stopped this process's run (0: none, or Ctrl-C).
@@ -320,7 +311,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "init":
             return _init(args)
-    except ArmboundError as exc:
+    except RunError as exc:  # a run that cannot go on, outside a simulation (which keeps its own)
+        print(f"armbound: stopped: {exc}", file=sys.stderr)
+        return EXIT_INCOMPLETE
+    except ArmboundError as exc:  # InputError and its kinds: bad input
         return _fail(str(exc))
     except KeyboardInterrupt:
         # Runs catch Ctrl-C themselves and save what they computed; this is the rest (loading,
@@ -338,9 +332,9 @@ def _run(args: argparse.Namespace) -> int:
     _check_duration(args.duration)
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
     if args.view and len(files) > 1:
-        raise ArmboundError(f"--view: replays one run, got {len(files)} files")
+        raise InputError(f"--view: replays one run, got {len(files)} files")
     if args.view and args.no_motion:
-        raise ArmboundError("--view and --no-motion: the replay needs the motion; drop one of them")
+        raise InputError("--view and --no-motion: the replay needs the motion; drop one of them")
     _check_viewer_options(args)
     setups = [load(f, meshes_required=not args.no_motion) for f in files]  # validate every file before running any
     from .simulation import check_budget
@@ -572,12 +566,12 @@ def _sweep(args) -> int:
     from .sweep import load_sweep, run_sweep
 
     if args.workers is not None and args.workers < 1:
-        raise ArmboundError(f"--workers = {args.workers}: must be >= 1")
+        raise InputError(f"--workers = {args.workers}: must be >= 1")
     from . import outdir
     from .sweep import parse_scheduler
 
     if not (args.scheduler_timeout > 0 and args.scheduler_timeout <= 3600):
-        raise ArmboundError(f"--scheduler-timeout = {args.scheduler_timeout!r}: must be in (0, 3600] s")
+        raise InputError(f"--scheduler-timeout = {args.scheduler_timeout!r}: must be in (0, 3600] s")
     scheduler = args.scheduler or os.environ.get("ARMBOUND_SCHEDULER") or None
     if scheduler is not None:  # before anything is written
         parse_scheduler(scheduler)
@@ -616,15 +610,15 @@ def _check_rates(setup, strict: bool) -> None:
               file=sys.stderr)
     for v in check_rates(setup):
         if strict:
-            raise ArmboundError(f"{where}: {v.message} (--strict)")
+            raise InputError(f"{where}: {v.message} (--strict)")
         print(f"armbound: warning: {where}: {v.message}", file=sys.stderr)
 
 
 def _check_viewer_options(args) -> None:
     if args.port is not None and not (0 < args.port < 65536):
-        raise ArmboundError(f"--port = {args.port}: must be in 1 .. 65535")
+        raise InputError(f"--port = {args.port}: must be in 1 .. 65535")
     if not (args.speed > 0 and args.speed < float("inf")):
-        raise ArmboundError(f"--speed = {args.speed!r}: must be > 0")
+        raise InputError(f"--speed = {args.speed!r}: must be > 0")
 
 
 def _view(folder: Path, args) -> int:
@@ -661,7 +655,7 @@ def _folders(args, setups) -> list[Path]:
     else:
         folders = [args.out / s.name for s in setups]
         if len({f for f in folders}) != len(folders):
-            raise ArmboundError("two gains files have the same name: give each its own --out")
+            raise InputError("two gains files have the same name: give each its own --out")
     for f in folders:
         _check_out(f, args.overwrite)
     return folders
@@ -669,7 +663,7 @@ def _folders(args, setups) -> list[Path]:
 
 def _check_duration(duration: float | None) -> None:
     if duration is not None and not (0.0 < duration <= 1e5):
-        raise ArmboundError(f"--duration = {duration!r}: must be in (0, 1e5] s")
+        raise InputError(f"--duration = {duration!r}: must be in (0, 1e5] s")
 
 
 def _check_out(folder: Path, overwrite: bool, kind: str = "run") -> None:
@@ -719,8 +713,11 @@ def summary_table(metrics: dict) -> str:
         f"{'complete' if metrics['complete'] else 'INCOMPLETE: ' + metrics['message']}, "
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
         + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "") + f", {s['steps']} steps",
-        f"{'joint':<12} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
-        f"{'':<12} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
+    ]
+    w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix
+    lines += [
+        f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
+        f"{'':<{w}} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
     ]
     for j in metrics["joints"]:
         rms = "-" if j["rms_z1"] is None else f"{j['rms_z1']:.3e}"
@@ -728,7 +725,7 @@ def summary_table(metrics: dict) -> str:
         rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
         bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
         unit = j["unit"]
-        lines.append(f"{j['name'][:12]:<12} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}"
+        lines.append(f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}"
                      f"  ({unit})")
     return "\n".join(lines)
 

@@ -242,15 +242,16 @@ def _num(x, spec: str) -> str:
 def table(summary: dict) -> str:
     """The comparison as printed text."""
     lines = []
+    w = max([14, *(len(j["name"]) for v in summary["variants"].values() for j in v["joints"])])
     for k, v in summary["variants"].items():
         lo, hi = v["window_s"]
         if not lines or k in CONTINUATIONS[:1]:
             lines.append(f"per-joint RMS and max |z1| over [{lo:g}, {hi:g}] s"
                          + (" of the continuation" if k in CONTINUATIONS else ""))
-            lines.append(f"{'variant':<12} {'joint':<14} {'RMS z1':>10} {'max|z1|':>10} {'torque range':>20}")
+            lines.append(f"{'variant':<12} {'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10} {'torque range':>20}")
         for j in v["joints"]:
             rms, mx = _num(j.get("rms_z1"), ".3e"), _num(j.get("max_abs_z1"), ".3e")
-            lines.append(f"{k:<12} {j['name'][:14]:<14} {rms:>10} {mx:>10} "
+            lines.append(f"{k:<12} {j['name']:<{w}} {rms:>10} {mx:>10} "
                          f"[{_num(j.get('torque_min'), '8.3f'):>8}, {_num(j.get('torque_max'), '8.3f'):>8}]")
         if not v["complete"]:
             lines.append(f"{k:<12} STOPPED EARLY: {v['message']}")

@@ -26,8 +26,9 @@ import numpy as np
 from scipy.integrate import RK45
 
 from . import _kernels as kern
-from .reference import kernel_reference
 from .controllers import Controller, OutputFeedbackNN, StateFeedbackNN
+from .errors import StepFailure
+from .reference import kernel_reference
 
 _C = np.asarray(RK45.C, dtype=float)
 _A = np.zeros((7, 7))
@@ -48,18 +49,6 @@ class Sample(NamedTuple):
     z2: np.ndarray
     theta_norm: np.ndarray
     dq_hat: np.ndarray | None
-
-
-class StepFailure(RuntimeError):
-    """The integrator cannot continue (non-finite state, step size underflow).
-
-    Attributes:
-        index: the first non-finite entry of the new state ``[q, q', ...]``, when known.
-    """
-
-    def __init__(self, message: str, index: int | None = None):
-        super().__init__(message)
-        self.index = index
 
 
 def _aba_of(plant):

@@ -30,11 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import ArmboundError
-
-
-class MeshError(ArmboundError):
-    """A mesh that is missing, outside the known roots, or cannot be decoded."""
+from .errors import MeshError
 
 
 #: File types :func:`decode` reads (trimesh's names).

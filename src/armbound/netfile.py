@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import NetworkFileError
 from .rbf import RBFNetwork
 
 #: Written into every file; a file without it, or with another value, is refused.
@@ -61,10 +62,6 @@ def network_bytes(network: RBFNetwork, theta: np.ndarray, robot: str, joint_name
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return buf.getvalue()
-
-
-class NetworkFileError(ValueError):
-    """A network file that cannot be read or does not describe a network."""
 
 
 def read_network(path: str | Path) -> StoredNetwork:

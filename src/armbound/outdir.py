@@ -17,7 +17,7 @@ import tempfile
 import unicodedata
 from pathlib import Path
 
-from .errors import ArmboundError
+from .errors import InputError
 
 MARKER = ".armbound"
 LOCK = ".armbound.lock"
@@ -67,7 +67,7 @@ def _locked_by(folder: Path) -> int | None:
 
 def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resume: bool = False) -> None:
     """Make ``folder`` ready for a ``kind`` ("run", "compare", "sweep") to write into, or raise
-    :class:`ArmboundError` (one line) without touching anything that is not armbound's.
+    :class:`InputError` (one line) without touching anything that is not armbound's.
 
     A new or empty folder is taken. A non-empty one is taken only with ``overwrite`` (then
     emptied) or, with ``resume``, when it is an earlier folder of the same kind; either way it
@@ -76,19 +76,19 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
     the run."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
-        raise ArmboundError(f"{flag} {folder}: exists and is not a folder")
+        raise InputError(f"{flag} {folder}: exists and is not a folder")
     if folder.is_dir():
         pid = _locked_by(folder)
         if pid is not None:
-            raise ArmboundError(f"{flag} {folder}: in use by another armbound process (pid {pid}, {LOCK})")
+            raise InputError(f"{flag} {folder}: in use by another armbound process (pid {pid}, {LOCK})")
         try:
             entries = [p for p in folder.iterdir()]
         except OSError as exc:
-            raise ArmboundError(f"{flag} {folder}: cannot read the folder: {exc.strerror or exc}") from None
+            raise InputError(f"{flag} {folder}: cannot read the folder: {exc.strerror or exc}") from None
         if entries:
             mark = _marker(folder)
             if mark is None:
-                raise ArmboundError(
+                raise InputError(
                     f"{flag} {folder}: folder is not empty and armbound did not create it (no {MARKER} "
                     "marker); armbound writes only into a new or empty folder or one of its own")
             if resume and mark.get("kind") == kind:
@@ -101,7 +101,7 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
                         p.unlink()
             else:
                 hint = "(use --overwrite)" if not resume else f"(it holds a {mark.get('kind')}; use --overwrite)"
-                raise ArmboundError(f"{flag} {folder}: folder exists and is not empty {hint}")
+                raise InputError(f"{flag} {folder}: folder exists and is not empty {hint}")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         if _marker(folder) is None:
@@ -110,7 +110,7 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
         probe.write_bytes(b"armbound")
         probe.unlink()
     except OSError as exc:
-        raise ArmboundError(f"{flag} {folder}: cannot create or write the folder: "
+        raise InputError(f"{flag} {folder}: cannot create or write the folder: "
                             f"{exc.strerror or exc.__class__.__name__}") from None
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import ArmboundError
+from .errors import InputError
 
 #: The scenario ``armbound run`` runs without argument: the paper's Section IV-B.
 DEFAULT_SCENARIO = "paper_state_feedback"
@@ -20,7 +20,7 @@ def data_root() -> Path:
     for root in (here / "_data", here.parents[1]):
         if (root / "examples").is_dir() and (root / "urdf").is_dir():
             return root
-    raise ArmboundError(f"the bundled examples are missing from {here}: reinstall armbound")
+    raise InputError(f"the bundled examples are missing from {here}: reinstall armbound")
 
 
 def example_path(name: str) -> Path:
@@ -29,7 +29,7 @@ def example_path(name: str) -> Path:
     path = data_root() / "examples" / f"{stem}.toml"
     if not path.is_file():
         known = sorted(p.stem for p in (data_root() / "examples").glob("*.toml"))
-        raise ArmboundError(f"no bundled example {name!r}; known: {', '.join(known)}")
+        raise InputError(f"no bundled example {name!r}; known: {', '.join(known)}")
     return path
 
 
@@ -37,5 +37,5 @@ def urdf_path(name: str) -> Path:
     """Path of a bundled URDF (``rrp``)."""
     path = data_root() / "urdf" / f"{name}.urdf"
     if not path.is_file():
-        raise ArmboundError(f"no bundled URDF {name!r}")
+        raise InputError(f"no bundled URDF {name!r}")
     return path

@@ -22,6 +22,7 @@ from scipy.integrate import DOP853, RK23, RK45
 from .build import Setup
 from .controllers import Controller, NonFiniteInput
 from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
+from .errors import LeftEnvelope
 from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
@@ -132,10 +133,6 @@ class ClosedLoop:
 #: limit: far above anything an actuator delivers, so it catches a blow-up and nothing else (the
 #: paper's IV-C reaches 10x on joint 2 while |q3| < 0.2 m).
 VELOCITY_CAP_FACTOR = 100.0
-
-
-class LeftEnvelope(RuntimeError):
-    """The plant left the configured envelope (position limits plus a margin, a velocity cap)."""
 
 
 @dataclass

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ArmboundError
+from .errors import ArmboundError, StarterError
 
 #: The reference's angular rate [rad/s], amplitude [rad] / [m] and margin to the limits [rad] / [m].
 OMEGA = 1.0
@@ -37,10 +37,6 @@ MARGIN = {"rad": 0.05, "m": 0.005}
 START_OFFSET = {"rad": 0.05, "m": 0.005}
 DURATION = 20.0  # [s]
 CONTROLLERS = ("state_feedback", "output_feedback", "model_based")
-
-
-class StarterError(ArmboundError):
-    """A robot or URDF that init or inspect cannot use."""
 
 
 @dataclass
@@ -107,7 +103,6 @@ def _pose(plant, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 def _reference(plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(offset, amplitude, q0)`` of the sinusoid init writes (module docstring)."""
-    n = plant.n
     units = plant.joint_units
     amp = np.array([AMPLITUDE[u] for u in units])
     margin = np.array([MARGIN[u] for u in units])

@@ -48,7 +48,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .config import read_toml, validate_scenario
-from .errors import ArmboundError, ConfigError, ConfigErrors
+from .errors import ConfigError, ConfigErrors, InputError, SweepInterrupted
 
 #: Plant perturbations (not gains-file keys): name -> (check, what it must be).
 PLANT_KEYS = {
@@ -364,7 +364,7 @@ _SCHEMES = ("tcp", "tls", "ws", "wss", "inproc")
 
 def parse_scheduler(address: str) -> str:
     """``address`` if it reads as a Dask scheduler address (``tcp://HOST:PORT``; also tls, ws,
-    wss), else :class:`ArmboundError` naming it. Nothing is contacted."""
+    wss), else :class:`InputError` naming it. Nothing is contacted."""
     from urllib.parse import urlsplit
 
     text = address.strip()
@@ -375,7 +375,7 @@ def parse_scheduler(address: str) -> str:
         port, u = None, None
     if (u is None or u.scheme not in _SCHEMES or not u.hostname or port is None or not (0 < port < 65536)
             or u.path not in ("", "/") or u.query or u.fragment):
-        raise ArmboundError(f"--scheduler {address!r}: not a scheduler address; give tcp://HOST:PORT "
+        raise InputError(f"--scheduler {address!r}: not a scheduler address; give tcp://HOST:PORT "
                             "(or tls://, ws://, wss://)")
     return text
 
@@ -399,12 +399,12 @@ def _connect(scheduler: str, timeout: float):
     th.start()
     th.join(timeout + 5.0)
     if th.is_alive():
-        raise ArmboundError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
+        raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
                             "(--scheduler-timeout)")
     if "error" in box:
         exc = box["error"]
         why = " ".join(str(exc).split()) or exc.__class__.__name__
-        raise ArmboundError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there: {why[:300]}")
+        raise InputError(f"--scheduler {scheduler}: cannot reach a Dask scheduler there: {why[:300]}")
     return box["client"]
 
 
@@ -438,7 +438,7 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
     if stamp.is_file():
         old = json.loads(stamp.read_text())
         if old.get("fingerprint") != fp:
-            raise ArmboundError(f"-o {folder}: holds another sweep ({old.get('sweep_file')}); "
+            raise InputError(f"-o {folder}: holds another sweep ({old.get('sweep_file')}); "
                                 "give another folder, or --overwrite to start this one afresh")
     else:
         _write(stamp, json.dumps({"sweep_file": str(sweep.path), "base": str(sweep.base), "fingerprint": fp,
@@ -496,13 +496,6 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
         raise SweepInterrupted(folder, len(rows), len(sweep.cases)) from interrupted
     return rows
 
-
-class SweepInterrupted(KeyboardInterrupt):
-    """A sweep stopped by Ctrl-C, SIGTERM or SIGHUP after its finished cases were written."""
-
-    def __init__(self, folder: Path, done: int, total: int):
-        super().__init__(folder, done, total)
-        self.folder, self.done, self.total = folder, done, total
 
 
 def _write(path: Path, text: str | bytes) -> None:

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from .errors import ArmboundError
+from .errors import ViewerError
 
 #: Frames per second of simulated time in the animation [1/s].
 FPS = 30.0
@@ -35,10 +35,6 @@ GHOST_RGBA = (0.30, 0.60, 1.00, 0.30)
 PATH_COLOR = 0x22AA44
 #: Radius of the torque markers at the joints [m], relative to the arm's size.
 MARKER_SCALE = 0.04
-
-
-class ViewerError(ArmboundError):
-    """A run folder that cannot be shown, or a server that cannot start."""
 
 
 @dataclass

@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..errors import NonFiniteInput  # noqa: F401 - re-exported
 from ..numerics import a_function
 from ..reference import Reference
 
@@ -104,8 +105,6 @@ class ControlOutput(NamedTuple):
     z2: np.ndarray
 
 
-class NonFiniteInput(ValueError):
-    """A controller was given a NaN or infinite input; no torque is returned."""
 
 
 @dataclass
