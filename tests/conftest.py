@@ -1,17 +1,31 @@
-"""Shared fixtures: the bundled paper scenarios."""
+"""Shared fixtures and helpers: the bundled paper scenarios, the Hypothesis profiles, and the
+bad-input harness (:func:`bad_input`)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
 
 # Property tests: the same examples on every run (derandomized), no deadline (the first call of a
-# compiled kernel compiles it), and MAX_EXAMPLES in test_properties.py per test.
-settings.register_profile("armbound", derandomize=True, deadline=None, print_blob=True,
-                          suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile("armbound")
+# compiled kernel compiles it). Two profiles, chosen by the environment variable
+# HYPOTHESIS_PROFILE: "dev" (the default: few examples, for a quick local run) and "ci" (the full
+# count; .ci/run selects it). Tests take their example count from the loaded profile.
+CI_EXAMPLES = 1000
+DEV_EXAMPLES = 25
+_COMMON = {"derandomize": True, "deadline": None, "print_blob": True, "suppress_health_check": [HealthCheck.too_slow]}
+settings.register_profile("ci", max_examples=CI_EXAMPLES, **_COMMON)
+settings.register_profile("dev", max_examples=DEV_EXAMPLES, **_COMMON)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+
+def examples(full: int) -> int:
+    """A test's example count: ``full`` under the "ci" profile, at most the profile's count
+    otherwise (for tests whose examples are expensive, with a ``full`` below the profile's)."""
+    return min(full, settings.default.max_examples)
+
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -41,3 +55,27 @@ def with_engine(setup, engine: str):
     """``setup`` with ``simulation.engine`` set (``"implicit"``, ``"fast"`` or ``"scipy"``)."""
     setup.simulation = setup.simulation.model_copy(update={"engine": engine})
     return setup
+
+
+def bad_input_lines(argv: list[str], capsys, *fragments: str) -> list[str]:
+    """Run ``armbound.cli.main(argv)`` on bad input and check how it fails: exit status 2, one or
+    more lines on stderr, each an ``armbound: error:`` line (a gains file reports all its errors
+    at once, one line each), no traceback, and every fragment in the message. Returns the lines."""
+    from armbound.cli import main
+
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert lines, "no message on stderr"
+    assert all(line.startswith("armbound: error:") for line in lines), err
+    for fragment in fragments:
+        assert fragment in err, (fragment, err)
+    return lines
+
+
+def bad_input(argv: list[str], capsys, *fragments: str) -> str:
+    """:func:`bad_input_lines`, and the first line. A test about a single error asserts that
+    there is one line with :func:`bad_input_lines` itself."""
+    return bad_input_lines(argv, capsys, *fragments)[0]

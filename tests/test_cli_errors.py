@@ -8,9 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from armbound.cli import main
-
-from conftest import PAPER, URDF
+from conftest import PAPER, URDF, bad_input_lines
 
 BASE = PAPER["B"].read_text()
 
@@ -27,26 +25,24 @@ def variant(tmp_path: Path, old: str, new: str, name: str = "bad.toml") -> Path:
 
 
 def run_bad(path: Path, capsys, *extra: str) -> str:
-    code = main(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    assert str(path) in lines[0]
+    """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
+    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra],
+                            capsys, str(path))
+    assert len(lines) == 1, lines
     return lines[0]
 
 
 CASES = [
-    # (old, new, expected fragments: key and value)
+    # (old, new, expected fragments: key and value, and armbound's reason where it gives one; a
+    # range or type check's sentence is pydantic's and not pinned)
     ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0]", ["controller.K", "[100.0, 100.0]", "3 joints"]),
-    ("K = [100.0, 100.0, 100.0]", "K = [0.0, 100.0, 100.0]", ["controller.K[0]", "= 0.0", "greater than 0"]),
-    ("K = [100.0, 100.0, 100.0]", "K = [-5, 100.0, 100.0]", ["controller.K[0]", "= -5", "greater than 0"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [0.0, 100.0, 100.0]", ["controller.K[0]", "= 0.0"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [-5, 100.0, 100.0]", ["controller.K[0]", "= -5"]),
     ("K1 = [10.0, 10.0, 10.0]", "K1 = [10.0, 0.0, 10.0]", ["controller.K1[1]", "= 0.0"]),
     ("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [1.0, 2.0, 0.0]", ["controller.mu_plus[2]", "= 0.0"]),
-    ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-2.0, 0.5, -2.0]", ["controller.mu_minus[1]", "= 0.5", "less than 0"]),
-    ("K = [100.0, 100.0, 100.0]", "K = [nan, 100.0, 100.0]", ["controller.K[0]", "nan", "finite"]),
-    ("K = [100.0, 100.0, 100.0]", "K = \"stiff\"", ["controller.K", "'stiff'", "list"]),
+    ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-2.0, 0.5, -2.0]", ["controller.mu_minus[1]", "= 0.5"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [nan, 100.0, 100.0]", ["controller.K[0] = nan"]),
+    ("K = [100.0, 100.0, 100.0]", "K = \"stiff\"", ["controller.K = 'stiff'"]),
     ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0, 100.0]\nKp = 3", ["controller.Kp", "= 3", "unknown key"]),
     ("[simulation]", "[simulaton]", ["simulaton", "unknown key"]),
     ("duration = 20.0", "duration = -1.0", ["simulation.duration", "= -1.0"]),
@@ -66,8 +62,8 @@ def test_bad_gains_file(tmp_path, capsys, old, new, fragments):
 
 
 def test_toml_syntax_error(tmp_path, capsys):
-    line = run_bad(variant(tmp_path, "K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0"), capsys)
-    assert "TOML syntax error" in line and "line" in line
+    path = variant(tmp_path, "K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0")
+    assert f"{path}: TOML syntax error" in run_bad(path, capsys)
 
 
 def test_missing_file(tmp_path, capsys):
@@ -131,18 +127,14 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     (two values out of range and an unknown key), then, once those are fixed, the build's (a
     start outside the limits on two joints, a reference beyond both limits and the velocity limit
     of one joint, and a K1 that leaves no budget)."""
-    from conftest import PAPER
-
     text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"',
                                           f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
     bad = text.replace("K = [", "K = [-1.0, ", 1).replace("[simulation]", "[simulation]\nspeed = 3", 1).replace("rtol = 1e-6", "rtol = -1.0")
     p = tmp_path / "schema.toml"
     p.write_text(bad)
-    assert main(["run", str(p), "--no-progress"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    err = bad_input_lines(["run", str(p), "--no-progress"], capsys,
+                          "simulation.speed = 3: unknown key", "simulation.rtol", "controller.K")
     assert len(err) >= 3 and all(line.startswith(f"armbound: error: {p}: ") for line in err), err
-    joined = "\n".join(err)
-    assert "simulation.speed = 3: unknown key" in joined and "simulation.rtol" in joined and "controller.K" in joined
     assert err[0].startswith(f"armbound: error: {p}: simulation.speed"), err  # unknown keys first
     ur5 = (PAPER["A"].parent / "ur5.toml").read_text()
     ur5 = ur5.replace("q = [0.1, -1.4, 1.4, -1.5, -1.5, 0.1]", "q = [10.0, -10.0, 1.4, -1.5, -1.5, 0.1]")
@@ -150,11 +142,9 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     ur5 = ur5.replace("K1 = [40.0, 40.0, 40.0, 10.0, 10.0, 10.0]", "K1 = [40.0, 40.0, 40.0, 30.0, 10.0, 10.0]")
     p = tmp_path / "build.toml"
     p.write_text(ur5)
-    assert main(["run", str(p), "--no-progress"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    errors = [line for line in err if line.startswith("armbound: error:")]
+    errors = bad_input_lines(["run", str(p), "--no-progress"], capsys)
     joined = "\n".join(errors)
-    assert len(errors) == 6, err
+    assert len(errors) == 6, errors
     assert "controller.K1[3] = 30.0: leaves no budget" in joined
     assert "reference: q_d of joint 'wrist_3_joint' reaches 7 rad" in joined
     assert "reference: q_d of joint 'wrist_3_joint' reaches -7 rad" in joined

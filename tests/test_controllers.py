@@ -75,13 +75,60 @@ def test_torque_within_bounds_for_random_and_extreme_inputs(scale):
             assert np.all(tau >= c.torque_lower), (c.kind, tau)
 
 
-def test_bounds_are_reached_at_the_corners():
-    """The bounds are tight: with z1, z2 far negative and a large positive estimate the torque
-    approaches mu_c^+ (and mu_c^- the other way)."""
-    c = controllers()[0]
-    tau = c.evaluate(0.0, np.array([-50.0] * 3), np.array([-1e6] * 3), np.zeros(0)).tau
-    # f huge and of either sign here; the tanh terms are saturated at +1 + k1
-    assert np.all(tau >= 1.0 + 10.0 - 2.0 - 1e-12)
+class GravityModel:
+    """f = G = ``g`` whatever the state: M tiny (1e-12 I, so that M alpha' < 1e-3 at the speeds
+    below), no C."""
+
+    def __init__(self, g: float):
+        self.g = g
+
+    def mass_matrix(self, q):
+        return 1e-12 * np.eye(3)
+
+    def coriolis_matrix(self, q, dq):
+        return np.zeros((3, 3))
+
+    def gravity(self, q):
+        return np.full(3, self.g)
+
+
+def corner_controllers(sign: float):
+    """The three controllers with a compensation beyond the budget on the side ``sign``: the
+    model's f = sign 1e4, or weights theta_hat = sign 1e3 on a one-node network with phi = 1
+    (psi_hat = theta_hat)."""
+    ref = paper_reference()
+    net = RBFNetwork.constant(3, np.ones(3), 0.0, 12)
+    obs = HighGainObserver(1.0, 0.0007)
+    return [
+        ModelBasedController(PAPER_GAINS, ref, model=GravityModel(sign * 1e4)),
+        StateFeedbackNN(PAPER_GAINS, ref, network=net, theta0=sign * 1e3),
+        OutputFeedbackNN(PAPER_GAINS, ref, network=net, observer=obs, theta0=sign * 1e3),
+    ]
+
+
+@pytest.mark.parametrize("sign,bound", [(1.0, [12.0, 13.0, 13.0]), (-1.0, [-13.0, -12.0, -13.0])],
+                         ids=["upper", "lower"])
+def test_both_bounds_are_reached_at_the_corners(sign, bound):
+    """Both asymmetric bounds are tight. mu = -tanh z1 - K1 tanh z2 + B tanh(psi / B): with the
+    tracking error z1 = q - q_d and the velocity error z2 growing towards -inf and a compensation
+    beyond mu^+, the torque rises to mu_c^+ = 1 + K1 + mu^+ = (12, 13, 13); with the errors towards
+    +inf and a compensation below mu^-, it falls to mu_c^- = -1 - K1 + mu^- = (-13, -12, -13).
+    With |z1| = e and |z2| > 500 (K1 tanh z2 saturated) and the budget term at mu^+-, the distance
+    to the bound is 1 - tanh e: 0.54 at e = 0.5, 0 (to 1e-12) at e = 20 and 50, for every
+    controller; the torque never passes the bound."""
+    t = 0.0
+    qd, dqd = paper_reference()(t).q, paper_reference()(t).dq
+    for c in corner_controllers(sign):
+        for e in (0.5, 1.0, 2.0, 5.0, 20.0, 50.0):
+            q, dq = qd - sign * e, dqd - sign * 1e3 * e  # z1 = -sign e, z2 < -sign 500
+            xc = c.initial_state()
+            if not c.uses_velocity:  # the observer's estimate pi2 / rho is the velocity
+                xc[-3:] = dq * 0.0007
+            out = c.evaluate(t, q, dq if c.uses_velocity else None, xc)
+            assert np.all(-sign * out.z2 > 500), (c.kind, out.z2)
+            assert np.all(sign * out.tau <= sign * np.array(bound)), (c.kind, e, out.tau)
+            gap = sign * (np.array(bound) - out.tau)
+            np.testing.assert_allclose(gap, 1.0 - np.tanh(e), rtol=0, atol=1e-12, err_msg=f"{c.kind}, e = {e}")
 
 
 def test_model_based_term_is_f_inside_the_budget():
@@ -105,13 +152,32 @@ def test_model_based_term_is_f_inside_the_budget():
 
 
 def test_output_feedback_ignores_measured_velocity():
-    """The output-feedback controller reads x2 from its observer only."""
+    """The output-feedback controller reads x2 from its observer only: q'_hat = pi2 / rho. Given
+    any measured velocity (none, zero, small, large, of either sign, up to 1e300), its torque and
+    internal-state derivative are identical (bit for bit) to those without one, and the torque is
+    the state-feedback law's at the velocity q'_hat (to 1e-14)."""
     c = controllers()[2]
+    sf = controllers()[1]
     assert not c.uses_velocity
     xc = np.random.default_rng(3).normal(size=c.n_states)
-    a = c.evaluate(0.5, np.ones(3), None, xc)
-    np.testing.assert_allclose(c.velocity_estimate(xc), xc[-3:] / 0.0007)
-    assert a.xc_dot.shape == (c.n_states,)
+    v_hat = xc[-3:] / 0.0007
+    np.testing.assert_allclose(c.velocity_estimate(xc), v_hat, rtol=1e-15)
+    q = np.array([0.3, 0.5, -0.2])
+    ref = c.evaluate(0.5, q, None, xc)
+    assert ref.xc_dot.shape == (c.n_states,)
+    k = sf.n_states
+    want = sf.evaluate(0.5, q, v_hat, xc[:k])
+    np.testing.assert_allclose(ref.tau, want.tau, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(ref.xc_dot[:k], want.xc_dot, rtol=1e-14, atol=1e-300)
+    # the velocities below change the torque of a law that reads them, by more than 1 N m:
+    for dq in ([0.0, 0.0, 0.0], [1e-3, -2.0, 0.5], [1e3, -1e3, 1e3]):
+        assert np.max(np.abs(sf.evaluate(0.5, q, np.array(dq), xc[:k]).tau - ref.tau)) > 1.0, dq
+    for dq in ([0.0, 0.0, 0.0], [1e-3, -2.0, 0.5], list(v_hat), [1e3, -1e3, 1e3], [-1e6, 1e6, 3e6],
+               [1e12, -1e12, 0.0], [1e300, -1e300, 1e300]):
+        out = c.evaluate(0.5, q, np.array(dq), xc)
+        np.testing.assert_array_equal(out.tau, ref.tau, err_msg=str(dq))
+        np.testing.assert_array_equal(out.xc_dot, ref.xc_dot, err_msg=str(dq))
+        np.testing.assert_array_equal(out.z2, ref.z2, err_msg=str(dq))
 
 
 @pytest.mark.parametrize("field,value", [("K", 0.0), ("K1", -1.0), ("mu_plus", 0.0), ("mu_minus", 0.0)])

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from armbound.cli import main
 
-from conftest import EXAMPLES, ROOT
+from conftest import EXAMPLES, ROOT, examples
 
 #: key -> (values the schema accepts, its edges included; values just beyond them)
 RANGES = {
@@ -38,6 +38,8 @@ RANGES = {
     "rho": ([1e-5, 1e-3, 1e-2], [1e-9, 0.0]),
 }
 CONTROLLERS = ["state_feedback", "output_feedback", "model_based"]
+#: Examples under HYPOTHESIS_PROFILE=ci (each runs armbound); the "dev" profile runs at most its own
+#: count (conftest.examples).
 MAX_EXAMPLES = int(os.environ.get("ARMBOUND_FUZZ_EXAMPLES", "40"))
 
 
@@ -106,7 +108,8 @@ def gains_files(draw) -> dict:
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@settings(max_examples=MAX_EXAMPLES, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(max_examples=examples(MAX_EXAMPLES),
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(raw=gains_files())
 def test_any_gains_file_runs_or_fails_in_one_line(raw, tmp_path_factory, capsys):
     capsys.readouterr()  # the fixture is shared by the examples: start from nothing

@@ -20,30 +20,33 @@ import pytest
 
 from armbound.cli import main
 
-from conftest import PAPER, as_in_a_terminal
+from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines
 
 BAD = Path(__file__).parent / "data" / "bad"
 
-#: Each corpus file and what its message must contain: the key and the value, and the reason.
+#: Each corpus file and what its message must contain: the key and the value, and armbound's
+#: reason. Where the reason is a library's sentence (pydantic's range and type checks, tomllib's
+#: syntax error, expat's XML error), only armbound's part is pinned (the key and value, "TOML
+#: syntax error", "malformed XML"), so that a library upgrade does not break the suite.
 CORPUS = {
-    "toml_syntax.toml": ["TOML syntax error", "Unclosed array", "line 16"],
-    "wrong_type.toml": ["controller.K = 'stiff'", "valid list"],
+    "toml_syntax.toml": ["TOML syntax error"],
+    "wrong_type.toml": ["controller.K = 'stiff'"],
     "wrong_length.toml": ["controller.K = [100.0, 100.0]", "has 2 entries, the robot has 3 joints"],
-    "nan_value.toml": ["controller.K1[1] = nan", "finite number"],
-    "inf_value.toml": ["controller.mu_plus[1] = inf", "finite number"],
+    "nan_value.toml": ["controller.K1[1] = nan"],
+    "inf_value.toml": ["controller.mu_plus[1] = inf"],
     "unknown_key.toml": ["controller.Kd = [1.0, 1.0, 1.0]", "unknown key"],
     "unknown_section.toml": ["simulaton = {'duration': 0.1}", "unknown key"],
     "missing_section.toml": ["controller", "is required"],
-    "negative_duration.toml": ["simulation.duration = -1.0", "greater than 0"],
-    "absurd_duration.toml": ["simulation.duration = 1000000000.0", "less than or equal to 100000"],
-    "negative_step.toml": ["simulation.max_step = -0.001", "greater than 0"],
+    "negative_duration.toml": ["simulation.duration = -1.0"],
+    "absurd_duration.toml": ["simulation.duration = 1000000000.0"],
+    "negative_step.toml": ["simulation.max_step = -0.001"],
     "absurd_step.toml": ["simulation.output_dt = 100.0", "exceeds simulation.duration = 0.1"],
     "rtol_below_eps.toml": ["simulation.rtol = 1e-17", "below what double precision resolves", "2.2e-15"],
     "output_grid_too_fine.toml": ["simulation.output_dt = 1e-06", "100,000,000,002 samples", "GiB"],
     "max_step_too_small.toml": ["simulation.max_step = 1e-12", "forces at least 1e+13 steps"],
-    "control_rate_too_high.toml": ["simulation.control_rate = 10000000.0", "less than or equal to 100000"],
+    "control_rate_too_high.toml": ["simulation.control_rate = 10000000.0"],
     "control_periods_too_many.toml": ["simulation.control_rate = 10000.0", "1e+09 control periods"],
-    "network_nodes_too_many.toml": ["network.nodes = 1048576", "less than or equal to 65536"],
+    "network_nodes_too_many.toml": ["network.nodes = 1048576"],
     "name_is_a_path.toml": ["name = '../../escape'", "not a path"],
     "network_width_underflows.toml": ["network.width = 1e-200", "squared width"],
     "network_width_overflows.toml": ["network.width = 1e+200", "squared width"],
@@ -51,7 +54,7 @@ CORPUS = {
     "missing_urdf.toml": ["robot.urdf = '../../../urdf/nothere.urdf'", "no such file"],
     "urdf_is_a_directory.toml": ["robot.urdf = '../../../urdf'", "is not a file"],
     "gains_is_a_directory.toml": ["is a directory, expected a TOML gains file"],
-    "urdf_malformed_xml.toml": ["robot.urdf = 'malformed.urdf'", "malformed XML: mismatched tag: line 4"],
+    "urdf_malformed_xml.toml": ["robot.urdf = 'malformed.urdf'", "malformed XML"],
     "urdf_not_a_robot.toml": ["robot.urdf = 'not_a_robot.urdf'", "its root element is <html>, not <robot>"],
     "urdf_floating_base.toml": ["robot.urdf = '../urdf/floating_base.urdf'", "floating base"],
     "urdf_zero_mass.toml": ["robot.urdf = 'zero_mass.urdf'", "link 'a' has mass 0 kg but a non-zero inertia"],
@@ -96,13 +99,9 @@ def test_every_corpus_file_is_checked():
 @pytest.mark.parametrize("name", sorted(CORPUS))
 def test_bad_input(name, tmp_path, capsys):
     path = BAD / name
-    code = main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")])
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert err.count("\n") == 0 and "Traceback" not in err, err
-    assert err.startswith(f"armbound: error: {path}"), err
-    for fragment in CORPUS[name]:
-        assert fragment in err, (fragment, err)
+    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
+                            capsys, *CORPUS[name])
+    assert len(lines) == 1 and lines[0].startswith(f"armbound: error: {path}: "), lines
     assert not (tmp_path / "out").exists()  # nothing was run
 
 
@@ -192,7 +191,6 @@ def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):
     args = ["run", str(PAPER["A"]), "--duration", "0.05", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]
     assert main(args) == 0
     before = (out / "metrics.json").read_bytes()
-    assert main(args) == 2
-    assert "folder exists and is not empty (use --overwrite)" in capsys.readouterr().err
+    bad_input(args, capsys, "folder exists and is not empty (use --overwrite)")
     assert (out / "metrics.json").read_bytes() == before
     assert main(args + ["--overwrite"]) == 0

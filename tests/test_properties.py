@@ -2,15 +2,16 @@
 [mu_c^-, mu_c^+] for any finite state, reference, weights and gains in their valid ranges,
 including extreme magnitudes; non-finite inputs raise instead of giving a torque.
 
-The profile (conftest.py) is derandomized, so the examples are the same on every run, with
-``MAX_EXAMPLES`` examples per test.
+The Hypothesis profile (conftest.py) is derandomized, so the examples are the same on every run,
+and sets the number of examples per test: 1000 under HYPOTHESIS_PROFILE=ci, 25 under "dev" (the
+default).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from armbound.controllers import BoundedGains, ModelBasedController, OutputFeedbackNN, StateFeedbackNN
@@ -19,8 +20,6 @@ from armbound.observer import HighGainObserver
 from armbound.rbf import RBFNetwork
 from armbound.realtime import SampledController
 from armbound.reference import Sinusoid
-
-MAX_EXAMPLES = 1000
 
 
 def magnitudes(lo: float, hi: float):
@@ -78,7 +77,6 @@ class _RandomModel:
         return self.g
 
 
-@settings(max_examples=MAX_EXAMPLES)
 @given(problems(), magnitudes(1e-6, 1e12), st.integers(0, 2**32 - 1))
 def test_model_based_torque_is_bounded(problem, scale, seed):
     n, gains, ref, q, dq, t = problem
@@ -86,7 +84,6 @@ def test_model_based_torque_is_bounded(problem, scale, seed):
     _check(c.evaluate(t, q, dq, c.initial_state()).tau, gains)
 
 
-@settings(max_examples=MAX_EXAMPLES)
 @given(problems(), magnitudes(1e-6, 1e12), st.integers(0, 2**32 - 1))
 def test_state_feedback_torque_is_bounded(problem, weight_scale, seed):
     """The NumPy controller and the compiled sampled-data step, for weights of any size."""
@@ -99,7 +96,6 @@ def test_state_feedback_torque_is_bounded(problem, weight_scale, seed):
     _check(rt.step(t, q, dq), gains)
 
 
-@settings(max_examples=MAX_EXAMPLES)
 @given(problems(), magnitudes(1e-6, 1e6), magnitudes(1e-6, 1e12), magnitudes(1e-6, 1e-1),
        st.integers(0, 2**32 - 1))
 def test_output_feedback_torque_is_bounded_during_peaking(problem, weight_scale, pi_scale, rho, seed):
@@ -115,7 +111,6 @@ def test_output_feedback_torque_is_bounded_during_peaking(problem, weight_scale,
     _check(rt.step(t, q), gains)
 
 
-@settings(max_examples=MAX_EXAMPLES)
 @given(problems(), st.sampled_from([np.nan, np.inf, -np.inf]), st.sampled_from(["t", "q", "dq"]),
        st.integers(0, 2), st.sampled_from(["model_based", "state_feedback", "output_feedback"]))
 def test_non_finite_input_raises(problem, bad, where, index, kind):

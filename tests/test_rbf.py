@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 
 from armbound.rbf import RBFNetwork
 
@@ -39,12 +40,28 @@ def test_phi_values():
 
 
 def test_adaptation_law():
-    """theta_i' = -gamma_i (phi z2_i + varsigma theta_i), row by row."""
+    """theta_i' = -gamma_i (phi z2_i + varsigma theta_i) and psi_hat_i = theta_i^T phi, row by row,
+    against a direct loop over the nodes (phi_j = exp(-||Z - c_j||^2 / eta^2) summed by hand),
+    two joints with different gamma_i, to 1e-13 of the summed magnitudes (1e-15 per weight)."""
+    import math
+
     rng = np.random.default_rng(2)
-    net = RBFNetwork.paper(1, np.array([3.0]), 0.25)
-    theta = rng.normal(size=(1, 16))
-    phi = net.phi(rng.normal(size=4))
-    z2 = np.array([0.4])
-    expected = -3.0 * (phi * 0.4 + 0.25 * theta[0])
-    np.testing.assert_allclose(net.theta_dot(theta, phi, z2)[0], expected, rtol=1e-15)
-    np.testing.assert_allclose(net.output(theta, phi), theta @ phi)
+    gamma, varsigma = [3.0, 0.5], 0.25
+    net = RBFNetwork.paper(2, np.array(gamma), varsigma)
+    z = rng.normal(size=8)
+    theta = rng.normal(size=(2, 256))
+    z2 = np.array([0.4, -1.7])
+    # the paper's layout: centres on {-1, 1}^8, eta^2 = 1
+    phi = [math.exp(-sum((zk - ck) ** 2 for zk, ck in zip(z, c)) / 1.0) for c in net.centres.tolist()]
+    np.testing.assert_allclose(net.phi(z), phi, rtol=1e-13, atol=0)
+    dtheta = net.theta_dot(theta, np.array(phi), z2)
+    psi = net.output(theta, np.array(phi))
+    assert dtheta.shape == (2, 256) and psi.shape == (2,)
+    for i in range(2):
+        want_psi = math.fsum(theta[i, j] * phi[j] for j in range(256))
+        scale = math.fsum(abs(theta[i, j] * phi[j]) for j in range(256))  # against cancellation
+        assert psi[i] == pytest.approx(want_psi, rel=0, abs=1e-13 * scale)
+        for j in range(256):
+            want = -gamma[i] * (phi[j] * z2[i] + varsigma * theta[i, j])
+            scale = gamma[i] * (abs(phi[j] * z2[i]) + varsigma * abs(theta[i, j]))
+            assert dtheta[i, j] == pytest.approx(want, rel=0, abs=1e-15 * scale), (i, j)

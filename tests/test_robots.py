@@ -12,6 +12,8 @@ from armbound.build import load
 from armbound.cli import main
 from armbound.simulation import simulate
 
+from conftest import bad_input_lines
+
 UR5 = """
 name = "ur5_model_based"
 [robot]
@@ -95,11 +97,10 @@ def test_panda_with_locked_fingers(tmp_path):
 
 
 def run_bad(path, capsys) -> str:
-    code = main(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out")])
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in err and str(path) in lines[0]
+    """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
+    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out")],
+                            capsys, str(path))
+    assert len(lines) == 1, lines
     return lines[0]
 
 
@@ -126,9 +127,8 @@ def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
         lines = text.splitlines()
         text = "\n".join(f"{key} = {vec}" if ln.startswith(f"{key} = ") else ln for ln in lines)
     path = write(tmp_path, text)
-    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and "Traceback" not in "\n".join(err), err  # one line per joint
+    err = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")], capsys)
+    assert len(err) == 2, err  # one line per joint
     for line, joint in zip(err, ("joint1", "joint2")):
         assert "controller.mu_plus" in line and "no effort limit" in line and repr(joint) in line, line
 

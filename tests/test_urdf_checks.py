@@ -10,7 +10,7 @@ import pytest
 from armbound.cli import main
 from armbound.urdf_checks import check_urdf
 
-from conftest import ROOT
+from conftest import ROOT, bad_input_lines
 
 DATA = Path(__file__).parent / "data" / "urdf"
 
@@ -55,10 +55,9 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
 ])
 def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
     path = gains(tmp_path, DATA / name, n=2 if name == "no_inertias.urdf" else 1)
-    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and str(path) in err[0] and "robot.urdf" in err[0] and name in err[0], err
-    assert fragment in err[0], err
+    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
+                            capsys, str(path), "robot.urdf", name, fragment)
+    assert len(lines) == 1, lines
 
 
 @pytest.mark.parametrize("name,n,fragment", [
@@ -79,11 +78,25 @@ def test_missing_effort_warns_and_blocks_derived_budgets(tmp_path, capsys):
     assert "controller.mu_plus: is needed: joint 'j1' has no effort limit in the URDF" in err
 
 
-def test_bundled_and_standard_robots_pass_cleanly():
-    """The bundled URDFs have no errors and no warnings (the RRP arm's degenerate but positive
-    semi-definite inertias are allowed)."""
-    for urdf in (ROOT / "urdf").glob("*.urdf"):
+def test_bundled_urdfs_pass_cleanly():
+    """The bundled URDFs (urdf/) have no errors and no warnings (the RRP arm's degenerate but
+    positive semi-definite inertias are allowed)."""
+    urdfs = sorted((ROOT / "urdf").glob("*.urdf"))
+    assert urdfs
+    for urdf in urdfs:
         assert check_urdf(urdf) == ([], []), urdf
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "z1", "ur10", "xarm7", "kinova", "so101"])
+def test_standard_robots_pass_cleanly(name):
+    """The standard robots armbound drives by name (example-robot-data), with their package folder
+    for the meshes and the joints armbound locks: no errors and no warnings (each has every
+    limit)."""
+    from armbound.robots import describe
+
+    info = describe(name)
+    assert info.problem is None, info.problem
+    assert check_urdf(info.urdf, [info.package_dir], tuple(info.lock)) == ([], []), info.urdf
 
 
 def test_a_mimic_joint_whose_leader_is_locked_passes_and_is_locked_with_it(tmp_path, capsys):
