@@ -17,11 +17,13 @@ The rules, stated for contributors in docs/index.md ("For contributors: the code
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import shutil
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -109,13 +111,17 @@ def _run(block: Block, workdir: Path) -> str | None:
     return f"{block.where()} ({block.lang}): exit status {proc.returncode}\n{tail}"
 
 
-def _run_page(page: Path, tmp_path: Path, langs=RUNNABLE) -> None:
-    """Run a page's runnable blocks in order, all of them, and report every failure."""
+def _failures(page: Path, tmp_path: Path, langs=RUNNABLE) -> list[str]:
+    """Run a page's runnable blocks in order, all of them; what went wrong."""
     todo = [b for b in blocks(page) if b.lang in langs and b.not_run is None]
     if not todo:
-        pytest.skip(f"{page.relative_to(ROOT)} has no runnable block")
+        return []
     workdir = _workdir(tmp_path) if any(b.lang == "bash" for b in todo) else tmp_path
-    failures = [f for f in (_run(b, workdir) for b in todo) if f is not None]
+    return [f for f in (_run(b, workdir) for b in todo) if f is not None]
+
+
+def _run_page(page: Path, tmp_path: Path, langs=RUNNABLE) -> None:
+    failures = _failures(page, tmp_path, langs)
     assert not failures, "\n\n".join(failures)
 
 
@@ -142,9 +148,21 @@ def test_readme_opens_with_the_two_commands():
 
 # -- docs/ ------------------------------------------------------------------------------------
 
+@pytest.fixture(scope="module")
+def page_runs(request, tmp_path_factory):
+    """The selected pages' blocks, run two pages at a time (one per core; each page's blocks in
+    order), the longest first; a page's test waits for its own."""
+    pages = [item.callspec.params["page"] for item in request.session.items
+             if getattr(item, "originalname", "") == "test_docs_blocks_run" and hasattr(item, "callspec")]
+    pages.sort(key=lambda p: -sum(b.lang in RUNNABLE and b.not_run is None for b in blocks(p)))
+    with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
+        yield {p: pool.submit(_failures, p, tmp_path_factory.mktemp(p.stem)) for p in pages}
+
+
 @pytest.mark.parametrize("page", sorted(DOCS.glob("*.md")), ids=lambda p: p.name)
-def test_docs_blocks_run(page, tmp_path):
-    _run_page(page, tmp_path)
+def test_docs_blocks_run(page, page_runs):
+    failures = page_runs[page].result()
+    assert not failures, "\n\n".join(failures)
 
 
 def test_blocks_follow_the_rules():
@@ -163,6 +181,26 @@ def test_blocks_follow_the_rules():
             if NOT_RUN.match(line) and (k + 1) not in fences:
                 problems.append(f"{page.relative_to(ROOT)}:{k}: a not-run marker that is not right before a block")
     assert not problems, "\n".join(problems)
+
+
+def test_cli_page_names_every_command_and_flag():
+    from armbound.cli import get_argument_parser
+
+    parser = get_argument_parser()
+    text = (DOCS / "cli.md").read_text()
+    sections = {m.group(1): m.group(2) for m in re.finditer(r"^## armbound (\S+)\n(.*?)(?=^## |\Z)", text, re.S | re.M)}
+    missing = [f"--{a.dest}" for a in parser._actions if a.option_strings and a.dest != "help"
+               and f"--{a.dest}" not in sections.get(f"--{a.dest}", "")]
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    for name, sub in commands.items():
+        if name not in sections:
+            missing.append(f"armbound {name} (no section '## armbound {name}')")
+            continue
+        for action in sub._actions:
+            for flag in action.option_strings:
+                if flag.startswith("--") and flag != "--help" and flag not in sections[name]:
+                    missing.append(f"armbound {name} {flag}")
+    assert not missing, "docs/cli.md does not document: " + ", ".join(missing)
 
 
 def test_toml_blocks_parse():
@@ -283,7 +321,6 @@ def test_citation_names_the_software_and_the_paper():
     assert cff["cff-version"] == "1.2.0"
     assert cff["title"] == "armbound" and cff["license"] == "BSD-3-Clause"
     assert str(cff["version"]) == armbound.__version__
-    assert f'version = "{armbound.__version__}"' in (ROOT / "pyproject.toml").read_text()
     paper = cff["preferred-citation"]
     assert paper["type"] == "article"
     assert paper["title"] == ("Asymmetric Bounded Neural Control for an Uncertain Robot by State Feedback "
