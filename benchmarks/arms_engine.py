@@ -1,5 +1,5 @@
 """Wall time of the implicit engine on fixed-base example-robot-data arms, against the UR5's in
-the same process (the README, "Engines").
+the same process (docs/results.md, "Other arms").
 
 Each arm runs 20 s of state feedback in continuous time with the default network, a reference
 of its own frequency and phase per joint (0.3 rad, or a quarter of the joint's range, about the

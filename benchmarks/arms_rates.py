@@ -1,5 +1,5 @@
-"""Output feedback and sampled-data control on arms with light wrists: the table in the README
-("Gains, rates and observers for a real loop").
+"""Output feedback and sampled-data control on arms with light wrists: the table in docs/results.md
+("Rates and observers on six arms").
 
 Each arm runs 20 s with the gains the rule chooses (the gains files leave K, K1 and rho out),
 the default network, and a reference with its own frequency and phase per joint, starting 0.05 rad

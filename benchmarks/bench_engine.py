@@ -14,13 +14,13 @@ For each it runs, on the same 0.01 s output grid:
   right-hand side calling Pinocchio's ABA, the network evaluated directly); one run;
 * rk45: armbound's compiled Dormand-Prince (engine = "fast"), at the file's tolerances;
 * implicit: armbound's RODAS4 (engine = "implicit"), at the file's tolerances, and at rtol 1e-4
-  (atol 1e-6), the loosest tolerance the README quotes;
+  (atol 1e-6), the loosest tolerance docs/results.md quotes;
 
 and reports wall time (armbound: the median of three runs, after a warm-up that compiles or
 loads the kernels), right-hand-side and Jacobian evaluations, steps and rejected steps, and
 max |q - q_tight| where q_tight is the implicit engine's solution at rtol 1e-10, atol 1e-12 (the
 tests check it against the compiled RK45's at the same tolerances). IV-C is compared where
-|q3| >= 0.2 m: near q3 = 0 its loop chatters (the README, "Deviations"). The speed-up of a row
+|q3| >= 0.2 m: near q3 = 0 its loop chatters (docs/method.md, "Deviations from the paper"). The speed-up of a row
 is the naive wall time over its own. It also records the implicit engine's traced peak memory
 and times one sampled-data controller step (state and time in, torque out, internal state
 advanced) for the paper's network (n = 3, l = 4096), the call a 1 kHz real-time loop would make.

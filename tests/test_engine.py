@@ -131,7 +131,7 @@ def test_coefficient_form_run_matches_full_state_run(key):
 def test_fast_engine_agrees_with_naive_reference(key, duration):
     """armbound's simulator and the naive solve_ivp baseline agree to 1e-5 in q (both RK45,
     rtol 1e-6, atol 1e-8). IV-C: compared where |q3| >= 0.2 m, outside the sensitive window
-    around its first crossing of q3 = 0 (README, "Deviations")."""
+    around its first crossing of q3 = 0 (docs/method.md, "Deviations from the paper")."""
     setup = with_engine(load(PAPER[key]), "fast")
     res = simulate(setup, duration=duration)
     t_eval = res.trajectory.t[::10]

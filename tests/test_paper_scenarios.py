@@ -11,7 +11,7 @@ from armbound.simulation import simulate
 
 from conftest import PAPER
 
-# Upper limits on max |z1| over [10, 20] s ([rad] or [m]); measured values in the README.
+# Upper limits on max |z1| over [10, 20] s ([rad] or [m]); measured values in docs/results.md.
 MAX_Z1 = {"A": 1e-2, "B": 1e-2, "C": 0.1}
 
 
@@ -85,7 +85,7 @@ def test_output_feedback_converged_away_from_q3_crossings():
     """IV-C over [0, 4] s: 100x tighter tolerances change q by less than 1e-5 wherever
     |q3| >= 0.2 m. While |q3| < 0.2 m (M22 < 1.3e-2 kg m^2 against the observer's lag) joint 2
     oscillates with sensitive dependence on initial conditions: there a 1e-9 rad change of
-    q2(0) moves q2 by ~0.1 rad, whatever the tolerance (README, "Deviations"); the loop contracts
+    q2(0) moves q2 by ~0.1 rad, whatever the tolerance (docs/method.md, "Deviations from the paper"); the loop contracts
     again afterwards, which this test checks on the samples after the crossing at t = pi."""
     base = simulate(load(PAPER["C"]), duration=4.0)
     tight = simulate(_tightened(load(PAPER["C"])), duration=4.0)

@@ -606,7 +606,7 @@ def _check_rates(setup, strict: bool) -> None:
     if setup.chosen:
         g = setup.controller.gains
         picked = ", ".join(f"{k} = [{', '.join(f'{x:.3g}' for x in getattr(g, k))}]" for k in setup.chosen)
-        print(f"armbound: {where}: the gain rule chose {picked} (README, \"Gains, rates and observers\")",
+        print(f"armbound: {where}: the gain rule chose {picked} (docs/method.md, \"The gain rule\")",
               file=sys.stderr)
     for v in check_rates(setup):
         if strict:

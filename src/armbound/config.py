@@ -1,9 +1,9 @@
 """Gains files: one TOML file per scenario, validated before anything runs.
 
-Every section and key is documented in the README ("Gains-file schema"). Unknown keys, wrong
+Every section and key is documented in docs/gains.md, generated from this module. Unknown keys, wrong
 types, non-finite numbers, vectors of the wrong length and gains out of range are errors that name
 the file, the key and the value; nothing falls back to a default silently (the documented defaults
-are listed in the README).
+are listed in docs/gains.md).
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
 
 
-#: The default ("learning") design (README, "Does the network learn?"): without gamma, each
+#: The default ("learning") design (docs/learning.md): without gamma, each
 #: joint's gamma_i = LEARNING_RATE * K1_i / s, where s is the mean of ||phi||^2 along the
 #: reference, so that the network's error along the path decays through the z2 feedback at
 #: LEARNING_RATE [1/s]; no sigma-modification leak, so what is learned is kept; the reference

@@ -162,7 +162,7 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
     def text(K=None, K1=None, mu=None, limited=None) -> str:
         lines = [
             f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
-            "# It runs as is: `armbound run " + out.name + "`. The rules behind each value are in the docs",
+            "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
             "# (\"armbound init\"); `armbound inspect " + target + "` shows the robot's joints and limits.",
             f'name = "{t.label}"',
             f'description = "{t.label}, {controller.replace("_", "-")} control, bounds from the URDF efforts"',
@@ -190,7 +190,7 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
         ]
         if K is not None:
             lines += [
-                "# From the gain rule (docs, \"Gains, rates and observers\"): K1_i = max(min(0.5 effort_i, 250 M_ii),",
+                "# From the gain rule (docs/method.md, \"The gain rule\"): K1_i = max(min(0.5 effort_i, 250 M_ii),",
                 "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference.",
                 "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
                 f"K = {_vec(K)}   # [1/s]",
