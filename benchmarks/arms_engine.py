@@ -45,9 +45,9 @@ ARMS = {
 
 
 def _plant(robot: dict):
-    """The plant of a robot section (as armbound.build loads it), for its limits and efforts."""
-    from armbound.plant import PinocchioPlant
-    from armbound.robots import robot_urdf
+    """The plant of a robot section (as armbound.io.build loads it), for its limits and efforts."""
+    from armbound.sim.plant import PinocchioPlant
+    from armbound.sim.robots import robot_urdf
 
     locked = robot.get("locked_joints", [])
     if "name" in robot:
@@ -84,9 +84,9 @@ def raw_for(arm: str, gains: str, engine: str, duration: float) -> dict:
 
 
 def run(arm: str, gains: str, engine: str, duration: float, max_wall: float = 120.0) -> dict:
-    from armbound.build import build
-    from armbound.config import validate_scenario
-    from armbound.simulation import simulate
+    from armbound.io.build import build
+    from armbound.io.config import validate_scenario
+    from armbound.sim.simulation import simulate
 
     try:
         with tempfile.TemporaryDirectory() as d:

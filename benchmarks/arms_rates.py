@@ -22,7 +22,6 @@ learning gain per joint (RMS z1 off / RMS z1 nn over the same window).
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import sys
@@ -117,19 +116,19 @@ def _set(raw: dict, assignment: str) -> None:
 
 
 def run_case(arm: str, mode: str, sets: tuple[str, ...] = (), duration: float = DURATION) -> dict:
-    from armbound import compare
-    from armbound.config import validate_scenario
-    from armbound.build import build
-    from armbound.rates import check_rates
-    from armbound.results import compute_metrics
-    from armbound.simulation import simulate
+    from armbound.studies import compare
+    from armbound.io.config import validate_scenario
+    from armbound.io.build import build
+    from armbound.sim.rates import check_rates
+    from armbound.io.results import compute_metrics
+    from armbound.sim.simulation import simulate
 
     raw = _raw(arm, mode)
     raw["simulation"]["duration"] = duration
     window = (duration - (WINDOW[1] - WINDOW[0]), duration)
     for a in sets:
         if a.startswith("rates."):  # a constant of the gain rule, for trying the rule's choices
-            import armbound.rates as rates
+            import armbound.sim.rates as rates
 
             k, v = a[6:].split("=")
             setattr(rates, k, float(v))

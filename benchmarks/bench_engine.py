@@ -45,10 +45,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from naive import run_naive  # noqa: E402
 
-from armbound.build import build, load  # noqa: E402
-from armbound.config import validate_scenario  # noqa: E402
-from armbound.realtime import SampledController  # noqa: E402
-from armbound.simulation import simulate  # noqa: E402
+from armbound.io.build import build, load  # noqa: E402
+from armbound.io.config import validate_scenario  # noqa: E402
+from armbound.sim.realtime import SampledController  # noqa: E402
+from armbound.sim.simulation import simulate  # noqa: E402
 
 FILES = {
     "A": ROOT / "examples" / "paper_model_based.toml",

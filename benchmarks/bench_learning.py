@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _setups(path: Path):
-    from armbound import compare
-    from armbound.build import build
-    from armbound.config import read_toml, validate_scenario
+    from armbound.studies import compare
+    from armbound.io.build import build
+    from armbound.io.config import read_toml, validate_scenario
 
     raw = read_toml(path)
     learning = build(validate_scenario(raw, path), path)
@@ -33,7 +33,7 @@ def _setups(path: Path):
 
 
 def main(argv=None) -> int:
-    from armbound.simulation import simulate
+    from armbound.sim.simulation import simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=120.0, help="simulated time [s] (default 120)")

@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
-    from armbound.build import load
-    from armbound.reference import tabulate
-    from armbound.simulation import simulate
+    from armbound.io.build import load
+    from armbound.control.reference import tabulate
+    from armbound.sim.simulation import simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time [s] (default 20)")

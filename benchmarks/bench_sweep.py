@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
-    from armbound.sweep import load_sweep, run_case, run_sweep
+    from armbound.studies.sweep import load_sweep, run_case, run_sweep
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sweep", type=Path, default=ROOT / "examples" / "sweeps" / "ur5_k1_payload.toml")

@@ -22,8 +22,8 @@ LEARN = {"sinusoid": 120.0, "waypoints": 90.0}
 
 
 def _setup(path: Path, network: dict, duration: float):
-    from armbound.build import build
-    from armbound.config import validate_scenario
+    from armbound.io.build import build
+    from armbound.io.config import validate_scenario
 
     raw = tomllib.loads(path.read_text())
     raw.pop("initial", None)  # start on the reference
@@ -34,10 +34,10 @@ def _setup(path: Path, network: dict, duration: float):
 
 
 def main(argv=None) -> int:
-    from armbound import compare
-    from armbound.netfile import network_bytes
-    from armbound.results import compute_metrics
-    from armbound.simulation import simulate
+    from armbound.studies import compare
+    from armbound.control.netfile import network_bytes
+    from armbound.io.results import compute_metrics
+    from armbound.sim.simulation import simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)

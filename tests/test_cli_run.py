@@ -67,7 +67,7 @@ def test_a_slow_first_step_prints_one_compile_line(capsys, monkeypatch):
     """The compile notice: one line when the first step takes longer than AFTER (numba compiling),
     none when the step comes first, and never twice in a process. The test waits for the notice's
     timer thread to end (join), not for a length of time."""
-    from armbound import simulation
+    from armbound.sim import simulation
 
     monkeypatch.setattr(simulation._CompileNotice, "shown", False)
     monkeypatch.setattr(simulation._CompileNotice, "AFTER", 600.0)  # never reached before the step

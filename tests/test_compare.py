@@ -7,12 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from armbound import compare
-from armbound.build import load
+from armbound.studies import compare
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.controllers import ModelBasedController, StateFeedbackNN
+from armbound.control import ModelBasedController, StateFeedbackNN
 
-from armbound.simulation import simulate
+from armbound.sim.simulation import simulate
 
 from conftest import EXAMPLES, PAPER
 

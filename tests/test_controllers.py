@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armbound.controllers import (
+from armbound.control import (
     BoundedGains,
     ModelBasedController,
     OutputFeedbackNN,
     StateFeedbackNN,
     budget_term,
 )
-from armbound.observer import HighGainObserver
-from armbound.rbf import RBFNetwork
-from armbound.reference import paper_reference
+from armbound.control.observer import HighGainObserver
+from armbound.control.rbf import RBFNetwork
+from armbound.control.reference import paper_reference
 
 PAPER_GAINS = BoundedGains.make([100.0] * 3, [10.0] * 3, [1.0, 2.0, 2.0], [-2.0, -1.0, -2.0])
 

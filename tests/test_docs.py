@@ -11,7 +11,7 @@ The rules, stated for contributors in docs/index.md ("For contributors: the code
   ``sys.executable``), /usr/bin and /bin, and must exit with status 0.
 - A bash or python block right after a line ``<!-- not run: REASON -->`` is not run.
 - ```text blocks are not run; ```toml blocks must parse. No other kind of fence is allowed.
-- docs/gains.md is what ``python -m armbound.schema_doc`` prints; relative links and their
+- docs/gains.md is what ``python -m armbound.io.schema_doc`` prints; relative links and their
   anchors resolve inside the repository.
 """
 
@@ -46,7 +46,7 @@ COPIED = ("examples", "urdf", "tests/data")
 BLOCK_TIMEOUT = 120  # [s]
 FENCE = re.compile(r"^( *)```([A-Za-z0-9_+-]*)\s*$")
 NOT_RUN = re.compile(r"^\s*<!--\s*not run:(.*?)-->\s*$")
-REGENERATE = "python -m armbound.schema_doc > docs/gains.md"
+REGENERATE = "python -m armbound.io.schema_doc > docs/gains.md"
 
 
 @dataclass
@@ -218,7 +218,7 @@ def test_toml_blocks_parse():
 # -- generated and linked ---------------------------------------------------------------------
 
 def test_gains_page_is_generated_from_the_schema():
-    from armbound.schema_doc import render
+    from armbound.io.schema_doc import render
 
     page = (DOCS / "gains.md").read_text()
     expected = render()
@@ -230,9 +230,9 @@ def test_gains_page_is_generated_from_the_schema():
 
 
 def test_schema_doc_runs_as_a_module():
-    from armbound.schema_doc import render
+    from armbound.io.schema_doc import render
 
-    proc = subprocess.run([sys.executable, "-m", "armbound.schema_doc"], cwd=ROOT, env=_env(),
+    proc = subprocess.run([sys.executable, "-m", "armbound.io.schema_doc"], cwd=ROOT, env=_env(),
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == render()

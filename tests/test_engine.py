@@ -8,12 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from armbound import _kernels as kern
-from armbound.build import load
-from armbound.engine import GenericStepper, NNStepper, dopri5
-from armbound.rbf import RBFNetwork
-from armbound.reference import Sinusoid
-from armbound.simulation import ClosedLoop, SolverStats, _Recorder, simulate
+from armbound.kernels import loop as kern
+from armbound.io.build import load
+from armbound.sim.engine import GenericStepper, NNStepper, dopri5
+from armbound.control.rbf import RBFNetwork
+from armbound.control.reference import Sinusoid
+from armbound.sim.simulation import ClosedLoop, SolverStats, _Recorder, simulate
 
 from conftest import PAPER, ROOT, with_engine
 
@@ -162,13 +162,13 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
     scale the weights' error differently)."""
     import dataclasses
 
-    from armbound.observer import HighGainObserver
+    from armbound.control.observer import HighGainObserver
 
     from conftest import EXAMPLES
 
     base = load(EXAMPLES / "double_pendulum.toml")
     c = base.controller
-    from armbound.controllers import OutputFeedbackNN
+    from armbound.control import OutputFeedbackNN
 
     of = OutputFeedbackNN(c.gains, c.reference, network=c.network, observer=HighGainObserver(1.0, np.array([2e-3, 5e-4])),
                           pi0=(base.q0.copy(), np.zeros(2)))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from armbound import outdir
+from armbound.io import outdir
 from armbound.cli import main
 
 from conftest import PAPER
@@ -121,7 +121,7 @@ def test_a_folder_in_use_is_refused(tmp_path, capsys):
 def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkeypatch):
     """The folder was writable before the run and is not after: the run is saved in a fallback
     folder, named in one line."""
-    from armbound import results
+    from armbound.io import results
 
     real = results.write_run
     calls = []
@@ -148,7 +148,7 @@ def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkey
 def test_compare_table_reports_a_variant_that_stopped_early():
     """A variant that stopped before its window (no samples there: every value None) is printed
     as stopped early, with the other variants' numbers, instead of crashing the table."""
-    from armbound import compare
+    from armbound.studies import compare
 
     def variant(values, complete=True, message=""):
         joints = [{"name": "joint_1", "rms_z1": values, "max_abs_z1": values, "torque_min": values,
@@ -215,9 +215,9 @@ def test_a_listener_that_is_not_dask_fails_within_the_timeout(tmp_path, capsys):
 def test_a_sweep_case_says_which_of_its_runs_stopped_early(tmp_path, monkeypatch):
     """learning_gain = true: when the learning-off run leaves its envelope, the case is
     incomplete, its error says it was that run and why, and both runs' outcomes are recorded."""
-    from armbound import compare
-    from armbound.build import load
-    from armbound.sweep import run_case
+    from armbound.studies import compare
+    from armbound.io.build import load
+    from armbound.studies.sweep import run_case
 
     text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
     text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
@@ -436,7 +436,7 @@ def test_motion_html_embeds_decoded_geometry_not_the_file(tmp_path):
 def test_an_example_robot_data_urdf_given_by_path_finds_its_package_meshes(tmp_path, capsys):
     """package://example-robot-data/... resolves for the URDF given by path: its package is the
     folder above it that holds example-robot-data's package.xml."""
-    from armbound.robots import robot_urdf
+    from armbound.sim.robots import robot_urdf
 
     urdf, _ = robot_urdf("ur5")
     text = Path(PAPER["B"].parent / "ur5.toml").read_text()
@@ -532,7 +532,7 @@ def _small_sweep(tmp_path: Path) -> Path:
 def test_an_interrupted_sweep_writes_its_finished_cases(tmp_path, capsys, monkeypatch):
     """Ctrl-C, SIGTERM or SIGHUP during a sweep (here raised after the first finished case): the
     table holds the finished cases, the message says how to resume, the status is the signal's."""
-    from armbound import sweep as sweep_mod
+    from armbound.studies import sweep as sweep_mod
 
     real = sweep_mod.run_sweep
 
@@ -558,7 +558,7 @@ def test_an_interrupted_sweep_writes_its_finished_cases(tmp_path, capsys, monkey
 
 
 def test_a_sweep_table_that_cannot_be_written_goes_to_a_fallback(tmp_path, capsys, monkeypatch):
-    from armbound import sweep as sweep_mod
+    from armbound.studies import sweep as sweep_mod
 
     real = sweep_mod.write_table
     calls = []
@@ -582,7 +582,7 @@ def test_a_sweep_table_that_cannot_be_written_goes_to_a_fallback(tmp_path, capsy
 
 
 def test_a_compare_that_cannot_write_its_table_goes_to_a_fallback(tmp_path, capsys, monkeypatch):
-    from armbound import results
+    from armbound.io import results
 
     real = results._atomic_write
 

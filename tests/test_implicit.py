@@ -9,15 +9,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from armbound import _kernels as kern
-from armbound import _rosenbrock as ros
-from armbound.build import load
-from armbound.controllers import OutputFeedbackNN, StateFeedbackNN
-from armbound.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper
-from armbound.observer import HighGainObserver
-from armbound.rbf import RBFNetwork
-from armbound.reference import Piecewise
-from armbound.simulation import ClosedLoop, simulate
+from armbound.kernels import loop as kern
+from armbound.kernels import rosenbrock as ros
+from armbound.io.build import load
+from armbound.control import OutputFeedbackNN, StateFeedbackNN
+from armbound.sim.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper
+from armbound.control.observer import HighGainObserver
+from armbound.control.rbf import RBFNetwork
+from armbound.control.reference import Piecewise
+from armbound.sim.simulation import ClosedLoop, simulate
 
 from conftest import EXAMPLES, PAPER, with_engine
 
@@ -170,7 +170,7 @@ def test_model_based_kernel_matches_numpy():
                                            np.zeros((3, 3)), np.zeros((3, 3)))]
     for ref in refs:
         cc = dataclasses.replace(c, reference=ref)
-        from armbound.reference import kernel_reference
+        from armbound.control.reference import kernel_reference
 
         amp, om, ph, off, *rp = kernel_reference(ref, 10.0)
         g = cc.gains

@@ -11,13 +11,13 @@ import pinocchio as pin
 import pytest
 from scipy.special import i0e
 
-from armbound import compare
-from armbound.build import load
+from armbound.studies import compare
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.netfile import read_network
-from armbound.rbf import RBFNetwork
-from armbound.reference import Sinusoid
-from armbound.simulation import simulate
+from armbound.control.netfile import read_network
+from armbound.control.rbf import RBFNetwork
+from armbound.control.reference import Sinusoid
+from armbound.sim.simulation import simulate
 
 from conftest import EXAMPLES
 

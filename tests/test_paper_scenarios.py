@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armbound.build import load
-from armbound.results import compute_metrics
-from armbound.simulation import simulate
+from armbound.io.build import load
+from armbound.io.results import compute_metrics
+from armbound.sim.simulation import simulate
 
 from conftest import PAPER
 

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from armbound import plots
-from armbound.build import load
-from armbound.resources import DEFAULT_SCENARIO, example_path
-from armbound.results import compute_metrics, write_run
-from armbound.simulation import simulate
-from armbound.sweep import Sweep, table_rows, write_table
+from armbound.viz import plots
+from armbound.io.build import load
+from armbound.io.resources import DEFAULT_SCENARIO, example_path
+from armbound.io.results import compute_metrics, write_run
+from armbound.sim.simulation import simulate
+from armbound.studies.sweep import Sweep, table_rows, write_table
 
 from conftest import EXAMPLES, PAPER
 

@@ -14,12 +14,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from armbound.controllers import BoundedGains, ModelBasedController, OutputFeedbackNN, StateFeedbackNN
-from armbound.controllers.base import NonFiniteInput
-from armbound.observer import HighGainObserver
-from armbound.rbf import RBFNetwork
-from armbound.realtime import SampledController
-from armbound.reference import Sinusoid
+from armbound.control import BoundedGains, ModelBasedController, OutputFeedbackNN, StateFeedbackNN
+from armbound.control.base import NonFiniteInput
+from armbound.control.observer import HighGainObserver
+from armbound.control.rbf import RBFNetwork
+from armbound.sim.realtime import SampledController
+from armbound.control.reference import Sinusoid
 
 
 def magnitudes(lo: float, hi: float):

@@ -1,4 +1,4 @@
-"""The rate rule (armbound.rates): each joint's z2 loop against the control period and the
+"""The rate rule (armbound.sim.rates): each joint's z2 loop against the control period and the
 observer, from the lightest joint-space inertia along the reference, checked before a run."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armbound.build import load
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.rates import check_rates, lightest_inertia
+from armbound.sim.rates import check_rates, lightest_inertia
 
 from conftest import PAPER
 
@@ -124,7 +124,7 @@ def _pin_along(s, what):
     """``what(M, G)`` at 400 points of the reference's span, from Pinocchio directly."""
     import pinocchio as pin
 
-    from armbound.layouts import reference_span
+    from armbound.control.layouts import reference_span
 
     p, ref = s.plant, s.controller.reference
     out = []
@@ -162,7 +162,7 @@ def test_rule_gains_on_a_light_wrist(tmp_path, rate):
 def test_effective_inertia_against_the_inverse(tmp_path):
     """``lightest_inertia(effective=True)`` is min 1 / (M^-1)_ii along the reference: never above
     M_ii (a Schur complement), and on the UR3's elbow 2.5 times lighter (0.052 against 0.129)."""
-    from armbound.rates import lightest_inertia
+    from armbound.sim.rates import lightest_inertia
 
     s = load(_ur3_file(tmp_path, ""))
     eff = lightest_inertia(s.plant, s.controller.reference, 20.0, effective=True)
@@ -212,7 +212,7 @@ def test_light_wrist_at_1khz_held_by_the_rule(tmp_path):
 
 
 def simulate_for(s, duration):
-    from armbound.simulation import simulate
+    from armbound.sim.simulation import simulate
 
     r = simulate(s, duration)
     assert r.complete, r.message

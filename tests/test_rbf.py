@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from armbound.rbf import RBFNetwork
+from armbound.control.rbf import RBFNetwork
 
 
 def test_paper_layout():

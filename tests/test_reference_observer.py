@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from armbound.observer import HighGainObserver
-from armbound.reference import Sinusoid, paper_reference
+from armbound.control.observer import HighGainObserver
+from armbound.control.reference import Sinusoid, paper_reference
 
 
 def test_paper_reference():

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armbound.build import load
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.simulation import simulate
+from armbound.sim.simulation import simulate
 
 from conftest import bad_input_lines
 

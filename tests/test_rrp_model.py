@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armbound.plant import PinocchioPlant
+from armbound.sim.plant import PinocchioPlant
 
 M1, M2, M3 = 2.0, 1.0, 0.3          # [kg]
 L1, L2 = 1.0, 0.2                   # [m]

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from armbound.build import load
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.controllers import NonFiniteInput
-from armbound.realtime import SampledController
-from armbound.simulation import simulate
+from armbound.control import NonFiniteInput
+from armbound.sim.realtime import SampledController
+from armbound.sim.simulation import simulate
 
 from conftest import PAPER
 
@@ -78,7 +78,7 @@ def test_observer_discretisation_is_exact(rho):
     paper's rho, and one rho per joint)."""
     import dataclasses
 
-    from armbound.observer import HighGainObserver
+    from armbound.control.observer import HighGainObserver
 
     s = load(PAPER["C"])
     c = s.controller
@@ -165,7 +165,7 @@ def test_difference_velocity_closed_forms():
     """Backward differences through tau v' + v = q' (backward Euler): exact differences with
     tau = 0; on a ramp q = a t, v_k = a (1 - (1 - alpha)^k), alpha = dt / (tau + dt); on
     q = sin(w t), the steady-state gain of H(z) = alpha (1 - 1/z) / dt / (1 - (1 - alpha) / z)."""
-    from armbound.realtime import DifferenceVelocity
+    from armbound.sim.realtime import DifferenceVelocity
 
     dt, tau = 1e-3, 2e-3
     raw = DifferenceVelocity(1, dt, 0.0)
@@ -188,7 +188,7 @@ def test_difference_velocity_closed_forms():
 
 
 def _sampled_run(**sim):
-    from armbound.simulation import ClosedLoop, _SampledRun
+    from armbound.sim.simulation import ClosedLoop, _SampledRun
 
     s = _sampled("B", **sim)
     return _SampledRun(ClosedLoop(s.plant, s.controller), s, 1.0)

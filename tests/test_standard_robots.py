@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from armbound.build import load
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.results import compute_metrics
-from armbound.simulation import simulate
+from armbound.io.results import compute_metrics
+from armbound.sim.simulation import simulate
 
 from conftest import EXAMPLES
 
@@ -122,7 +122,7 @@ def test_default_network_design(tmp_path):
     the reference in the scaled (q_d, q_d'), eta = 4 x spacing, varsigma = 0 and
     gamma_i = 1.25 /s x K1_i / mean ||phi||^2 along the reference; design = "high_gain" gets the
     former default, 600 centres over the run, gamma = 1e4, varsigma = 1e-2."""
-    from armbound.layouts import mean_phi_sq
+    from armbound.control.layouts import mean_phi_sq
 
     setup = load(_network_file(tmp_path, ""))
     net, c = setup.controller.network, setup.controller
@@ -144,7 +144,7 @@ def test_default_network_design(tmp_path):
 def test_network_reads_the_reference_not_the_state(tmp_path):
     """With inputs [qd, dqd], phi depends on t only: the same at any measured state, and the
     compiled torque equals the NumPy reference controller's."""
-    from armbound.realtime import SampledController
+    from armbound.sim.realtime import SampledController
 
     setup = load(EXAMPLES / "ur5.toml")
     c = setup.controller

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from armbound.cli import main
-from armbound.robots import describe, robot_urdf
+from armbound.sim.robots import describe, robot_urdf
 
 from conftest import ROOT
 
@@ -27,7 +27,7 @@ def test_version(capsys):
 def test_ur3_by_name_is_the_ur3():
     """example-robot-data 5.0.0's loader gives the UR5's file for "ur3": armbound loads the
     UR3's, whose <robot name> is ur3 and whose efforts differ from the UR5's."""
-    from armbound.plant import PinocchioPlant
+    from armbound.sim.plant import PinocchioPlant
 
     urdf, package = robot_urdf("ur3")
     assert urdf.name == "ur3_robot.urdf"
@@ -47,7 +47,7 @@ def test_ur3_by_name_is_the_ur3():
     ("panda", ["panda_finger_joint1", "panda_finger_joint2"], 7),
 ])
 def test_robots_that_load_by_name(name, locked, n):
-    from armbound.plant import PinocchioPlant
+    from armbound.sim.plant import PinocchioPlant
 
     info = describe(name)
     assert info.problem is None and info.lock == locked and len(info.controlled) == n
@@ -75,7 +75,7 @@ def test_robots_lists_what_to_lock(capsys):
 def test_inspect_shows_joints_limits_masses_and_default_bounds(capsys):
     assert main(["inspect", "z1"]) == 0
     out = capsys.readouterr().out
-    from armbound.plant import PinocchioPlant
+    from armbound.sim.plant import PinocchioPlant
 
     info = describe("z1")
     plant = PinocchioPlant.from_urdf(info.urdf, locked_joints=info.lock, package_dirs=[info.package_dir])

@@ -15,9 +15,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from armbound.build import load
+from armbound.io.build import load
 from armbound.cli import main
-from armbound.sweep import Case, load_sweep, read_log, run_case, run_sweep
+from armbound.studies.sweep import Case, load_sweep, read_log, run_case, run_sweep
 
 from conftest import EXAMPLES
 
@@ -125,7 +125,7 @@ def test_perturbations_the_controller_does_not_see():
     rough = plant.perturbed(friction=[0.5, 0.0, 2.0])
     np.testing.assert_allclose(rough.forward_dynamics(q, dq, tau),
                                plant.forward_dynamics(q, dq, tau - np.array([0.5, 0.0, 2.0]) * dq), rtol=1e-12)
-    from armbound.sweep import build_case
+    from armbound.studies.sweep import build_case
 
     case = build_case(EXAMPLES / "paper_model_based.toml", {"plant.mass_scale": 2.0}, duration=0.1)
     assert case.controller.model is not case.plant

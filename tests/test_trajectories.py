@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 
-from armbound.build import load, setup_from_parts
+from armbound.io.build import load, setup_from_parts
 from armbound.cli import main
-from armbound.reference import Piecewise, Sinusoid, kernel_reference, tabulate
-from armbound.simulation import simulate
+from armbound.control.reference import Piecewise, Sinusoid, kernel_reference, tabulate
+from armbound.sim.simulation import simulate
 
 from conftest import EXAMPLES, URDF
 
@@ -43,7 +43,7 @@ def test_hermite_reproduces_a_quintic():
 def test_quintic_waypoints_rest_at_each_point_and_are_c2(tmp_path):
     """interpolation = "quintic": the path passes each point at its time with q' = q'' = 0,
     rests for its dwell, and is C2 at every knot; with repeat, q(t + cycle) = q(t)."""
-    from armbound.trajectories import quintic_through
+    from armbound.sim.trajectories import quintic_through
 
     times = np.array([0.0, 1.0, 2.5, 3.0])
     pts = np.array([[0.0, 1.0], [0.5, 0.2], [-0.3, 0.7], [0.0, 1.0]])
@@ -69,7 +69,7 @@ def test_quintic_waypoints_rest_at_each_point_and_are_c2(tmp_path):
 
 
 def test_spline_waypoints_are_c2_and_clamped():
-    from armbound.trajectories import spline_through
+    from armbound.sim.trajectories import spline_through
 
     times = np.array([0.0, 1.0, 1.7, 3.0])
     pts = RNG.normal(size=(4, 3))
@@ -90,12 +90,12 @@ def test_spline_waypoints_are_c2_and_clamped():
 def test_kernels_evaluate_the_reference_as_python_does():
     """backstep_errors (compiled) against the Python reference: inside, before the first
     knot, after the last, and wrapped by the cycle."""
-    from armbound._kernels import backstep_errors
+    from armbound.kernels.loop import backstep_errors
 
     times = np.array([0.5, 1.0, 2.0])
     pts = RNG.normal(size=(3, 2))
     pts[-1] = pts[0]
-    from armbound.trajectories import spline_through
+    from armbound.sim.trajectories import spline_through
 
     for ref in (spline_through(times, pts, repeat=True), spline_through(times, pts, repeat=False),
                 Sinusoid(np.array([0.3, 0.2]), np.array([1.0, 2.0]), np.array([0.1, 0.0]), np.array([0.0, 1.0]))):
@@ -107,7 +107,7 @@ def test_kernels_evaluate_the_reference_as_python_does():
             backstep_errors(t, q, dq, k, *args, *out)
             s = ref(t)
             np.testing.assert_allclose(out[0], q - s.q, atol=1e-12)
-            from armbound.numerics import a_derivative, a_function
+            from armbound.control.numerics import a_derivative, a_function
 
             alpha = s.dq - a_function(out[0], k)
             np.testing.assert_allclose(out[2], alpha, atol=1e-12)
@@ -120,7 +120,7 @@ class _MinimumJerkPendulum:
     n = 2
 
     def __call__(self, t):
-        from armbound.reference import ReferenceSample
+        from armbound.control.reference import ReferenceSample
 
         a, w = np.array([0.5, 0.6]), np.array([1.0, 1.5])
         arg = w * t + np.array([0.0, 0.5])
@@ -132,8 +132,8 @@ def test_a_users_own_reference_end_to_end():
     """A reference object with only ``n`` and ``__call__`` runs through the fast engine, the
     sampled controller and the model-based controller, and tracks as the same sinusoid built in
     does (the kernels see its quintic tabulation: within 1e-6 rad)."""
-    from armbound.controllers import ModelBasedController, StateFeedbackNN
-    from armbound.realtime import SampledController
+    from armbound.control import ModelBasedController, StateFeedbackNN
+    from armbound.sim.realtime import SampledController
 
     base = load(EXAMPLES / "double_pendulum.toml")
     c = base.controller
@@ -192,7 +192,7 @@ def test_cartesian_ik_puts_the_frame_on_the_path():
     pointing down, and inside the joint limits."""
     import pinocchio as pin
 
-    from armbound.ik import frame_positions
+    from armbound.sim.ik import frame_positions
 
     s = load(EXAMPLES / "panda_cartesian.toml")
     ref, plant = s.controller.reference, s.plant
@@ -226,7 +226,7 @@ def test_initial_state_defaults_to_the_reference(tmp_path):
 def test_continuations_of_a_users_reference_start_where_it_was():
     """compare's frozen and zero continuations shift the reference: a user's reference without
     ``shifted`` is wrapped, and the wrapped one at t equals the original at t0 + t."""
-    from armbound.compare import shifted
+    from armbound.studies.compare import shifted
 
     own = _MinimumJerkPendulum()
     later = shifted(own, 3.25)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from armbound.cli import main
-from armbound.urdf_checks import check_urdf
+from armbound.sim.urdf_checks import check_urdf
 
 from conftest import ROOT, bad_input_lines
 
@@ -92,7 +92,7 @@ def test_standard_robots_pass_cleanly(name):
     """The standard robots armbound drives by name (example-robot-data), with their package folder
     for the meshes and the joints armbound locks: no errors and no warnings (each has every
     limit)."""
-    from armbound.robots import describe
+    from armbound.sim.robots import describe
 
     info = describe(name)
     assert info.problem is None, info.problem
@@ -103,7 +103,7 @@ def test_a_mimic_joint_whose_leader_is_locked_passes_and_is_locked_with_it(tmp_p
     """Locking finger_1 locks finger_2, which mimics it; without the lock the mimic joint is an
     error. The antenna, fixed to the base, has an inertia that is not positive semi-definite
     (principal moments -3.5e-8 .. 9e-8 kg m^2): it never moves, so it is not checked."""
-    from armbound.plant import PinocchioPlant
+    from armbound.sim.plant import PinocchioPlant
 
     urdf = DATA / "mimic_locked.urdf"
     errors, _ = check_urdf(urdf)
@@ -119,7 +119,7 @@ def test_a_continuous_joint_is_one_angle_without_limits(tmp_path, capsys):
     import numpy as np
     import pinocchio as pin
 
-    from armbound.plant import PinocchioPlant
+    from armbound.sim.plant import PinocchioPlant
 
     urdf = DATA / "continuous_joint.urdf"
     plant = PinocchioPlant.from_urdf(urdf)

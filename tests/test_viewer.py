@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armbound import viewer
+from armbound.viz import viewer
 from armbound.cli import main
 
 from conftest import PAPER, as_in_a_terminal

@@ -4,26 +4,22 @@ The controllers keep every joint torque inside bounds computed from their gains,
 state; the adaptive ones learn the unknown dynamics online with an RBF network.
 """
 
-from .controllers import (
-    BoundedGains,
-    Controller,
-    ModelBasedController,
-    OutputFeedbackNN,
-    StateFeedbackNN,
-)
 from .errors import ArmboundError, ConfigError, InputError, RunError
-from .observer import HighGainObserver
-from .rbf import RBFNetwork
-from .reference import Piecewise, ReferenceSample, Sinusoid, paper_reference, tabulate
 
 __version__ = "0.1.0"
 
-# Names that need Pinocchio are imported on first use, so that importing the model-free parts
-# (armbound.controllers, armbound.rbf, ...) never loads a dynamics library.
-_LAZY = {"Setup": "build", "build": "build", "load": "build", "setup_from_parts": "build",
-         "PinocchioPlant": "plant", "robot_urdf": "robots", "compute_metrics": "results",
-         "figures": "plots",
-         "simulate": "simulation", "SimulationResult": "simulation"}
+# Every public name is imported on first use: `import armbound` loads neither numba nor
+# pinocchio, and importing the model-free parts (armbound.control) never loads a dynamics library.
+_LAZY = {"BoundedGains": "control", "Controller": "control", "ModelBasedController": "control",
+         "OutputFeedbackNN": "control", "StateFeedbackNN": "control",
+         "HighGainObserver": "control.observer", "RBFNetwork": "control.rbf",
+         "Piecewise": "control.reference", "ReferenceSample": "control.reference",
+         "Sinusoid": "control.reference", "paper_reference": "control.reference",
+         "tabulate": "control.reference",
+         "Setup": "io.build", "build": "io.build", "load": "io.build", "setup_from_parts": "io.build",
+         "PinocchioPlant": "sim.plant", "robot_urdf": "sim.robots", "compute_metrics": "io.results",
+         "figures": "viz.plots",
+         "simulate": "sim.simulation", "SimulationResult": "sim.simulation"}
 
 
 def __getattr__(name: str):

@@ -149,8 +149,8 @@ def _version() -> str:
 
 def _init(args) -> int:
     """`armbound init ROBOT|URDF`."""
-    from .results import _atomic_write
-    from .starter import gains_file
+    from .io.results import _atomic_write
+    from .io.starter import gains_file
 
     out = args.out if args.out is not None else Path(f"{Path(args.target).stem}.toml")
     if out.exists():
@@ -300,12 +300,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "robots":
-            from .starter import robots_text
+            from .io.starter import robots_text
 
             print(robots_text())
             return EXIT_OK
         if args.command == "inspect":
-            from .starter import inspect_text
+            from .io.starter import inspect_text
 
             print(inspect_text(args.target))
             return EXIT_OK
@@ -326,8 +326,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     # Imported here so that `armbound --help` stays fast.
-    from .build import load
-    from .resources import DEFAULT_SCENARIO, example_path
+    from .io.build import load
+    from .io.resources import DEFAULT_SCENARIO, example_path
 
     _check_duration(args.duration)
     files = [Path(f) for f in args.files] or [example_path(DEFAULT_SCENARIO)]
@@ -337,7 +337,7 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--view and --no-motion: the replay needs the motion; drop one of them")
     _check_viewer_options(args)
     setups = [load(f, meshes_required=not args.no_motion) for f in files]  # validate every file before running any
-    from .simulation import check_budget
+    from .sim.simulation import check_budget
 
     for setup in setups:
         check_budget(setup, args.duration)
@@ -400,10 +400,10 @@ def _simulate_and_save(setup, folder: Path, duration, figures: str | bool, windo
                        motion: bool = True):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, or the figures' file format (True: png)."""
-    from .results import compute_metrics, write_run
-    from .simulation import simulate
+    from .io.results import compute_metrics, write_run
+    from .sim.simulation import simulate
 
-    from . import outdir
+    from .io import outdir
 
     outdir.lock(folder)
     try:
@@ -436,11 +436,11 @@ def _worker(path: str, folder: str, duration: float | None, figures: str | bool,
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
     continuation variant starts."""
-    from .build import load
+    from .io.build import load
 
     setup = load(path, meshes_required=bool(figures if motion is None else motion))
     if variant is not None:
-        from . import compare
+        from .studies import compare
 
         state, t_final = start if start is not None else (None, None)
         setup = compare.variant(setup, variant, duration, state, t_final)
@@ -457,14 +457,14 @@ def _compare(args) -> int:
     import json
     import os
 
-    from . import compare
-    from .build import load
-    from .controllers import StateFeedbackNN
-    from .results import _atomic_write, default_run_folder
+    from .studies import compare
+    from .io.build import load
+    from .control import StateFeedbackNN
+    from .io.results import _atomic_write, default_run_folder
 
     _check_duration(args.duration)
     setup = load(args.file, meshes_required=not args.no_figures)
-    from .simulation import check_budget
+    from .sim.simulation import check_budget
 
     check_budget(setup, args.duration)
     _check_rates(setup, args.strict)
@@ -526,10 +526,10 @@ def _compare(args) -> int:
     csv.writer(buf, lineterminator="\n").writerows(compare.csv_rows(summary))
     files["compare.csv"] = buf.getvalue().encode()
     if figs:
-        from .plots import compare_errors, learned_term
+        from .viz.plots import compare_errors, learned_term
 
         series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
-        from .plots import close, encode
+        from .viz.plots import close, encode
 
         pngs = {"compare": compare_errors(series, setup.plant.joint_names, setup.plant.joint_units, window,
                                               (duration, duration + span) if "frozen" in results else None)}
@@ -542,7 +542,7 @@ def _compare(args) -> int:
         for fname, data in files.items():
             _atomic_write(out / fname, data)
     except OSError as exc:  # keep the comparison: the variants' folders may be gone with it
-        from . import outdir
+        from .io import outdir
 
         spare = outdir.fallback_folder(f"{setup.name}-compare")
         for fname, data in files.items():
@@ -563,12 +563,12 @@ def _sweep(args) -> int:
     """`armbound sweep FILE`."""
     import os
 
-    from .sweep import load_sweep, run_sweep
+    from .studies.sweep import load_sweep, run_sweep
 
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers = {args.workers}: must be >= 1")
-    from . import outdir
-    from .sweep import parse_scheduler
+    from .io import outdir
+    from .studies.sweep import parse_scheduler
 
     if not (args.scheduler_timeout > 0 and args.scheduler_timeout <= 3600):
         raise InputError(f"--scheduler-timeout = {args.scheduler_timeout!r}: must be in (0, 3600] s")
@@ -578,7 +578,7 @@ def _sweep(args) -> int:
     sweep = load_sweep(args.file)
     out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
     outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite)
-    from .sweep import SweepInterrupted
+    from .studies.sweep import SweepInterrupted
 
     try:
         rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
@@ -599,8 +599,8 @@ def _sweep(args) -> int:
 
 def _check_rates(setup, strict: bool) -> None:
     """Warn about each joint whose z2 loop is too fast for the control rate or the observer
-    (:mod:`armbound.rates`); with ``strict``, the first is an error."""
-    from .rates import check_rates
+    (:mod:`armbound.sim.rates`); with ``strict``, the first is an error."""
+    from .sim.rates import check_rates
 
     where = setup.source if setup.source is not None else setup.name
     if setup.chosen:
@@ -624,7 +624,7 @@ def _check_viewer_options(args) -> None:
 def _view(folder: Path, args) -> int:
     """Serve the replay of a run folder until Ctrl-C (`armbound view`, `armbound run --view`);
     the caller has checked the options."""
-    from . import viewer
+    from .viz import viewer
 
     motion = viewer.Motion.from_folder(folder)
     commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost)
@@ -643,7 +643,7 @@ def _status(result) -> int:
 
 
 def _folders(args, setups) -> list[Path]:
-    from .results import default_run_folder
+    from .io.results import default_run_folder
 
     if args.out is None:
         folders = [default_run_folder(s.name) for s in setups]
@@ -668,8 +668,8 @@ def _check_duration(duration: float | None) -> None:
 
 def _check_out(folder: Path, overwrite: bool, kind: str = "run") -> None:
     """An output folder must be new or empty, or (with ``overwrite``) one armbound wrote and no
-    other run holds; it is created and checked writable now (:func:`armbound.outdir.prepare`)."""
-    from . import outdir
+    other run holds; it is created and checked writable now (:func:`armbound.io.outdir.prepare`)."""
+    from .io import outdir
 
     outdir.prepare(folder, kind, overwrite)
 

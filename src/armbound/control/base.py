@@ -1,0 +1,185 @@
+"""The bounded backstepping structure shared by the three controllers (paper eq. 16-23).
+
+Errors and virtual control::
+
+    z1 = x1 - x_d,  alpha = -A(z1) + x_d',  z2 = x2 - alpha,  A_i = k_i ln(cosh z1i) / tanh(z1i)
+
+Torque (23), for any ``psi``::
+
+    mu = -tanh(z1) - K1 tanh(z2) + B tanh(B^-1 psi),   B_i = mu_i^+ if psi_i >= 0 else mu_i^-
+
+so that ``mu_ci^- = -(1 + k1i + |mu_i^-|) <= mu_i <= 1 + k1i + mu_i^+ = mu_ci^+`` whatever the
+state, the reference or the estimate: the bounds follow from the gains alone (Remark 1).
+
+A controller's internal state (network weights, observer) is a flat vector ``xc`` that the
+simulator integrates together with the plant; :meth:`Controller.evaluate` is a pure function of
+``(t, q, dq, xc)`` returning the torque and ``xc'``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import NonFiniteInput  # noqa: F401 - re-exported
+from .numerics import a_function
+from .reference import Reference
+
+
+class BoundedGains(NamedTuple):
+    """Gains of the bounded structure, one entry per joint.
+
+    Attributes:
+        K: ``k_i > 0`` of the virtual control [1/s].
+        K1: ``k1_i > 0`` of the ``tanh(z2)`` term [N m] or [N].
+        mu_plus: ``mu_i^+ > 0``, budget of the compensation term [N m] or [N].
+        mu_minus: ``mu_i^- < 0``, budget of the compensation term [N m] or [N].
+    """
+
+    K: np.ndarray
+    K1: np.ndarray
+    mu_plus: np.ndarray
+    mu_minus: np.ndarray
+
+    @classmethod
+    def make(cls, K, K1, mu_plus, mu_minus) -> "BoundedGains":
+        g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus)))
+        n = g.K.shape[0]
+        for name, v in zip(cls._fields, g):
+            if v.shape[0] != n:
+                raise ValueError(f"{name} has {v.shape[0]} entries, K has {n}")
+            if not np.all(np.isfinite(v)):
+                raise ValueError(f"{name} must be finite, got {v.tolist()}")
+        if np.any(g.K <= 0):
+            raise ValueError(f"K must be > 0, got {g.K.tolist()}")
+        if np.any(g.K1 <= 0):
+            raise ValueError(f"K1 must be > 0, got {g.K1.tolist()}")
+        if np.any(g.mu_plus <= 0):
+            raise ValueError(f"mu_plus must be > 0, got {g.mu_plus.tolist()}")
+        if np.any(g.mu_minus >= 0):
+            raise ValueError(f"mu_minus must be < 0, got {g.mu_minus.tolist()}")
+        return g
+
+    @property
+    def torque_upper(self) -> np.ndarray:
+        """``mu_c^+ = 1 + k1 + mu^+`` [N m] or [N]."""
+        return (1.0 + self.K1) + self.mu_plus
+
+    @property
+    def torque_lower(self) -> np.ndarray:
+        """``mu_c^- = -(1 + k1 + |mu^-|)`` [N m] or [N]."""
+        return -((1.0 + self.K1) + np.abs(self.mu_minus))
+
+
+def budget_term(psi: np.ndarray, mu_plus: np.ndarray, mu_minus: np.ndarray) -> np.ndarray:
+    """``B tanh(B^-1 psi)`` with ``B_i = mu_i^+`` for ``psi_i >= 0`` else ``mu_i^-``.
+
+    Lies in ``(mu_i^-, mu_i^+)`` for every finite ``psi`` and is continuous at 0.
+    """
+    b = np.where(psi >= 0.0, mu_plus, mu_minus)
+    return b * np.tanh(psi / b)
+
+
+def bounded_torque(z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray) -> np.ndarray:
+    """``-tanh(z1) - K1 tanh(z2) + term``, summed in the order the bounds are computed in, so
+    that floating-point rounding (monotone) cannot push it past ``mu_c^+-``."""
+    return (-np.tanh(z1) - k1 * np.tanh(z2)) + term
+
+
+class ControlOutput(NamedTuple):
+    """What one evaluation of a controller gives.
+
+    Attributes:
+        tau: joint torque ``mu`` [N m] or [N], inside the bounds.
+        xc_dot: time derivative of the internal state.
+        z1: tracking error [rad] or [m].
+        z2: velocity error ``x2 - alpha`` (estimated for output feedback) [rad/s] or [m/s].
+    """
+
+    tau: np.ndarray
+    xc_dot: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+
+
+
+
+@dataclass
+class Controller(ABC):
+    """Common part: gains, reference, bounds and the error variables."""
+
+    gains: BoundedGains
+    reference: Reference
+
+    #: whether :meth:`evaluate` reads the measured velocity ``dq``.
+    uses_velocity = True
+    #: short name used in gains files and results.
+    kind = "abstract"
+
+    def __post_init__(self) -> None:
+        if self.reference.n != self.n:
+            raise ValueError(f"reference has {self.reference.n} joints, the gains {self.n}")
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.gains.K.shape[0]
+
+    @property
+    def torque_lower(self) -> np.ndarray:
+        """Guaranteed lower torque bound ``mu_c^-`` [N m] or [N]."""
+        return self.gains.torque_lower
+
+    @property
+    def torque_upper(self) -> np.ndarray:
+        """Guaranteed upper torque bound ``mu_c^+`` [N m] or [N]."""
+        return self.gains.torque_upper
+
+    @property
+    def n_states(self) -> int:
+        """Size of the internal state vector ``xc``."""
+        return 0
+
+    def initial_state(self) -> np.ndarray:
+        """``xc(0)``."""
+        return np.zeros(0)
+
+    def check_inputs(self, t: float, q: np.ndarray, dq: np.ndarray | None) -> None:
+        """Raise :class:`NonFiniteInput` unless ``t``, ``q`` and ``dq`` (if given) are finite: a
+        controller never turns a NaN or infinite measurement into a torque."""
+        if not (np.isfinite(t) and np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq)))):
+            raise NonFiniteInput(f"{self.kind} controller: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
+
+    def errors(self, t: float, q: np.ndarray, dq: np.ndarray):
+        """``(z1, alpha, z2, reference sample)`` at time ``t`` [s]. Raises
+        :class:`NonFiniteInput` for a NaN or infinite ``t``, ``q`` or ``dq``."""
+        self.check_inputs(t, q, dq)
+        ref = self.reference(t)
+        z1 = q - ref.q
+        alpha = ref.dq - a_function(z1, self.gains.K)
+        return z1, alpha, dq - alpha, ref
+
+    @abstractmethod
+    def evaluate(self, t: float, q: np.ndarray, dq: np.ndarray | None, xc: np.ndarray) -> ControlOutput:
+        """Torque and internal-state derivative at ``(t, q, dq, xc)``.
+
+        ``dq`` is ``None`` for controllers with ``uses_velocity = False``.
+        """
+
+    # -- logged summaries (never the full weight history) ---------------------------------
+    def theta_norms(self, xc: np.ndarray) -> np.ndarray:
+        """``||theta_hat_i||`` per joint; empty for controllers without a network."""
+        return np.zeros(0)
+
+    def velocity_estimate(self, xc: np.ndarray) -> np.ndarray | None:
+        """Observer velocity estimate, or ``None`` without an observer."""
+        return None
+
+    def check_finite(self, t: float, q: np.ndarray, dq: np.ndarray | None, xc: np.ndarray) -> None:
+        """Raise :class:`NonFiniteInput` when an input is NaN or infinite."""
+        for name, v in (("t", t), ("q", q), ("dq", dq), ("xc", xc)):
+            if v is not None and not np.all(np.isfinite(v)):
+                raise NonFiniteInput(f"{self.kind} controller: non-finite {name} at t = {t!r}")

@@ -1,0 +1,288 @@
+"""From a validated gains file to a plant, a controller and an initial state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .config import Scenario, SimulationSection, check_lengths, load_scenario
+from ..control import (
+    BoundedGains,
+    Controller,
+    ModelBasedController,
+    OutputFeedbackNN,
+    StateFeedbackNN,
+)
+from ..errors import Collector, ConfigError
+from ..control.observer import HighGainObserver
+from ..sim.plant import PinocchioPlant
+from ..control.layouts import build_network, default_gamma
+from ..sim.robots import robot_urdf
+from ..control.reference import Sinusoid
+from ..sim.trajectories import check_limits
+
+
+@dataclass
+class Setup:
+    """Everything a run needs.
+
+    Attributes:
+        name: scenario name (the gains file's ``name`` or its stem).
+        source: the gains file, or ``None`` when built in code.
+        plant: the Pinocchio plant.
+        controller: the controller.
+        q0, dq0: initial plant state [rad] / [m], [rad/s] / [m/s].
+        simulation: integration settings.
+        layout: the network layout named in the gains file, if any.
+    """
+
+    name: str
+    source: Path | None
+    plant: PinocchioPlant
+    controller: Controller
+    q0: np.ndarray
+    dq0: np.ndarray
+    simulation: SimulationSection
+    layout: str | None = None
+    chosen: list[str] = field(default_factory=list)
+    """the gains the rule chose (``"K"``, ``"K1"``) because the gains file left them out."""
+    reference_peaks: dict | None = None
+    """``peak_velocity`` and ``peak_acceleration`` of the reference per joint, from the
+    pre-run limit check."""
+
+
+def setup_from_parts(plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom",
+                     **simulation) -> Setup:
+    """A :class:`Setup` built in code; ``simulation`` takes the ``[simulation]`` keys of a gains
+    file (``duration`` [s] is required), validated the same way."""
+    from pydantic import ValidationError
+
+    try:
+        sim = SimulationSection(**simulation)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise ValueError(f"simulation.{'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+    q0 = np.asarray(q0, dtype=float)
+    dq0 = np.zeros(plant.n) if dq0 is None else np.asarray(dq0, dtype=float)
+    if q0.shape != (plant.n,) or dq0.shape != (plant.n,) or controller.n != plant.n:
+        raise ValueError(f"q0, dq0 and the controller must have the plant's {plant.n} joints")
+    return Setup(name, None, plant, controller, q0, dq0, sim)
+
+
+def _arr(v, n, default=0.0):
+    return np.full(n, default) if v is None else np.asarray(v, dtype=float)
+
+
+def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup:
+    """Construct the run described by ``scenario`` (read from ``path``). ``meshes_required=False``:
+    the robot will not be drawn, so a missing mesh is a warning."""
+    rob = scenario.robot
+    if rob.name is not None:
+        try:
+            urdf, package_dir = robot_urdf(rob.name)
+        except ValueError as exc:
+            raise ConfigError(path, "robot.name", str(exc), rob.name) from None
+        plant = PinocchioPlant.from_urdf(urdf, origin=path, key="robot.name", written=rob.name,
+                                         locked_joints=rob.locked_joints, package_dirs=[package_dir],
+                                         meshes_required=meshes_required)
+    else:
+        plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
+                                         locked_joints=rob.locked_joints, meshes_required=meshes_required)
+    n = plant.n
+    # the checks that need no run, all at once (one line each): lengths first, as the others need them
+    check_lengths(scenario, n, path)
+    found = Collector()
+    reference = None
+    with found:
+        reference = make_reference(scenario, plant, path)
+    c = scenario.controller
+    sim = scenario.simulation
+    o = scenario.observer if c.kind == "output_feedback" else None
+    rule = None
+    if reference is not None and (c.K is None or c.K1 is None):
+        from ..sim.rates import rule_gains
+
+        rule = rule_gains(plant, reference, sim.duration, sim.control_rate if sim.mode == "sampled" else None,
+                          None if o is None else o.lambda1, None if o is None else o.rho)
+    K = rule.K if c.K is None and rule is not None else (None if c.K is None else np.asarray(c.K, dtype=float))
+    K1 = rule.K1 if c.K1 is None and rule is not None else (None if c.K1 is None else np.asarray(c.K1, dtype=float))
+    mu_plus = mu_minus = None
+    if K1 is not None:
+        with found:
+            mu_plus, mu_minus = _budgets(c, plant, path, K1)
+    reference_peaks = None
+    if reference is not None:
+        with found:
+            reference_peaks = check_limits(plant, reference, scenario.simulation.duration, path)
+    start = reference(0.0) if reference is not None else None
+    given_q = scenario.initial.q is not None
+    q0 = np.asarray(scenario.initial.q, dtype=float) if given_q else (start.q.copy() if start is not None else None)
+    if given_q:  # a start taken from the reference is checked with it
+        with found:
+            _check_limits(plant, q0, path)
+    found.raise_any()
+    gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
+    if scenario.initial.dq is not None:
+        dq0 = np.asarray(scenario.initial.dq, dtype=float)
+    else:
+        dq0 = start.dq.copy() if not given_q else np.zeros(n)
+    q0 = wrap_continuous(plant, q0, start.q)
+    if c.kind == "model_based":
+        controller: Controller = ModelBasedController(gains, reference, model=plant)
+    else:
+        net = scenario.network
+        if net.load is not None:
+            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration,
+                                              gains.K1)
+        else:
+            try:
+                network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
+            except (ValueError, OverflowError) as exc:
+                if "eta2" in str(exc) or isinstance(exc, OverflowError):  # a square double precision cannot hold
+                    key, value = ("network.eta2", net.eta2) if net.eta2 is not None else ("network.width", net.width)
+                    raise ConfigError(path, key, f"gives a squared width eta^2 that double precision cannot use "
+                                      f"({exc})", value) from None
+                raise ConfigError(path, "network", str(exc)) from None
+            _check_widths(network, net, path)
+            theta0 = net.theta0
+        if c.kind == "state_feedback":
+            controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
+        else:
+            pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
+            dt = 1.0 / sim.control_rate if sim.mode == "sampled" else 0.0
+            rho = (default_rho(o.lambda1, plant, reference, sim.duration, gains.K1, dt)
+                   if o.rho is None else np.asarray(o.rho, dtype=float))
+            controller = OutputFeedbackNN(gains, reference, network=network, theta0=theta0,
+                                          observer=HighGainObserver(o.lambda1, rho), pi0=pi0)
+    layout = scenario.network.layout if scenario.network is not None else None
+    chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
+    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout,
+                 chosen, reference_peaks)
+
+
+def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
+    """The joint reference of ``[reference]``: a sinusoid, or a :class:`Piecewise` from
+    waypoints, a trajectory file or a Cartesian path (inverse kinematics on ``plant``)."""
+    from ..sim import trajectories as tj
+
+    r, n = scenario.reference, plant.n
+    if r.kind == "sinusoid":
+        return Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float), _arr(r.phase, n), _arr(r.offset, n))
+    if r.kind == "waypoints":
+        return tj.waypoints(r, n, path)
+    if r.kind == "file":
+        return tj.file_reference(r, list(plant.joint_names), path)
+    mid = np.where(np.isfinite(plant.lower) & np.isfinite(plant.upper), 0.5 * (plant.lower + plant.upper), 0.0)
+    seed = np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None else mid
+    return tj.cartesian_reference(r, plant, seed, path)
+
+
+def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1,
+                dt: float = 0.0) -> np.ndarray:
+    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_eff / (4 K1_i),
+    half the rate rule's limit (:mod:`armbound.sim.rates`), with M_eff the lightest 1 / (M^-1)_ii
+    along the reference (the joint's inertia with the others free), kept within [max(1e-5, dt), 1e-2] s (``dt`` [s]: the control period of a sampled
+    run, 0 in continuous time)."""
+    from ..sim.rates import OBSERVER_LIMIT, lightest_inertia
+
+    m = lightest_inertia(plant, reference, duration, effective=True)
+    lo = max(1e-5, dt)
+    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
+
+
+def _check_widths(network, net, path: Path) -> None:
+    """The squared widths the layout derived must be finite and > 0 in double precision (a width
+    of 1e-200 squares to 0, and 1e200 to inf)."""
+    eta2 = np.asarray(network.eta2, dtype=float)
+    inv = 1.0 / np.where(eta2 > 0, eta2, np.nan)
+    bad = ~(np.isfinite(eta2) & (eta2 > 0) & np.isfinite(inv)) & np.isfinite(network.centres[:, :1]).all(axis=1)
+    if network.n_nodes > 1 and bad.any():
+        key = "network.eta2" if net.eta2 is not None else "network.width"
+        value = net.eta2 if net.eta2 is not None else net.width
+        raise ConfigError(path, key, f"gives a squared width eta^2 = {eta2[bad][0]:.3g}, which double precision "
+                          "cannot use (it must be finite and > 0, and so must 1 / eta^2)", value)
+
+
+def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):
+    """The network and weights of ``[network] load``, with this file's gamma and varsigma (or
+    their defaults, gamma from the rule along this file's reference)."""
+    from dataclasses import replace
+
+    from ..control.netfile import NetworkFileError, read_network
+
+    where = path.parent / net.load
+    try:
+        stored = read_network(where)
+    except NetworkFileError as exc:
+        raise ConfigError(path, "network.load", f"{where}: {exc}", net.load) from None
+    if stored.joint_names != list(plant.joint_names):
+        raise ConfigError(path, "network.load", f"{where} was learned on the joints {stored.joint_names} "
+                          f"({stored.robot}); this robot has {list(plant.joint_names)}", net.load)
+    if stored.network.z_dim != 6 * plant.n:
+        raise ConfigError(path, "network.load", f"{where} reads a Z of {stored.network.z_dim} entries; "
+                          f"this robot's Z has {6 * plant.n}", net.load)
+    resolved = net.resolved()
+    network = replace(stored.network, varsigma=float(resolved.varsigma), signal=resolved.signal)
+    gamma = (default_gamma(resolved, network, reference, plant.n, duration, K1) if net.gamma is None
+             else np.asarray(net.gamma, dtype=float))
+    return replace(network, gamma=gamma), stored.theta
+
+
+def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
+    """``mu_plus`` and ``mu_minus`` as given, or from the URDF effort limits so that the
+    guaranteed bounds 1 + k1 + |mu| equal them: mu^+ = effort - 1 - k1, mu^- = -(effort - 1 - k1)."""
+    if c.mu_plus is not None and c.mu_minus is not None:
+        return c.mu_plus, c.mu_minus
+    derived = plant.effort_limit - 1.0 - k1
+    found = Collector()
+    for i, name in enumerate(plant.joint_names):
+        effort = plant.effort_limit[i]
+        if not (np.isfinite(effort) and effort > 0):
+            found.add(ConfigError(path, "controller.mu_plus",
+                                  f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})"))
+        elif derived[i] <= 0:
+            if c.K1 is None:
+                found.add(ConfigError(path, "controller.K1",
+                                      f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
+                                      f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
+                                      f"effort limit {effort:g}: give K1, or a reference that needs less torque"))
+            else:
+                found.add(ConfigError(path, f"controller.K1[{i}]",
+                                      f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
+                                      f"needs 1 + K1 < effort", float(k1[i])))
+    found.raise_any()
+    mu_plus = c.mu_plus if c.mu_plus is not None else derived
+    mu_minus = c.mu_minus if c.mu_minus is not None else -derived
+    return mu_plus, mu_minus
+
+
+def wrap_continuous(plant: PinocchioPlant, q0: np.ndarray, qd0: np.ndarray) -> np.ndarray:
+    """``q0`` with each continuous joint moved by whole turns to within pi of the reference's start
+    ``qd0`` [rad]: the tracking error starts as the shortest angle, and stays that angle while
+    |z1| < pi, because the angle counts turns."""
+    cont = np.asarray(getattr(plant, "continuous", np.zeros(len(q0), bool)), dtype=bool)
+    if not cont.any():
+        return q0
+    out = np.array(q0, dtype=float)
+    e = out[cont] - qd0[cont]
+    out[cont] = qd0[cont] + (e - 2.0 * np.pi * np.round(e / (2.0 * np.pi)))
+    return out
+
+
+def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
+    found = Collector()
+    for i, name in enumerate(plant.joint_names):
+        if not plant.lower[i] <= q0[i] <= plant.upper[i]:
+            found.add(ConfigError(
+                path, f"initial.q[{i}]",
+                f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]", float(q0[i]),
+            ))
+    found.raise_any()
+
+
+def load(path: str | Path, meshes_required: bool = True) -> Setup:
+    """Read, validate and build a gains file (``meshes_required``: see :func:`build`)."""
+    scenario, resolved = load_scenario(path)
+    return build(scenario, resolved, meshes_required)

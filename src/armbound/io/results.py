@@ -1,0 +1,255 @@
+"""Metrics of a run and the run folder: time series, metrics.json, figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+import tempfile
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..viz import plots
+from .build import Setup
+from ..sim.simulation import SimulationResult
+
+
+#: The default evaluation window is the last this many seconds of the run, or its second half
+#: when the run is shorter than twice that (a learning run is judged where it has learned).
+DEFAULT_WINDOW_S = 20.0
+
+
+def default_window(duration: float) -> tuple[float, float]:
+    """The last ``DEFAULT_WINDOW_S`` of a run of ``duration`` [s], or its second half if that is
+    shorter [s]."""
+    return (max(0.5 * duration, duration - DEFAULT_WINDOW_S), duration)
+
+
+def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
+    """Samples in the evaluation window; default :func:`default_window`."""
+    lo, hi = window if window is not None else default_window(duration)
+    return (t >= lo - 1e-12) & (t <= hi + 1e-12)
+
+
+#: A torque beyond this fraction of its bound counts in ``near_bound_fraction``.
+NEAR_BOUND = 0.9
+
+
+def compute_metrics(setup: Setup, result: SimulationResult,
+                    window: tuple[float, float] | None = None) -> dict[str, Any]:
+    """Per-joint RMS and max ``|z1|`` over the window, torque range against the bounds, timing.
+
+    All values are plain Python floats/lists, ready for JSON.
+    """
+    tr = result.trajectory
+    plant = setup.plant
+    lo, hi = window if window is not None else default_window(result.duration)
+    m = window_mask(tr.t, result.duration, (lo, hi))
+    has_window = bool(np.any(m))
+    z1 = tr.z1[m]
+    joints = []
+    any_sample = len(tr.t) > 0
+    for i, name in enumerate(plant.joint_names):
+        mu = tr.mu[:, i] if any_sample else np.full(1, np.nan)
+        joints.append({
+            "name": name,
+            "unit": plant.joint_units[i],
+            "rms_z1": float(np.sqrt(np.mean(z1[:, i] ** 2))) if has_window else None,
+            "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
+            "torque_min": float(mu.min()),
+            "torque_max": float(mu.max()),
+            "bound_lower": float(result.torque_lower[i]),
+            "bound_upper": float(result.torque_upper[i]),
+            "effort_limit": float(plant.effort_limit[i]),
+            "peak_abs_torque": float(np.abs(mu).max()),
+            "peak_over_effort": (float(np.abs(mu).max() / plant.effort_limit[i])
+                                 if plant.effort_limit[i] > 0 else None),
+            "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
+            "near_bound_fraction": (float(np.mean((tr.mu[m, i] > NEAR_BOUND * result.torque_upper[i])
+                                                  | (tr.mu[m, i] < NEAR_BOUND * result.torque_lower[i])))
+                                    if has_window else None),
+            "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
+        })
+    st = result.stats
+    net = getattr(setup.controller, "network", None)
+    network = None if net is None else {
+        "layout": setup.layout or "custom", "nodes": int(net.n_nodes), "inputs": int(net.n_inputs),
+        "normalize": bool(net.normalize), "gamma": [float(g) for g in net.gamma],
+        "varsigma": float(net.varsigma),
+    }
+    c = setup.controller
+    obs = getattr(c, "observer", None)
+    gains = {"K": c.gains.K.tolist(), "K1": c.gains.K1.tolist(), "mu_plus": c.gains.mu_plus.tolist(),
+             "mu_minus": c.gains.mu_minus.tolist(),
+             "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),
+             "chosen_by_rule": list(getattr(setup, "chosen", []))}
+    ref = c.reference
+    reference = {"kind": type(ref).__name__, **(getattr(setup, "reference_peaks", None) or {})}
+    ee = None
+    if hasattr(ref, "ee_position") and has_window:
+        from ..sim.ik import frame_positions
+
+        fid = plant.model.getFrameId(ref.frame)
+        err = np.linalg.norm(frame_positions(plant, fid, tr.q[m]) - ref.ee_position(tr.t[m]), axis=1)
+        ee = {"frame": ref.frame, "rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
+    return {
+        "scenario": setup.name,
+        "gains_file": str(setup.source) if setup.source else None,
+        "controller": setup.controller.kind,
+        "robot": plant.source,
+        "robot_model": ({"urdf": str(plant.urdf_path), "package_dirs": list(plant.package_dirs),
+                         "locked_joints": list(plant.locked_joints)} if plant.urdf_path else None),
+        "gains": gains,
+        "reference": reference,
+        **({"ee_position_error": ee} if ee is not None else {}),
+        "network": network,
+        "complete": result.complete,
+        "message": result.message,
+        "duration_s": result.duration,
+        "simulated_until_s": float(tr.t[-1]) if any_sample else 0.0,
+        "window_s": [lo, hi],
+        "joints": joints,
+        "within_bounds": all(j["within_bounds"] for j in joints),
+        "wall_time_s": result.wall_time,
+        "solver": {"engine": st.engine, "method": st.method, "rtol": st.rtol, "atol": st.atol, "rhs_calls": st.nfev,
+                   "jacobian_calls": st.njev, "steps": st.steps, "rejected_steps": st.rejected, "min_step_s": float(st.min_step) if st.steps else None,
+                   "max_step_s": float(st.max_step) if st.steps else None},
+    }
+
+
+def default_run_folder(name: str, root: Path = Path("runs")) -> Path:
+    """``runs/<name>-<YYYYmmdd-HHMMSS>``, with a suffix if that exists already."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = root / f"{name}-{stamp}"
+    folder, k = base, 1
+    while folder.exists():
+        folder = base.with_name(f"{base.name}-{k}")
+        k += 1
+    return folder
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: Permissions of written files: what open() would give (mkstemp's are 0600).
+_FILE_MODE = 0o666 & ~_umask()
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path`` and rename it: ``path`` is either the
+    old file or the whole new one, never half of it."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndarray]:
+    tr = result.trajectory
+    names = setup.plant.joint_names
+    header, cols = ["t"], [tr.t[:, None]]
+    for label, arr in (("q", tr.q), ("q_d", tr.q_d), ("mu", tr.mu)):
+        header += [f"{label}_{nm}" for nm in names]
+        cols.append(arr)
+    return header, np.hstack(cols)
+
+
+def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
+    """theta_hat ``(n, l)`` at the end of the run (``None`` without a network)."""
+    c = setup.controller
+    if getattr(c, "network", None) is None:
+        return None
+    return c.theta(result.final_state[2 * setup.plant.n :]).copy()
+
+
+def write_run(folder: Path, setup: Setup, result: SimulationResult,
+              metrics: dict[str, Any], figures: bool = True, motion: bool = True,
+              figure_format: str = "png") -> list[Path]:
+    """Write the run folder; returns the files written. Each file is written atomically.
+
+    ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
+    (png, svg, pdf; another is :class:`ValueError` before anything is written).
+
+    ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viz.viewer`);
+    a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
+    plots.check_format(figure_format)
+    folder.mkdir(parents=True, exist_ok=True)
+    tr = result.trajectory
+    written = []
+
+    arrays = {k: getattr(tr, k) for k in ("t", "q", "dq", "q_d", "dq_d", "z1", "z2", "mu", "theta_norm")}
+    if tr.dq_hat is not None:
+        arrays["dq_hat"] = tr.dq_hat
+    arrays["torque_lower"], arrays["torque_upper"] = result.torque_lower, result.torque_upper
+    arrays["joint_names"] = np.array(setup.plant.joint_names)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    _atomic_write(folder / "timeseries.npz", buf.getvalue())
+    written.append(folder / "timeseries.npz")
+
+    header, table = _columns(setup, result)
+    text = io.StringIO()
+    w = csv.writer(text, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([[f"{x:.10g}" for x in row] for row in table])
+    _atomic_write(folder / "timeseries.csv", text.getvalue().encode())
+    written.append(folder / "timeseries.csv")
+
+    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
+    written.append(folder / "metrics.json")
+
+    weights = final_weights(setup, result)
+    if weights is not None:
+        from ..control.netfile import network_bytes
+
+        _atomic_write(folder / "network.npz", network_bytes(setup.controller.network, weights,
+                                                            setup.plant.source, setup.plant.joint_names))
+        written.append(folder / "network.npz")
+
+    if setup.source is not None:
+        _atomic_write(folder / "gains.toml", Path(setup.source).read_bytes())
+        written.append(folder / "gains.toml")
+
+    if figures and len(tr.t) > 1:
+        figs = plots.figures(setup, result)
+        try:
+            for stem, fig in figs.items():
+                path = folder / f"{stem}.{figure_format}"
+                _atomic_write(path, plots.encode(fig, figure_format))
+                written.append(path)
+        finally:  # every figure released, also when a write fails
+            for fig in figs.values():
+                plots.close(fig)
+
+    if motion and len(tr.t) > 0:
+        from ..viz import viewer
+
+        try:
+            m = viewer.Motion(tr.t, tr.q, tr.q_d, tr.mu, result.torque_lower, result.torque_upper,
+                              metrics["robot_model"], setup.name) if metrics.get("robot_model") else None
+            if m is None:
+                print(f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
+                      file=sys.stderr)
+            else:
+                html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
+                _atomic_write(folder / "motion.html", html.encode())
+                written.append(folder / "motion.html")
+        except viewer.ViewerError as exc:
+            print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
+    return written

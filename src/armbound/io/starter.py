@@ -1,0 +1,306 @@
+"""Starting on a robot: ``armbound robots``, ``armbound inspect`` and ``armbound init``.
+
+:func:`gains_file` writes a gains file that runs as is on a fixed-base arm, by these rules:
+
+- **Locked joints**: the end effector's and the accessories' (see :mod:`armbound.sim.robots`), so
+  that one serial chain is left.
+- **The reference**: a sinusoid per joint, omega = 1 rad/s, about the pose where gravity loads
+  the joints least for their efforts (the minimum of sum_i (G_i(q) / effort_i)^2 within the
+  limits), with an amplitude of 0.3 rad (0.03 m for a prismatic joint), or a fifth of the joint's
+  range when that is smaller, kept 0.05 rad (or m) inside the limits. The run starts 0.05 rad
+  (or m) off it, at rest.
+- **Budgets from the efforts**: mu^+ and mu^- are left out, so that the guaranteed bounds
+  mu_c^+- = +-(1 + K1 + mu^+-) equal the URDF's effort limits. A joint without an effort limit
+  gets mu^+ = -mu^- = 1 + K1, written out, with a comment.
+- **K and K1** from the gain rule of :mod:`armbound.sim.rates`, computed on the robot's inertia and
+  gravity along that reference and its efforts, and written out with what limits each.
+- The network's default design (state and output feedback), and the observer's lambda1 = 2 with
+  rho from the rule (output feedback).
+
+The file is validated as ``armbound run`` would, before it is written.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ArmboundError, StarterError
+
+#: The reference's angular rate [rad/s], amplitude [rad] / [m] and margin to the limits [rad] / [m].
+OMEGA = 1.0
+AMPLITUDE = {"rad": 0.3, "m": 0.03}
+MARGIN = {"rad": 0.05, "m": 0.005}
+START_OFFSET = {"rad": 0.05, "m": 0.005}
+DURATION = 20.0  # [s]
+CONTROLLERS = ("state_feedback", "output_feedback", "model_based")
+
+
+@dataclass
+class Target:
+    """The robot a command names: an example-robot-data name or a URDF path."""
+
+    label: str
+    urdf: Path
+    package_dir: Path | None
+    robot_name: str | None  # the example-robot-data name, when given by name
+    lock: list[str]
+    note: str = ""
+
+
+def resolve_target(target: str) -> Target:
+    """A robot name of example-robot-data, or the path of a URDF file."""
+    from ..sim.robots import describe, joints_to_lock, known_robots, urdf_joints
+
+    path = Path(target)
+    if path.suffix.lower() == ".urdf" or path.exists():
+        if not path.is_file():
+            raise StarterError(f"{target}: no such URDF file")
+        try:
+            _, joints = urdf_joints(path)
+        except Exception as exc:  # noqa: BLE001 - XML errors of any kind
+            raise StarterError(f"{target}: cannot read it as a URDF ({' '.join(str(exc).split())[:200]})") from None
+        _, lock = joints_to_lock(joints)
+        return Target(path.stem, path.resolve(), None, None, lock)
+    try:
+        info = describe(target)
+    except ValueError:
+        raise StarterError(f"{target}: neither a URDF file nor a robot of example-robot-data "
+                           f"(known: {', '.join(known_robots())})") from None
+    if info.problem is not None:
+        raise StarterError(f"{target}: {info.problem}")
+    return Target(target, info.urdf, info.package_dir, target, info.lock, info.note)
+
+
+def load_plant(t: Target):
+    from ..sim.plant import PinocchioPlant
+
+    return PinocchioPlant.from_urdf(t.urdf, locked_joints=t.lock,
+                                    package_dirs=[t.package_dir] if t.package_dir else [],
+                                    meshes_required=False)
+
+
+def _pose(plant, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The pose in [lo, hi] where gravity loads the joints least for their efforts."""
+    from scipy.optimize import minimize
+
+    effort = np.where(np.isfinite(plant.effort_limit) & (plant.effort_limit > 0), plant.effort_limit, 1.0)
+
+    def cost(q):
+        # a small pull towards zero picks, among poses gravity loads equally, the plainest
+        return float(np.sum((plant.gravity(q) / effort) ** 2) + 1e-4 * np.sum((q / np.pi) ** 2))
+
+    rng = np.random.default_rng(0)
+    starts = [np.clip(np.zeros(plant.n), lo, hi), 0.5 * (lo + hi)]
+    starts += [lo + (hi - lo) * rng.random(plant.n) for _ in range(4)]
+    best = min((minimize(cost, s, bounds=list(zip(lo, hi)), method="L-BFGS-B") for s in starts),
+               key=lambda r: r.fun)
+    return np.clip(best.x, lo, hi)
+
+
+def _reference(plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(offset, amplitude, q0)`` of the sinusoid init writes (module docstring)."""
+    units = plant.joint_units
+    amp = np.array([AMPLITUDE[u] for u in units])
+    margin = np.array([MARGIN[u] for u in units])
+    # revolute joints within one turn of zero, whatever their limits allow
+    rad = np.array([u == "rad" for u in units])
+    lower = np.where(np.isfinite(plant.lower) & ~plant.continuous, plant.lower, -np.pi)
+    upper = np.where(np.isfinite(plant.upper) & ~plant.continuous, plant.upper, np.pi)
+    lower = np.where(rad, np.maximum(lower, -np.pi), lower)
+    upper = np.where(rad, np.minimum(upper, np.pi), upper)
+    span = upper - lower
+    amp = np.minimum(amp, 0.2 * span)
+    lo, hi = lower + margin + amp, upper - margin - amp
+    bad = lo > hi
+    lo[bad] = hi[bad] = 0.5 * (lower[bad] + upper[bad])
+    offset = _pose(plant, lo, hi)
+    start = np.array([START_OFFSET[u] for u in units])
+    q0 = np.where(offset + start <= upper - margin / 2, offset + start, offset - start)
+    return offset, amp, q0
+
+
+def _num(v: float, digits: int = 4) -> str:
+    v = float(v)
+    text = f"{0.0 if abs(v) < 1e-6 else v:.{digits}g}"
+    return text if any(c in text for c in ".e") else text + ".0"
+
+
+def _vec(values, digits: int = 4) -> str:
+    return "[" + ", ".join(_num(v, digits) for v in values) + "]"
+
+
+def gains_file(target: str, controller: str = "state_feedback", out: Path | None = None) -> str:
+    """The text of a gains file for ``target`` that runs as is (module docstring). ``out``: where
+    it will be written (a URDF path is written relative to it)."""
+    from .. import __version__
+    from .build import build
+    from .config import validate_scenario
+
+    if controller not in CONTROLLERS:
+        raise StarterError(f"--controller {controller}: must be one of {', '.join(CONTROLLERS)}")
+    t = resolve_target(target)
+    plant = load_plant(t)
+    offset, amp, q0 = _reference(plant)
+    n = plant.n
+    names = plant.joint_names
+    no_effort = [i for i in range(n) if not (np.isfinite(plant.effort_limit[i]) and plant.effort_limit[i] > 0)]
+    out = Path(out) if out is not None else Path(f"{t.label}.toml")
+    if t.robot_name is not None:
+        robot = f'name = "{t.robot_name}"'
+    else:
+        import os
+
+        rel = os.path.relpath(t.urdf, out.resolve().parent)
+        robot = f'urdf = "{rel}"'
+    locked = "[" + ", ".join(f'"{j}"' for j in t.lock) + "]"
+    sections = {"robot": robot, "locked": locked}
+
+    def text(K=None, K1=None, mu=None, limited=None) -> str:
+        lines = [
+            f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
+            "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
+            "# (\"armbound init\"); `armbound inspect " + target + "` shows the robot's joints and limits.",
+            f'name = "{t.label}"',
+            f'description = "{t.label}, {controller.replace("_", "-")} control, bounds from the URDF efforts"',
+            "",
+            "[robot]",
+            sections["robot"],
+            f"locked_joints = {sections['locked']}   # end effector and accessories, fixed at their neutral position",
+            "",
+            "# Joints, in order: " + ", ".join(names),
+            "[initial]",
+            f"q = {_vec(q0)}   # [rad] or [m]: 0.05 rad (0.005 m) off the reference, at rest",
+            f"dq = {_vec(np.zeros(n))}",
+            "",
+            "[reference]",
+            "# A sinusoid about the pose where gravity loads the joints least for their efforts,",
+            "# inside the joint limits (continuous joints: within one turn).",
+            'kind = "sinusoid"',
+            f"amplitude = {_vec(amp)}   # [rad] or [m]",
+            f"omega = {_vec(np.full(n, OMEGA))}   # [rad/s]",
+            f"phase = {_vec(np.zeros(n))}   # [rad]",
+            f"offset = {_vec(offset)}   # [rad] or [m]",
+            "",
+            "[controller]",
+            f'kind = "{controller}"',
+        ]
+        if K is not None:
+            lines += [
+                "# From the gain rule (docs/method.md, \"The gain rule\"): K1_i = max(min(0.5 effort_i, 250 M_ii),",
+                "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference.",
+                "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
+                f"K = {_vec(K)}   # [1/s]",
+                f"K1 = {_vec(K1)}   # [N m] or [N]",
+            ]
+        if mu is not None:
+            lines += [
+                "# No effort limit in the URDF for " + ", ".join(names[i] for i in no_effort)
+                + ": their budget is 1 + K1 (set it to the actuator's); the others' is effort - 1 - K1.",
+                f"mu_plus = {_vec(mu)}   # [N m] or [N]",
+                f"mu_minus = {_vec(-mu)}",
+            ]
+        else:
+            lines += ["# mu_plus and mu_minus are left out: the bounds are the URDF's effort limits."]
+        if controller != "model_based":
+            lines += [
+                "",
+                "[network]",
+                "# The default design: centres along one period of the reference, learning rate 1.25 /s, no leak.",
+                'design = "learning"',
+            ]
+        if controller == "output_feedback":
+            lines += ["", "[observer]", "lambda1 = 2.0   # rho is left out: chosen by the gain rule"]
+        lines += [
+            "",
+            "[simulation]",
+            f"duration = {DURATION:g}   # [s]; let the network learn for 120 s before judging it",
+            "output_dt = 0.01   # [s]",
+            "",
+        ]
+        return "\n".join(lines)
+
+    where = out.resolve()
+
+    def setup_of(raw: dict):
+        try:
+            return build(validate_scenario(raw, where), where)
+        except ArmboundError as exc:
+            raise StarterError(f"{target}: no gains file runs on it as init writes them: {exc}") from None
+
+    # first K and K1 by the rule (left out, the build chooses them; placeholder budgets where the
+    # URDF gives no effort), then the file with them written out
+    raw = tomllib.loads(text())
+    if no_effort:
+        raw["controller"]["mu_plus"], raw["controller"]["mu_minus"] = [1.0] * n, [-1.0] * n
+    setup = setup_of(raw)
+    K, K1 = np.asarray(setup.controller.gains.K, float), np.asarray(setup.controller.gains.K1, float)
+    from ..sim.rates import rule_gains
+
+    rule = rule_gains(setup.plant, setup.controller.reference, DURATION, None,
+                      2.0 if controller == "output_feedback" else None, None)
+    mu = None
+    if no_effort:
+        effort = plant.effort_limit
+        mu = np.where(np.isfinite(effort) & (effort > 0), effort - 1.0 - K1, 1.0 + K1)
+    final = text(K, K1, mu, rule.limited_by)
+    setup_of(tomllib.loads(final))
+    return final
+
+
+def inspect_text(target: str) -> str:
+    """What ``armbound inspect`` prints: the joints, their limits and link masses, and the gains
+    and bounds the file ``armbound init`` writes would give."""
+    t = resolve_target(target)
+    plant = load_plant(t)
+    model = plant.model
+    lines = [f"{t.label}: {t.urdf}" + (f" ({t.note})" if t.note else "")]
+    lines.append(f"locked by default: {', '.join(t.lock) if t.lock else 'none'}")
+    lines.append("")
+    head = f"{'joint':<24} {'type':<10} {'lower':>9} {'upper':>9} {'velocity':>9} {'effort':>8} {'link mass':>10}"
+    lines.append(head)
+    lines.append(f"{'':<24} {'':<10} {'[rad|m]':>9} {'[rad|m]':>9} {'[/s]':>9} {'[N m|N]':>8} {'[kg]':>10}")
+    for i, name in enumerate(plant.joint_names):
+        jid = model.getJointId(name)
+        kind = "continuous" if plant.continuous[i] else ("prismatic" if plant.joint_units[i] == "m" else "revolute")
+        mass = float(model.inertias[jid].mass)
+        lines.append(f"{name:<24} {kind:<10} {plant.lower[i]:>9.4g} {plant.upper[i]:>9.4g} "
+                     f"{plant.velocity_limit[i]:>9.4g} {plant.effort_limit[i]:>8.4g} {mass:>10.4g}")
+    total = sum(float(model.inertias[j].mass) for j in range(1, model.njoints))
+    lines.append(f"moving mass: {total:.4g} kg")
+    try:
+        text = gains_file(target)
+    except StarterError as exc:
+        lines.append(f"armbound init: {exc}")
+        return "\n".join(lines)
+    from .build import build
+    from .config import validate_scenario
+
+    where = Path.cwd() / f"{t.label}.toml"
+    setup = build(validate_scenario(tomllib.loads(text), where), where)
+    g = setup.controller.gains
+    lines += ["", "the gains file `armbound init` writes (state feedback) gives:",
+              f"{'joint':<24} {'K [1/s]':>9} {'K1':>9} {'bound -':>10} {'bound +':>10}"]
+    for i, name in enumerate(plant.joint_names):
+        lines.append(f"{name:<24} {g.K[i]:>9.4g} {g.K1[i]:>9.4g} {g.torque_lower[i]:>10.4g} {g.torque_upper[i]:>10.4g}")
+    return "\n".join(lines)
+
+
+def robots_text() -> str:
+    """What ``armbound robots`` prints: each robot of example-robot-data, what armbound drives
+    and what must be locked, or why it cannot be driven."""
+    from ..sim.robots import describe, known_robots
+
+    ok, no = [], []
+    for name in known_robots():
+        info = describe(name)
+        if info.problem is None:
+            lock = ", ".join(info.lock) if info.lock else "-"
+            ok.append(f"{name:<28} {len(info.controlled):>6}  {lock}" + (f"  ({info.note})" if info.note else ""))
+        else:
+            no.append(f"{name:<28} {info.problem}")
+    return "\n".join([f"{'robot':<28} {'joints':>6}  must be locked", *ok, "",
+                      "cannot be driven:", *no])

@@ -1,0 +1,340 @@
+"""The fast engine: Dormand-Prince 5(4), the pair of scipy's RK45, with its step-size control and
+dense output, stepped in Python with every operation on the state compiled.
+
+Two steppers share the loop :func:`dopri5`:
+
+* :class:`NNStepper`, for the NN controllers. The weights obey a linear law, so each stage value
+  of theta lies in span{theta_n, phi_0, ..., phi_6} (phi_k: the activations at stage k). The
+  stepper keeps the coefficients of that span, the Gram matrix of the phi_k and theta_n . phi_k,
+  and forms theta once per accepted step. This is still the Dormand-Prince method on the full
+  state, with O(l) work per stage instead of O(n l). The weights' error estimate comes from the
+  same coefficients; each joint's is scaled by atol + rtol times the RMS of its weights, where
+  scipy scales each weight by its own magnitude.
+* :class:`GenericStepper`, for any controller: full-state stages through
+  :class:`armbound.sim.simulation.ClosedLoop`. The model-based controller uses it, because it needs
+  M, C and G from Pinocchio at every stage.
+
+Pinocchio's ABA gives q'' at every stage, and the right-hand side is a pure function of (t, y).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import numpy as np
+from scipy.integrate import RK45
+
+from ..kernels import loop as kern
+from ..control import Controller, OutputFeedbackNN, StateFeedbackNN
+from ..errors import StepFailure
+from ..control.reference import kernel_reference
+
+_C = np.asarray(RK45.C, dtype=float)
+_A = np.zeros((7, 7))
+_A[: RK45.A.shape[0], : RK45.A.shape[1]] = RK45.A
+_A[6, :6] = RK45.B  # stage 7 (FSAL) is evaluated at the new state
+_E = np.asarray(RK45.E, dtype=float)
+_P = np.asarray(RK45.P, dtype=float)
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+
+
+class Sample(NamedTuple):
+    """What the recorder keeps at one output time (copies)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    theta_norm: np.ndarray
+    dq_hat: np.ndarray | None
+
+
+def _aba_of(plant):
+    """Pinocchio's ABA bound to the plant's model and data (one call less per stage); the
+    plant's own method when it has joint friction."""
+    import pinocchio as pin
+
+    if getattr(plant, "friction", None) is not None:
+        return plant.forward_dynamics
+    model, data = plant.model, plant.data
+    return lambda q, v, tau: pin.aba(model, data, q, v, tau)
+
+
+class NNStepper:
+    """Dormand-Prince stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN`."""
+
+    def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
+        net, g, ref = controller.network, controller.gains, controller.reference
+        n, ell = controller.n, net.n_nodes
+        self.n, self.ell, self.controller = n, ell, controller
+        self.observer = isinstance(controller, OutputFeedbackNN)
+        obs = controller.observer if self.observer else None
+        self.lam = float(obs.lambda1) if obs else 1.0
+        self.rho = obs.rho_per_joint(n) if obs else np.ones(n)
+        grid = net.grid_levels is not None
+        self.netp = net.kernel_args()
+        amp, omega, phase, offset, *self.refp = kernel_reference(ref, horizon)
+        self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset,
+                                                 net.gamma]))
+        self.varsigma = float(net.varsigma)
+        self.tanh_law = net.signal == "tanh"
+        xc0 = controller.initial_state()
+        m = 4 * n if self.observer else 2 * n
+        self.m = m
+        self.size = 2 * n + xc0.shape[0]
+        self.yf = np.concatenate((q0, dq0, xc0[n * ell :]))  # fast states at t_n
+        self.yf_new, self.yf_tmp, self.yf_x = np.empty(m), np.empty(m), np.empty(m)
+        self.KF = np.zeros((7, m))
+        self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
+        self.TN = np.sum(self.TH**2, axis=1)
+        self.PHI = np.zeros((7, ell))
+        fshape = net._levels.shape if grid else (1, 1)
+        self.FS, self.FX = np.zeros((7, *fshape)), np.zeros(fshape)
+        self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
+        self.D = np.zeros((7, 7, n))
+        self.G = np.zeros((7, 7))
+        self.zz, self.work = np.empty(6 * n), np.empty(ell + 1)  # m^h + m^(d-h) <= l + 1
+        self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        self.norms, self.phi_x = np.empty(n), np.empty(ell)
+        self.cx, self.dx, self.wbuf = np.empty(n), np.empty((7, n)), np.empty(7)
+        self._fd = _aba_of(plant)
+        self._bind()
+
+    def _bind(self) -> None:
+        """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
+        n = self.n
+        self._args = (self.n, self.observer, self.lam, self.rho, self.P, *self.refp, self.varsigma, self.tanh_law,
+                      *self.netp,
+                      self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
+                      self.Z2, self.zz, self.tau, self.z1, self.v)
+        self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
+        self._ddq = [self.KF[s, n : 2 * n] for s in range(7)]
+
+    def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
+        kern.g_stage(s, t, h, arow, self.yf, self.KF, out, *self._args)
+        q, v = self._views[id(out)]
+        self._ddq[s][:] = self._fd(q, v, self.tau)
+
+    def start(self, t0: float = 0.0) -> None:
+        self.stage(0, t0, 0.0, np.zeros(7), self.yf_tmp)
+
+    def step(self, t: float, h: float) -> None:
+        g, fd, args, yf, kf, tau, ddq = kern.g_stage, self._fd, self._args, self.yf, self.KF, self.tau, self._ddq
+        tmp, new = self.yf_tmp, self.yf_new
+        qt, vt = self._views[id(tmp)]
+        for i in range(1, 6):
+            g(i, t + _C[i] * h, h, _A[i], yf, kf, tmp, *args)
+            ddq[i][:] = fd(qt, vt, tau)
+        g(6, t + h, h, _A[6], yf, kf, new, *args)
+        qn, vn = self._views[id(new)]
+        ddq[6][:] = fd(qn, vn, tau)
+
+    @property
+    def explicit(self):
+        """(state, stage derivatives, scratch buffer) of the explicitly stored states."""
+        return self.yf, self.KF, self.yf_tmp
+
+    def error_norm(self, h: float, rtol: float, atol: float) -> float:
+        fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
+        slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U,
+                                  self.G, self.TN, self.ell, rtol, atol)
+        return math.sqrt((fast + slow) / self.size)
+
+    @property
+    def new_state(self) -> np.ndarray:
+        """The step's new explicit state ``[q, q', (pi)]`` (the weights follow from it)."""
+        return self.yf_new
+
+    def accept(self) -> None:
+        kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
+        self.yf[:] = self.yf_new  # buffers stay in place: g_stage's arguments are bound once
+        self.KF[0] = self.KF[6]
+
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        """Append the outputs at ``t`` to ``rec``: at the current state (``x`` None) or by dense
+        output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
+        n = self.n
+        if x is None:
+            self.cx[:] = 1.0
+            self.dx[:] = 0.0
+            yf = self.yf
+        else:
+            kern.g_dense(x, h, _P, n, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G,
+                         self.TN, self.TH, self.PHI, self.phi_x, self.yf, self.KF, self.yf_x,
+                         self.wbuf, self.cx, self.dx)
+            yf = self.yf_x
+        k = rec.k
+        a = rec.arrays
+        kern.g_record(k, t, yf, n, self.observer, self.rho, self.P, *self.refp, *self.netp, self.TH, self.PHI,
+                      self.FS, self.FX, self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
+                      self.tau, self.z1, self.z2, self.norms, self.v, a["q"], a["dq"], a["q_d"],
+                      a["dq_d"], a["z1"], a["z2"], a["mu"], rec.theta_norm,
+                      rec.dq_hat if rec.dq_hat is not None else rec.theta_norm)
+        rec.t[k] = t
+        rec.k = k + 1
+
+    def state(self) -> np.ndarray:
+        """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
+        return full_state(self.yf, self.TH, self.n)
+
+
+def full_state(yf: np.ndarray, theta: np.ndarray, n: int) -> np.ndarray:
+    """``[q, q', theta, (pi)]`` from the fast state ``yf = [q, q', (pi)]`` and the weights."""
+    return np.concatenate((yf[: 2 * n], theta.reshape(-1), yf[2 * n :]))
+
+
+class GenericStepper:
+    """Full-state Dormand-Prince stages of ``loop(t, y)``: the closed loop
+    (:class:`armbound.sim.simulation.ClosedLoop`) or any vector field (then without outputs)."""
+
+    def __init__(self, loop, y0: np.ndarray):
+        self.loop = loop
+        self.controller: Controller | None = getattr(loop, "controller", None)
+        size = y0.shape[0]
+        self.size = size
+        self.y, self.y_new, self.ytmp = y0.copy(), np.empty(size), np.empty(size)
+        self.ks = np.zeros((7, size))
+
+    def stage(self, s, t, h, arow, out) -> None:
+        kern.combine(self.y, self.ks, arow, h, out)
+        self.ks[s] = self.loop(t, out)
+
+    def start(self, t0: float = 0.0) -> None:
+        self.ks[0] = self.loop(t0, self.y)
+
+    def step(self, t: float, h: float) -> None:
+        for i in range(1, 6):
+            self.stage(i, t + _C[i] * h, h, _A[i], self.ytmp)
+        self.stage(6, t + h, h, _A[6], self.y_new)
+
+    @property
+    def explicit(self):
+        """(state, stage derivatives, scratch buffer)."""
+        return self.y, self.ks, self.ytmp
+
+    def error_norm(self, h, rtol, atol) -> float:
+        return kern.error_norm(self.y, self.y_new, self.ks, _E, h, rtol, atol)
+
+    @property
+    def new_state(self) -> np.ndarray:
+        """The step's new state ``[q, q', xc]``."""
+        return self.y_new
+
+    def accept(self) -> None:
+        self.y, self.y_new = self.y_new, self.y
+        self.ks[0] = self.ks[6]
+
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        """As :meth:`NNStepper.record`."""
+        if x is None:
+            rec.record(t, self.output(t, self.y))
+        else:
+            kern.dense_eval(self.y, self.ks, _P, h, x, self.ytmp)
+            rec.record(t, self.output(t, self.ytmp))
+
+    def output(self, t, y) -> Sample:
+        """Outputs at an arbitrary full state ``y``."""
+        loop, c = self.loop, self.controller
+        q, dq, xc = loop.split(y)
+        out = loop.control(t, y)
+        return Sample(q.copy(), dq.copy(), out.tau, out.z1, out.z2, c.theta_norms(xc),
+                      c.velocity_estimate(xc))
+
+    def state(self) -> np.ndarray:
+        return self.y.copy()
+
+
+def make_stepper(loop, q0, dq0, horizon: float = 600.0):
+    """The stepper of ``loop``'s controller; ``horizon`` [s]: how far a user's own reference
+    (one without ``kernel_args``) is tabulated for the kernels."""
+    c = loop.controller
+    if isinstance(c, StateFeedbackNN):
+        return NNStepper(loop.plant, c, q0, dq0, horizon)
+    return GenericStepper(loop, loop.initial_state(q0, dq0))
+
+
+def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray,
+           rec, progress: Callable | None, stats, t0: float = 0.0, h0: float | None = None) -> float:
+    """Integrate from ``t0`` to ``t_end``, recording into ``rec`` (a recorder with ``k``, ``t``,
+    ``arrays``, ``theta_norm``, ``dq_hat`` and ``record(t, Sample)``) at each ``t_out`` (sorted,
+    from ``t0``). ``h0``: first step to try (default: estimated). Returns the next step it would
+    try."""
+    stepper.start(t0)
+    stats.nfev += 1
+    t, j = t0, 0
+    while j < len(t_out) and t_out[j] <= t0:
+        stepper.record(rec, float(t_out[j]))
+        j += 1
+    if h0 is None:
+        h = _initial_step(stepper, rtol, atol, t0, t_end)
+        stats.nfev += 1
+    else:
+        h = h0
+    rejected = False
+    while t < t_end:
+        h = min(h, max_step)
+        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+        if last:
+            h = t_end - t  # land on t_end exactly
+        elif h < 10 * np.spacing(t):
+            raise StepFailure(f"step size underflow at t = {t:.6g} s")
+        stepper.step(t, h)
+        stats.nfev += 6
+        err = stepper.error_norm(h, rtol, atol)
+        if not math.isfinite(err):
+            bad = np.flatnonzero(~np.isfinite(stepper.new_state))
+            if bad.size:
+                raise StepFailure(f"non-finite state at t = {t + h:.6g} s", int(bad[0]))
+            err = 1e10
+        if err < 1.0:
+            factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, _SAFETY * err**-0.2)
+            if rejected:
+                factor = min(1.0, factor)
+            t_new = t_end if last else t + h
+            j = accept_step(stepper, rec, t_out, j, t, h, t_new, stats)
+            t = t_new
+            h *= factor
+            rejected = False
+            if progress is not None:
+                progress(t)
+        else:
+            h *= max(_MIN_FACTOR, _SAFETY * err**-0.2)
+            rejected = True
+            stats.rejected += 1
+    return h
+
+
+def accept_step(stepper, rec, t_out: np.ndarray, j: int, t: float, h: float, t_new: float, stats) -> int:
+    """Record the outputs ``t_out[j:]`` up to ``t_new`` by the dense output of the step from
+    ``t`` of size ``h``, check them against the envelope, accept the step and count it. Returns
+    the index of the next output."""
+    while j < len(t_out) and t_out[j] <= t_new:
+        stepper.record(rec, float(t_out[j]), (t_out[j] - t) / h, h)
+        j += 1
+    if rec is not None:
+        rec.check_new()
+    stepper.accept()
+    stats.steps += 1
+    stats.min_step = min(stats.min_step, h)
+    stats.max_step = max(stats.max_step, h)
+    return j
+
+
+def _initial_step(stepper, rtol, atol, t0, t_end) -> float:
+    """Hairer, Norsett and Wanner's starting step for order 5 (as scipy's select_initial_step),
+    on the states the stepper integrates explicitly (``stepper.explicit``: the weights of the
+    coefficient form start at rest and are left out)."""
+    y, ks, buf = stepper.explicit
+    scale = atol + np.abs(y) * rtol
+    d0 = np.sqrt(np.mean((y / scale) ** 2))
+    d1 = np.sqrt(np.mean((ks[0] / scale) ** 2))
+    h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    h0 = min(h0, t_end - t0)
+    arow = np.zeros(7)
+    arow[0] = 1.0
+    stepper.stage(1, t0 + h0, h0, arow, buf)  # ks[1] = f(t0 + h0, y + h0 f0)
+    d2 = np.sqrt(np.mean(((ks[1] - ks[0]) / scale) ** 2)) / h0
+    h1 = max(1e-6, h0 * 1e-3) if d1 <= 1e-15 and d2 <= 1e-15 else (0.01 / max(d1, d2)) ** 0.2
+    return min(100 * h0, h1, t_end - t0)

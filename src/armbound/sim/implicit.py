@@ -1,0 +1,465 @@
+"""The implicit engine: RODAS4 (Hairer and Wanner's rodas, order 4(3), L-stable, stiffly
+accurate) with its step-size control and order-3 dense output.
+
+The arms' closed loops are stiff: small link inertias against the gain K1, the high-gain
+observer and the learning loop put eigenvalues far beyond what the tracking needs, and an explicit
+method's step is set by its stability limit. A Rosenbrock method takes one Jacobian per step and
+solves linear systems with ``I / (h gamma) - J`` instead.
+
+* :class:`RosenbrockNN`, for the NN controllers: the Jacobian from Pinocchio's ABA derivatives
+  (the plant) and closed forms (the controller); the weights' block is eliminated by a Schur
+  complement and the weights are kept in coefficient form (:mod:`armbound.kernels.rosenbrock`), so
+  that no ``(m + n l)^2`` matrix is ever built and each stage costs O(l) per basis vector.
+* :class:`RosenbrockGeneric`, for any other closed loop of a small state (the model-based
+  controller): the Jacobian by forward differences (one right-hand side per state entry and
+  one for time), dense LU.
+
+Both are stepped by :func:`rodas`, which records on the output grid by dense output and never
+changes a state inside a step's stages.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..kernels import rosenbrock as ros
+from ..control import OutputFeedbackNN, StateFeedbackNN
+from .engine import StepFailure, accept_step, full_state
+from ..control.reference import kernel_reference
+
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
+
+
+def _active_columns(sel: np.ndarray, n: int, observer: bool) -> np.ndarray:
+    """The entries of xi = [x, t] the network's inputs depend on (sorted; m stands for time)."""
+    m = 4 * n if observer else 2 * n
+    cols: set[int] = set()
+    for s in np.asarray(sel, dtype=np.int64):
+        blk, j = divmod(int(s), n)
+        vcol = 3 * n + j if observer else n + j
+        cols |= {0: {j}, 1: {vcol}, 2: {j, m}, 3: {j, vcol, m}, 4: {m}, 5: {m}}[blk]
+    return np.array(sorted(cols), dtype=np.int64)
+
+
+class RosenbrockNN:
+    """RODAS4 stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN` (continuous time)."""
+
+    def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
+        import pinocchio as pin
+
+        net, g, ref = controller.network, controller.gains, controller.reference
+        n, ell = controller.n, net.n_nodes
+        self.n, self.ell, self.controller = n, ell, controller
+        observer = isinstance(controller, OutputFeedbackNN)
+        self.observer = observer
+        obs = controller.observer if observer else None
+        sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize = net.kernel_args()
+        amp, omega, phase, offset, RK, RC, RPER = kernel_reference(ref, horizon)
+        P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset,
+                                            net.gamma]))
+        if RK is None:  # the sinusoid: no segments
+            RK, RC, RPER = np.zeros(0), np.zeros((1, n, 6)), 0.0
+        cols = _active_columns(sel, n, observer)
+        nc = cols.shape[0]
+        nb = ros.STAGES + nc
+        m = 4 * n if observer else 2 * n
+        self.m, self.nb = m, nb
+        xc0 = controller.initial_state()
+        self.size = 2 * n + xc0.shape[0]
+        d = sel.shape[0]
+        fshape = (d, levels.shape[1]) if grid else (1, 1)
+        S = ros.STAGES
+        fric = getattr(plant, "friction", None)
+        values = dict(
+            n=n, observer=observer, lam=float(obs.lambda1) if obs else 1.0,
+            rho=obs.rho_per_joint(n) if obs else np.ones(n), P=P, RK=RK, RC=RC, RPER=float(RPER),
+            varsigma=float(net.varsigma), tanh_law=net.signal == "tanh", sel=sel, shift=shift,
+            inv_scale=inv_scale, zs=zs, levels=levels, centres=centres, inv_eta2=inv_eta2, grid=grid,
+            normalize=normalize, cols=cols, fric=np.zeros(n) if fric is None else np.asarray(fric, float),
+            yf=np.concatenate((q0, dq0, xc0[n * ell :])).astype(float),
+            TH=np.ascontiguousarray(controller.theta(xc0).copy()), TN=np.zeros(n),
+            BV=np.zeros((nb, ell)), FS=np.zeros((S + 1, *fshape)),
+            GC=np.zeros((max(nc, 1), *fshape)), MU=np.zeros(max(nc, 1)), EK=np.zeros(fshape), TU=np.zeros((nb, n)),
+            GB=np.zeros((nb, nb)), DT=np.zeros((n, m + 2)), DSX=np.zeros((n, m + 2)), SJ=np.zeros(n),
+            ZX=np.zeros((max(d, 1), max(nc, 1))), JS=np.zeros((m, m)), piv=np.zeros(m, dtype=np.int64),
+            BJ=np.zeros((m, n)), FTX=np.zeros(m), UX=np.zeros((S, m)), W=np.zeros((S, nb, n)),
+            WT=np.zeros((S, n)), YS=np.zeros((S, m)), AT=np.zeros((S, n)), BT=np.zeros((S, nb, n)),
+            S2=np.zeros((S, n)), ynew=np.zeros(m), work=np.zeros(ell + 1), zz=np.zeros(6 * n),
+            z1=np.zeros(n), z2=np.zeros(n), v=np.zeros(n), tau=np.zeros(n), rhs=np.zeros(m),
+            cb=np.zeros(nb), phi_x=np.zeros(ell), yx=np.zeros(m), ddq=np.zeros(n),
+        )
+        values["TN"][:] = np.sum(values["TH"] ** 2, axis=1)
+        self.work = ros.Work(*(values[k] for k in ros.WORK_FIELDS))
+        self.v = values  # the same arrays, for Python-side access
+        self.yf, self.ynew, self.tau, self.TH, self.fric = (values[k] for k in ("yf", "ynew", "tau", "TH", "fric"))
+        self.YS, self.ddq = values["YS"], values["ddq"]
+        self.rho, self.lam = values["rho"], values["lam"]
+        model, data = plant.model, plant.data
+        self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
+        self._derivatives = lambda q, v, tau: pin.computeABADerivatives(model, data, q, v, tau)
+        self._data = data
+        self.ddq0 = np.zeros(n)
+        self.njev = 0
+        self.nfev = 0
+
+    def set_tolerances(self, rtol: float, atol: float) -> None:
+        self._rtol, self._atol = float(rtol), float(atol)
+
+    def jacobian(self, t: float) -> None:
+        """The Jacobian's parts at the current state ``(t, yf)``."""
+        n = self.n
+        ros.ros_jacobian(self.work, t)
+        q, v = self.yf[:n], self.yf[n : 2 * n]
+        tau = self.tau - self.fric * v if self.fric.any() else self.tau
+        self.dq_dq, self.dq_dv, self.minv = self._derivatives(q, v, tau)
+        self.ddq0[:] = self._data.ddq
+        self.njev += 1
+        self.nfev += 1
+
+    def derivative_rows(self) -> np.ndarray:
+        """dphi/dxi_c along the active columns at the step's start, ``(nc, l)`` (on a grid the
+        kernels keep these rows implicit; this forms them)."""
+        v = self.v
+        nc = v["cols"].shape[0]
+        if not v["grid"]:
+            return v["BV"][ros.STAGES : ros.STAGES + nc].copy()
+        rows = np.empty((nc, self.ell))
+        for c in range(nc):
+            w = np.zeros(1)
+            for k in range(v["EK"].shape[0]):
+                w = (w[:, None] + v["EK"][k] * v["ZX"][k, c]).reshape(-1)
+            rows[c] = v["BV"][0] * (w - v["MU"][c])
+        return rows
+
+    def jacobian_matrix(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(J, f_t)`` of the closed loop at ``(t, state())`` as dense arrays, in the order of
+        :meth:`state` (``[q, q', theta, (pi1, pi2)]``), assembled from the parts the kernels
+        use. For small networks: tests and diagnostics."""
+        self.jacobian(t)
+        v, n, m, ell = self.v, self.n, self.m, self.ell
+        cols, DT, DSX, SJ = v["cols"], v["DT"], v["DSX"], v["SJ"]
+        gam, vs = v["P"][8], v["varsigma"]
+        Jxx = np.zeros((m, m))
+        Jxx[:n, n : 2 * n] = np.eye(n)
+        Jxx[n : 2 * n, :n] = self.dq_dq
+        Jxx[n : 2 * n, n : 2 * n] = self.dq_dv - self.minv * self.fric[None, :]
+        Jxx[n : 2 * n, :] += self.minv @ DT[:, :m]
+        if self.observer:
+            inv = np.diag(1.0 / self.rho)
+            Jxx[2 * n : 3 * n, 3 * n :] = inv
+            Jxx[3 * n :, :n] = inv
+            Jxx[3 * n :, 2 * n : 3 * n] = -inv
+            Jxx[3 * n :, 3 * n :] = -self.lam * inv
+        phi = v["BV"][0]
+        rows = self.derivative_rows()
+        phix = np.zeros((ell, m + 1))
+        for c, col in enumerate(cols):
+            phix[:, col] = rows[c]
+        size = m + n * ell
+        J = np.zeros((size, size))
+        fast = np.r_[0 : 2 * n, 2 * n + n * ell : size] if self.observer else np.arange(2 * n)
+        def th(j):
+            return slice(2 * n + j * ell, 2 * n + (j + 1) * ell)
+
+        J[np.ix_(fast, fast)] = Jxx
+        ft = np.zeros(size)
+        ft[n : 2 * n] = self.minv @ DT[:, m]
+        for j in range(n):
+            J[n : 2 * n, th(j)] = np.outer(self.minv[:, j] * DT[j, m + 1], phi)
+            block = -gam[j] * (np.outer(phi, DSX[j, :m]) + SJ[j] * phix[:, :m])
+            J[np.ix_(np.arange(2 * n + j * ell, 2 * n + (j + 1) * ell), fast)] = block
+            J[th(j), th(j)] = -gam[j] * vs * np.eye(ell)
+            ft[th(j)] = -gam[j] * (phi * DSX[j, m] + SJ[j] * phix[:, m])
+        return J, ft
+
+    def attempt(self, t: float, h: float) -> float:
+        """One RODAS4 step of size ``h`` from ``t``: the scaled error norm (inf: failed)."""
+        n, w = self.n, self.work
+        if not ros.ros_prepare(w, t, h, self.ddq0, self.dq_dq, self.dq_dv, self.minv):
+            return math.inf
+        aba, fric, tau, YS, ddq = self._aba, self.fric, self.tau, self.YS, self.ddq
+        has_fric = fric.any()
+        stage = ros.ros_stage
+        for i in range(1, ros.STAGES):
+            v = YS[i, n : 2 * n]
+            ddq[:] = aba(YS[i, :n], v, tau - fric * v if has_fric else tau)
+            stage(w, i, t, h, ddq)
+        self.nfev += ros.STAGES - 1
+        return ros.ros_error(w, self._rtol, self._atol)
+
+    @property
+    def new_state(self) -> np.ndarray:
+        return self.ynew
+
+    @property
+    def fast_state(self) -> np.ndarray:
+        return self.yf
+
+    def fast_derivative(self) -> np.ndarray:
+        """``[q', q'', (pi')]`` at the start of the step (after :meth:`jacobian`)."""
+        n, y = self.n, self.yf
+        out = np.concatenate((y[n : 2 * n], self.ddq0))
+        if self.observer:
+            p1, p2 = y[2 * n : 3 * n], y[3 * n :]
+            out = np.concatenate((out, p2 / self.rho, (y[:n] - p1 - self.lam * p2) / self.rho))
+        return out
+
+    def accept(self) -> None:
+        ros.ros_accept(self.work)
+
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        """Append the outputs at ``t`` to ``rec``: at the step's start (``x`` None) or by dense
+        output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
+        k = rec.k
+        a = rec.arrays
+        ros.ros_record(self.work, k, t, -1.0 if x is None else float(x), a["q"], a["dq"], a["q_d"], a["dq_d"],
+                       a["z1"], a["z2"], a["mu"], rec.theta_norm,
+                       rec.dq_hat if rec.dq_hat is not None else rec.theta_norm)
+        rec.t[k] = t
+        rec.k = k + 1
+
+    def state(self) -> np.ndarray:
+        """The full closed-loop state ``[q, q', theta, (pi)]`` at ``t_n``."""
+        return full_state(self.yf, self.TH, self.n)
+
+
+class ModelBasedLoop:
+    """The model-based closed loop ``[q', q''] = F(t, [q, q'])`` with the controller compiled
+    (:func:`armbound.kernels.loop.mb_torque`): per evaluation the model's M, C and G, one kernel
+    call and Pinocchio's ABA."""
+
+    def __init__(self, plant, controller):
+        from ..kernels import loop as kern
+
+        self.n = plant.n
+        self.model = controller.model
+        g = controller.gains
+        amp, omega, phase, offset, *refp = kernel_reference(controller.reference, 600.0)
+        self._args = (g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, *refp)
+        self._torque = kern.mb_torque
+        self._fd = plant.forward_dynamics
+        self.tau, self.z1, self.z2 = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
+        self.nfev = 0
+
+    def control(self, t: float, y: np.ndarray) -> bool:
+        n, m = self.n, self.model
+        q, dq = y[:n], y[n:]
+        return self._torque(float(t), q, dq, m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q), *self._args,
+                            self.tau, self.z1, self.z2)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        n = self.n
+        if not self.control(t, y):
+            return np.full(2 * n, np.nan)
+        return np.concatenate((y[n:], self._fd(y[:n], y[n:], self.tau)))
+
+    def jacobian(self, t: float, y: np.ndarray):
+        """``(F(t, y), dF/dy, dF/dt)`` by forward differences, reusing the model's terms that a
+        column does not change (M and G do not depend on q', none of them on t)."""
+        n, m, fd, torque, args = self.n, self.model, self._fd, self._torque, self._args
+        q, dq = y[:n], y[n:]
+        Mq, Cq, Gq = m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q)
+        tau, z1, z2 = self.tau, self.z1, self.z2
+        t = float(t)
+        if not torque(t, q, dq, Mq, Cq, Gq, *args, tau, z1, z2):
+            nan = np.full(2 * n, np.nan)
+            return nan, np.full((2 * n, 2 * n), np.nan), nan
+        f0 = np.concatenate((dq, fd(q, dq, tau)))
+        J = np.zeros((2 * n, 2 * n))
+        J[:n, n:] = np.eye(n)
+        eps = math.sqrt(np.finfo(float).eps)
+        for c in range(2 * n):
+            d = eps * max(1.0, abs(y[c]))
+            yp = y.copy()
+            yp[c] += d
+            qp, dqp = yp[:n], yp[n:]
+            if c < n:
+                torque(t, qp, dqp, m.mass_matrix(qp), m.coriolis_matrix(qp, dqp), m.gravity(qp), *args, tau, z1, z2)
+            else:
+                torque(t, qp, dqp, Mq, m.coriolis_matrix(qp, dqp), Gq, *args, tau, z1, z2)
+            J[n:, c] = (fd(qp, dqp, tau) - f0[n:]) / d
+        dt = eps * max(1.0, abs(t))
+        torque(t + dt, q, dq, Mq, Cq, Gq, *args, tau, z1, z2)
+        ft = np.zeros(2 * n)
+        ft[n:] = (fd(q, dq, tau) - f0[n:]) / dt
+        self.nfev += 2 * n + 2
+        return f0, J, ft
+
+    def output(self, t: float, y: np.ndarray):
+        from .engine import Sample
+
+        n = self.n
+        if not self.control(t, y):
+            from ..control import NonFiniteInput
+
+            raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
+        return Sample(y[:n].copy(), y[n:].copy(), self.tau.copy(), self.z1.copy(), self.z2.copy(), np.zeros(0),
+                      None)
+
+
+class RosenbrockGeneric:
+    """RODAS4 on ``loop(t, y)`` with a forward-difference Jacobian (for closed loops of a small
+    state: the model-based controller's is ``[q, q']``)."""
+
+    def __init__(self, loop, y0: np.ndarray, output: Callable | None = None):
+        self.loop = loop
+        self.y = np.asarray(y0, dtype=float).copy()
+        size = self.y.shape[0]
+        self.size = size
+        self.U = np.zeros((ros.STAGES, size))
+        self.ynew = np.zeros(size)
+        self.point = np.zeros(size)
+        self.E = np.zeros((size, size))
+        self.piv = np.zeros(size, dtype=np.int64)
+        self.f0 = np.zeros(size)
+        self.njev = 0
+        self.nfev = 0
+        self._output = output
+
+    def set_tolerances(self, rtol: float, atol: float) -> None:
+        self._rtol, self._atol = float(rtol), float(atol)
+
+    def jacobian(self, t: float) -> None:
+        if hasattr(self.loop, "jacobian"):
+            self.f0[:], self.J, self.ft = self.loop.jacobian(t, self.y)
+            self.njev += 1
+            self.nfev += self.size + 2  # its base point, one per state entry and one for time
+            return
+        y, f = self.y, self.loop
+        f0 = np.asarray(f(t, y), dtype=float)
+        self.f0[:] = f0
+        size = self.size
+        J = np.empty((size, size))
+        eps = np.sqrt(np.finfo(float).eps)
+        for c in range(size):
+            d = eps * max(1.0, abs(y[c]))
+            yp = y.copy()
+            yp[c] += d
+            J[:, c] = (np.asarray(f(t, yp)) - f0) / d
+        dt = eps * max(1.0, abs(t))
+        self.ft = (np.asarray(f(t + dt, y)) - f0) / dt
+        self.J = J
+        self.nfev += size + 2
+        self.njev += 1
+
+    def attempt(self, t: float, h: float) -> float:
+        if not ros.gen_prepare(self.J, h, self.E, self.piv):
+            return math.inf
+        y, U, point, f = self.y, self.U, self.point, self.loop
+        ros.gen_stage(0, h, y, self.f0, self.ft, self.E, self.piv, U, point)
+        for i in range(1, ros.STAGES):
+            ros.gen_stage(i, h, y, f(t + ros.ALPHA[i] * h, point), self.ft, self.E, self.piv, U, point)
+        self.nfev += ros.STAGES - 1
+        self.ynew[:] = point
+        err = ros.gen_error(y, self.ynew, U, self._rtol, self._atol)
+        return err if math.isfinite(err) else math.inf
+
+    @property
+    def new_state(self) -> np.ndarray:
+        return self.ynew
+
+    @property
+    def fast_state(self) -> np.ndarray:
+        return self.y
+
+    def fast_derivative(self) -> np.ndarray:
+        return self.f0
+
+    def accept(self) -> None:
+        self.y = self.ynew.copy()
+
+    def dense(self, x: float) -> np.ndarray:
+        out = np.empty(self.size)
+        ros.gen_dense(self.y, self.U, float(x), out)
+        return out
+
+    def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
+        y = self.y if x is None else self.dense(x)
+        rec.record(t, self._output(t, y))
+
+    def state(self) -> np.ndarray:
+        return self.y.copy()
+
+
+def make_implicit_stepper(loop, q0, dq0, horizon: float = 600.0, output: Callable | None = None):
+    """The implicit stepper of ``loop``'s controller (``output(t, y)``: the samples of a generic
+    loop)."""
+    from ..control import ModelBasedController
+
+    c = loop.controller
+    if isinstance(c, StateFeedbackNN):
+        return RosenbrockNN(loop.plant, c, q0, dq0, horizon)
+    if isinstance(c, ModelBasedController):
+        mb = ModelBasedLoop(loop.plant, c)
+        return RosenbrockGeneric(mb, np.concatenate((q0, dq0)), mb.output)
+    return RosenbrockGeneric(loop, loop.initial_state(q0, dq0), output)
+
+
+def rodas(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray, rec,
+          progress: Callable | None, stats, t0: float = 0.0, h0: float | None = None) -> float:
+    """Integrate from ``t0`` to ``t_end`` with RODAS4, recording into ``rec`` at each ``t_out``
+    (sorted, from ``t0``) by dense output. Returns the next step it would try."""
+    stepper.set_tolerances(rtol, atol)
+    t, j = t0, 0
+    stepper.jacobian(t)
+    while j < len(t_out) and t_out[j] <= t0:
+        stepper.record(rec, float(t_out[j]))
+        j += 1
+    if rec is not None:
+        rec.check_new()
+    h = h0 if h0 is not None else _initial_step(stepper, rtol, atol, t0, t_end)
+    rejected = False
+    h_acc: float | None = None  # the last accepted step and its error, for the predictive control
+    err_acc = 1.0
+    while t < t_end:
+        h = min(h, max_step)
+        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+        if last:
+            h = t_end - t
+        elif h < 10 * np.spacing(t):
+            raise StepFailure(f"step size underflow at t = {t:.6g} s")
+        err = stepper.attempt(t, h)
+        if not math.isfinite(err):
+            bad = np.flatnonzero(~np.isfinite(stepper.new_state))
+            if bad.size and h < 1e-12 * max(1.0, abs(t)):
+                raise StepFailure(f"non-finite state at t = {t + h:.6g} s", int(bad[0]))
+            err = 1e10
+        if err <= 1.0:
+            factor = _MAX_FACTOR if err == 0.0 else min(_MAX_FACTOR, max(_MIN_FACTOR, _SAFETY * err**-0.25))
+            if h_acc is not None and err > 0.0:
+                # Gustafsson's predictive control (rodas.f, PRED): the smaller of the two steps
+                pred = (h / h_acc) * (err_acc / err**2) ** 0.25 * _SAFETY
+                factor = min(factor, min(_MAX_FACTOR, max(_MIN_FACTOR, pred)))
+            h_acc, err_acc = h, max(1e-2, err)
+            if rejected:
+                factor = min(1.0, factor)
+            t_new = t_end if last else t + h
+            j = accept_step(stepper, rec, t_out, j, t, h, t_new, stats)
+            t = t_new
+            if t < t_end:
+                stepper.jacobian(t)
+            h *= factor
+            rejected = False
+            if progress is not None:
+                progress(t)
+        else:
+            h *= max(_MIN_FACTOR, _SAFETY * err**-0.25)
+            rejected = True
+            stats.rejected += 1
+    return h
+
+
+def _initial_step(stepper, rtol, atol, t0, t_end) -> float:
+    """A first step from the size of the fast state and its derivative (Hairer, Norsett and
+    Wanner's first guess, for order 4); the step-size control corrects it within a few steps."""
+    y = stepper.fast_state
+    f = stepper.fast_derivative()
+    scale = atol + np.abs(y) * rtol
+    d0 = np.sqrt(np.mean((y / scale) ** 2))
+    d1 = np.sqrt(np.mean((f / scale) ** 2))
+    h = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+    return min(h, t_end - t0)

@@ -1,0 +1,181 @@
+"""Where a URDF's meshes may come from, and what of them a shared page may carry.
+
+**Containment.** A mesh named in a URDF is read only from a root armbound knows:
+
+- the URDF's folder, and the package that holds it (the nearest folder above it with a
+  ``package.xml``);
+- the package folders given with the robot (example-robot-data's, for a robot loaded by name);
+- the folders in ``ROS_PACKAGE_PATH``, when it is set.
+
+``package://pkg/rest`` is looked up as ``root/pkg/rest`` under each root folder, as ``root/rest``
+under a root named ``pkg``, in the URDF's own package when that is ``pkg`` (its folder's or its
+``package.xml``'s name), and in the nearest folder above the URDF named ``pkg``; it must stay
+inside the folder it was found in. No other folder is searched. A plain, ``file://`` or absolute name is taken relative to the URDF and
+must end inside one of the roots. Symbolic links are followed before the check, and ``..`` cannot
+leave a root. Anything else is a :class:`MeshError` that names the mesh.
+
+**Decoding.** :func:`decode` reads a mesh file (DAE, OBJ, STL, PLY, GLB) with trimesh and keeps
+its vertices, faces, vertex normals and colours, and nothing else: no comments, names, paths or
+textures of the file reach ``motion.html``.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import MeshError
+
+
+#: File types :func:`decode` reads (trimesh's names).
+DECODED_TYPES = ("dae", "obj", "stl", "ply", "glb")
+
+
+def _package_root(urdf: Path) -> Path | None:
+    """The nearest folder at or above the URDF's that holds a ``package.xml``."""
+    here = urdf.parent.resolve()
+    for folder in [here, *here.parents]:
+        if (folder / "package.xml").is_file():
+            return folder
+    return None
+
+
+def _package_name(root: Path) -> str:
+    try:
+        m = re.search(r"<name>\s*([^<\s]+)\s*</name>", (root / "package.xml").read_text(errors="replace"))
+    except OSError:
+        m = None
+    return m.group(1) if m else root.name
+
+
+def _ros_package_path() -> list[Path]:
+    return [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+
+
+def roots(urdf: Path, package_dirs: Sequence[str | Path] = ()) -> list[Path]:
+    """The folders a mesh of ``urdf`` may be read from, resolved (see the module's docstring);
+    a ``package://`` name may also resolve inside the nearest folder above the URDF named as its
+    package."""
+    out = [urdf.parent.resolve()]
+    pkg = _package_root(urdf)
+    if pkg is not None:
+        out.append(pkg)
+    out += [Path(d).resolve() for d in [*package_dirs, *_ros_package_path()]]
+    return list(dict.fromkeys(out))
+
+
+def _inside(path: Path, folders: Sequence[Path]) -> bool:
+    return any(path == f or path.is_relative_to(f) for f in folders)
+
+
+def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) -> Path:
+    """The file a URDF's mesh ``filename`` names, resolved and inside a known root.
+
+    Raises:
+        MeshError: the file does not exist under any root ("not found"), or it lies outside every
+        root ("outside ..."). The message names the mesh.
+    """
+    known = roots(urdf, package_dirs)
+    if filename.startswith("package://"):
+        rest = filename[len("package://"):]
+        pkg, _, tail = rest.partition("/")
+        candidates: list[tuple[Path, Path]] = []  # (file, the root it must stay in)
+        own = _package_root(urdf)
+        if own is not None and pkg in (own.name, _package_name(own)):
+            candidates.append((own / tail, own))
+        here = urdf.parent.resolve()
+        named = next((f for f in [here, *here.parents] if f.name == pkg), None)
+        if named is not None:  # a description folder copied without its package.xml
+            candidates.append((named / tail, named))
+        for base in [Path(d).resolve() for d in [*package_dirs, *_ros_package_path()]]:
+            candidates.append((base / pkg / tail, base))
+            if base.name == pkg:
+                candidates.append((base / tail, base))
+        escaped = None
+        for candidate, root in candidates:
+            if candidate.is_file():
+                real = candidate.resolve()
+                if _inside(real, [root]):
+                    return real
+                escaped = real
+        if escaped is not None:
+            raise MeshError(f"mesh {filename!r} resolves to {escaped}, outside its package")
+        where = ", ".join(str(b) for b in [*( [own] if own is not None else []), *[Path(d) for d in package_dirs],
+                                           *_ros_package_path()]) or "no package folder"
+        raise MeshError(f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; "
+                        "set ROS_PACKAGE_PATH to the folder that holds it)")
+    name = filename[len("file://"):] if filename.startswith("file://") else filename
+    candidate = Path(name) if Path(name).is_absolute() else urdf.parent / name
+    if not candidate.is_file():
+        raise MeshError(f"mesh {filename!r} not found")
+    real = candidate.resolve()
+    if not _inside(real, known):
+        raise MeshError(f"mesh {filename!r} is outside the URDF's folder and the known package roots "
+                        f"({', '.join(map(str, known))}); add its package to ROS_PACKAGE_PATH to allow it")
+    return real
+
+
+@dataclass
+class DecodedMesh:
+    """A mesh's geometry and nothing else.
+
+    Attributes:
+        vertices: ``(V, 3)`` positions in the file's units scaled to metres (as in the file, before
+            the URDF's ``scale``) [m].
+        faces: ``(F, 3)`` vertex indices.
+        normals: ``(V, 3)`` unit vertex normals.
+        colors: ``(V, 3)`` RGB in [0, 1], or ``None`` when the mesh has one colour or none.
+        color: the mesh's single colour (RGB in [0, 1]) when it has one, else ``None``.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    colors: np.ndarray | None
+    color: np.ndarray | None
+
+
+def decode(path: Path) -> DecodedMesh:
+    """Read the mesh file at ``path`` (already resolved by :func:`resolve`).
+
+    The file is handed to trimesh as bytes, so that nothing it references (textures, material
+    libraries) is opened. Raises :class:`MeshError` for a type trimesh cannot read or a damaged file.
+    """
+    import trimesh
+
+    kind = path.suffix.lower().lstrip(".")
+    if kind not in DECODED_TYPES:
+        raise MeshError(f"{path}: cannot draw a .{kind} mesh (known: {', '.join(DECODED_TYPES)})")
+    try:
+        data = path.read_bytes()
+        mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh")
+    except Exception as exc:  # noqa: BLE001 - trimesh and its readers raise many kinds
+        raise MeshError(f"{path}: cannot decode the mesh ({type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:160]})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"{path}: the mesh has no triangles")
+    vertices = np.asarray(mesh.vertices, dtype=np.float32)
+    faces = np.asarray(mesh.faces, dtype=np.uint32)
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float32)
+    colors = color = None
+    try:
+        rgba = np.asarray(mesh.visual.to_color().vertex_colors)
+    except Exception:  # noqa: BLE001 - a visual trimesh cannot turn into colours: draw it plain
+        rgba = np.zeros((0,))
+    if rgba.ndim == 1 and rgba.size >= 3:
+        color = rgba[:3].astype(np.float32) / 255.0
+    elif rgba.ndim == 2 and rgba.shape[0] == len(vertices):
+        rgb = rgba[:, :3].astype(np.float32) / 255.0
+        if np.all(rgb == rgb[0]):
+            color = rgb[0]
+        else:
+            colors = rgb
+    if not (np.all(np.isfinite(vertices)) and np.all(np.isfinite(normals))):
+        raise MeshError(f"{path}: the mesh has non-finite vertices")
+    return DecodedMesh(vertices, faces, normals, colors, color)

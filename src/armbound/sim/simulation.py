@@ -1,0 +1,523 @@
+"""Closed-loop simulation: plant and controller states integrated together.
+
+The integrated state is ``y = [q, q', xc]`` where ``xc`` holds the controller's internal states
+(network weights, observer). The right-hand side is a pure function of ``(t, y)``: nothing is
+updated or logged inside the integrator's stages. The solver is stepped one accepted step at a
+time and its dense output is sampled on the output grid; only per-sample summaries are kept
+(``||theta_hat_i||``, never the weights themselves), so memory does not grow with ``n * l * steps``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.integrate import DOP853, RK23, RK45
+
+from ..io.build import Setup
+from ..control import Controller, NonFiniteInput
+from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
+from ..errors import LeftEnvelope
+from .implicit import make_implicit_stepper, rodas
+from .plant import PinocchioPlant
+from .realtime import DifferenceVelocity, SampledController
+
+_METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+
+
+@dataclass
+class Trajectory:
+    """Sampled closed-loop signals, one row per output time.
+
+    Attributes:
+        t: times [s], shape ``(N,)``.
+        q, dq: plant state [rad] / [m] and [rad/s] / [m/s], ``(N, n)``.
+        q_d, dq_d: reference, ``(N, n)``.
+        z1, z2: tracking and velocity errors, ``(N, n)``.
+        mu: applied torque [N m] / [N], ``(N, n)``.
+        theta_norm: ``||theta_hat_i||`` per joint, ``(N, n)`` or ``(N, 0)`` without a network.
+        dq_hat: observer velocity estimate, ``(N, n)``, or ``None`` without an observer.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    z1: np.ndarray
+    z2: np.ndarray
+    mu: np.ndarray
+    theta_norm: np.ndarray
+    dq_hat: np.ndarray | None
+
+
+@dataclass
+class SolverStats:
+    """Integrator statistics."""
+
+    method: str
+    rtol: float
+    atol: float
+    engine: str = "implicit"
+    nfev: int = 0
+    njev: int = 0
+    steps: int = 0
+    rejected: int = 0
+    min_step: float = float("inf")
+    max_step: float = 0.0
+
+
+@dataclass
+class SimulationResult:
+    """A finished (or stopped) run.
+
+    Attributes:
+        trajectory: the sampled signals up to where the run got.
+        complete: ``True`` when the run reached its final time.
+        message: why it stopped early, empty when complete.
+        duration: requested final time [s].
+        wall_time: wall-clock time of the integration [s].
+        stats: solver statistics.
+        torque_lower, torque_upper: the controller's guaranteed bounds [N m] / [N].
+        final_state: ``y`` at the last sample (plant and controller states).
+    """
+
+    trajectory: Trajectory
+    complete: bool
+    message: str
+    duration: float
+    wall_time: float
+    stats: SolverStats
+    torque_lower: np.ndarray
+    torque_upper: np.ndarray
+    final_state: np.ndarray = field(repr=False)
+
+
+class ClosedLoop:
+    """The closed-loop vector field ``y' = F(t, y)`` for a plant and a controller."""
+
+    def __init__(self, plant: PinocchioPlant, controller: Controller):
+        if plant.n != controller.n:
+            raise ValueError(f"plant has {plant.n} joints, the controller {controller.n}")
+        self.plant = plant
+        self.controller = controller
+        self.n = plant.n
+        self.nfev = 0
+
+    def initial_state(self, q0: np.ndarray, dq0: np.ndarray) -> np.ndarray:
+        return np.concatenate((q0, dq0, self.controller.initial_state()))
+
+    def split(self, y: np.ndarray):
+        n = self.n
+        return y[:n], y[n : 2 * n], y[2 * n :]
+
+    def control(self, t: float, y: np.ndarray):
+        q, dq, xc = self.split(y)
+        c = self.controller
+        return c.evaluate(t, q, dq if c.uses_velocity else None, xc)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        q, dq, _ = self.split(y)
+        out = self.control(t, y)
+        ddq = self.plant.forward_dynamics(q, dq, out.tau)
+        return np.concatenate((dq, ddq, out.xc_dot))
+
+
+#: Without ``simulation.velocity_cap``, the cap is this many times each joint's URDF velocity
+#: limit: far above anything an actuator delivers, so it catches a blow-up and nothing else (the
+#: paper's IV-C reaches 10x on joint 2 while |q3| < 0.2 m).
+VELOCITY_CAP_FACTOR = 100.0
+
+
+@dataclass
+class Envelope:
+    """Where a run may go: ``lower <= q <= upper`` and ``|q'| <= velocity_cap``, per joint.
+
+    Attributes:
+        lower, upper: the URDF position limits minus and plus ``margin`` [rad] / [m].
+        velocity_cap: [rad/s] / [m/s] (``inf``: none).
+        margin: [rad] / [m]; names, units: the joints', for the messages.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity_cap: np.ndarray
+    margin: float
+    names: list[str]
+    units: list[str]
+
+    @classmethod
+    def of(cls, plant, sim) -> "Envelope":
+        margin = float(sim.limit_margin)
+        if sim.velocity_cap is not None:
+            cap = np.full(plant.n, float(sim.velocity_cap))
+        else:
+            vl = np.asarray(plant.velocity_limit, dtype=float)
+            cap = np.where(np.isfinite(vl) & (vl > 0), VELOCITY_CAP_FACTOR * vl, np.inf)
+        return cls(plant.lower - margin, plant.upper + margin, cap, margin, list(plant.joint_names),
+                   list(plant.joint_units))
+
+    def violation(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> tuple[int, str] | None:
+        """The first sample outside the envelope: ``(row, one-line message)``, or ``None``."""
+        bad = (~np.isfinite(q) | (q < self.lower) | (q > self.upper) | ~np.isfinite(dq)
+               | (np.abs(dq) > self.velocity_cap))
+        if not bad.any():
+            return None
+        r, j = (int(x) for x in np.argwhere(bad)[0])
+        return r, self._message(t, q, dq, r, j)
+
+    def _message(self, t, q, dq, r: int, j: int) -> str:
+        name, unit, v, w = self.names[j], self.units[j], q[r, j], dq[r, j]
+        where = f"left the envelope at t = {t[r]:.6g} s: {name}"
+        if not np.isfinite(v) or not np.isfinite(w):
+            return f"{where} has a non-finite state (q = {v}, q' = {w})"
+        if v < self.lower[j]:
+            return (f"{where} q = {v:.4g} {unit}, below its lower limit {self.lower[j] + self.margin:.4g} "
+                    f"{unit} minus the margin {self.margin:g} {unit} (simulation.limit_margin)")
+        if v > self.upper[j]:
+            return (f"{where} q = {v:.4g} {unit}, above its upper limit {self.upper[j] - self.margin:.4g} "
+                    f"{unit} plus the margin {self.margin:g} {unit} (simulation.limit_margin)")
+        return (f"{where} |q'| = {abs(w):.4g} {unit}/s, above the velocity cap {self.velocity_cap[j]:.4g} "
+                f"{unit}/s (simulation.velocity_cap)")
+
+
+class _Recorder:
+    """Keeps per-sample summaries (never the weights); stops the run when a new sample leaves
+    the envelope (:meth:`check_new`)."""
+
+    def __init__(self, loop: ClosedLoop, n_samples: int, envelope: Envelope | None = None):
+        n = loop.n
+        c = loop.controller
+        self.loop = loop
+        self.envelope = envelope
+        self.checked = 0
+        self.k = 0
+        self.t = np.empty(n_samples)
+        self.arrays = {k: np.empty((n_samples, n)) for k in ("q", "dq", "q_d", "dq_d", "z1", "z2", "mu")}
+        xc0 = c.initial_state()
+        self.theta_norm = np.empty((n_samples, len(c.theta_norms(xc0))))
+        self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(xc0) is not None else None
+
+    def record(self, t: float, s: Sample) -> None:
+        k = self.k
+        ref = self.loop.controller.reference(t)
+        a = self.arrays
+        self.t[k] = t
+        a["q"][k], a["dq"][k], a["q_d"][k], a["dq_d"][k] = s.q, s.dq, ref.q, ref.dq
+        a["z1"][k], a["z2"][k], a["mu"][k] = s.z1, s.z2, s.tau
+        self.theta_norm[k] = s.theta_norm
+        if self.dq_hat is not None:
+            self.dq_hat[k] = s.dq_hat
+        self.k += 1
+
+    def check_new(self) -> None:
+        """Raise :class:`LeftEnvelope` if a sample recorded since the last call is outside the
+        envelope; the recording then ends with that sample."""
+        k0, k = self.checked, self.k
+        self.checked = k
+        if self.envelope is None or k == k0:
+            return
+        found = self.envelope.violation(self.t[k0:k], self.arrays["q"][k0:k], self.arrays["dq"][k0:k])
+        if found is not None:
+            self.k = self.checked = k0 + found[0] + 1
+            raise LeftEnvelope(found[1])
+
+    def trajectory(self) -> Trajectory:
+        k = self.k
+        a = {key: v[:k] for key, v in self.arrays.items()}
+        return Trajectory(self.t[:k], theta_norm=self.theta_norm[:k],
+                          dq_hat=None if self.dq_hat is None else self.dq_hat[:k], **a)
+
+
+#: What a run may need before it starts: the output samples' memory [bytes] and the number of
+#: steps the step limit or the control rate forces (a lower bound of the steps taken).
+MAX_SAMPLE_BYTES = 2 * 2**30
+MAX_FORCED_STEPS = 10**8
+
+
+def check_budget(setup: Setup, duration: float | None = None) -> None:
+    """Raise :class:`armbound.errors.ConfigError` when a run of ``duration`` [s] (default: the
+    file's) would need more than :data:`MAX_SAMPLE_BYTES` for its output samples or more than
+    :data:`MAX_FORCED_STEPS` steps forced by ``max_step`` or ``control_rate``; the message gives
+    what it would need."""
+    from ..errors import ConfigError
+
+    sim = setup.simulation
+    t_end = float(sim.duration if duration is None else duration)
+    where = setup.source if setup.source is not None else setup.name
+    n = setup.plant.n
+    samples = math.floor(t_end / sim.output_dt + 1e-9) + 2
+    need = samples * (10 * n + 1) * 8
+    if need > MAX_SAMPLE_BYTES:
+        raise ConfigError(where, "simulation.output_dt",
+                          f"{samples:,} samples of {n} joints over {t_end:g} s would need about "
+                          f"{need / 2**30:.3g} GiB; at most {MAX_SAMPLE_BYTES / 2**30:g} GiB: raise output_dt or "
+                          "shorten the run", sim.output_dt)
+    if sim.mode == "sampled":
+        periods = t_end * sim.control_rate
+        if periods > MAX_FORCED_STEPS:
+            raise ConfigError(where, "simulation.control_rate",
+                              f"{periods:.3g} control periods over {t_end:g} s; at most {MAX_FORCED_STEPS:.0e}: "
+                              "lower the rate or shorten the run", sim.control_rate)
+    if math.isfinite(sim.max_step) and t_end / sim.max_step > MAX_FORCED_STEPS:
+        raise ConfigError(where, "simulation.max_step",
+                          f"forces at least {t_end / sim.max_step:.3g} steps over {t_end:g} s; at most "
+                          f"{MAX_FORCED_STEPS:.0e}: raise max_step or shorten the run", sim.max_step)
+
+
+def simulate(
+    setup: Setup,
+    duration: float | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> SimulationResult:
+    """Integrate the closed loop of ``setup`` from 0 to ``duration`` [s] (default: the file's).
+
+    ``progress(t)`` is called after every accepted step. A failure of the integrator or a
+    non-finite state stops the run; the samples up to there are kept and the result is marked
+    incomplete. ``KeyboardInterrupt`` does the same, with ``message = "interrupted"``.
+    """
+    sim = setup.simulation
+    t_end = float(sim.duration if duration is None else duration)
+    check_budget(setup, t_end)
+    loop = ClosedLoop(setup.plant, setup.controller)
+    y0 = loop.initial_state(setup.q0, setup.dq0)
+    n_out = int(np.floor(t_end / sim.output_dt + 1e-9)) + 1
+    t_out = np.arange(n_out) * sim.output_dt
+    if t_out[-1] < t_end - 1e-12:
+        t_out = np.append(t_out, t_end)
+    implicit = sim.engine == "implicit" and sim.mode == "continuous"
+    stats = SolverStats("RODAS4" if implicit else sim.method, sim.rtol, sim.atol,
+                        sim.engine if sim.mode == "continuous" else "fast")
+    complete, message = False, ""
+    start = time.perf_counter()
+    notice = _CompileNotice() if (sim.mode == "sampled" or sim.engine != "scipy") else None
+    if notice is not None:
+        progress = notice.wrap(progress)
+    rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
+    if sim.mode == "sampled":
+        runner = _SampledRun(loop, setup, t_end)
+    elif sim.engine == "implicit":
+        runner = _ImplicitRun(loop, setup, t_end)
+    elif sim.engine == "fast":
+        runner = _FastRun(loop, setup, t_end)
+    else:
+        runner = _ScipyRun(loop, y0)
+    try:
+        complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
+        if notice is not None:
+            notice.cancel()
+    except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
+        message = str(exc)
+        idx = getattr(exc, "index", None)
+        if idx is not None and idx < 2 * loop.n:
+            message += f" ({setup.plant.joint_names[idx % loop.n]}, {'q' if idx < loop.n else 'velocity'})"
+    except KeyboardInterrupt:
+        message = "interrupted"
+    finally:
+        if notice is not None:
+            notice.cancel()
+    wall = time.perf_counter() - start
+    if sim.engine == "scipy" and sim.mode == "continuous":
+        stats.nfev = loop.nfev
+    if sim.engine == "implicit" and sim.mode == "continuous":
+        stats.nfev, stats.njev = runner.stepper.nfev, runner.stepper.njev
+    return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
+                            setup.controller.torque_lower, setup.controller.torque_upper,
+                            runner.state())
+
+
+class _CompileNotice:
+    """One line on stderr when a run's first step takes longer than :attr:`AFTER` [s]: numba is
+    compiling the kernels, which happens once after an install (they are cached on disk) and
+    takes 20-60 s; a warm cache loads in about 1 s. Printed at most once per process."""
+
+    AFTER = 3.0
+    shown = False
+
+    def __init__(self) -> None:
+        import threading
+
+        self._timer = threading.Timer(self.AFTER, self._show)
+        self._timer.daemon = True
+        if not _CompileNotice.shown:
+            self._timer.start()
+
+    def _show(self) -> None:
+        _CompileNotice.shown = True
+        print("armbound: compiling the numerical kernels; once after an install (numba caches them), "
+              "20-60 s", file=sys.stderr, flush=True)
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+    def wrap(self, progress):
+        """``progress`` with the notice cancelled at the first accepted step."""
+        pending = [True]
+
+        def first(t: float) -> None:
+            if pending[0]:
+                pending[0] = False
+                self._timer.cancel()
+            if progress is not None:
+                progress(t)
+
+        return first
+
+
+def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:
+    if rec.k == n_out:
+        return True, ""
+    return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+
+
+class _FastRun:
+    """armbound's Dormand-Prince engine (:mod:`armbound.sim.engine`)."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+        self.stepper = make_stepper(loop, setup.q0, setup.dq0, t_end + 1.0)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.stepper.state()
+
+
+class _ImplicitRun:
+    """armbound's RODAS4 engine (:mod:`armbound.sim.implicit`)."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+        gen = GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0))
+        self.stepper = make_implicit_stepper(loop, setup.q0, setup.dq0, t_end + 1.0, gen.output)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        rodas(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.stepper.state()
+
+
+class _ScipyRun:
+    """scipy's solver classes, stepped one accepted step at a time and sampled by dense output."""
+
+    def __init__(self, loop: ClosedLoop, y0: np.ndarray):
+        self.loop = loop
+        self.y = y0.copy()
+        self.sampler = GenericStepper(loop, y0)
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        solver = _METHODS[sim.method](self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol,
+                                      max_step=sim.max_step)
+        rec.record(0.0, self.sampler.output(0.0, self.y))
+        rec.check_new()
+        j = 1
+        while solver.status == "running":
+            t_old = solver.t
+            msg = solver.step()
+            if solver.status == "failed":
+                return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
+            if not np.all(np.isfinite(solver.y)):
+                raise StepFailure(f"non-finite state at t = {solver.t:.6g} s",
+                                  int(np.flatnonzero(~np.isfinite(solver.y))[0]))
+            h = solver.t - t_old
+            stats.steps += 1
+            stats.min_step = min(stats.min_step, h)
+            stats.max_step = max(stats.max_step, h)
+            if j < len(t_out) and t_out[j] <= solver.t:
+                dense = solver.dense_output()
+                while j < len(t_out) and t_out[j] <= solver.t:
+                    y = solver.y if t_out[j] == solver.t else dense(t_out[j])
+                    rec.record(float(t_out[j]), self.sampler.output(float(t_out[j]), y))
+                    j += 1
+                rec.check_new()
+            self.y = solver.y.copy()
+            if progress is not None:
+                progress(solver.t)
+        return _finished(rec, len(t_out))
+
+    def state(self) -> np.ndarray:
+        return self.y.copy()
+
+
+class _SampledRun:
+    """The controller as a sampled-data step at ``control_rate`` with zero-order hold; the plant
+    alone is integrated between samples by the Dormand-Prince engine (restarted at each sample,
+    where the torque jumps). The measurement model: q rounded to the encoder resolution
+    ``quantization_q``, plus Gaussian noise ``noise_q`` from ``seed``, reaching the controller
+    ``delay_samples`` periods late; the velocity the controller gets is the true one, the filtered
+    difference of the measured q, or (output feedback) its observer's."""
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+        sim = setup.simulation
+        self.loop = loop
+        self.dt = 1.0 / sim.control_rate
+        self.rt = SampledController(loop.controller, self.dt, t_end + 1.0)
+        self.rng = np.random.default_rng(sim.seed)
+        self.noise = float(sim.noise_q)
+        self.quantum = float(sim.quantization_q)
+        self.delay = int(sim.delay_samples)
+        n = loop.n
+        self.n = n
+        tau_v = sim.velocity_filter if sim.velocity_filter is not None else 2.0 * self.dt
+        self.difference = DifferenceVelocity(n, self.dt, tau_v) if sim.velocity == "difference" else None
+        self._queue: deque = deque(maxlen=self.delay + 1)  # the last delay + 1 measurements
+        self.tau = np.zeros(n)
+        fd = loop.plant.forward_dynamics
+
+        def plant_rhs(t, y):
+            return np.concatenate((y[n:], fd(y[:n], y[n:], self.tau)))
+
+        self.stepper = GenericStepper(plant_rhs, np.concatenate((setup.q0, setup.dq0)))
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
+        dt, n, rt = self.dt, self.n, self.rt
+        uses_v = self.loop.controller.uses_velocity
+        ref = self.loop.controller.reference
+        n_steps = int(np.floor(t_end / dt + 1e-9))
+        every = int(round(sim.output_dt / dt))
+        expected = n_steps // every + 1
+        h = None
+        empty = np.zeros(0)
+        for k in range(n_steps + 1):
+            t = k * dt
+            y = self.stepper.y
+            q, dq = y[:n].copy(), y[n:].copy()
+            q_meas, dq_meas = self._measure(q, dq)
+            if k % every == 0:
+                norms, v_hat = rt.theta_norms(), rt.velocity_estimate()
+            tau = rt.step(t, q_meas, dq_meas if uses_v else None)
+            if k % every == 0:
+                rec.record(t, Sample(q, dq, tau, q - ref(t).q, rt.z2.copy(), norms, v_hat))
+                rec.check_new()
+            if k == n_steps:
+                break
+            self.tau[:] = tau
+            h = dopri5(self.stepper, t + dt, sim.rtol, sim.atol, min(sim.max_step, dt), empty,
+                       None, None, stats, t0=t, h0=h)
+            if progress is not None:
+                progress(t + dt)
+        if rec.k == expected:
+            return True, ""
+        return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
+
+    def _measure(self, q: np.ndarray, dq: np.ndarray):
+        """(q, q') as the controller receives them this period."""
+        qm = np.round(q / self.quantum) * self.quantum if self.quantum > 0 else q
+        if self.noise > 0:
+            qm = qm + self.noise * self.rng.standard_normal(self.n)
+        vm = self.difference.update(qm) if self.difference is not None else dq
+        if self.delay == 0:
+            return qm, vm
+        self._queue.append((qm, vm))
+        return self._queue[0]  # the oldest kept: delay periods ago (the first one at the start)
+
+    def state(self) -> np.ndarray:
+        return np.concatenate((self.stepper.y, self.rt.xc))

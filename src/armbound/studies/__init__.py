@@ -1,0 +1,2 @@
+"""Studies over many runs: ``armbound compare`` (:mod:`.compare`: what the learning buys) and
+``armbound sweep`` (:mod:`.sweep`: grids, zips and Monte Carlo on a Dask cluster)."""

@@ -1,0 +1,1 @@
+"""Figures (:mod:`.plots`, matplotlib) and the meshcat replay (:mod:`.viewer`)."""

@@ -1,0 +1,433 @@
+"""Figures of a run, in the layout of the paper's Figs. 1-11, and of compare and sweep studies.
+
+Each function returns :class:`matplotlib.figure.Figure` objects drawn on the non-interactive Agg
+canvas; nothing here calls ``show()`` or creates pyplot figures. Labels are mathtext with a unit
+in brackets, legends sit outside the axes (right of them), and :func:`encode` writes a figure
+as PNG, SVG or PDF. Whoever saves a figure closes it afterwards with :func:`close`.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import sys
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
+
+from ..sim.simulation import SimulationResult
+
+#: The file formats :func:`encode` writes.
+FORMATS = ("png", "svg", "pdf")
+
+#: |z1| and the other log-scaled errors are clipped at this floor; exact zeros are not drawn.
+LOG_FLOOR = 1e-12
+
+#: Where every legend goes: in the figure's right margin, beside the axes (constrained layout
+#: makes room for it, so it covers no data), and clear of the title.
+_OUTSIDE = "outside right center"
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is one of :data:`FORMATS`, else :class:`ValueError` naming them."""
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format {fmt!r}: not supported; give one of {', '.join(FORMATS)}")
+    return fmt
+
+
+def encode(fig: Figure, fmt: str = "png") -> bytes:
+    """The bytes of ``fig`` as ``fmt`` (one of :data:`FORMATS`): PNG at 110 dpi; all cropped to
+    what is drawn (``bbox_inches="tight"``). SVG and PDF carry no date and SVG ids are salted
+    with a constant, so the same figure drawn afresh gives the same bytes. The figure stays
+    open."""
+    check_format(fmt)
+    kwargs: dict = {"format": fmt, "bbox_inches": "tight"}
+    if fmt == "png":
+        kwargs["dpi"] = 110
+    elif fmt == "svg":
+        kwargs["metadata"] = {"Date": None}
+    else:
+        kwargs["metadata"] = {"CreationDate": None}
+    with io.BytesIO() as buf, matplotlib.rc_context({"svg.hashsalt": "armbound"}):
+        fig.savefig(buf, **kwargs)
+        return buf.getvalue()
+
+
+def close(fig: Figure) -> None:
+    """Release ``fig`` once it is saved: closed in pyplot if pyplot manages it, and its artists
+    dropped, so that a long sweep does not hold every figure it drew until the next garbage
+    collection."""
+    plt = sys.modules.get("matplotlib.pyplot")  # only a loaded pyplot can manage a figure
+    if plt is not None:
+        plt.close(fig)
+    fig.clear()
+
+
+# -- labels --------------------------------------------------------------------------------------
+
+def _text(name: str) -> str:
+    """A name shown as plain text inside a label that also holds mathtext ("$" escaped)."""
+    return str(name).replace("$", r"\$")
+
+
+def _torque_unit(unit: str) -> str:
+    """The generalized force of a joint measured in ``unit``: N for prismatic, N m for revolute."""
+    return "N" if unit == "m" else "N m"
+
+
+def _joined(units) -> str:
+    """One unit if all agree, else those present, "rad or m"."""
+    seen = list(dict.fromkeys(units))
+    return " or ".join(seen) if seen else "-"
+
+
+def _floor(a: np.ndarray) -> np.ndarray:
+    """``|a|`` for a log axis: clipped at :data:`LOG_FLOOR`, exact zeros (and NaN) masked."""
+    a = np.abs(np.asarray(a, float))
+    return np.where(a > 0, np.maximum(a, LOG_FLOOR), np.nan)
+
+
+def _legend(fig: Figure, ncols: int = 1) -> None:
+    """One legend for the whole figure, outside the axes: every labelled artist of every axes,
+    each label once."""
+    handles, labels = [], []
+    for ax in fig.axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc=_OUTSIDE, fontsize=8, ncols=ncols)
+
+
+def _new(figsize: tuple[float, float]) -> Figure:
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)  # draws without pyplot, so fig.canvas.draw() renders
+    return fig
+
+
+def _axes(n: int, title: str, cols: int = 1, width: float = 7.5) -> tuple[Figure, np.ndarray]:
+    """``n`` rows of ``cols`` axes sharing the time axis, each with its own ``t [s]`` label."""
+    fig = _new((width, 2.3 * n + 0.7))
+    axes = fig.subplots(n, cols, sharex=True, squeeze=False)
+    fig.suptitle(title)
+    for ax in axes.flat:
+        ax.set_xlabel("$t$ [s]")
+        ax.tick_params(labelbottom=True)
+        ax.grid(True, which="both", alpha=0.3)
+    return fig, axes
+
+
+# -- the figures of a run --------------------------------------------------------------------------
+
+def tracking(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """Per joint (one row each): ``q`` against ``q_d`` on the left (paper Figs. 1, 4, 8) and the
+    tracking error ``q - q_d`` on the right, where it can be seen. The error axes have the gid
+    ``"tracking_error"``."""
+    tr = result.trajectory
+    n = tr.q.shape[1]
+    fig, axes = _axes(n, r"Tracking: $q$ against $q_d$, and the error $q - q_d$", cols=2, width=10.0)
+    for i in range(n):
+        k, u = i + 1, units[i]
+        a, b = axes[i]
+        a.plot(tr.t, tr.q_d[:, i], "k--", lw=1.2, label=r"$q_d$ (reference)")
+        a.plot(tr.t, tr.q[:, i], color="tab:blue", lw=1.0, label=r"$q$ (arm)")
+        a.set_ylabel(rf"$q_{{{k}}}$ [{u}]")
+        a.set_title(_text(names[i]), loc="left", fontsize=9)
+        b.axhline(0.0, color="0.6", lw=0.6)
+        b.plot(tr.t, tr.q[:, i] - tr.q_d[:, i], color="tab:red", lw=1.0, label=r"$q - q_d$ (error)")
+        b.set_ylabel(rf"$q_{{{k}}} - q_{{d,{k}}}$ [{u}]")
+        b.set_title(f"{_text(names[i])}: tracking error", loc="left", fontsize=9)
+        b.set_gid("tracking_error")
+    _legend(fig)
+    return fig
+
+
+def tracking_error(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """``|z1| = |x1 - x_d|`` per joint on a log scale (paper Figs. 2, 5, 9): the start and the
+    steady state both show. Values are clipped at :data:`LOG_FLOOR`; exact zeros are not drawn."""
+    tr = result.trajectory
+    fig, axes = _axes(tr.q.shape[1], r"Tracking error $|z_1| = |x_1 - x_d|$ (log scale)")
+    for i, ax in enumerate(axes[:, 0]):
+        ax.semilogy(tr.t, _floor(tr.z1[:, i]), color="tab:red", lw=1.0)
+        ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
+        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+    return fig
+
+
+def torque(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+    """``mu`` per joint with both guaranteed bounds (paper Figs. 3, 6, 10)."""
+    tr = result.trajectory
+    fig, axes = _axes(tr.q.shape[1], r"Control input $\mu$ and its bounds $\mu_c^-$, $\mu_c^+$")
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(tr.t, tr.mu[:, i], lw=1.0, label=r"$\mu$")
+        if np.isfinite(result.torque_upper[i]):
+            ax.axhline(result.torque_upper[i], color="r", ls="--", lw=1.0, label=r"$\mu_c^+$ (upper bound)")
+        if np.isfinite(result.torque_lower[i]):
+            ax.axhline(result.torque_lower[i], color="m", ls="--", lw=1.0, label=r"$\mu_c^-$ (lower bound)")
+        ax.set_ylabel(rf"$\mu_{{{i + 1}}}$ [{_torque_unit(units[i])}]")
+        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+    _legend(fig)
+    return fig
+
+
+def weight_norms(result: SimulationResult, names: list[str], units: list[str] | None = None) -> Figure | None:
+    """``||theta_hat_i||`` per joint (paper Figs. 7, 11); ``None`` without a network. The basis
+    functions are dimensionless, so a joint's weights have the unit of its torque (``units``:
+    the joints' units, default all revolute)."""
+    tr = result.trajectory
+    n = tr.theta_norm.shape[1]
+    if n == 0:
+        return None
+    forces = [_torque_unit(u) for u in (units or ["rad"] * n)]
+    fig = _new((7.5, 3.4))
+    ax = fig.subplots()
+    for i in range(n):
+        ax.plot(tr.t, tr.theta_norm[:, i], lw=1.2,
+                label=rf"$\|\hat\theta_{{{i + 1}}}\|$ ({_text(names[i])}) [{forces[i]}]")
+    ax.set_xlabel("$t$ [s]")
+    ax.set_ylabel(rf"$\|\hat\theta_i\|$ [{_joined(forces)}]")
+    ax.set_title("Euclidean norm of the weight vectors")
+    ax.grid(True, alpha=0.3)
+    _legend(fig)
+    return fig
+
+
+def velocity_estimate(result: SimulationResult, names: list[str], units: list[str]) -> Figure | None:
+    """Observer estimate ``x2_hat`` against ``x2``; ``None`` without an observer."""
+    tr = result.trajectory
+    if tr.dq_hat is None:
+        return None
+    fig, axes = _axes(tr.q.shape[1], r"High-gain observer: $x_2$ and $\hat x_2$")
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(tr.t, tr.dq[:, i], "k", lw=1.0, label=r"$x_2 = \dot q$")
+        ax.plot(tr.t, tr.dq_hat[:, i], lw=0.8, alpha=0.8, label=r"$\hat x_2$ (observer)")
+        lo, hi = np.percentile(tr.dq[:, i], [0.5, 99.5])
+        pad = 0.5 * (hi - lo) + 1e-3
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.set_ylabel(rf"$\dot q_{{{i + 1}}}$ [{units[i]}/s]")
+        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+    _legend(fig)
+    return fig
+
+
+def ee_path(setup, result: SimulationResult) -> Figure | None:
+    """A Cartesian reference: the frame's path against its reference path, seen from above
+    (x, y) and from the side (x, z) [m], and the distance between them over time [m]."""
+    ref = setup.controller.reference
+    tr = result.trajectory
+    if not hasattr(ref, "ee_position") or len(tr.t) == 0:
+        return None
+    from ..sim.ik import frame_positions
+
+    plant = setup.plant
+    actual = frame_positions(plant, plant.model.getFrameId(ref.frame), tr.q)
+    wanted = ref.ee_position(tr.t)
+    fig = _new((11.0, 4.0))
+    a, b, c = fig.subplots(1, 3)
+    fig.suptitle(f"End effector {_text(repr(ref.frame))}: path against its reference")
+    for ax, (i, j) in ((a, (0, 1)), (b, (0, 2))):
+        ax.plot(wanted[:, i], wanted[:, j], "--", color="tab:blue", label=r"reference $p_d$")
+        ax.plot(actual[:, i], actual[:, j], color="tab:orange", lw=0.8, label=r"the arm $p$")
+        ax.set_xlabel(f"${'xyz'[i]}$ [m]")
+        ax.set_ylabel(f"${'xyz'[j]}$ [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+    c.semilogy(tr.t, _floor(np.linalg.norm(actual - wanted, axis=1)), color="tab:red")
+    c.set_xlabel("$t$ [s]")
+    c.set_ylabel(r"$\|p - p_d\|$ [m]")
+    c.set_title("position error", fontsize=9)
+    c.grid(True, which="both", alpha=0.3)
+    _legend(fig)
+    return fig
+
+
+def figures(setup, result: SimulationResult) -> dict[str, Figure]:
+    """All the figures of a run, by file stem (``tracking``, ``z1``, ``mu`` and, where they
+    apply, ``theta_norm``, ``velocity_estimate`` and ``ee_path``)."""
+    names, units = setup.plant.joint_names, setup.plant.joint_units
+    out = {
+        "ee_path": ee_path(setup, result),
+        "tracking": tracking(result, names, units),
+        "z1": tracking_error(result, names, units),
+        "mu": torque(result, names, units),
+        "theta_norm": weight_norms(result, names, units),
+        "velocity_estimate": velocity_estimate(result, names, units),
+    }
+    return {k: v for k, v in out.items() if v is not None}
+
+
+# -- compare ---------------------------------------------------------------------------------------
+
+def compare_errors(series: dict[str, tuple[np.ndarray, np.ndarray]], names: list[str],
+                   units: list[str], window: tuple[float, float],
+                   continuation: tuple[float, float] | None = None) -> Figure:
+    """|z1| of each variant per joint, on a log scale, with the evaluation window shaded (and the
+    continuation, where the frozen and zero runs go on from the NN run's end), both named in
+    the legend; ``series[variant] = (t, z1)``."""
+    n = len(names)
+    fig, axes = _axes(n, r"Tracking error $|z_1|$: NN, adaptation off, twin, model-based; then frozen and zero",
+                      width=8.5)
+    styles = {"frozen": {"color": "k"}, "zero": {"color": "0.55", "ls": "--"}}
+    for i, ax in enumerate(axes[:, 0]):
+        for label, (t, z1) in series.items():
+            ax.semilogy(t, _floor(z1[:, i]), lw=0.9, label=_text(label), **styles.get(label, {}))
+        ax.axvspan(*window, color="0.9", zorder=0, label=f"metrics window [{window[0]:g}, {window[1]:g}] s")
+        if continuation is not None:
+            ax.axvspan(*continuation, color="#dde8f5", zorder=0,
+                       label=f"continuation [{continuation[0]:g}, {continuation[1]:g}] s")
+        ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
+        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+    _legend(fig)
+    return fig
+
+
+def learned_term(approx: dict, names: list[str], units: list[str]) -> Figure:
+    """The learned term B tanh(B^-1 theta^T phi(Z_d)) against the ideal f_d along the reference,
+    per joint (``approx`` from :func:`armbound.studies.compare.approximation`)."""
+    n = len(names)
+    fig, axes = _axes(n, r"What the network learned: its term against $f_d = M\ddot q_d + C\dot q_d + G$",
+                      width=8.5)
+    t = approx["t"]
+    for i, ax in enumerate(axes[:, 0]):
+        ax.plot(t, approx["f_d"][:, i], color="k", lw=1.6, label=r"$f_d$ (Pinocchio)")
+        ax.plot(t, approx["learned"][:, i], color="tab:orange", lw=1.0, ls="--",
+                label=r"$B\tanh(B^{-1}\hat{\theta}{}^{T}\phi(Z_d))$ (final weights)")
+        sat = " (saturated)" if approx["saturated"][i] else ""
+        ax.set_ylabel(rf"$f_{{d,{i + 1}}}$ [{_torque_unit(units[i])}]")
+        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+        ax.set_title(f"relative RMS error {approx['error'][i]:.2%}{sat}", fontsize=8, loc="right")
+    _legend(fig)
+    return fig
+
+
+# -- sweeps ----------------------------------------------------------------------------------------
+
+#: Swept keys by name: (label, unit). A unit of None is per joint, from the joints' units:
+#: "force" is N m or N, "friction" N m s/rad or N s/m, "position" rad or m.
+PARAMETERS: dict[str, tuple[str, str | None]] = {
+    "controller.K": (r"$K$", "1/s"),
+    "controller.K1": (r"torque budget gain $K_1$", "force"),
+    "controller.mu_plus": (r"$\mu^+$", "force"),
+    "controller.mu_minus": (r"$\mu^-$", "force"),
+    "network.width": ("network width", "-"),
+    "network.learning_rate": ("learning rate", "1/s"),
+    "network.gamma": (r"adaptation gain $\gamma$", "-"),
+    "network.varsigma": (r"leakage $\varsigma$", "-"),
+    "observer.lambda1": (r"observer $\lambda_1$", "-"),
+    "observer.rho": (r"observer $\rho$", "s"),
+    "simulation.control_rate": ("control rate", "Hz"),
+    "plant.mass_scale": ("mass scale", "-"),
+    "plant.inertia_scale": ("inertia scale", "-"),
+    "plant.payload": ("payload", "kg"),
+    "plant.friction": ("viscous friction", "friction"),
+    "reference.amplitude": ("reference amplitude", "position"),
+    "reference.omega": (r"reference frequency $\omega$", "rad/s"),
+}
+_PER_JOINT = {"force": {"rad": "N m", "m": "N"}, "friction": {"rad": "N m s/rad", "m": "N s/m"},
+              "position": {"rad": "rad", "m": "m"}}
+_INDEX = re.compile(r"(.*)\[(\d+)(:)?(\d+)?\]")
+
+
+def parameter_label(key: str, joint_units: list[str] | None = None) -> str:
+    """An axis label for the swept ``key`` (as in a sweep file: ``controller.K1[0:3]``): a
+    readable name, the joints it sets, and the unit in brackets. Per-joint units follow
+    ``joint_units`` (default: revolute joints); a key not in :data:`PARAMETERS` is shown as
+    written, with no unit."""
+    m = _INDEX.fullmatch(key)
+    base, joints = (m.group(1), m) if m else (key, None)
+    if base not in PARAMETERS:
+        return _text(key)
+    name, unit = PARAMETERS[base]
+    idx: list[int] | None = None  # the joints (0-based) the key sets; None: all or unknown
+    where = ""
+    if joints is not None:
+        lo, colon, hi = int(joints.group(2)), joints.group(3), joints.group(4)
+        if not colon:
+            idx, where = [lo], f", joint {lo + 1}"
+        elif hi is not None:
+            idx, where = list(range(lo, int(hi))), f", joints {lo + 1}–{int(hi)}"
+        else:
+            where = f", joints {lo + 1}–last"
+            idx = list(range(lo, len(joint_units))) if joint_units else None
+    if unit in _PER_JOINT:
+        table = _PER_JOINT[unit]
+        if joint_units:
+            chosen = [joint_units[i] for i in idx if i < len(joint_units)] if idx is not None else joint_units
+            unit = _joined(table.get(u, table["rad"]) for u in (chosen or joint_units))
+        else:
+            unit = table["rad"]
+    return f"{name}{where} [{unit}]"
+
+
+def _error_label(joint_units: list[str] | None) -> str:
+    unit = _joined(joint_units) if joint_units else "rad or m"
+    return rf"worst joint's RMS $|z_1|$ [{unit}]"
+
+
+def sweep_figures(swept: list[str], header: list[str], table: list[list],
+                  joint_units: list[str] | None = None) -> dict[str, Figure]:
+    """By file stem: ``sweep``, the worst joint's RMS |z1| against each swept scalar parameter
+    (failed or incomplete cases as red crosses at their last value, or at the largest error
+    when they have none); ``sweep_heatmap`` when two scalar parameters are swept: that metric on
+    their grid (the median over the other parameters). ``header`` and ``table`` as from
+    :func:`armbound.studies.sweep.table_rows`; ``joint_units`` (``"rad"``/``"m"`` per joint) give the
+    units of the error and of per-joint parameters (unknown: the error is in [rad or m])."""
+    col = {h: i for i, h in enumerate(header)}
+    scalar = [k for k in swept if all(isinstance(r[col[k]], (int, float)) and not isinstance(r[col[k]], bool)
+                                      for r in table)]
+    out: dict[str, Figure] = {}
+    if not scalar or not table:
+        return out
+    ylabel = _error_label(joint_units)
+    ok = np.array([r[col["status"]] == "ok" for r in table])
+    y = np.array([np.nan if r[col["worst_rms_z1"]] is None else r[col["worst_rms_z1"]] for r in table], float)
+    y_log = _floor(y)
+    fig = _new((4.4 * len(scalar) + 1.8, 3.6))
+    for a, k in zip(fig.subplots(1, len(scalar), squeeze=False)[0], scalar):
+        x = np.array([r[col[k]] for r in table], float)
+        a.semilogy(x[ok], y_log[ok], "o", ms=4, label="completed")
+        if np.any(~ok):
+            top = np.nanmax(y_log) if np.any(np.isfinite(y_log)) else 1.0
+            bad_y = np.where(np.isfinite(y_log[~ok]), y_log[~ok], top)
+            a.semilogy(x[~ok], bad_y, "rx", label="failed or stopped")
+        a.set_xlabel(parameter_label(k, joint_units))
+        a.set_ylabel(ylabel)
+        a.grid(True, which="both", alpha=0.3)
+    fig.suptitle("sweep: tracking error against each parameter")
+    _legend(fig)
+    out["sweep"] = fig
+    if len(scalar) == 2:
+        kx, ky = scalar
+        xs = sorted({r[col[kx]] for r in table})
+        ys = sorted({r[col[ky]] for r in table})
+        grid = np.full((len(ys), len(xs)), np.nan)
+        for i, yv in enumerate(ys):
+            for j, xv in enumerate(xs):
+                vals = [v for r, v, good in zip(table, y, ok)
+                        if r[col[kx]] == xv and r[col[ky]] == yv and good and np.isfinite(v)]
+                if vals:
+                    grid[i, j] = np.median(vals)
+        fig = _new((5.6, 4.4))
+        a = fig.subplots()
+        shown = np.where(np.isnan(grid), np.nan, np.maximum(grid, LOG_FLOOR))  # log colours: no zeros
+        finite = shown[np.isfinite(shown)]
+        norm = LogNorm(finite.min(), finite.max()) if finite.size and finite.min() < finite.max() else None
+        im = a.imshow(shown, origin="lower", aspect="auto", cmap="viridis", norm=norm, interpolation="none")
+        a.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
+        a.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
+        a.set_xlabel(parameter_label(kx, joint_units))
+        a.set_ylabel(parameter_label(ky, joint_units))
+        for i in range(len(ys)):
+            for j in range(len(xs)):
+                failed = np.isnan(grid[i, j])  # dark text on an empty (white) cell and on yellow
+                dark = failed or im.norm(shown[i, j]) > 0.6
+                a.text(j, i, "failed" if failed else f"{grid[i, j]:.1e}", ha="center", va="center",
+                       fontsize=7, color="k" if dark else "w")
+        fig.colorbar(im, ax=a, label=ylabel)
+        a.set_title("sweep: tracking error (median over the other parameters)", fontsize=9)
+        out["sweep_heatmap"] = fig
+    return out

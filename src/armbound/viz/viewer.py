@@ -1,0 +1,474 @@
+"""Watch a run in the browser: a meshcat scene of the arm replaying its motion.
+
+The scene holds the robot's visual geometry from its URDF (example-robot-data's meshes for the
+standard robots), a translucent ghost of the robot at the reference q_d, the end effector's
+reference path as a line, and one marker per joint coloured by how close its torque is to its
+bound (green at 0, red at the bound). One meshcat animation replays the run in real time (or at
+``speed`` times real time), with meshcat's own play, pause and scrub controls.
+
+The scene is built once as a list of meshcat commands. :func:`standalone_html` embeds them with
+meshcat's viewer script in one offline page (``motion.html``), and :func:`serve` hands them to a
+meshcat server that listens on 127.0.0.1 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import base64
+import errno
+import json
+import socket
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import ViewerError
+
+#: Frames per second of simulated time in the animation [1/s].
+FPS = 30.0
+#: The ghost's colour (RGBA) and the reference path's colour (RGB hex).
+GHOST_RGBA = (0.30, 0.60, 1.00, 0.30)
+PATH_COLOR = 0x22AA44
+#: Radius of the torque markers at the joints [m], relative to the arm's size.
+MARKER_SCALE = 0.04
+
+
+@dataclass
+class Motion:
+    """What a replay needs, read from a run folder or taken from a finished run.
+
+    Attributes:
+        t: sample times [s], ``(N,)``.
+        q, q_d: joint positions and the reference [rad] / [m], ``(N, n)``.
+        mu: applied torques [N m] / [N], ``(N, n)``.
+        lower, upper: the guaranteed torque bounds [N m] / [N], ``(n,)``.
+        robot: ``{"urdf": path, "package_dirs": [...], "locked_joints": [...]}``.
+        name: the scenario's name, for the page title.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    q_d: np.ndarray
+    mu: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    robot: dict
+    name: str = "armbound"
+
+    @classmethod
+    def from_folder(cls, folder: str | Path) -> "Motion":
+        """Read ``timeseries.npz`` and ``metrics.json`` of a run folder."""
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ViewerError(f"{folder}: not a run folder (no such directory)")
+        for f in ("timeseries.npz", "metrics.json"):
+            if not (folder / f).is_file():
+                raise ViewerError(f"{folder}: not a run folder (no {f})")
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ViewerError(f"{folder / 'metrics.json'}: cannot read it as JSON ({_why(exc)})") from None
+        if not isinstance(metrics, dict):
+            raise ViewerError(f"{folder / 'metrics.json'}: not a run's metrics (a JSON {type(metrics).__name__})")
+        robot = metrics.get("robot_model")
+        if not robot:
+            raise ViewerError(f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
+                              "loaded from a URDF, so there is nothing to draw")
+        if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
+            raise ViewerError(f"{folder / 'metrics.json'}: robot_model = {robot!r}: not a robot description")
+        keys = ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")
+        try:
+            with open(folder / "timeseries.npz", "rb") as fh, np.load(fh, allow_pickle=False) as d:
+                arrays = {k: np.asarray(d[k], dtype=float) for k in keys}
+        except KeyError as exc:
+            raise ViewerError(f"{folder / 'timeseries.npz'}: {exc.args[0].split()[0] if exc.args else ''} "
+                              "missing: not a run's time series") from None
+        except Exception as exc:  # noqa: BLE001 - a damaged file: zip, header or data errors
+            raise ViewerError(f"{folder / 'timeseries.npz'}: cannot read it ({_why(exc)})") from None
+        t = arrays["t"]
+        if t.ndim != 1 or len(t) == 0:
+            raise ViewerError(f"{folder / 'timeseries.npz'}: t: the run has no samples")
+        n = arrays["torque_lower"].shape[0] if arrays["torque_lower"].ndim == 1 else -1
+        for k in ("q", "q_d", "mu"):
+            if arrays[k].shape != (len(t), n):
+                raise ViewerError(f"{folder / 'timeseries.npz'}: {k}: shape {arrays[k].shape}, expected "
+                                  f"({len(t)}, {n}): not a run's time series")
+        if arrays["torque_upper"].shape != (n,) or not np.all(np.isfinite(t)):
+            raise ViewerError(f"{folder / 'timeseries.npz'}: damaged (bounds or times)")
+        return cls(arrays["t"], arrays["q"], arrays["q_d"], arrays["mu"], arrays["torque_lower"],
+                   arrays["torque_upper"], robot, metrics.get("scenario", folder.name))
+
+
+def _import_meshcat():
+    """Import meshcat, whose server module imports pyzmq's deprecated ``zmq.eventloop.ioloop``
+    (a DeprecationWarning that is meshcat's, not the user's)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"zmq\..*")
+        warnings.filterwarnings("ignore", category=DeprecationWarning, message=r".*zmq\.eventloop.*")
+        import meshcat
+        import meshcat.servers.zmqserver  # noqa: F401
+        from pinocchio.visualize import MeshcatVisualizer  # noqa: F401
+    return meshcat
+
+
+class _CommandLog:
+    """A meshcat window that keeps the commands instead of sending them anywhere."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[str, str, bytes]] = []
+
+    def send(self, command) -> None:
+        import umsgpack
+
+        data = command.lower()
+        self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
+
+
+def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
+    """The kinematic model and the visual geometry of a run's robot (joints locked as in the run).
+
+    Each mesh name in the URDF is resolved by :func:`armbound.sim.meshes.resolve` (inside the URDF's
+    folder or a known package root, or an error), and Pinocchio is handed the URDF with those
+    files written in, so that it reads exactly the files that were checked."""
+    import xml.etree.ElementTree as ET
+
+    from ..sim.meshes import MeshError, resolve
+
+    urdf = Path(robot["urdf"])
+    if not urdf.is_file():
+        raise ViewerError(f"{urdf}: the run's URDF is gone (no such file)")
+    package_dirs = [str(d) for d in robot.get("package_dirs", []) if isinstance(d, str)]
+    try:
+        root = ET.parse(urdf).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ViewerError(f"{urdf}: cannot read the URDF ({_why(exc)})") from None
+    try:
+        for mesh in root.iter("mesh"):
+            if mesh.get("filename"):
+                mesh.set("filename", str(resolve(mesh.get("filename"), urdf, package_dirs)))
+    except MeshError as exc:
+        raise ViewerError(f"{urdf}: {exc}") from None
+    from ..sim.plant import pinocchio_urdf, unbound_continuous
+
+    xml, continuous = pinocchio_urdf(root)  # one angle per continuous joint, as in the run
+    try:
+        model = pin.buildModelFromXML(xml)
+        visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+        unbound_continuous(model, continuous)
+    except (ValueError, RuntimeError) as exc:  # a mesh that cannot be read
+        raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
+    locked = list(robot.get("locked_joints", []))
+    if locked:
+        ids = [model.getJointId(name) for name in locked]
+        q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
+        model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
+    return model, visual
+
+
+def _decoded_visualizer():
+    """Pinocchio's MeshcatVisualizer, drawing each mesh from its decoded geometry
+    (:func:`armbound.sim.meshes.decode`) instead of sending the file's bytes to the page."""
+    import meshcat.geometry as mg
+    from pinocchio.visualize import MeshcatVisualizer
+
+    from ..sim.meshes import MeshError, decode
+
+    class _Geometry(mg.Geometry):
+        """A triangle mesh with vertex normals and, when it has them, vertex colours."""
+
+        def __init__(self, mesh) -> None:
+            super().__init__()
+            self.mesh = mesh
+
+        def lower(self, object_data):
+            m = self.mesh
+            attrs = {"position": mg.pack_numpy_array(m.vertices.T), "normal": mg.pack_numpy_array(m.normals.T)}
+            if m.colors is not None:
+                attrs["color"] = mg.pack_numpy_array(m.colors.T)
+            return {"uuid": self.uuid, "type": "BufferGeometry",
+                    "data": {"attributes": attrs, "index": mg.pack_numpy_array(m.faces.T)}}
+
+    class _Visualizer(MeshcatVisualizer):
+        cache: dict = {}
+        #: The first mesh that could not be decoded (Pinocchio turns the error into a warning).
+        failed: str | None = None
+
+        def loadMeshFromFile(self, geometry_object):
+            path = Path(geometry_object.meshPath)
+            mesh = self.cache.get(path)
+            if mesh is None:
+                try:
+                    mesh = self.cache[path] = decode(path)
+                except MeshError as exc:
+                    self.failed = self.failed or str(exc)
+                    raise
+            rgba = np.asarray(geometry_object.meshColor, dtype=float)
+            ghost = geometry_object.overrideMaterial
+            if ghost or mesh.colors is None:
+                # the URDF's colour (or the ghost's), unless the file gives the mesh one colour
+                rgb = rgba[:3] if ghost or mesh.color is None or _has_urdf_color(geometry_object) else mesh.color
+                material = mg.MeshPhongMaterial(color=_hex(rgb))
+            else:
+                material = mg.MeshPhongMaterial(color=0xFFFFFF, vertexColors=True)
+            if rgba[3] < 1.0:
+                material.transparent, material.opacity = True, float(rgba[3])
+            return mg.Mesh(_Geometry(mesh), material)
+
+    return _Visualizer
+
+
+_DEFAULT_MESH_COLOR = (0.9, 0.9, 0.9, 1.0)  # Pinocchio's colour for a visual without a <material>
+
+
+def _has_urdf_color(geometry_object) -> bool:
+    return not np.allclose(np.asarray(geometry_object.meshColor, dtype=float), _DEFAULT_MESH_COLOR)
+
+
+def _hex(rgb) -> int:
+    r, g, b = (int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgb[:3])
+    return (r << 16) | (g << 8) | b
+
+
+def _frame_indices(t: np.ndarray, fps: float) -> np.ndarray:
+    """Sample indices nearest to the times 0, 1/fps, 2/fps, ... [s] within the run."""
+    times = np.arange(t[0], t[-1] + 0.5 / fps, 1.0 / fps)
+    idx = np.clip(np.searchsorted(t, times), 0, len(t) - 1)
+    return idx
+
+
+def torque_color(ratio: float) -> list[float]:
+    """RGB in [0, 1] for ``|mu| / bound`` in [0, 1]: green, through yellow, to red at the bound."""
+    r = float(np.clip(ratio, 0.0, 1.0))
+    return [min(1.0, 2.0 * r), min(1.0, 2.0 * (1.0 - r)), 0.1]
+
+
+def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path: bool = True,
+                   torque: bool = True, fps: float = FPS, repetitions: int = 1000) -> list[tuple[str, str, bytes]]:
+    """The meshcat commands that draw and animate ``motion`` (``speed``: playback rate, 1 = real
+    time). Returns ``(type, path, msgpack bytes)`` per command."""
+    meshcat = _import_meshcat()
+    import meshcat.geometry as mg
+    from meshcat.animation import Animation
+    from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
+
+    if not (np.isfinite(speed) and speed > 0):
+        raise ViewerError(f"speed must be > 0, got {speed!r}")
+    model, visual = robot_models(motion.robot)
+    if model.nq != motion.q.shape[1]:
+        raise ViewerError(f"{motion.robot['urdf']}: the model has {model.nq} joints, the run {motion.q.shape[1]}")
+    log = _CommandLog()
+    vis = meshcat.Visualizer(window=log)
+    layers = [("robot", visual, motion.q)]
+    if ghost:
+        ghost_visual = visual.copy()
+        for g in ghost_visual.geometryObjects:
+            g.meshColor = np.array(GHOST_RGBA)
+            g.overrideMaterial = True
+        layers.append(("reference", ghost_visual, motion.q_d))
+    drawn = []
+    MeshcatVisualizer = _decoded_visualizer()
+    for root, geom, qs in layers:
+        viz = MeshcatVisualizer(model, visual_model=geom)
+        viz.initViewer(viewer=vis)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # Pinocchio's report of a failed mesh
+            viz.loadViewerModel(rootNodeName=root)
+        if viz.failed:
+            raise ViewerError(viz.failed)
+        drawn.append((viz, geom, pin.GeometryData(geom), qs))
+
+    data = model.createData()
+    frames = _frame_indices(motion.t, fps)
+    reach = 0.0
+    tip = model.nframes - 1  # the last frame of the chain: the end effector
+    if path:
+        pts = []
+        for qd in motion.q_d[frames]:
+            pin.framesForwardKinematics(model, data, qd)
+            pts.append(data.oMf[tip].translation.copy())
+        pts = np.array(pts)
+        reach = float(np.max(np.linalg.norm(pts, axis=1))) if len(pts) else 0.0
+        vis["reference_path"].set_object(mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)),
+                                                 mg.LineBasicMaterial(color=PATH_COLOR, linewidth=3)))
+    bound = np.maximum(np.abs(motion.lower), np.abs(motion.upper))
+    radius = MARKER_SCALE * max(reach, 0.5)
+    if torque:
+        for j in range(1, model.njoints):
+            vis[f"torque/{model.names[j]}"].set_object(mg.Sphere(radius), mg.MeshLambertMaterial(color=0x00FF00))
+
+    anim = Animation(default_framerate=fps * speed)
+    for k, i in enumerate(frames):
+        with anim.at_frame(vis, k) as frame:
+            for layer, (viz, geom, gdata, qs) in enumerate(drawn):
+                pin.forwardKinematics(model, data, qs[i])
+                pin.updateGeometryPlacements(model, data, geom, gdata)
+                for gid, obj in enumerate(geom.geometryObjects):
+                    T = applyScalingOnHomegeneousTransform(gdata.oMg[gid].homogeneous, obj.meshScale)
+                    frame[viz.getViewerNodeName(obj, pin.GeometryType.VISUAL)].set_transform(T)
+                if layer > 0 or not torque:
+                    continue
+                # the markers sit on the robot's joints, placed by the kinematics just computed
+                for j in range(1, model.njoints):
+                    node = frame[f"torque/{model.names[j]}"]
+                    node.set_transform(data.oMi[j].homogeneous)
+                    ratio = abs(motion.mu[i, j - 1]) / bound[j - 1] if bound[j - 1] > 0 else 0.0
+                    node["<object>"].set_property("material.color", "color", torque_color(ratio))
+    vis.set_animation(anim, play=True, repetitions=repetitions)
+    pin.framesForwardKinematics(model, data, motion.q[0])
+    gdata = drawn[0][2]
+    pin.updateGeometryPlacements(model, data, visual, gdata)
+    seen = [data.oMf[k].translation for k in range(model.nframes)]
+    seen += [gdata.oMg[k].translation for k in range(len(visual.geometryObjects))]
+    _frame_camera(vis, np.array(seen + ([*pts] if path else [])))
+    return log.commands
+
+
+def _frame_camera(vis, pts: np.ndarray) -> None:
+    """Point meshcat's camera at the middle of ``pts`` [m] from a distance that shows them all."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 0.5) + 0.3
+    vis["/Cameras/default"].set_transform(pin.SE3(np.eye(3), centre).homogeneous)
+    # meshcat's camera sits in a frame rotated so that its y axis is the world's z axis
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.8 * size, 0.35 * size, 0.6 * size])
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#armbound-label {{ position: absolute; left: 8px; top: 6px; font: 13px sans-serif; color: #fff;
+  text-shadow: 0 0 3px #000; pointer-events: none; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="armbound-label">{label}</div>
+<script>
+{viewer_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var armboundCommands = {commands};
+for (var k = 0; k < armboundCommands.length; k++) {{
+  var bin = atob(armboundCommands[k]);
+  var bytes = new Uint8Array(bin.length);
+  for (var j = 0; j < bin.length; j++) bytes[j] = bin.charCodeAt(j);
+  viewer.handle_command_bytearray(bytes);
+}}
+window.armboundReady = true;
+</script>
+</body>
+</html>
+"""
+
+_LABEL = ("{name}: the arm, its reference as a blue ghost and a green path; joint markers from green "
+          "(no torque) to red (at the bound). Open Animations in the controls to pause or scrub.")
+
+
+def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armbound") -> str:
+    """One offline page with meshcat's viewer script and the scene: no server, no network."""
+    _import_meshcat()
+    from meshcat.servers.zmqserver import VIEWER_ROOT
+
+    viewer_js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+    blobs = json.dumps([base64.b64encode(data).decode("ascii") for _, _, data in commands])
+    safe = name.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return _PAGE.format(title=f"{safe}: armbound motion", label=_LABEL.format(name=safe),
+                        viewer_js=viewer_js.replace("</script", "<\\/script"), commands=blobs)
+
+
+def _why(exc: BaseException) -> str:
+    return " ".join(str(exc).split())[:200] or exc.__class__.__name__
+
+
+def check_host(host: str) -> None:
+    """Raise :class:`ViewerError` (one line) when ``host`` is not an address this machine can
+    listen on (checked on a free port, before meshcat tries its ports one by one)."""
+    _check_port(host, 0)
+
+
+def is_loopback(host: str) -> bool:
+    import ipaddress
+
+    try:
+        return all(ipaddress.ip_address(info[4][0]).is_loopback
+                   for info in socket.getaddrinfo(host, None, type=socket.SOCK_STREAM))
+    except (socket.gaierror, ValueError):
+        return False
+
+
+def _check_port(host: str, port: int) -> None:
+    """Raise :class:`ViewerError` when ``host:port`` cannot be listened on."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ViewerError(f"--host {host}: not an address of this machine ({exc.strerror})") from None
+    family, kind, proto, _, addr = infos[0]
+    with socket.socket(family, kind, proto) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise ViewerError(f"port {port} on {host} is in use: pass --port with a free one, "
+                                  "or leave it out to take the first free port from 7000") from None
+            raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+
+
+def serve(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port: int | None = None,
+          on_ready: Callable[[str], None] | None = None) -> None:
+    """Serve the scene with meshcat's server on ``host`` (default loopback only) until Ctrl-C.
+
+    ``port``: the web port (default: the first free one from 7000). ``on_ready(url)`` is called
+    once the server listens. Raises :class:`ViewerError` when the port is taken.
+    """
+    _import_meshcat()
+    from meshcat.servers.tree import find_node
+    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+
+    class _Bridge(ZMQWebSocketBridge):
+        """meshcat's bridge, with the web server bound to ``host`` only (meshcat binds all)."""
+
+        def make_app(self):
+            app = super().make_app()
+            listen, address = app.listen, self.host
+
+            def bound_listen(p, **kw):
+                return listen(p, address=address, **kw)
+
+            app.listen = bound_listen
+            return app
+
+    check_host(host)  # before meshcat, which would try and report its ports one by one
+    if port is not None:
+        _check_port(host, port)  # before meshcat, whose server leaks its socket on failure
+    try:
+        bridge = _Bridge(host=host, port=port)
+    except OSError as exc:
+        raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    if not is_loopback(host):
+        print(f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
+              f"command port ({bridge.zmq_url}, which takes scene commands from anyone and has no "
+              "authentication) are open to the network", file=sys.stderr, flush=True)
+    for kind, path, data in commands:
+        node = find_node(bridge.tree, [p for p in path.split("/") if p])
+        if kind == "set_object":
+            node.object, node.properties = data, []
+        elif kind == "set_transform":
+            node.transform = data
+        elif kind == "set_property":
+            node.properties.append(data)
+        elif kind == "set_animation":
+            node.animation = data
+    if on_ready is not None:
+        on_ready(bridge.web_url)
+    try:
+        bridge.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sys.stderr.flush()
