@@ -71,13 +71,21 @@ def raw_for(arm: str, gains: str, engine: str, duration: float) -> dict:
     n = plant.n
     omega = [0.6 + 0.2 * i for i in range(n)]
     phase = [0.5 * i for i in range(n)]
-    raw = {"name": f"{arm}_{gains}", "robot": robot,
-           "reference": {"kind": "sinusoid", "amplitude": amp.tolist(), "omega": omega, "phase": phase,
-                         "offset": mid.tolist()},
-           "initial": {"q": [float(m + a * np.sin(p) + 0.05 * min(1.0, a / 0.3))
-                             for m, a, p in zip(mid, amp, phase)]},
-           "controller": {"kind": "state_feedback"}, "network": {},
-           "simulation": {"duration": duration, "engine": engine, "output_dt": 0.01}}
+    raw = {
+        "name": f"{arm}_{gains}",
+        "robot": robot,
+        "reference": {
+            "kind": "sinusoid",
+            "amplitude": amp.tolist(),
+            "omega": omega,
+            "phase": phase,
+            "offset": mid.tolist(),
+        },
+        "initial": {"q": [float(m + a * np.sin(p) + 0.05 * min(1.0, a / 0.3)) for m, a, p in zip(mid, amp, phase)]},
+        "controller": {"kind": "state_feedback"},
+        "network": {},
+        "simulation": {"duration": duration, "engine": engine, "output_dt": 0.01},
+    }
     if gains == "copied":
         raw["controller"].update(K=[10.0] * n, K1=[0.3 * float(e) for e in plant.effort_limit])
     return raw
@@ -107,9 +115,17 @@ def run(arm: str, gains: str, engine: str, duration: float, max_wall: float = 12
     message = res.message
     if message == "interrupted":
         message = f"stopped after {max_wall:g} s of wall time at t = {res.trajectory.t[-1]:.3g} s"
-    return {"arm": arm, "gains": gains, "engine": engine, "complete": res.complete, "message": message,
-            "joints": setup.plant.n, "wall_s": res.wall_time, "steps": res.stats.steps,
-            "rhs_calls": res.stats.nfev}
+    return {
+        "arm": arm,
+        "gains": gains,
+        "engine": engine,
+        "complete": res.complete,
+        "message": message,
+        "joints": setup.plant.n,
+        "wall_s": res.wall_time,
+        "steps": res.stats.steps,
+        "rhs_calls": res.stats.nfev,
+    }
 
 
 def main(argv=None) -> int:
@@ -134,12 +150,17 @@ def main(argv=None) -> int:
                     r["ratio_to_ur5"] = r["wall_s"] / base[(gains, engine)]
                 rows.append(r)
                 if "error" in r:
-                    print(f"{arm:<14}{gains:<8}{engine:<10}{'':>3}{'':>10}{'':>8}{'':>9}  not run: {r['error']}",
-                          flush=True)
+                    print(
+                        f"{arm:<14}{gains:<8}{engine:<10}{'':>3}{'':>10}{'':>8}{'':>9}  not run: {r['error']}",
+                        flush=True,
+                    )
                 else:
                     note = "" if r["complete"] else r["message"]
-                    print(f"{arm:<14}{gains:<8}{engine:<10}{r['joints']:>3}{r['wall_s']:>10.2f}"
-                          f"{r.get('ratio_to_ur5', float('nan')):>8.2f}{r['steps']:>9d}  {note}", flush=True)
+                    print(
+                        f"{arm:<14}{gains:<8}{engine:<10}{r['joints']:>3}{r['wall_s']:>10.2f}"
+                        f"{r.get('ratio_to_ur5', float('nan')):>8.2f}{r['steps']:>9d}  {note}",
+                        flush=True,
+                    )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
     return 0

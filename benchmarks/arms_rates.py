@@ -40,8 +40,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ARMS = {
     "ur5": {"base": "examples/ur5.toml"},
     "panda": {"base": "examples/panda.toml"},
-    "z1": {"robot": {"name": "z1", "locked_joints": ["jointGripper"]},
-           "offset": [0.0, 1.2, -1.2, 0.0, 0.0, 0.0]},
+    "z1": {"robot": {"name": "z1", "locked_joints": ["jointGripper"]}, "offset": [0.0, 1.2, -1.2, 0.0, 0.0, 0.0]},
     "ur10": {"robot": {"name": "ur10"}, "offset": [0.0, -1.5, 1.5, -1.5, -1.5, 0.0]},
     "ur3": {"robot": {"urdf": "ur_description/urdf/ur3_robot.urdf"}, "offset": [0.0, -1.5, 1.5, -1.5, -1.5, 0.0]},
     "xarm7": {"robot": {"name": "xarm7"}, "offset": [0.0, 0.0, 0.0, 1.5, 0.0, 1.2, 0.0]},
@@ -61,7 +60,6 @@ DURATION, WINDOW, SETTLE, NEAR = 20.0, (10.0, 20.0), 5.0, 0.9
 def _raw(arm: str, mode: str) -> dict:
     """The gains file of one arm and mode, as a dict (K, K1 and rho left out)."""
     import tomllib
-
     from example_robot_data import getModelPath
 
     spec, m = ARMS[arm], MODES[mode]
@@ -77,9 +75,12 @@ def _raw(arm: str, mode: str) -> dict:
         if "urdf" in robot:
             sub = robot["urdf"]
             robot["urdf"] = str(Path(getModelPath(sub)) / sub)
-        raw = {"robot": robot,
-               "reference": {"kind": "sinusoid", "amplitude": [0.3] * n, "omega": omega, "phase": phase, "offset": off},
-               "controller": {"kind": m["kind"]}, "network": {}}
+        raw = {
+            "robot": robot,
+            "reference": {"kind": "sinusoid", "amplitude": [0.3] * n, "omega": omega, "phase": phase, "offset": off},
+            "controller": {"kind": m["kind"]},
+            "network": {},
+        }
         raw["initial"] = {"q": [o + 0.3 * np.sin(p) + 0.05 for o, p in zip(off, phase)]}
     raw["name"] = f"{arm}_{mode}"
     if m["kind"] == "model_based":
@@ -116,12 +117,12 @@ def _set(raw: dict, assignment: str) -> None:
 
 
 def run_case(arm: str, mode: str, sets: tuple[str, ...] = (), duration: float = DURATION) -> dict:
-    from armbound.studies import compare
-    from armbound.io.config import validate_scenario
     from armbound.io.build import build
-    from armbound.sim.rates import check_rates
+    from armbound.io.config import validate_scenario
     from armbound.io.results import compute_metrics
+    from armbound.sim.rates import check_rates
     from armbound.sim.simulation import simulate
+    from armbound.studies import compare
 
     raw = _raw(arm, mode)
     raw["simulation"]["duration"] = duration
@@ -139,11 +140,18 @@ def run_case(arm: str, mode: str, sets: tuple[str, ...] = (), duration: float = 
         setup = build(validate_scenario(raw, path), path)
     c = setup.controller
     obs = getattr(c, "observer", None)
-    out = {"arm": arm, "mode": mode, "set": list(sets), "duration_s": duration, "window_s": list(window),
-           "joints": list(setup.plant.joint_names),
-           "K": c.gains.K.round(4).tolist(), "K1": c.gains.K1.round(4).tolist(),
-           "rho": None if obs is None else obs.rho_per_joint(c.n).round(6).tolist(),
-           "rule_warnings": [v.message for v in check_rates(setup)]}
+    out = {
+        "arm": arm,
+        "mode": mode,
+        "set": list(sets),
+        "duration_s": duration,
+        "window_s": list(window),
+        "joints": list(setup.plant.joint_names),
+        "K": c.gains.K.round(4).tolist(),
+        "K1": c.gains.K1.round(4).tolist(),
+        "rho": None if obs is None else obs.rho_per_joint(c.n).round(6).tolist(),
+        "rule_warnings": [v.message for v in check_rates(setup)],
+    }
     variants = ["nn", "off"] if MODES[mode]["kind"] != "model_based" else ["model_based"]
     rms = {}
     for v in variants:
@@ -152,12 +160,17 @@ def run_case(arm: str, mode: str, sets: tuple[str, ...] = (), duration: float = 
         r = simulate(s, duration)
         met = compute_metrics(s, r, window)
         rms[v] = [j["rms_z1"] for j in met["joints"]]
-        out[v] = {"complete": r.complete, "message": r.message, "wall_s": round(time.perf_counter() - t0, 1),
-                  "max_abs_z1": max((j["max_abs_z1"] for j in met["joints"] if j["max_abs_z1"] is not None), default=None),
-                  "max_abs_z1_joints": [None if j["max_abs_z1"] is None else float(f"{j['max_abs_z1']:.3g}")
-                                        for j in met["joints"]],
-                  "near_bound": float(np.nanmax(_near_fraction(r.trajectory, r.torque_lower, r.torque_upper))),
-                  "within_bounds": met["within_bounds"]}
+        out[v] = {
+            "complete": r.complete,
+            "message": r.message,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "max_abs_z1": max((j["max_abs_z1"] for j in met["joints"] if j["max_abs_z1"] is not None), default=None),
+            "max_abs_z1_joints": [
+                None if j["max_abs_z1"] is None else float(f"{j['max_abs_z1']:.3g}") for j in met["joints"]
+            ],
+            "near_bound": float(np.nanmax(_near_fraction(r.trajectory, r.torque_lower, r.torque_upper))),
+            "within_bounds": met["within_bounds"],
+        }
     if "nn" in rms and None not in rms["nn"] and None not in rms["off"]:
         out["learning_gain"] = [float(f"{a / b:.3g}") for a, b in zip(rms["off"], rms["nn"])]
     return out
@@ -167,10 +180,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
-    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="change a gains-file key (TOML value), e.g. network.learning_rate=5")
-    ap.add_argument("--duration", type=float, default=DURATION,
-                    help="[s] each run's length; the window is its last 10 s (default 20 s: [10, 20] s)")
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change a gains-file key (TOML value), e.g. network.learning_rate=5",
+    )
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=DURATION,
+        help="[s] each run's length; the window is its last 10 s (default 20 s: [10, 20] s)",
+    )
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("results_arms_rates.jsonl"))
     a = ap.parse_args(argv)
@@ -181,9 +203,12 @@ def main(argv=None) -> int:
             f.flush()
             nn = res.get("nn") or res.get("model_based")
             gain = res.get("learning_gain")
-            print(f"{res['arm']:6s} {res['mode']:12s} complete={nn['complete']} max|z1|={nn['max_abs_z1']} "
-                  f"near={nn['near_bound']:.3g} min gain={None if gain is None else min(gain)} "
-                  f"wall={nn['wall_s']} s {nn['message']}", flush=True)
+            print(
+                f"{res['arm']:6s} {res['mode']:12s} complete={nn['complete']} max|z1|={nn['max_abs_z1']} "
+                f"near={nn['near_bound']:.3g} min gain={None if gain is None else min(gain)} "
+                f"wall={nn['wall_s']} s {nn['message']}",
+                flush=True,
+            )
     return 0
 
 

@@ -87,8 +87,9 @@ def setup_of(key: str, engine: str, tol: tuple[float, float]):
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "xarm7.toml"
             s = build(validate_scenario(_xarm7_raw(), path), path)
-    s.simulation = s.simulation.model_copy(update={"engine": engine, "rtol": tol[0], "atol": tol[1],
-                                                   "output_dt": COMPARE_DT})
+    s.simulation = s.simulation.model_copy(
+        update={"engine": engine, "rtol": tol[0], "atol": tol[1], "output_dt": COMPARE_DT}
+    )
     return s
 
 
@@ -108,13 +109,26 @@ def bench_scenario(key: str, duration: float) -> dict:
         return float(np.abs(q - q_tight)[away].max()) if q.shape == q_tight.shape else float("nan")
 
     rows = {}
-    for name, engine, tol in (("rk45", "fast", FILE_TOL), ("implicit", "implicit", FILE_TOL),
-                              ("implicit_loose", "implicit", LOOSE_TOL)):
+    for name, engine, tol in (
+        ("rk45", "fast", FILE_TOL),
+        ("implicit", "implicit", FILE_TOL),
+        ("implicit_loose", "implicit", LOOSE_TOL),
+    ):
         res, wall, walls = _timed(key, engine, tol, duration)
         st = res.stats
-        rows[name] = {"engine": engine, "rtol": tol[0], "atol": tol[1], "wall_s": wall, "wall_all_s": walls,
-                      "complete": res.complete, "rhs_calls": st.nfev, "jacobian_calls": st.njev,
-                      "steps": st.steps, "rejected": st.rejected, "max_dq_vs_tight": err(res.trajectory.q)}
+        rows[name] = {
+            "engine": engine,
+            "rtol": tol[0],
+            "atol": tol[1],
+            "wall_s": wall,
+            "wall_all_s": walls,
+            "complete": res.complete,
+            "rhs_calls": st.nfev,
+            "jacobian_calls": st.njev,
+            "steps": st.steps,
+            "rejected": st.rejected,
+            "max_dq_vs_tight": err(res.trajectory.q),
+        }
     tracemalloc.start()
     simulate(setup_of(key, "implicit", FILE_TOL), duration=duration)
     rows["implicit"]["peak_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
@@ -125,14 +139,33 @@ def bench_scenario(key: str, duration: float) -> dict:
     t0 = time.perf_counter()
     q_naive, nfev_naive, status = run_naive(setup, duration, t_eval, *FILE_TOL)
     wall_naive = time.perf_counter() - t0
-    rows["naive"] = {"engine": "solve_ivp RK45", "rtol": FILE_TOL[0], "atol": FILE_TOL[1], "wall_s": wall_naive,
-                     "complete": status == 0, "rhs_calls": int(nfev_naive), "jacobian_calls": 0, "steps": None,
-                     "rejected": None, "max_dq_vs_tight": err(q_naive)}
+    rows["naive"] = {
+        "engine": "solve_ivp RK45",
+        "rtol": FILE_TOL[0],
+        "atol": FILE_TOL[1],
+        "wall_s": wall_naive,
+        "complete": status == 0,
+        "rhs_calls": int(nfev_naive),
+        "jacobian_calls": 0,
+        "steps": None,
+        "rejected": None,
+        "max_dq_vs_tight": err(q_naive),
+    }
     for r in rows.values():
         r["speedup_over_naive"] = wall_naive / r["wall_s"]
-    return {"scenario": key, "duration_s": duration, "tight": {"engine": "implicit", "rtol": TIGHT_TOL[0],
-            "atol": TIGHT_TOL[1], "steps": tight.stats.steps, "complete": tight.complete},
-            "compared": "|q3| >= 0.2 m" if key == "C" else "all samples", "runs": rows}
+    return {
+        "scenario": key,
+        "duration_s": duration,
+        "tight": {
+            "engine": "implicit",
+            "rtol": TIGHT_TOL[0],
+            "atol": TIGHT_TOL[1],
+            "steps": tight.stats.steps,
+            "complete": tight.complete,
+        },
+        "compared": "|q3| >= 0.2 m" if key == "C" else "all samples",
+        "runs": rows,
+    }
 
 
 def bench_controller_step(n_calls: int = 20000) -> dict:
@@ -150,8 +183,12 @@ def bench_controller_step(n_calls: int = 20000) -> dict:
             a = time.perf_counter_ns()
             rt.step(k * 1e-3, q[k], dq[k] if c.uses_velocity else None)
             times[k] = time.perf_counter_ns() - a
-        out[key] = {"median_us": float(np.median(times) / 1e3), "p99_us": float(np.percentile(times, 99) / 1e3),
-                    "n_nodes": c.network.n_nodes, "joints": c.n}
+        out[key] = {
+            "median_us": float(np.median(times) / 1e3),
+            "p99_us": float(np.percentile(times, 99) / 1e3),
+            "n_nodes": c.network.n_nodes,
+            "joints": c.n,
+        }
     return out
 
 
@@ -167,8 +204,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     results = []
-    print(f"{'scenario':<9}{'run':<16}{'rtol':>7}{'wall [s]':>10}{'x naive':>9}{'RHS':>9}{'Jac':>7}{'steps':>8}"
-          f"{'rej':>7}{'|q-q_tight|':>13}", flush=True)
+    print(
+        f"{'scenario':<9}{'run':<16}{'rtol':>7}{'wall [s]':>10}{'x naive':>9}{'RHS':>9}{'Jac':>7}{'steps':>8}"
+        f"{'rej':>7}{'|q-q_tight|':>13}",
+        flush=True,
+    )
     for key in args.scenarios:
         r = bench_scenario(key, args.duration)
         results.append(r)
@@ -176,18 +216,26 @@ def main(argv=None) -> int:
             x = r["runs"][name]
             steps = "" if x["steps"] is None else str(x["steps"])
             rej = "" if x["rejected"] is None else str(x["rejected"])
-            print(f"{_label(key):<9}{name:<16}{x['rtol']:>7.0e}{x['wall_s']:>10.3f}{x['speedup_over_naive']:>9.1f}"
-                  f"{x['rhs_calls']:>9d}{x['jacobian_calls']:>7d}{steps:>8}{rej:>7}{x['max_dq_vs_tight']:>13.1e}",
-                  flush=True)
-    print("(|q - q_tight|: largest |q| difference on the 0.01 s grid against the implicit engine at rtol 1e-10; "
-          "IV-C where |q3| >= 0.2 m)")
+            print(
+                f"{_label(key):<9}{name:<16}{x['rtol']:>7.0e}{x['wall_s']:>10.3f}{x['speedup_over_naive']:>9.1f}"
+                f"{x['rhs_calls']:>9d}{x['jacobian_calls']:>7d}{steps:>8}{rej:>7}{x['max_dq_vs_tight']:>13.1e}",
+                flush=True,
+            )
+    print(
+        "(|q - q_tight|: largest |q| difference on the 0.01 s grid against the implicit engine at rtol 1e-10; "
+        "IV-C where |q3| >= 0.2 m)"
+    )
     for r in results:
-        print(f"{_label(r['scenario'])}: implicit engine traced peak {r['runs']['implicit']['peak_traced_mb']:.1f} MB "
-              f"for {args.duration:g} s")
+        print(
+            f"{_label(r['scenario'])}: implicit engine traced peak {r['runs']['implicit']['peak_traced_mb']:.1f} MB "
+            f"for {args.duration:g} s"
+        )
     step = bench_controller_step()
     for key, s in step.items():
-        print(f"controller step IV-{key} (n = {s['joints']}, l = {s['n_nodes']}): median {s['median_us']:.1f} us, "
-              f"p99 {s['p99_us']:.1f} us")
+        print(
+            f"controller step IV-{key} (n = {s['joints']}, l = {s['n_nodes']}): median {s['median_us']:.1f} us, "
+            f"p99 {s['p99_us']:.1f} us"
+        )
     if args.json:
         args.json.write_text(json.dumps({"scenarios": results, "controller_step": step}, indent=2) + "\n")
     return 0

@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _setups(path: Path):
-    from armbound.studies import compare
     from armbound.io.build import build
     from armbound.io.config import read_toml, validate_scenario
+    from armbound.studies import compare
 
     raw = read_toml(path)
     learning = build(validate_scenario(raw, path), path)
@@ -50,16 +50,23 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 res = simulate(setup, duration=args.duration)
                 walls.append(time.perf_counter() - t0)
-            row[name] = {"wall_s": statistics.median(walls), "rhs_calls": res.stats.nfev, "steps": res.stats.steps,
-                         "complete": res.complete}
+            row[name] = {
+                "wall_s": statistics.median(walls),
+                "rhs_calls": res.stats.nfev,
+                "steps": res.stats.steps,
+                "complete": res.complete,
+            }
         row["high_gain_over_learning"] = row["high_gain"]["wall_s"] / row["learning"]["wall_s"]
         row["off_over_learning"] = row["off"]["wall_s"] / row["learning"]["wall_s"]
         results[robot] = row
-        print(f"{robot}: {args.duration:g} s simulated; learning {row['learning']['wall_s']:.2f} s "
-              f"({row['learning']['rhs_calls']} RHS calls), high_gain {row['high_gain']['wall_s']:.2f} s "
-              f"({row['high_gain']['rhs_calls']}), off {row['off']['wall_s']:.2f} s ({row['off']['rhs_calls']}); "
-              f"high_gain / learning {row['high_gain_over_learning']:.2f}, off / learning "
-              f"{row['off_over_learning']:.2f}", flush=True)
+        print(
+            f"{robot}: {args.duration:g} s simulated; learning {row['learning']['wall_s']:.2f} s "
+            f"({row['learning']['rhs_calls']} RHS calls), high_gain {row['high_gain']['wall_s']:.2f} s "
+            f"({row['high_gain']['rhs_calls']}), off {row['off']['wall_s']:.2f} s ({row['off']['rhs_calls']}); "
+            f"high_gain / learning {row['high_gain_over_learning']:.2f}, off / learning "
+            f"{row['off_over_learning']:.2f}",
+            flush=True,
+        )
     if args.json:
         args.json.write_text(json.dumps({"duration_s": args.duration, "results": results}, indent=2) + "\n")
     return 0

@@ -22,8 +22,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
-    from armbound.io.build import load
     from armbound.control.reference import tabulate
+    from armbound.io.build import load
     from armbound.sim.simulation import simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -47,12 +47,18 @@ def main(argv=None) -> int:
             steps[k] = (r.stats.steps, r.stats.nfev)
             assert r.complete, r.message
     med = {k: statistics.median(v) for k, v in walls.items()}
-    out = {"duration_s": a.duration, "wall_s": med, "steps_rhs": steps,
-           "ratio_piecewise_over_sinusoid": med["piecewise"] / med["sinusoid"],
-           "segments": int(len(table.knots) - 1)}
-    print(f"UR5, {a.duration:g} s, median of 5: sinusoid {med['sinusoid']:.3f} s, piecewise "
-          f"{med['piecewise']:.3f} s ({out['segments']} segments): ratio {out['ratio_piecewise_over_sinusoid']:.3f}; "
-          f"steps / RHS {steps['sinusoid']} and {steps['piecewise']}")
+    out = {
+        "duration_s": a.duration,
+        "wall_s": med,
+        "steps_rhs": steps,
+        "ratio_piecewise_over_sinusoid": med["piecewise"] / med["sinusoid"],
+        "segments": int(len(table.knots) - 1),
+    }
+    print(
+        f"UR5, {a.duration:g} s, median of 5: sinusoid {med['sinusoid']:.3f} s, piecewise "
+        f"{med['piecewise']:.3f} s ({out['segments']} segments): ratio {out['ratio_piecewise_over_sinusoid']:.3f}; "
+        f"steps / RHS {steps['sinusoid']} and {steps['piecewise']}"
+    )
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
     return 0

@@ -38,14 +38,24 @@ def main(argv=None) -> int:
     finally:
         shutil.rmtree(out)
     t0 = time.perf_counter()
-    alone = [run_case(str(sweep.base), c.params, sweep.duration, sweep.window, sweep.learning_gain)
-             for c in sweep.cases]
+    alone = [
+        run_case(str(sweep.base), c.params, sweep.duration, sweep.window, sweep.learning_gain) for c in sweep.cases
+    ]
     t_seq = time.perf_counter() - t0
     same = all([j["rms_z1"] for j in a["joints"]] == [j["rms_z1"] for j in r["joints"]] for a, r in zip(alone, rows))
-    res = {"cases": len(sweep.cases), "cores": os.cpu_count(), "sweep_wall_s": t_sweep, "sequential_wall_s": t_seq,
-           "speedup": t_seq / t_sweep, "same_metrics": same, "sweep_file": str(args.sweep.relative_to(ROOT))}
-    print(f"{res['cases']} cases on {res['cores']} cores: sweep {t_sweep:.1f} s, one by one {t_seq:.1f} s, "
-          f"speed-up {res['speedup']:.2f}x; identical metrics: {same}")
+    res = {
+        "cases": len(sweep.cases),
+        "cores": os.cpu_count(),
+        "sweep_wall_s": t_sweep,
+        "sequential_wall_s": t_seq,
+        "speedup": t_seq / t_sweep,
+        "same_metrics": same,
+        "sweep_file": str(args.sweep.relative_to(ROOT)),
+    }
+    print(
+        f"{res['cases']} cases on {res['cores']} cores: sweep {t_sweep:.1f} s, one by one {t_seq:.1f} s, "
+        f"speed-up {res['speedup']:.2f}x; identical metrics: {same}"
+    )
     if args.json:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
     return 0

@@ -58,7 +58,11 @@ def naive_rhs_factory(setup):
             dalpha = -_da(z1, g.K) * (dq - dqd) + ddqd
             m = pin.crba(model, data, q)
             m = np.triu(m) + np.triu(m, 1).T
-            f = pin.computeGeneralizedGravity(model, data, q) + pin.computeCoriolisMatrix(model, data, q, dq) @ alpha + m @ dalpha
+            f = (
+                pin.computeGeneralizedGravity(model, data, q)
+                + pin.computeCoriolisMatrix(model, data, q, dq) @ alpha
+                + m @ dalpha
+            )
             term = np.clip(f, g.mu_minus, g.mu_plus)
             dxc = np.zeros(0)
         else:

@@ -13,8 +13,9 @@ import argparse
 import json
 import sys
 import tempfile
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 FILES = {"sinusoid": ROOT / "examples" / "ur5.toml", "waypoints": ROOT / "examples" / "ur5_waypoints.toml"}
@@ -34,10 +35,10 @@ def _setup(path: Path, network: dict, duration: float):
 
 
 def main(argv=None) -> int:
-    from armbound.studies import compare
     from armbound.control.netfile import network_bytes
     from armbound.io.results import compute_metrics
     from armbound.sim.simulation import simulate
+    from armbound.studies import compare
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)

@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import PAPER, URDF, bad_input_lines
 
 BASE = PAPER["B"].read_text()
@@ -26,8 +25,9 @@ def variant(tmp_path: Path, old: str, new: str, name: str = "bad.toml") -> Path:
 
 def run_bad(path: Path, capsys, *extra: str) -> str:
     """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
-    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra],
-                            capsys, str(path))
+    lines = bad_input_lines(
+        ["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra], capsys, str(path)
+    )
     assert len(lines) == 1, lines
     return lines[0]
 
@@ -42,14 +42,14 @@ CASES = [
     ("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [1.0, 2.0, 0.0]", ["controller.mu_plus[2]", "= 0.0"]),
     ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-2.0, 0.5, -2.0]", ["controller.mu_minus[1]", "= 0.5"]),
     ("K = [100.0, 100.0, 100.0]", "K = [nan, 100.0, 100.0]", ["controller.K[0] = nan"]),
-    ("K = [100.0, 100.0, 100.0]", "K = \"stiff\"", ["controller.K = 'stiff'"]),
+    ("K = [100.0, 100.0, 100.0]", 'K = "stiff"', ["controller.K = 'stiff'"]),
     ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0, 100.0]\nKp = 3", ["controller.Kp", "= 3", "unknown key"]),
     ("[simulation]", "[simulaton]", ["simulaton", "unknown key"]),
     ("duration = 20.0", "duration = -1.0", ["simulation.duration", "= -1.0"]),
     ("q = [0.05, 0.56, -0.05]", "q = [0.05, 0.56]", ["initial.q", "[0.05, 0.56]"]),
     ("gamma = [100.0, 50.0, 100.0]", "gamma = [100.0, 50.0, -1.0]", ["network.gamma[2]", "= -1.0"]),
-    ("kind = \"state_feedback\"", "kind = \"pid\"", ["controller.kind", "'pid'"]),
-    ("urdf = \"../urdf/rrp.urdf\"", "urdf = \"../urdf/nothere.urdf\"", ["robot.urdf", "nothere.urdf", "no such file"]),
+    ('kind = "state_feedback"', 'kind = "pid"', ["controller.kind", "'pid'"]),
+    ('urdf = "../urdf/rrp.urdf"', 'urdf = "../urdf/nothere.urdf"', ["robot.urdf", "nothere.urdf", "no such file"]),
     ("q = [0.05, 0.56, -0.05]", "q = [0.05, 0.56, -5.0]", ["initial.q[2]", "-5.0", "limits"]),
 ]
 
@@ -115,8 +115,10 @@ def test_config_error_survives_a_process_boundary():
 
     from armbound.errors import ConfigError
 
-    for err in (ConfigError("a.toml", "network.gamma", "has 2 entries", [1.0, 2.0]),
-                ConfigError("b.toml", None, "not a file")):
+    for err in (
+        ConfigError("a.toml", "network.gamma", "has 2 entries", [1.0, 2.0]),
+        ConfigError("b.toml", None, "not a file"),
+    ):
         back = pickle.loads(pickle.dumps(err))
         assert (back.path, back.key, back.reason, str(back)) == (err.path, err.key, err.reason, str(err))
         assert back.value == err.value or (back.value is ConfigError._MISSING and err.value is ConfigError._MISSING)
@@ -127,13 +129,21 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     (two values out of range and an unknown key), then, once those are fixed, the build's (a
     start outside the limits on two joints, a reference beyond both limits and the velocity limit
     of one joint, and a K1 that leaves no budget)."""
-    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"',
-                                          f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
-    bad = text.replace("K = [", "K = [-1.0, ", 1).replace("[simulation]", "[simulation]\nspeed = 3", 1).replace("rtol = 1e-6", "rtol = -1.0")
+    text = (
+        PAPER["A"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
+    bad = (
+        text.replace("K = [", "K = [-1.0, ", 1)
+        .replace("[simulation]", "[simulation]\nspeed = 3", 1)
+        .replace("rtol = 1e-6", "rtol = -1.0")
+    )
     p = tmp_path / "schema.toml"
     p.write_text(bad)
-    err = bad_input_lines(["run", str(p), "--no-progress"], capsys,
-                          "simulation.speed = 3: unknown key", "simulation.rtol", "controller.K")
+    err = bad_input_lines(
+        ["run", str(p), "--no-progress"], capsys, "simulation.speed = 3: unknown key", "simulation.rtol", "controller.K"
+    )
     assert len(err) >= 3 and all(line.startswith(f"armbound: error: {p}: ") for line in err), err
     assert err[0].startswith(f"armbound: error: {p}: simulation.speed"), err  # unknown keys first
     ur5 = (PAPER["A"].parent / "ur5.toml").read_text()

@@ -6,10 +6,9 @@ import csv
 import json
 
 import numpy as np
+from conftest import PAPER
 
 from armbound.cli import main
-
-from conftest import PAPER
 
 
 def test_run_folder_contents(tmp_path, capsys):
@@ -19,8 +18,17 @@ def test_run_folder_contents(tmp_path, capsys):
     assert code == 0
     assert "paper_output_feedback" in printed and "joint_3" in printed
     names = {p.name for p in out.iterdir()}
-    assert {"timeseries.npz", "timeseries.csv", "metrics.json", "gains.toml", "tracking.png", "z1.png",
-            "mu.png", "theta_norm.png", "velocity_estimate.png"} <= names
+    assert {
+        "timeseries.npz",
+        "timeseries.csv",
+        "metrics.json",
+        "gains.toml",
+        "tracking.png",
+        "z1.png",
+        "mu.png",
+        "theta_norm.png",
+        "velocity_estimate.png",
+    } <= names
     m = json.loads((out / "metrics.json").read_text())
     assert m["complete"] and m["within_bounds"] and m["window_s"] == [0.25, 0.5]
     assert [j["name"] for j in m["joints"]] == ["joint_1", "joint_2", "joint_3"]

@@ -6,15 +6,13 @@ import json
 
 import numpy as np
 import pytest
+from conftest import EXAMPLES, PAPER
 
-from armbound.studies import compare
-from armbound.io.build import load
 from armbound.cli import main
 from armbound.control import ModelBasedController, StateFeedbackNN
-
+from armbound.io.build import load
 from armbound.sim.simulation import simulate
-
-from conftest import EXAMPLES, PAPER
+from armbound.studies import compare
 
 
 def test_figures_of_merit_on_synthetic_traces():
@@ -22,8 +20,8 @@ def test_figures_of_merit_on_synthetic_traces():
     t = np.linspace(0.0, 1.0, 1001)
     base = np.sin(2 * np.pi * 5 * t)
     nn = np.stack([1e-3 * base, 2e-3 * base], axis=1)
-    off = np.stack([2e-3 * base, 8e-3 * base], axis=1)    # ratios 2 and 4
-    mb = np.stack([1e-4 * base, 1e-3 * base], axis=1)     # ratios 10 and 2
+    off = np.stack([2e-3 * base, 8e-3 * base], axis=1)  # ratios 2 and 4
+    mb = np.stack([1e-4 * base, 1e-3 * base], axis=1)  # ratios 10 and 2
     rms = {k: np.sqrt(np.mean(v**2, axis=0)) for k, v in (("nn", nn), ("off", off), ("mb", mb))}
     assert compare.learning_gain(rms["off"], rms["nn"]) == pytest.approx(np.sqrt(8.0), rel=1e-12)
     assert compare.model_gap(rms["nn"], rms["mb"]) == pytest.approx(np.sqrt(20.0), rel=1e-12)

@@ -106,8 +106,9 @@ def corner_controllers(sign: float):
     ]
 
 
-@pytest.mark.parametrize("sign,bound", [(1.0, [12.0, 13.0, 13.0]), (-1.0, [-13.0, -12.0, -13.0])],
-                         ids=["upper", "lower"])
+@pytest.mark.parametrize(
+    "sign,bound", [(1.0, [12.0, 13.0, 13.0]), (-1.0, [-13.0, -12.0, -13.0])], ids=["upper", "lower"]
+)
 def test_both_bounds_are_reached_at_the_corners(sign, bound):
     """Both asymmetric bounds are tight. mu = -tanh z1 - K1 tanh z2 + B tanh(psi / B): with the
     tracking error z1 = q - q_d and the velocity error z2 growing towards -inf and a compensation
@@ -133,6 +134,7 @@ def test_both_bounds_are_reached_at_the_corners(sign, bound):
 
 def test_model_based_term_is_f_inside_the_budget():
     """Where mu^- < f < mu^+ the model-based torque is -tanh z1 - K1 tanh z2 + f exactly."""
+
     class Small(CubicModel):
         def gravity(self, q):
             return 0.1 * np.ones(3)
@@ -172,8 +174,15 @@ def test_output_feedback_ignores_measured_velocity():
     # the velocities below change the torque of a law that reads them, by more than 1 N m:
     for dq in ([0.0, 0.0, 0.0], [1e-3, -2.0, 0.5], [1e3, -1e3, 1e3]):
         assert np.max(np.abs(sf.evaluate(0.5, q, np.array(dq), xc[:k]).tau - ref.tau)) > 1.0, dq
-    for dq in ([0.0, 0.0, 0.0], [1e-3, -2.0, 0.5], list(v_hat), [1e3, -1e3, 1e3], [-1e6, 1e6, 3e6],
-               [1e12, -1e12, 0.0], [1e300, -1e300, 1e300]):
+    for dq in (
+        [0.0, 0.0, 0.0],
+        [1e-3, -2.0, 0.5],
+        list(v_hat),
+        [1e3, -1e3, 1e3],
+        [-1e6, 1e6, 3e6],
+        [1e12, -1e12, 0.0],
+        [1e300, -1e300, 1e300],
+    ):
         out = c.evaluate(0.5, q, np.array(dq), xc)
         np.testing.assert_array_equal(out.tau, ref.tau, err_msg=str(dq))
         np.testing.assert_array_equal(out.xc_dot, ref.xc_dot, err_msg=str(dq))

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT
 
 if sys.version_info >= (3, 11):
@@ -85,8 +84,7 @@ def blocks(page: Path) -> list[Block]:
 
 
 def _env() -> dict[str, str]:
-    return {"MPLBACKEND": "Agg", "PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin",
-            "ARMBOUND_REPO": str(ROOT)}
+    return {"MPLBACKEND": "Agg", "PATH": f"{Path(sys.executable).parent}:/usr/bin:/bin", "ARMBOUND_REPO": str(ROOT)}
 
 
 def _workdir(tmp_path: Path) -> Path:
@@ -127,6 +125,7 @@ def _run_page(page: Path, tmp_path: Path, langs=RUNNABLE) -> None:
 
 # -- the README -------------------------------------------------------------------------------
 
+
 def test_readme_python_blocks_run(tmp_path):
     assert any(b.lang == "python" for b in blocks(README)), "the README has a Python example"
     _run_page(README, tmp_path, ("python",))
@@ -148,12 +147,16 @@ def test_readme_opens_with_the_two_commands():
 
 # -- docs/ ------------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def page_runs(request, tmp_path_factory):
     """The selected pages' blocks, run two pages at a time (one per core; each page's blocks in
     order), the longest first; a page's test waits for its own."""
-    pages = [item.callspec.params["page"] for item in request.session.items
-             if getattr(item, "originalname", "") == "test_docs_blocks_run" and hasattr(item, "callspec")]
+    pages = [
+        item.callspec.params["page"]
+        for item in request.session.items
+        if getattr(item, "originalname", "") == "test_docs_blocks_run" and hasattr(item, "callspec")
+    ]
     pages.sort(key=lambda p: -sum(b.lang in RUNNABLE and b.not_run is None for b in blocks(p)))
     with ThreadPoolExecutor(max_workers=max(1, min(2, os.cpu_count() or 1))) as pool:
         yield {p: pool.submit(_failures, p, tmp_path_factory.mktemp(p.stem)) for p in pages}
@@ -189,8 +192,11 @@ def test_cli_page_names_every_command_and_flag():
     parser = get_argument_parser()
     text = (DOCS / "cli.md").read_text()
     sections = {m.group(1): m.group(2) for m in re.finditer(r"^## armbound (\S+)\n(.*?)(?=^## |\Z)", text, re.S | re.M)}
-    missing = [f"--{a.dest}" for a in parser._actions if a.option_strings and a.dest != "help"
-               and f"--{a.dest}" not in sections.get(f"--{a.dest}", "")]
+    missing = [
+        f"--{a.dest}"
+        for a in parser._actions
+        if a.option_strings and a.dest != "help" and f"--{a.dest}" not in sections.get(f"--{a.dest}", "")
+    ]
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
     for name, sub in commands.items():
         if name not in sections:
@@ -217,6 +223,7 @@ def test_toml_blocks_parse():
 
 # -- generated and linked ---------------------------------------------------------------------
 
+
 def test_gains_page_is_generated_from_the_schema():
     from armbound.io.schema_doc import render
 
@@ -225,15 +232,24 @@ def test_gains_page_is_generated_from_the_schema():
     if page != expected:
         old, new = page.splitlines(), expected.splitlines()
         k = next((i for i, (a, b) in enumerate(zip(old, new)) if a != b), min(len(old), len(new)))
-        pytest.fail(f"docs/gains.md is out of date with the schema (first difference at line {k + 1}); "
-                    f"regenerate it with `{REGENERATE}`", pytrace=False)
+        pytest.fail(
+            f"docs/gains.md is out of date with the schema (first difference at line {k + 1}); "
+            f"regenerate it with `{REGENERATE}`",
+            pytrace=False,
+        )
 
 
 def test_schema_doc_runs_as_a_module():
     from armbound.io.schema_doc import render
 
-    proc = subprocess.run([sys.executable, "-m", "armbound.io.schema_doc"], cwd=ROOT, env=_env(),
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "armbound.io.schema_doc"],
+        cwd=ROOT,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == render()
 
@@ -305,6 +321,7 @@ def test_docs_stand_alone():
 
 # -- license and citation ---------------------------------------------------------------------
 
+
 def test_license_is_bsd_3_clause():
     text = (ROOT / "LICENSE").read_text()
     assert text.startswith("BSD 3-Clause License")
@@ -323,7 +340,8 @@ def test_citation_names_the_software_and_the_paper():
     assert str(cff["version"]) == armbound.__version__
     paper = cff["preferred-citation"]
     assert paper["type"] == "article"
-    assert paper["title"] == ("Asymmetric Bounded Neural Control for an Uncertain Robot by State Feedback "
-                              "and Output Feedback")
+    assert paper["title"] == (
+        "Asymmetric Bounded Neural Control for an Uncertain Robot by State Feedback and Output Feedback"
+    )
     assert [a["family-names"] for a in paper["authors"]] == ["Kong", "He", "Dong", "Cheng", "Yang", "Li"]
     assert "Kong" in README.read_text() and paper["title"] in " ".join(README.read_text().split())

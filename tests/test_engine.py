@@ -7,15 +7,14 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import PAPER, ROOT, with_engine
 
-from armbound.kernels import loop as kern
-from armbound.io.build import load
-from armbound.sim.engine import GenericStepper, NNStepper, dopri5
 from armbound.control.rbf import RBFNetwork
 from armbound.control.reference import Sinusoid
+from armbound.io.build import load
+from armbound.kernels import loop as kern
+from armbound.sim.engine import GenericStepper, NNStepper, dopri5
 from armbound.sim.simulation import ClosedLoop, SolverStats, _Recorder, simulate
-
-from conftest import PAPER, ROOT, with_engine
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from naive import run_naive  # noqa: E402
@@ -25,14 +24,23 @@ def test_phi_kernel_matches_numpy():
     """Compiled phi (grid and general centres, raw and normalised, with input selection and
     scaling) equals the direct NumPy sum to 1e-13."""
     rng = np.random.default_rng(4)
-    for net in (RBFNetwork.paper(3, np.ones(3), 0.0),
-                RBFNetwork.grid([np.linspace(-1, 1, 3)] * 8, 0.5, np.ones(2), 0.0),
-                RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0),
-                RBFNetwork.grid([np.linspace(-1, 1, 3)] * 4, 0.5, np.ones(1), 0.0).__class__(
-                    *_normalized_grid()),
-                RBFNetwork(rng.normal(size=(50, 4)), np.full(50, 0.3), np.ones(1), 0.0, normalize=True,
-                           inputs=np.array([3, 0, 5, 2]), shift=np.array([0.1, 0.0, -0.2, 0.3]),
-                           scale=np.array([0.5, 1.0, 2.0, 0.7]), z_dim=6)):
+    for net in (
+        RBFNetwork.paper(3, np.ones(3), 0.0),
+        RBFNetwork.grid([np.linspace(-1, 1, 3)] * 8, 0.5, np.ones(2), 0.0),
+        RBFNetwork(rng.normal(size=(300, 12)), rng.uniform(0.5, 2.0, 300), np.ones(3), 0.0),
+        RBFNetwork.grid([np.linspace(-1, 1, 3)] * 4, 0.5, np.ones(1), 0.0).__class__(*_normalized_grid()),
+        RBFNetwork(
+            rng.normal(size=(50, 4)),
+            np.full(50, 0.3),
+            np.ones(1),
+            0.0,
+            normalize=True,
+            inputs=np.array([3, 0, 5, 2]),
+            shift=np.array([0.1, 0.0, -0.2, 0.3]),
+            scale=np.array([0.5, 1.0, 2.0, 0.7]),
+            z_dim=6,
+        ),
+    ):
         args = net.kernel_args()
         fac = np.empty(net._levels.shape) if net.grid_levels is not None else np.empty((1, 1))
         phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
@@ -54,8 +62,9 @@ def _learning_setup(key="B", reads="Z", signal="z2"):
     ``reads``: "Z" for the paper's Z = [q, q', z1, z2], "reference" for the (q_d, q_d') blocks."""
     setup = load(PAPER[key])
     c = setup.controller
-    c.reference = Sinusoid(np.array([0.5, 0.6, 0.2]), np.ones(3), np.array([0.0, np.pi / 2, 0.0]),
-                           np.array([0.0, 0.0, 0.4]))
+    c.reference = Sinusoid(
+        np.array([0.5, 0.6, 0.2]), np.ones(3), np.array([0.0, np.pi / 2, 0.0]), np.array([0.0, 0.0, 0.4])
+    )
     setup.q0 = np.array([0.05, 0.56, 0.35])
     rng = np.random.default_rng(5)
     if reads == "Z":
@@ -63,8 +72,15 @@ def _learning_setup(key="B", reads="Z", signal="z2"):
         net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2, signal=signal)
     else:
         centres = rng.uniform(-1, 1, size=(200, 6))
-        net = RBFNetwork(centres, np.full(200, 0.5), np.array([2e3, 2e3, 2e3]), 1e-2,
-                         inputs=np.arange(12, 18), z_dim=18, signal=signal)
+        net = RBFNetwork(
+            centres,
+            np.full(200, 0.5),
+            np.array([2e3, 2e3, 2e3]),
+            1e-2,
+            inputs=np.arange(12, 18),
+            z_dim=18,
+            signal=signal,
+        )
     kw = dict(network=net, theta0=0.0)
     if key == "C":
         kw.update(observer=c.observer, pi0=c.pi0)
@@ -72,9 +88,17 @@ def _learning_setup(key="B", reads="Z", signal="z2"):
     return setup
 
 
-@pytest.mark.parametrize("key,reads,signal", [("B", "Z", "z2"), ("C", "Z", "z2"), ("B", "reference", "z2"),
-                                              ("C", "reference", "z2"), ("B", "reference", "tanh"),
-                                              ("C", "Z", "tanh")])
+@pytest.mark.parametrize(
+    "key,reads,signal",
+    [
+        ("B", "Z", "z2"),
+        ("C", "Z", "z2"),
+        ("B", "reference", "z2"),
+        ("C", "reference", "z2"),
+        ("B", "reference", "tanh"),
+        ("C", "Z", "tanh"),
+    ],
+)
 def test_coefficient_form_step_equals_full_state_step(key, reads, signal):
     """One Dormand-Prince step from the same state (random weights, h = 1e-3): the coefficient
     form (theta never formed per stage) and full-state stepping agree to round-off in every
@@ -114,8 +138,10 @@ def test_coefficient_form_run_matches_full_state_run(key):
     loop = ClosedLoop(setup.plant, setup.controller)
     t_out = np.linspace(0.0, 0.5, 51)
     runs = {}
-    for name, stepper in (("coef", NNStepper(setup.plant, setup.controller, setup.q0, setup.dq0)),
-                          ("full", GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0)))):
+    for name, stepper in (
+        ("coef", NNStepper(setup.plant, setup.controller, setup.q0, setup.dq0)),
+        ("full", GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0))),
+    ):
         rec = _Recorder(loop, len(t_out))
         stats = SolverStats("RK45", 1e-6, 1e-8)
         dopri5(stepper, 0.5, 1e-6, 1e-8, np.inf, t_out, rec, None, stats)
@@ -162,16 +188,21 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
     scale the weights' error differently)."""
     import dataclasses
 
-    from armbound.control.observer import HighGainObserver
-
     from conftest import EXAMPLES
+
+    from armbound.control.observer import HighGainObserver
 
     base = load(EXAMPLES / "double_pendulum.toml")
     c = base.controller
     from armbound.control import OutputFeedbackNN
 
-    of = OutputFeedbackNN(c.gains, c.reference, network=c.network, observer=HighGainObserver(1.0, np.array([2e-3, 5e-4])),
-                          pi0=(base.q0.copy(), np.zeros(2)))
+    of = OutputFeedbackNN(
+        c.gains,
+        c.reference,
+        network=c.network,
+        observer=HighGainObserver(1.0, np.array([2e-3, 5e-4])),
+        pi0=(base.q0.copy(), np.zeros(2)),
+    )
     fast = dataclasses.replace(with_engine(base, "fast"), controller=of)
     slow = dataclasses.replace(base, controller=of, simulation=base.simulation.model_copy(update={"engine": "scipy"}))
     a, b = simulate(fast, duration=1.0), simulate(slow, duration=1.0)

@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import json
 import subprocess
-import tempfile
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
-
-from armbound.io import outdir
-from armbound.cli import main
-
 from conftest import PAPER
+
+from armbound.cli import main
+from armbound.io import outdir
 
 
 def _one_line_error(capsys) -> str:
@@ -27,8 +26,11 @@ def _one_line_error(capsys) -> str:
 
 
 def _gains(tmp_path: Path, name_line: str = "") -> Path:
-    text = PAPER["B"].read_text().replace('urdf = "../urdf/rrp.urdf"',
-                                          f'urdf = "{PAPER["B"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = (
+        PAPER["B"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["B"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
     if name_line:
         text = text.replace('name = "paper_state_feedback"', name_line)
     p = tmp_path / "g.toml"
@@ -51,7 +53,9 @@ def test_scenario_name_is_a_name(tmp_path, capsys, name):
 
 def test_sweep_name_is_a_name(tmp_path, capsys):
     s = tmp_path / "s.toml"
-    s.write_text(f'base = "{PAPER["B"]}"\nname = "../../evil"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n')
+    s.write_text(
+        f'base = "{PAPER["B"]}"\nname = "../../evil"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n'
+    )
     assert main(["sweep", str(s), "--no-progress", "-o", str(tmp_path / "o")]) == 2
     assert "name" in _one_line_error(capsys)
     assert not (tmp_path / "o").exists()
@@ -135,8 +139,9 @@ def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkey
     monkeypatch.setattr(results, "write_run", flaky)
     p = _gains(tmp_path)
     out = tmp_path / "run"
-    assert main(["run", str(p), "--duration", "0.02", "--no-progress", "--no-figures", "--no-motion", "-o",
-                 str(out)]) == 0
+    assert (
+        main(["run", str(p), "--duration", "0.02", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 0
+    )
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "cannot write the run" in x)
     spare = Path(line.rsplit("saved it in ", 1)[1])
@@ -151,20 +156,27 @@ def test_compare_table_reports_a_variant_that_stopped_early():
     from armbound.studies import compare
 
     def variant(values, complete=True, message=""):
-        joints = [{"name": "joint_1", "rms_z1": values, "max_abs_z1": values, "torque_min": values,
-                   "torque_max": values}]
+        joints = [
+            {"name": "joint_1", "rms_z1": values, "max_abs_z1": values, "torque_min": values, "torque_max": values}
+        ]
         return {"window_s": [10.0, 20.0], "joints": joints, "complete": complete, "message": message}
 
-    summary = {"variants": {"nn": variant(1e-3), "off": variant(None, False, "left the envelope at t = 0.5 s")},
-               "learning_gain": None, "frozen_gain": None, "twin_gain": None, "model_gap": None,
-               "approximation": {"joints": [{"name": "joint_1", "error": None, "saturated": False}]}}
+    summary = {
+        "variants": {"nn": variant(1e-3), "off": variant(None, False, "left the envelope at t = 0.5 s")},
+        "learning_gain": None,
+        "frozen_gain": None,
+        "twin_gain": None,
+        "model_gap": None,
+        "approximation": {"joints": [{"name": "joint_1", "error": None, "saturated": False}]},
+    }
     text = compare.table(summary)
     assert "off          STOPPED EARLY: left the envelope at t = 0.5 s" in text
     assert "1.000e-03" in text and "learned term" in text
 
 
-@pytest.mark.parametrize("address", ["tcp//nohost:8786", "tcp://host:99999", "http://host:8786", "tcp://:8786",
-                                     "nonsense"])
+@pytest.mark.parametrize(
+    "address", ["tcp//nohost:8786", "tcp://host:99999", "http://host:8786", "tcp://:8786", "nonsense"]
+)
 def test_a_malformed_scheduler_address_is_refused_before_anything_is_written(tmp_path, capsys, address):
     s = tmp_path / "s.toml"
     s.write_text(f'base = "{PAPER["B"]}"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n')
@@ -200,8 +212,19 @@ def test_a_listener_that_is_not_dask_fails_within_the_timeout(tmp_path, capsys):
     s.write_text(f'base = "{PAPER["B"]}"\nduration = 0.01\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0]\n')
     start = time.monotonic()
     try:
-        code = main(["sweep", str(s), "--no-progress", "-o", str(tmp_path / "o"), "--scheduler",
-                     f"tcp://127.0.0.1:{srv.getsockname()[1]}", "--scheduler-timeout", "2"])
+        code = main(
+            [
+                "sweep",
+                str(s),
+                "--no-progress",
+                "-o",
+                str(tmp_path / "o"),
+                "--scheduler",
+                f"tcp://127.0.0.1:{srv.getsockname()[1]}",
+                "--scheduler-timeout",
+                "2",
+            ]
+        )
     finally:
         stop.set()
         for c in held:
@@ -215,11 +238,15 @@ def test_a_listener_that_is_not_dask_fails_within_the_timeout(tmp_path, capsys):
 def test_a_sweep_case_says_which_of_its_runs_stopped_early(tmp_path, monkeypatch):
     """learning_gain = true: when the learning-off run leaves its envelope, the case is
     incomplete, its error says it was that run and why, and both runs' outcomes are recorded."""
-    from armbound.studies import compare
     from armbound.io.build import load
+    from armbound.studies import compare
     from armbound.studies.sweep import run_case
 
-    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = (
+        PAPER["A"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
     text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
     text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
     text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
@@ -236,8 +263,22 @@ def test_a_sweep_case_says_which_of_its_runs_stopped_early(tmp_path, monkeypatch
 @pytest.fixture(scope="module")
 def run_folder(tmp_path_factory):
     out = tmp_path_factory.mktemp("view") / "run"
-    assert main(["run", str(PAPER["B"]), "--duration", "0.02", "--no-progress", "--no-figures", "--no-motion",
-                 "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(PAPER["B"]),
+                "--duration",
+                "0.02",
+                "--no-progress",
+                "--no-figures",
+                "--no-motion",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -271,8 +312,9 @@ def _damaged(run_folder: Path, tmp_path: Path, how: str) -> Path:
     return d
 
 
-@pytest.mark.parametrize("how", ["metrics_garbage", "metrics_list", "npz_truncated", "npz_missing_q",
-                                 "npz_wrong_shape", "robot_not_a_dict"])
+@pytest.mark.parametrize(
+    "how", ["metrics_garbage", "metrics_list", "npz_truncated", "npz_missing_q", "npz_wrong_shape", "robot_not_a_dict"]
+)
 def test_view_of_a_damaged_folder_is_one_line(run_folder, tmp_path, capsys, how):
     d = _damaged(run_folder, tmp_path, how)
     assert main(["view", str(d)]) == 2
@@ -349,9 +391,13 @@ def test_a_mesh_outside_the_known_roots_is_an_error_naming_it(tmp_path, capsys, 
     (outside / "tetra.obj").write_text(_TETRA)
     robot = tmp_path / "pkg" / "robot"
     robot.mkdir(parents=True)
-    name = {"absolute": str(outside / "tetra.obj"), "dotdot": "../../elsewhere/tetra.obj",
-            "symlink": "link.obj", "package_above": "package://elsewhere/tetra.obj",
-            "file_url": f"file://{outside / 'tetra.obj'}"}[how]
+    name = {
+        "absolute": str(outside / "tetra.obj"),
+        "dotdot": "../../elsewhere/tetra.obj",
+        "symlink": "link.obj",
+        "package_above": "package://elsewhere/tetra.obj",
+        "file_url": f"file://{outside / 'tetra.obj'}",
+    }[how]
     if how == "symlink":
         (robot / "link.obj").symlink_to(outside / "tetra.obj")
     gains = _one_joint_robot(robot, name)
@@ -415,9 +461,13 @@ def test_motion_html_embeds_decoded_geometry_not_the_file(tmp_path):
     blobs = _page_blobs(html)
     assert "SECRET-COMMENT" not in html and not any(b"SECRET-COMMENT" in b or b"tetra" in b for b in blobs)
     commands = [umsgpack.unpackb(b) for b in blobs]
-    meshes = [g for c in commands if c["type"] == "set_object"
-              for g in c["object"].get("geometries", [])
-              if g.get("type") == "BufferGeometry" and "normal" in g["data"]["attributes"]]
+    meshes = [
+        g
+        for c in commands
+        if c["type"] == "set_object"
+        for g in c["object"].get("geometries", [])
+        if g.get("type") == "BufferGeometry" and "normal" in g["data"]["attributes"]
+    ]
     assert len(meshes) == 2  # the arm and its ghost
     attrs = meshes[0]["data"]["attributes"]
     # meshcat packs (3, V) arrays in Fortran order: one (x, y, z) after another
@@ -443,20 +493,27 @@ def test_an_example_robot_data_urdf_given_by_path_finds_its_package_meshes(tmp_p
     gains = tmp_path / "ur5_by_path.toml"
     gains.write_text(text.replace('[robot]\nname = "ur5"', f'[robot]\nurdf = "{urdf}"'))
     assert f'urdf = "{urdf}"' in gains.read_text()
-    assert main(["run", str(gains), "--no-progress", "--no-figures", "--duration", "0.01",
-                 "-o", str(tmp_path / "out")]) == 0
+    assert (
+        main(["run", str(gains), "--no-progress", "--no-figures", "--duration", "0.01", "-o", str(tmp_path / "out")])
+        == 0
+    )
     assert "could not be found" not in capsys.readouterr().err
     assert (tmp_path / "out" / "motion.html").is_file()
 
 
 # ---- a signal to the parent of parallel runs ---------------------------------------------------
 
+
 def _long_rrp(tmp_path: Path, name: str) -> Path:
     """The paper's IV-C file on the NumPy engine (no compilation; about 40 s for its 20 s)."""
-    text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"',
-                                          f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
-    text = text.replace('engine = "fast"', 'engine = "scipy"').replace('name = "paper_output_feedback"',
-                                                                        f'name = "{name}"')
+    text = (
+        PAPER["C"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
+    text = text.replace('engine = "fast"', 'engine = "scipy"').replace(
+        'name = "paper_output_feedback"', f'name = "{name}"'
+    )
     p = tmp_path / f"{name}.toml"
     p.write_text(text)
     return p
@@ -485,8 +542,13 @@ def _terminate_when_running(proc, folders, count: int, timeout: float = 300) -> 
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-                             *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())", *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_sigterm_to_parallel_runs_reaches_the_workers(tmp_path):
@@ -522,10 +584,12 @@ def test_sigterm_to_compare_keeps_the_variants_that_ran(tmp_path):
 
 # ---- sweeps: an interrupt or a failed write keeps the finished cases -------------------------
 
+
 def _small_sweep(tmp_path: Path) -> Path:
     s = tmp_path / "s.toml"
-    s.write_text(f'base = "{PAPER["B"]}"\nname = "small"\nduration = 0.05\n[grid]\n'
-                 '"controller.K1[0:3]" = [5.0, 6.0, 7.0]\n')
+    s.write_text(
+        f'base = "{PAPER["B"]}"\nname = "small"\nduration = 0.05\n[grid]\n"controller.K1[0:3]" = [5.0, 6.0, 7.0]\n'
+    )
     return s
 
 
@@ -544,15 +608,19 @@ def test_an_interrupted_sweep_writes_its_finished_cases(tmp_path, capsys, monkey
 
     monkeypatch.setattr(sweep_mod, "run_sweep", interrupted_after_one)
     out = tmp_path / "o"
-    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
-                 "-o", str(out)]) == 130
+    assert (
+        main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1", "-o", str(out)])
+        == 130
+    )
     err = capsys.readouterr().err
     assert "interrupted; 1 of 3 cases finished" in err and "resumes" in err and "Traceback" not in err
     lines = (out / "sweep.csv").read_text().splitlines()
     assert len(lines) == 2 and ",ok," in lines[1]
     monkeypatch.setattr(sweep_mod, "run_sweep", real)
-    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1", "-o", str(out)])
+        == 0
+    )
     assert "1 already done, 2 to run" in capsys.readouterr().out
     assert len((out / "sweep.csv").read_text().splitlines()) == 4
 
@@ -571,8 +639,10 @@ def test_a_sweep_table_that_cannot_be_written_goes_to_a_fallback(tmp_path, capsy
 
     monkeypatch.setattr(sweep_mod, "write_table", flaky)
     out = tmp_path / "o"
-    assert main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["sweep", str(_small_sweep(tmp_path)), "--no-progress", "--no-figures", "--workers", "1", "-o", str(out)])
+        == 0
+    )
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "cannot write the sweep" in x)
     spare = Path(line.rsplit("cases in ", 1)[1])
@@ -592,8 +662,23 @@ def test_a_compare_that_cannot_write_its_table_goes_to_a_fallback(tmp_path, caps
         return real(path, data)
 
     monkeypatch.setattr(results, "_atomic_write", flaky)
-    assert main(["compare", str(PAPER["B"]), "--duration", "0.2", "--window", "0.1", "0.2", "--no-figures",
-                 "-o", str(tmp_path / "c")]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                str(PAPER["B"]),
+                "--duration",
+                "0.2",
+                "--window",
+                "0.1",
+                "0.2",
+                "--no-figures",
+                "-o",
+                str(tmp_path / "c"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     line = next(x for x in err.splitlines() if "cannot write the comparison" in x)
     spare = Path(line.rsplit("saved it in ", 1)[1])

@@ -8,12 +8,11 @@ import json
 import os
 
 import pytest
+from conftest import EXAMPLES, ROOT, examples
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from armbound.cli import main
-
-from conftest import EXAMPLES, ROOT, examples
 
 #: key -> (values the schema accepts, its edges included; values just beyond them)
 RANGES = {
@@ -82,12 +81,21 @@ def gains_files(draw) -> dict:
         "name": v("name"),
         "robot": {"urdf": str(ROOT / "urdf" / "rrp.urdf")},
         "initial": {"q": _vec(v("q0"))},
-        "reference": {"kind": "sinusoid", "amplitude": _vec(v("amplitude")), "omega": _vec(v("omega")),
-                      "phase": _vec(v("phase"))},
+        "reference": {
+            "kind": "sinusoid",
+            "amplitude": _vec(v("amplitude")),
+            "omega": _vec(v("omega")),
+            "phase": _vec(v("phase")),
+        },
         "controller": {"kind": kind, "K": _vec(v("K")), "K1": _vec(v("K1"))},
-        "simulation": {"duration": v("duration"), "engine": draw(st.sampled_from(["implicit", "fast"])),
-                       "rtol": v("rtol"), "atol": v("atol"), "output_dt": v("output_dt"),
-                       "max_step": v("max_step")},
+        "simulation": {
+            "duration": v("duration"),
+            "engine": draw(st.sampled_from(["implicit", "fast"])),
+            "rtol": v("rtol"),
+            "atol": v("atol"),
+            "output_dt": v("output_dt"),
+            "max_step": v("max_step"),
+        },
     }
     if draw(st.booleans()) or broken == "mu":
         mu = v("mu")
@@ -108,8 +116,10 @@ def gains_files(draw) -> dict:
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@settings(max_examples=examples(MAX_EXAMPLES),
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=examples(MAX_EXAMPLES),
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(raw=gains_files())
 def test_any_gains_file_runs_or_fails_in_one_line(raw, tmp_path_factory, capsys):
     capsys.readouterr()  # the fixture is shared by the examples: start from nothing

@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines
 
 from armbound.cli import main
-
-from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines
 
 BAD = Path(__file__).parent / "data" / "bad"
 
@@ -61,13 +60,18 @@ CORPUS = {
     "urdf_negative_mass.toml": ["robot.urdf = '../urdf/negative_mass.urdf'", "link 'a' has mass -1.0 kg"],
     "urdf_non_pd_inertia.toml": ["robot.urdf = '../urdf/non_psd_inertia.urdf'", "not positive semi-definite"],
     "urdf_missing_mesh.toml": ["robot.urdf = '../urdf/missing_mesh.urdf'", "mesh 'meshes/nothere.stl' not found"],
-    "urdf_mesh_outside.toml": ["robot.urdf = '../urdf/mesh_outside.urdf'",
-                               "mesh '../bad/malformed.urdf' is outside the URDF's folder"],
+    "urdf_mesh_outside.toml": [
+        "robot.urdf = '../urdf/mesh_outside.urdf'",
+        "mesh '../bad/malformed.urdf' is outside the URDF's folder",
+    ],
     "urdf_joint_without_limits.toml": ["robot.urdf = 'no_limits.urdf'", "joint 'j1' is revolute but has no <limit>"],
     "network_load_missing.toml": ["network.load = 'nothere.npz'", "nothere.npz: no such file"],
     "network_load_not_a_network.toml": ["network.load = 'malformed.urdf'", "not a network file"],
-    "network_load_other_robot.toml": ["network.load = 'double_pendulum_network.npz'",
-                                      "learned on the joints ['joint_1', 'joint_2']", "this robot has"],
+    "network_load_other_robot.toml": [
+        "network.load = 'double_pendulum_network.npz'",
+        "learned on the joints ['joint_1', 'joint_2']",
+        "this robot has",
+    ],
     "network_load_with_layout.toml": ["network.nodes = 100", "not used with network.load"],
     "network_gamma_and_learning_rate.toml": ["network.learning_rate = 2.0", "give one of network.gamma"],
     "network_silent.toml": ["network:", "all but silent along the reference", "give network.gamma"],
@@ -79,16 +83,27 @@ CORPUS = {
     "reference_file_missing_column.toml": ["reference.path = ", "no column 'joint_2'"],
     "reference_file_unknown_column.toml": ["reference.path = ", "unknown column 'joint_3'"],
     "reference_file_decreasing_time.toml": ["reference.path = ", "t must increase, but row 3 has t = 0.5 s after 1 s"],
-    "reference_unknown_frame.toml": ["reference.frame = 'gripper'", "is not a frame of the robot",
-                                     "base_link, joint_1, link_1, joint_2, link_2"],
+    "reference_unknown_frame.toml": [
+        "reference.frame = 'gripper'",
+        "is not a frame of the robot",
+        "base_link, joint_1, link_1, joint_2, link_2",
+    ],
     "reference_unreachable.toml": ["reference.positions[1] = [3.0, 0.0, 3.0]", "cannot be reached by frame 'link_2'"],
-    "reference_beyond_limits.toml": ["reference:", "joint 'joint_1' reaches 4 rad at t = 0 s",
-                                     "above its upper limit 3.14159 rad"],
-    "reference_beyond_velocity.toml": ["reference:", "q_d' of joint 'joint_1' reaches 15 rad/s at t = 0 s",
-                                       "beyond its velocity limit 10 rad/s"],
+    "reference_beyond_limits.toml": [
+        "reference:",
+        "joint 'joint_1' reaches 4 rad at t = 0 s",
+        "above its upper limit 3.14159 rad",
+    ],
+    "reference_beyond_velocity.toml": [
+        "reference:",
+        "q_d' of joint 'joint_1' reaches 15 rad/s at t = 0 s",
+        "beyond its velocity limit 10 rad/s",
+    ],
     "reference_repeat_open.toml": ["reference.points[1] = [0.5, 0.2]", "the path must close"],
-    "reference_key_of_another_kind.toml": ["reference.amplitude = [0.1, 0.1]",
-                                           "is not a key of reference.kind = 'waypoints'"],
+    "reference_key_of_another_kind.toml": [
+        "reference.amplitude = [0.1, 0.1]",
+        "is not a key of reference.kind = 'waypoints'",
+    ],
 }
 
 
@@ -99,23 +114,38 @@ def test_every_corpus_file_is_checked():
 @pytest.mark.parametrize("name", sorted(CORPUS))
 def test_bad_input(name, tmp_path, capsys):
     path = BAD / name
-    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
-                            capsys, *CORPUS[name])
+    lines = bad_input_lines(
+        ["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")], capsys, *CORPUS[name]
+    )
     assert len(lines) == 1 and lines[0].startswith(f"armbound: error: {path}: "), lines
     assert not (tmp_path / "out").exists()  # nothing was run
 
 
 def test_bad_input_has_no_traceback_from_the_console_script():
     """The installed entry point too: one line, exit 2 (a subprocess, as a user runs it)."""
-    proc = subprocess.run([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-                           "run", str(BAD / "nan_value.toml"), "--no-progress"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from armbound.cli import main; sys.exit(main())",
+            "run",
+            str(BAD / "nan_value.toml"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
 def _falling_slider(tmp_path: Path, extra: str = "") -> Path:
     """IV-A with budgets too small to hold the slider (m3 g cos q2 = 2.4 N against 1.6 N): it
     falls through its lower limit, -1 m."""
-    text = PAPER["A"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = (
+        PAPER["A"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
     text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
     text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
     text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
@@ -144,7 +174,10 @@ def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
 def test_velocity_cap(tmp_path, capsys):
     path = _falling_slider(tmp_path, "\nvelocity_cap = 0.8")
     assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(tmp_path / "o")]) == 1
-    assert "|q'| = " in capsys.readouterr().err and "above the velocity cap 0.8" in (tmp_path / "o" / "metrics.json").read_text()
+    assert (
+        "|q'| = " in capsys.readouterr().err
+        and "above the velocity cap 0.8" in (tmp_path / "o" / "metrics.json").read_text()
+    )
 
 
 @pytest.mark.parametrize("signame,status", [("SIGINT", 130), ("SIGTERM", 143), ("SIGHUP", 129)])
@@ -152,14 +185,32 @@ def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
     """SIGINT, SIGTERM or SIGHUP during a long run: exit 128 + the signal's number, the run
     folder complete with metrics marked incomplete, the weights where the run stopped
     (network.npz), armbound's marker, no lock left and no half-written file."""
-    text = PAPER["C"].read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
+    text = (
+        PAPER["C"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
+    )
     path = tmp_path / "long.toml"
     path.write_text(text.replace('engine = "fast"', 'engine = "scipy"'))  # about 40 s
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-                             "run", str(path), "--no-figures", "--no-motion", "-o", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, bufsize=0,
-                            preexec_fn=as_in_a_terminal)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from armbound.cli import main; sys.exit(main())",
+            "run",
+            str(path),
+            "--no-figures",
+            "--no-motion",
+            "-o",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        bufsize=0,
+        preexec_fn=as_in_a_terminal,
+    )
     # the progress bar shows once the integration has run for 2 s; interrupt once it reports
     # 1 s simulated, well past any first-call compilation (on a loaded machine that can take
     # tens of seconds, and an interrupt inside numba's compiler is not a Ctrl-C of the run)
@@ -182,13 +233,24 @@ def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
     assert metrics["complete"] is False and metrics["message"] == "interrupted"
     assert 0.0 < metrics["simulated_until_s"] < 20.0
     names = sorted(p.name for p in out.iterdir())
-    assert names == [".armbound", "gains.toml", "metrics.json", "network.npz", "timeseries.csv",
-                     "timeseries.npz"], names
+    assert names == [".armbound", "gains.toml", "metrics.json", "network.npz", "timeseries.csv", "timeseries.npz"], (
+        names
+    )
 
 
 def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):
     out = tmp_path / "run"
-    args = ["run", str(PAPER["A"]), "--duration", "0.05", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]
+    args = [
+        "run",
+        str(PAPER["A"]),
+        "--duration",
+        "0.05",
+        "--no-progress",
+        "--no-figures",
+        "--no-motion",
+        "-o",
+        str(out),
+    ]
     assert main(args) == 0
     before = (out / "metrics.json").read_bytes()
     bad_input(args, capsys, "folder exists and is not empty (use --overwrite)")

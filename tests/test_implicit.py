@@ -8,18 +8,17 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import EXAMPLES, PAPER, with_engine
 
-from armbound.kernels import loop as kern
-from armbound.kernels import rosenbrock as ros
-from armbound.io.build import load
 from armbound.control import OutputFeedbackNN, StateFeedbackNN
-from armbound.sim.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper
 from armbound.control.observer import HighGainObserver
 from armbound.control.rbf import RBFNetwork
 from armbound.control.reference import Piecewise
+from armbound.io.build import load
+from armbound.kernels import loop as kern
+from armbound.kernels import rosenbrock as ros
+from armbound.sim.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper
 from armbound.sim.simulation import ClosedLoop, simulate
-
-from conftest import EXAMPLES, PAPER, with_engine
 
 
 def _small_networks(n: int):
@@ -28,16 +27,26 @@ def _small_networks(n: int):
     inputs (raw, normalised with the tanh law) and on the reference blocks only."""
     rng = np.random.default_rng(11)
     g = np.full(n, 30.0)
-    grid = dataclasses.replace(RBFNetwork.grid([np.array([-1.0, 0.0, 1.0])] * 4, 0.7, g, 1e-3),
-                               inputs=np.array([0, n + 1, 2 * n, 3 * n + 1]), z_dim=6 * n,
-                               scale=np.array([1.0, 2.0, 0.5, 3.0]))
+    grid = dataclasses.replace(
+        RBFNetwork.grid([np.array([-1.0, 0.0, 1.0])] * 4, 0.7, g, 1e-3),
+        inputs=np.array([0, n + 1, 2 * n, 3 * n + 1]),
+        z_dim=6 * n,
+        scale=np.array([1.0, 2.0, 0.5, 3.0]),
+    )
     yield grid
     yield dataclasses.replace(grid, normalize=True)
     centres = rng.normal(size=(40, 6 * n))
     yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 1e-3, z_dim=6 * n)
     yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 0.0, z_dim=6 * n, normalize=True, signal="tanh")
-    yield RBFNetwork(rng.normal(size=(30, 2 * n)), np.full(30, 0.5), g, 0.0, z_dim=6 * n, normalize=True,
-                     inputs=np.arange(4 * n, 6 * n))
+    yield RBFNetwork(
+        rng.normal(size=(30, 2 * n)),
+        np.full(30, 0.5),
+        g,
+        0.0,
+        z_dim=6 * n,
+        normalize=True,
+        inputs=np.arange(4 * n, 6 * n),
+    )
 
 
 def _loops():
@@ -51,9 +60,14 @@ def _loops():
             if key == "B":
                 ctrl = StateFeedbackNN(c.gains, c.reference, network=net, theta0=theta0)
             else:
-                ctrl = OutputFeedbackNN(c.gains, c.reference, network=net, theta0=theta0,
-                                        observer=HighGainObserver(1.0, np.array([2e-3, 1e-3, 3e-3])),
-                                        pi0=(s.q0 + 0.01, np.array([0.3, -0.2, 0.1]) * 1e-3))
+                ctrl = OutputFeedbackNN(
+                    c.gains,
+                    c.reference,
+                    network=net,
+                    theta0=theta0,
+                    observer=HighGainObserver(1.0, np.array([2e-3, 1e-3, 3e-3])),
+                    pi0=(s.q0 + 0.01, np.array([0.3, -0.2, 0.1]) * 1e-3),
+                )
             yield ClosedLoop(s.plant, ctrl), np.array([0.1, 0.5, 0.3]), np.array([0.2, -0.3, 0.1]), 0.7
 
 
@@ -120,8 +134,16 @@ def _tight(path, duration, **update):
     return simulate(s, duration=duration)
 
 
-@pytest.mark.parametrize("path,duration", [(PAPER["A"], 1.0), (PAPER["B"], 1.0), (PAPER["C"], 1.5),
-                                           (EXAMPLES / "ur5.toml", 2.0), (EXAMPLES / "ur5_output_feedback.toml", 1.0)])
+@pytest.mark.parametrize(
+    "path,duration",
+    [
+        (PAPER["A"], 1.0),
+        (PAPER["B"], 1.0),
+        (PAPER["C"], 1.5),
+        (EXAMPLES / "ur5.toml", 2.0),
+        (EXAMPLES / "ur5_output_feedback.toml", 1.0),
+    ],
+)
 def test_implicit_engine_matches_tight_reference(path, duration):
     """The implicit engine at the file's tolerances (rtol 1e-6) against the compiled RK45 at
     rtol 1e-10: max |q - q_tight| <= 1e-5 (IV-C: where |q3| >= 0.2 m, outside the window around
@@ -166,8 +188,10 @@ def test_model_based_kernel_matches_numpy():
     s = load(PAPER["A"])
     c, p = s.controller, s.plant
     rng = np.random.default_rng(2)
-    refs = [c.reference, Piecewise.hermite(np.array([0.0, 1.0, 2.5]), rng.normal(size=(3, 3)) * 0.3,
-                                           np.zeros((3, 3)), np.zeros((3, 3)))]
+    refs = [
+        c.reference,
+        Piecewise.hermite(np.array([0.0, 1.0, 2.5]), rng.normal(size=(3, 3)) * 0.3, np.zeros((3, 3)), np.zeros((3, 3))),
+    ]
     for ref in refs:
         cc = dataclasses.replace(c, reference=ref)
         from armbound.control.reference import kernel_reference
@@ -178,8 +202,26 @@ def test_model_based_kernel_matches_numpy():
             t = rng.uniform(0, 3)
             q, dq = rng.normal(size=3) * 0.4, rng.normal(size=3)
             tau, z1, z2 = np.empty(3), np.empty(3), np.empty(3)
-            assert kern.mb_torque(t, q, dq, p.mass_matrix(q), p.coriolis_matrix(q, dq), p.gravity(q), g.K, g.K1,
-                                  g.mu_plus, g.mu_minus, amp, om, ph, off, *rp, tau, z1, z2)
+            assert kern.mb_torque(
+                t,
+                q,
+                dq,
+                p.mass_matrix(q),
+                p.coriolis_matrix(q, dq),
+                p.gravity(q),
+                g.K,
+                g.K1,
+                g.mu_plus,
+                g.mu_minus,
+                amp,
+                om,
+                ph,
+                off,
+                *rp,
+                tau,
+                z1,
+                z2,
+            )
             out = cc.evaluate(t, q, dq, np.zeros(0))
             np.testing.assert_allclose(tau, out.tau, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(z2, out.z2, rtol=1e-12, atol=1e-12)

@@ -9,17 +9,16 @@ import shutil
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import EXAMPLES
 from scipy.special import i0e
 
-from armbound.studies import compare
-from armbound.io.build import load
 from armbound.cli import main
 from armbound.control.netfile import read_network
 from armbound.control.rbf import RBFNetwork
 from armbound.control.reference import Sinusoid
+from armbound.io.build import load
 from armbound.sim.simulation import simulate
-
-from conftest import EXAMPLES
+from armbound.studies import compare
 
 DP = EXAMPLES / "double_pendulum.toml"
 
@@ -32,8 +31,10 @@ def test_shifted_reference_continues_the_original():
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("omega, period", [((1.0, 1.0), 2 * np.pi), ((1.0, 1.5), 4 * np.pi),
-                                           ((2.0, 3.0), 2 * np.pi), ((1.0, np.sqrt(2.0)), None)])
+@pytest.mark.parametrize(
+    "omega, period",
+    [((1.0, 1.0), 2 * np.pi), ((1.0, 1.5), 4 * np.pi), ((2.0, 3.0), 2 * np.pi), ((1.0, np.sqrt(2.0)), None)],
+)
 def test_reference_period(omega, period):
     ref = Sinusoid(np.ones(2), np.array(omega), np.zeros(2), np.zeros(2))
     if period is None:
@@ -71,8 +72,9 @@ def test_twin_has_the_network_leak_and_quasi_static_gain():
     assert twin.network.n_nodes == 1 and type(twin) is type(c)
     np.testing.assert_allclose(twin.network.gamma, c.network.gamma * s, rtol=1e-12)
     if c.network.varsigma > 0:
-        np.testing.assert_allclose(twin.network.gamma * twin.network.varsigma,
-                                   c.network.gamma * c.network.varsigma, rtol=1e-12)
+        np.testing.assert_allclose(
+            twin.network.gamma * twin.network.varsigma, c.network.gamma * c.network.varsigma, rtol=1e-12
+        )
         assert 1.0 / twin.network.varsigma == pytest.approx(s / c.network.varsigma, rel=1e-12)
     else:
         assert twin.network.varsigma == 0.0
@@ -114,8 +116,12 @@ def test_approximation_against_pinocchio_inverse_dynamics():
     t = np.linspace(0.0, 4 * np.pi, 3000)
     z = compare.reference_inputs(c.reference, n, t)
     phi = np.array([c.network.phi(zk) for zk in z])
-    f = np.array([plant.mass_matrix(r.q) @ r.ddq + plant.coriolis_matrix(r.q, r.dq) @ r.dq + plant.gravity(r.q)
-                  for r in (c.reference(tk) for tk in t)])
+    f = np.array(
+        [
+            plant.mass_matrix(r.q) @ r.ddq + plant.coriolis_matrix(r.q, r.dq) @ r.dq + plant.gravity(r.q)
+            for r in (c.reference(tk) for tk in t)
+        ]
+    )
     b = np.where(f >= 0, c.gains.mu_plus, c.gains.mu_minus)
     psi = b * np.arctanh(f / b)
     theta = np.linalg.lstsq(phi, psi, rcond=None)[0].T
@@ -138,8 +144,9 @@ def test_network_file_round_trip_and_frozen_reload(tmp_path):
     """A run writes network.npz with the final weights; a gains file that loads it with gamma = 0
     starts from those weights and keeps them."""
     out = tmp_path / "learn"
-    assert main(["run", str(DP), "--duration", "1", "-o", str(out), "--no-figures", "--no-motion",
-                 "--no-progress"]) == 0
+    assert (
+        main(["run", str(DP), "--duration", "1", "-o", str(out), "--no-figures", "--no-motion", "--no-progress"]) == 0
+    )
     stored = read_network(out / "network.npz")
     setup = load(DP)
     net = setup.controller.network
@@ -153,12 +160,13 @@ def test_network_file_round_trip_and_frozen_reload(tmp_path):
     np.testing.assert_allclose(stored.theta.reshape(-1), res.final_state[2 * n :], rtol=1e-12, atol=1e-15)
     assert np.abs(stored.theta).max() > 0
 
-    text = DP.read_text().replace('urdf = "../urdf/double_pendulum.urdf"',
-                                  f'urdf = "{(EXAMPLES.parent / "urdf" / "double_pendulum.urdf").as_posix()}"')
+    text = DP.read_text().replace(
+        'urdf = "../urdf/double_pendulum.urdf"',
+        f'urdf = "{(EXAMPLES.parent / "urdf" / "double_pendulum.urdf").as_posix()}"',
+    )
     start, end = text.index("[network]"), text.index("[simulation]")
     frozen_file = tmp_path / "frozen.toml"
-    frozen_file.write_text(text[:start] + '[network]\nload = "learn/network.npz"\ngamma = [0.0, 0.0]\n\n'
-                           + text[end:])
+    frozen_file.write_text(text[:start] + '[network]\nload = "learn/network.npz"\ngamma = [0.0, 0.0]\n\n' + text[end:])
     again = load(frozen_file)
     np.testing.assert_array_equal(again.controller.initial_state(), stored.theta.reshape(-1))
     r2 = simulate(again, duration=0.3)
@@ -166,24 +174,31 @@ def test_network_file_round_trip_and_frozen_reload(tmp_path):
 
 
 def _loading_file(tmp_path, robot_lines: str, network: str, n: int) -> str:
-    return (f'{robot_lines}\n[initial]\nq = {[0.0] * n}\n[reference]\nkind = "sinusoid"\n'
-            f'amplitude = {[0.1] * n}\nomega = {[1.0] * n}\n[controller]\nkind = "state_feedback"\n'
-            f'K = {[10.0] * n}\nK1 = {[5.0] * n}\nmu_plus = {[5.0] * n}\nmu_minus = {[-5.0] * n}\n'
-            f'[network]\n{network}\n[simulation]\nduration = 0.1\n')
+    return (
+        f'{robot_lines}\n[initial]\nq = {[0.0] * n}\n[reference]\nkind = "sinusoid"\n'
+        f'amplitude = {[0.1] * n}\nomega = {[1.0] * n}\n[controller]\nkind = "state_feedback"\n'
+        f"K = {[10.0] * n}\nK1 = {[5.0] * n}\nmu_plus = {[5.0] * n}\nmu_minus = {[-5.0] * n}\n"
+        f"[network]\n{network}\n[simulation]\nduration = 0.1\n"
+    )
 
 
-@pytest.mark.parametrize("case, network, expect", [
-    ("other_robot", 'load = "net.npz"', ["network.load = 'net.npz'", "learned on the joints"]),
-    ("missing", 'load = "nothere.npz"', ["network.load = 'nothere.npz'", "no such file"]),
-    ("not_npz", 'load = "robot.urdf"', ["network.load = 'robot.urdf'", "not a network file"]),
-    ("with_layout", 'load = "net.npz"\nnodes = 10', ["network.nodes = 10", "not used with network.load"]),
-])
+@pytest.mark.parametrize(
+    "case, network, expect",
+    [
+        ("other_robot", 'load = "net.npz"', ["network.load = 'net.npz'", "learned on the joints"]),
+        ("missing", 'load = "nothere.npz"', ["network.load = 'nothere.npz'", "no such file"]),
+        ("not_npz", 'load = "robot.urdf"', ["network.load = 'robot.urdf'", "not a network file"]),
+        ("with_layout", 'load = "net.npz"\nnodes = 10', ["network.nodes = 10", "not used with network.load"]),
+    ],
+)
 def test_network_file_that_does_not_fit(tmp_path, capsys, case, network, expect):
     """A stored double-pendulum network refused on the 3-joint RRP arm, a missing or foreign file,
     and layout keys beside load: one line, status 2."""
     out = tmp_path / "dp"
-    assert main(["run", str(DP), "--duration", "0.05", "-o", str(out), "--no-figures", "--no-motion",
-                 "--no-progress"]) == 0
+    assert (
+        main(["run", str(DP), "--duration", "0.05", "-o", str(out), "--no-figures", "--no-motion", "--no-progress"])
+        == 0
+    )
     shutil.copy(out / "network.npz", tmp_path / "net.npz")
     shutil.copy(EXAMPLES.parent / "urdf" / "rrp.urdf", tmp_path / "robot.urdf")
     f = tmp_path / f"{case}.toml"
@@ -218,6 +233,8 @@ def test_learned_network_beats_zero_and_its_twin(tmp_path):
     assert s["variants"]["frozen"]["window_s"] == [0.0, 10.0]
     for png in ("compare.png", "learned.png"):
         assert (out / png).stat().st_size > 10_000
-    assert [v for v in ("nn", "off", "twin", "model_based", "frozen", "zero") if (out / v / "motion.html").exists()] == ["nn"]
+    assert [
+        v for v in ("nn", "off", "twin", "model_based", "frozen", "zero") if (out / v / "motion.html").exists()
+    ] == ["nn"]
     stored = read_network(out / "nn" / "network.npz")
     assert stored.network.n_nodes == 300  # one common period, 2 pi s: 150 per period (pi s) of joint 1

@@ -41,17 +41,25 @@ def test_the_model_free_folders_do_not_import_pinocchio_or_the_plant():
     assert len(files) >= 10, files
     for path in files:
         for mod in _imports(path):
-            assert not mod.startswith(("pinocchio", "armbound.sim", "armbound.io", "armbound.viz",
-                                       "armbound.studies", "armbound.cli")), f"{path.relative_to(SRC)}: imports {mod}"
+            assert not mod.startswith(
+                ("pinocchio", "armbound.sim", "armbound.io", "armbound.viz", "armbound.studies", "armbound.cli")
+            ), f"{path.relative_to(SRC)}: imports {mod}"
 
 
 def test_importing_the_control_layer_loads_no_pinocchio():
-    modules = sorted({".".join(p.relative_to(SRC.parent).with_suffix("").parts).removesuffix(".__init__")
-                      for folder in MODEL_FREE for p in (SRC / folder).rglob("*.py")})
-    code = ("import sys, importlib\n"
-            f"for m in {modules!r}: importlib.import_module(m)\n"
-            "from armbound.control import StateFeedbackNN, OutputFeedbackNN, ModelBasedController\n"
-            "print('pinocchio' in sys.modules)")
+    modules = sorted(
+        {
+            ".".join(p.relative_to(SRC.parent).with_suffix("").parts).removesuffix(".__init__")
+            for folder in MODEL_FREE
+            for p in (SRC / folder).rglob("*.py")
+        }
+    )
+    code = (
+        "import sys, importlib\n"
+        f"for m in {modules!r}: importlib.import_module(m)\n"
+        "from armbound.control import StateFeedbackNN, OutputFeedbackNN, ModelBasedController\n"
+        "print('pinocchio' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

@@ -71,9 +71,9 @@ def test_logcosh_closed_form():
 def test_compiled_errors_match_numpy():
     """The compiled backstepping errors (used by the model-based controller) equal the NumPy
     reference: z1, alpha = x_d' - A(z1), z2 and alpha' = -dA/dz1 (x2 - x_d') + x_d''."""
-    from armbound.kernels.loop import backstep_errors
     from armbound.control.numerics import a_derivative, a_function
     from armbound.control.reference import paper_reference
+    from armbound.kernels.loop import backstep_errors
 
     ref = paper_reference()
     k = np.array([100.0, 3.0, 0.5])

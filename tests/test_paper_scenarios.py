@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PAPER
 
 from armbound.io.build import load
 from armbound.io.results import compute_metrics
 from armbound.sim.simulation import simulate
-
-from conftest import PAPER
 
 # Upper limits on max |z1| over [10, 20] s ([rad] or [m]); measured values in docs/results.md.
 MAX_Z1 = {"A": 1e-2, "B": 1e-2, "C": 0.1}

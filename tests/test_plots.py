@@ -9,16 +9,15 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+from conftest import EXAMPLES, PAPER
 from matplotlib.figure import Figure
 
-from armbound.viz import plots
 from armbound.io.build import load
 from armbound.io.resources import DEFAULT_SCENARIO, example_path
 from armbound.io.results import compute_metrics, write_run
 from armbound.sim.simulation import simulate
 from armbound.studies.sweep import Sweep, table_rows, write_table
-
-from conftest import EXAMPLES, PAPER
+from armbound.viz import plots
 
 UNIT = re.compile(r"\[[^\]]+\]")  # "[rad]", "[N m]", "[s]"
 
@@ -124,8 +123,11 @@ def test_velocity_estimate_figure(observed):
     assert "velocity_estimate" in figs
     fig = figs["velocity_estimate"]
     _check_layout(fig)
-    assert [ax.get_ylabel() for ax in fig.axes] == [r"$\dot q_{1}$ [rad/s]", r"$\dot q_{2}$ [rad/s]",
-                                                     r"$\dot q_{3}$ [m/s]"]
+    assert [ax.get_ylabel() for ax in fig.axes] == [
+        r"$\dot q_{1}$ [rad/s]",
+        r"$\dot q_{2}$ [rad/s]",
+        r"$\dot q_{3}$ [m/s]",
+    ]
 
 
 def test_compare_figure_names_the_window_and_the_continuation():
@@ -145,13 +147,17 @@ def test_compare_figure_names_the_window_and_the_continuation():
 def test_learned_term_figure():
     t = np.linspace(0.0, 2.0, 50)
     f = np.stack([np.sin(t), np.cos(t)], axis=1)
-    fig = plots.learned_term({"t": t, "f_d": f, "learned": 0.9 * f, "saturated": [False, True],
-                              "error": [0.1, 0.2]}, ["a", "b"], ["rad", "m"])
+    fig = plots.learned_term(
+        {"t": t, "f_d": f, "learned": 0.9 * f, "saturated": [False, True], "error": [0.1, 0.2]},
+        ["a", "b"],
+        ["rad", "m"],
+    )
     _check_layout(fig)
     assert [ax.get_ylabel() for ax in fig.axes] == [r"$f_{d,1}$ [N m]", r"$f_{d,2}$ [N]"]
 
 
 # -- encode and the file formats ---------------------------------------------------------------
+
 
 def test_encode_png_svg_pdf_and_a_bad_format():
     fig = Figure(figsize=(3.0, 2.0))  # a figure not made by plots: its own canvas
@@ -190,12 +196,12 @@ def test_write_run_svg_writes_svg_figures_only_and_releases_them(run, tmp_path, 
     assert made and all(not fig.axes for fig in made)  # each figure closed (cleared) once saved
 
     with pytest.raises(ValueError, match="png, svg, pdf"):
-        write_run(tmp_path / "bad", setup, result, compute_metrics(setup, result), motion=False,
-                  figure_format="gif")
+        write_run(tmp_path / "bad", setup, result, compute_metrics(setup, result), motion=False, figure_format="gif")
     assert not (tmp_path / "bad").exists()
 
 
 # -- sweeps ----------------------------------------------------------------------------------------
+
 
 def _sweep(swept: list[str]) -> Sweep:
     base = EXAMPLES / "double_pendulum.toml"
@@ -206,18 +212,36 @@ def _rows(swept: list[str], values: list[tuple], failed: int | None = None) -> l
     rows = []
     for k, vals in enumerate(values):
         bad = k == failed
-        joints = [{"name": nm, "rms_z1": None if bad else 1e-3 * (k + 1) * (j + 1), "max_abs_z1": None if bad else 0.01,
-                   "peak_abs_torque": 5.0, "bound_lower": -10.0, "bound_upper": 10.0, "effort_limit": 20.0}
-                  for j, nm in enumerate(["joint_1", "joint_2"])]
-        rows.append({"id": f"c{k}", "params": dict(zip(swept, vals)), "status": "error" if bad else "ok",
-                     "error": "boom" if bad else "", "wall_s": 0.1, "joints": joints})
+        joints = [
+            {
+                "name": nm,
+                "rms_z1": None if bad else 1e-3 * (k + 1) * (j + 1),
+                "max_abs_z1": None if bad else 0.01,
+                "peak_abs_torque": 5.0,
+                "bound_lower": -10.0,
+                "bound_upper": 10.0,
+                "effort_limit": 20.0,
+            }
+            for j, nm in enumerate(["joint_1", "joint_2"])
+        ]
+        rows.append(
+            {
+                "id": f"c{k}",
+                "params": dict(zip(swept, vals)),
+                "status": "error" if bad else "ok",
+                "error": "boom" if bad else "",
+                "wall_s": 0.1,
+                "joints": joints,
+            }
+        )
     return rows
 
 
 def test_sweep_figures_label_keys_with_names_and_units():
     swept = ["controller.K1[0:3]", "plant.payload"]
-    header, table = table_rows(_sweep(swept), _rows(swept, [(a, b) for a in (20.0, 40.0) for b in (0.0, 1.0)],
-                                                     failed=3))
+    header, table = table_rows(
+        _sweep(swept), _rows(swept, [(a, b) for a in (20.0, 40.0) for b in (0.0, 1.0)], failed=3)
+    )
     figs = plots.sweep_figures(swept, header, table)
     assert set(figs) == {"sweep", "sweep_heatmap"}
     k1, payload = figs["sweep"].axes

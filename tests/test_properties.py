@@ -18,8 +18,8 @@ from armbound.control import BoundedGains, ModelBasedController, OutputFeedbackN
 from armbound.control.base import NonFiniteInput
 from armbound.control.observer import HighGainObserver
 from armbound.control.rbf import RBFNetwork
-from armbound.sim.realtime import SampledController
 from armbound.control.reference import Sinusoid
+from armbound.sim.realtime import SampledController
 
 
 def magnitudes(lo: float, hi: float):
@@ -29,8 +29,10 @@ def magnitudes(lo: float, hi: float):
 
 def signed(bound: float):
     """Finite floats of either sign up to ``bound`` in magnitude, over all decades."""
-    return st.one_of(st.floats(-bound, bound, allow_nan=False, allow_infinity=False),
-                     st.tuples(st.sampled_from([-1.0, 1.0]), magnitudes(1e-300, bound)).map(lambda p: p[0] * p[1]))
+    return st.one_of(
+        st.floats(-bound, bound, allow_nan=False, allow_infinity=False),
+        st.tuples(st.sampled_from([-1.0, 1.0]), magnitudes(1e-300, bound)).map(lambda p: p[0] * p[1]),
+    )
 
 
 @st.composite
@@ -38,10 +40,15 @@ def problems(draw, n_max: int = 3):
     """A controller's gains, reference, state and time, with n in 1..n_max joints."""
     n = draw(st.integers(1, n_max))
     vec = lambda s: np.array(draw(st.lists(s, min_size=n, max_size=n)))  # noqa: E731
-    gains = BoundedGains.make(K=vec(magnitudes(1e-3, 1e4)), K1=vec(magnitudes(1e-3, 1e4)),
-                              mu_plus=vec(magnitudes(1e-6, 1e4)), mu_minus=-vec(magnitudes(1e-6, 1e4)))
-    ref = Sinusoid(amplitude=vec(signed(1e3)), omega=vec(magnitudes(1e-3, 1e3)), phase=vec(signed(10.0)),
-                   offset=vec(signed(1e3)))
+    gains = BoundedGains.make(
+        K=vec(magnitudes(1e-3, 1e4)),
+        K1=vec(magnitudes(1e-3, 1e4)),
+        mu_plus=vec(magnitudes(1e-6, 1e4)),
+        mu_minus=-vec(magnitudes(1e-6, 1e4)),
+    )
+    ref = Sinusoid(
+        amplitude=vec(signed(1e3)), omega=vec(magnitudes(1e-3, 1e3)), phase=vec(signed(10.0)), offset=vec(signed(1e3))
+    )
     q, dq = vec(signed(1e8)), vec(signed(1e8))
     t = draw(st.floats(0.0, 1e5))
     return n, gains, ref, q, dq, t
@@ -96,8 +103,7 @@ def test_state_feedback_torque_is_bounded(problem, weight_scale, seed):
     _check(rt.step(t, q, dq), gains)
 
 
-@given(problems(), magnitudes(1e-6, 1e6), magnitudes(1e-6, 1e12), magnitudes(1e-6, 1e-1),
-       st.integers(0, 2**32 - 1))
+@given(problems(), magnitudes(1e-6, 1e6), magnitudes(1e-6, 1e12), magnitudes(1e-6, 1e-1), st.integers(0, 2**32 - 1))
 def test_output_feedback_torque_is_bounded_during_peaking(problem, weight_scale, pi_scale, rho, seed):
     """The observer state pi of any size (q'_hat = pi2 / rho peaks to 1e13 and beyond)."""
     n, gains, ref, q, _, t = problem
@@ -111,8 +117,13 @@ def test_output_feedback_torque_is_bounded_during_peaking(problem, weight_scale,
     _check(rt.step(t, q), gains)
 
 
-@given(problems(), st.sampled_from([np.nan, np.inf, -np.inf]), st.sampled_from(["t", "q", "dq"]),
-       st.integers(0, 2), st.sampled_from(["model_based", "state_feedback", "output_feedback"]))
+@given(
+    problems(),
+    st.sampled_from([np.nan, np.inf, -np.inf]),
+    st.sampled_from(["t", "q", "dq"]),
+    st.integers(0, 2),
+    st.sampled_from(["model_based", "state_feedback", "output_feedback"]),
+)
 def test_non_finite_input_raises(problem, bad, where, index, kind):
     """A real-time loop must never send NaN: a step given a NaN or infinite t, q or q' raises."""
     n, gains, ref, q, dq, t = problem

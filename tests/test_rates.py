@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from armbound.io.build import load
-from armbound.cli import main
-from armbound.sim.rates import check_rates, lightest_inertia
-
 from conftest import PAPER
+
+from armbound.cli import main
+from armbound.io.build import load
+from armbound.sim.rates import check_rates, lightest_inertia
 
 
 def test_lightest_inertia_of_the_rrp_arm():
@@ -67,7 +66,6 @@ def test_hold_rule(tmp_path):
     and acceleration). The double pendulum with K1 = 1 N m breaks it on both joints; the shipped
     K1 = 10 N m holds it."""
     import pinocchio as pin
-
     from conftest import EXAMPLES
 
     text = (EXAMPLES / "double_pendulum.toml").read_text().replace("K1 = [10.0, 10.0]", "K1 = [1.0, 1.0]")
@@ -86,7 +84,7 @@ def test_hold_rule(tmp_path):
     assert check_rates(load(EXAMPLES / "double_pendulum.toml")) == []
 
 
-def _ur3_file(tmp_path, controller: str, sim: str = "") -> "Path":
+def _ur3_file(tmp_path, controller: str, sim: str = "") -> Path:
     """The UR3 of example-robot-data (not shipped; loaded from its URDF: its name loads the UR5
     in example-robot-data 5.0), each joint its own frequency and phase, starting on the
     reference."""
@@ -177,7 +175,8 @@ def test_sampled_observer_rho_is_at_least_the_period(tmp_path):
     K1 fits that rho on the effective inertia, so no rule is broken."""
     text = _ur3_file(tmp_path, "", 'mode = "sampled"\ncontrol_rate = 1000.0').read_text()
     text = text.replace('kind = "state_feedback"', 'kind = "output_feedback"').replace(
-        "[simulation]", "[observer]\nlambda1 = 1.0\n[simulation]")
+        "[simulation]", "[observer]\nlambda1 = 1.0\n[simulation]"
+    )
     f = tmp_path / "of.toml"
     f.write_text(text)
     s = load(f)
@@ -225,8 +224,22 @@ def test_a_file_without_gains_runs_and_says_so(tmp_path, capsys):
     import json
 
     f = _ur3_file(tmp_path, "")
-    assert main(["run", str(f), "--duration", "0.05", "--no-progress", "--no-figures", "--no-motion",
-                 "-o", str(tmp_path / "run")]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(f),
+                "--duration",
+                "0.05",
+                "--no-progress",
+                "--no-figures",
+                "--no-motion",
+                "-o",
+                str(tmp_path / "run"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the gain rule chose K = [" in err[0] and "K1 = [" in err[0], err
     g = json.loads((tmp_path / "run" / "metrics.json").read_text())["gains"]

@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from armbound.io.build import load
-from armbound.cli import main
-from armbound.sim.simulation import simulate
-
 from conftest import bad_input_lines
+
+from armbound.cli import main
+from armbound.io.build import load
+from armbound.sim.simulation import simulate
 
 UR5 = """
 name = "ur5_model_based"
@@ -67,8 +66,14 @@ def test_ur5_identity_and_bounds_from_efforts(tmp_path):
     bounds equal the URDF efforts (150 N m x 3, 28 N m x 3)."""
     setup = load(write(tmp_path, UR5))
     p = setup.plant
-    assert p.joint_names == ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
-                             "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
+    assert p.joint_names == [
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    ]
     assert p.joint_units == ["rad"] * 6
     effort = np.array([150.0, 150.0, 150.0, 28.0, 28.0, 28.0])
     np.testing.assert_array_equal(p.effort_limit, effort)
@@ -98,21 +103,31 @@ def test_panda_with_locked_fingers(tmp_path):
 
 def run_bad(path, capsys) -> str:
     """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
-    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out")],
-                            capsys, str(path))
+    lines = bad_input_lines(
+        ["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out")], capsys, str(path)
+    )
     assert len(lines) == 1, lines
     return lines[0]
 
 
-@pytest.mark.parametrize("old,new,fragments", [
-    ('name = "ur5"', 'name = "ur42"', ["robot.name = 'ur42'", "known:", "ur5", "panda"]),
-    ('name = "ur5"', 'name = "solo12"', ["robot.name = 'solo12'", "floating base"]),
-    ('name = "ur5"', 'name = "ur5"\nlocked_joints = ["gripper"]', ["robot.locked_joints[0] = 'gripper'",
-                                                                 "no such joint", "elbow_joint"]),
-    ('name = "ur5"', 'name = "ur5"\nurdf = "x.urdf"', ["robot", "exactly one"]),
-    ('K1 = [10.0, 10.0, 10.0, 5.0, 5.0, 5.0]', 'K1 = [10.0, 10.0, 10.0, 5.0, 5.0, 30.0]',
-     ["controller.K1[5] = 30.0", "wrist_3_joint", "effort limit 28"]),
-])
+@pytest.mark.parametrize(
+    "old,new,fragments",
+    [
+        ('name = "ur5"', 'name = "ur42"', ["robot.name = 'ur42'", "known:", "ur5", "panda"]),
+        ('name = "ur5"', 'name = "solo12"', ["robot.name = 'solo12'", "floating base"]),
+        (
+            'name = "ur5"',
+            'name = "ur5"\nlocked_joints = ["gripper"]',
+            ["robot.locked_joints[0] = 'gripper'", "no such joint", "elbow_joint"],
+        ),
+        ('name = "ur5"', 'name = "ur5"\nurdf = "x.urdf"', ["robot", "exactly one"]),
+        (
+            "K1 = [10.0, 10.0, 10.0, 5.0, 5.0, 5.0]",
+            "K1 = [10.0, 10.0, 10.0, 5.0, 5.0, 30.0]",
+            ["controller.K1[5] = 30.0", "wrist_3_joint", "effort limit 28"],
+        ),
+    ],
+)
 def test_bad_robot_input(tmp_path, capsys, old, new, fragments):
     line = run_bad(write(tmp_path, UR5, old, new), capsys)
     for frag in fragments:
@@ -122,8 +137,14 @@ def test_bad_robot_input(tmp_path, capsys, old, new, fragments):
 def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
     """example-robot-data's double pendulum has no effort limits: the budgets must be given."""
     text = UR5.replace('name = "ur5"', 'name = "double_pendulum"')
-    for key, vec in (("q", "[0.1, 0.2]"), ("amplitude", "[0.3, 0.3]"), ("omega", "[1.0, 1.0]"),
-                     ("offset", "[0.0, 0.0]"), ("K", "[10.0, 10.0]"), ("K1", "[2.0, 2.0]")):
+    for key, vec in (
+        ("q", "[0.1, 0.2]"),
+        ("amplitude", "[0.3, 0.3]"),
+        ("omega", "[1.0, 1.0]"),
+        ("offset", "[0.0, 0.0]"),
+        ("K", "[10.0, 10.0]"),
+        ("K1", "[2.0, 2.0]"),
+    ):
         lines = text.splitlines()
         text = "\n".join(f"{key} = {vec}" if ln.startswith(f"{key} = ") else ln for ln in lines)
     path = write(tmp_path, text)
@@ -135,8 +156,10 @@ def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
 
 def test_metrics_report_torque_against_effort(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", str(write(tmp_path, UR5)), "--duration", "0.2", "-o", str(out), "--no-progress",
-                 "--no-figures"]) == 0
+    assert (
+        main(["run", str(write(tmp_path, UR5)), "--duration", "0.2", "-o", str(out), "--no-progress", "--no-figures"])
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text())
     j = m["joints"][1]
     assert j["effort_limit"] == 150.0 and j["bound_upper"] == 150.0

@@ -7,23 +7,25 @@ import pytest
 
 from armbound.sim.plant import PinocchioPlant
 
-M1, M2, M3 = 2.0, 1.0, 0.3          # [kg]
-L1, L2 = 1.0, 0.2                   # [m]
-I1, I2 = 0.5e-3, 0.1e-3             # [kg m^2]
+M1, M2, M3 = 2.0, 1.0, 0.3  # [kg]
+L1, L2 = 1.0, 0.2  # [m]
+I1, I2 = 0.5e-3, 0.1e-3  # [kg m^2]
 P1 = M3 * L2**2 + M2 * L1**2 + I1
 P2 = M3 * L2
-G0 = 9.81                           # [m/s^2], Pinocchio's default gravity magnitude
+G0 = 9.81  # [m/s^2], Pinocchio's default gravity magnitude
 
 
 def paper_mass_matrix(q: np.ndarray) -> np.ndarray:
     """Eq. (56) with the "D12" typo read as M12."""
     _, q2, q3 = q
     s, c = np.sin(q2), np.cos(q2)
-    return np.array([
-        [M3 * q3**2 * s**2 + P1, P2 * q3 * c, P2 * s],
-        [P2 * q3 * c, M3 * q3**2 + I2, 0.0],
-        [P2 * s, 0.0, M3],
-    ])
+    return np.array(
+        [
+            [M3 * q3**2 * s**2 + P1, P2 * q3 * c, P2 * s],
+            [P2 * q3 * c, M3 * q3**2 + I2, 0.0],
+            [P2 * s, 0.0, M3],
+        ]
+    )
 
 
 @pytest.fixture(scope="module")

@@ -6,15 +6,14 @@ import json
 
 import numpy as np
 import pytest
+from conftest import PAPER
 from scipy.integrate import solve_ivp
 
-from armbound.io.build import load
 from armbound.cli import main
 from armbound.control import NonFiniteInput
+from armbound.io.build import load
 from armbound.sim.realtime import SampledController
 from armbound.sim.simulation import simulate
-
-from conftest import PAPER
 
 
 def _sampled(key, **update):
@@ -123,7 +122,7 @@ def test_step_torque_within_bounds_for_extreme_inputs(key):
 
 
 def test_sampled_mode_keys_rejected_in_continuous_mode(tmp_path, capsys):
-    text = PAPER["A"].read_text().replace('output_dt = 0.001', 'output_dt = 0.001\ncontrol_rate = 500.0')
+    text = PAPER["A"].read_text().replace("output_dt = 0.001", "output_dt = 0.001\ncontrol_rate = 500.0")
     text = text.replace("../urdf/rrp.urdf", str(PAPER["A"].parents[1] / "urdf" / "rrp.urdf"))
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -133,8 +132,19 @@ def test_sampled_mode_keys_rejected_in_continuous_mode(tmp_path, capsys):
 
 def test_several_files_run_in_parallel(tmp_path, capsys):
     """`armbound run A B` runs each in its own process and writes each folder."""
-    code = main(["run", str(PAPER["A"]), str(PAPER["B"]), "--duration", "0.2", "-o", str(tmp_path),
-                 "--no-progress", "--no-figures"])
+    code = main(
+        [
+            "run",
+            str(PAPER["A"]),
+            str(PAPER["B"]),
+            "--duration",
+            "0.2",
+            "-o",
+            str(tmp_path),
+            "--no-progress",
+            "--no-figures",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0
     assert "processes" in out and "paper_model_based" in out and "paper_state_feedback" in out
@@ -147,8 +157,11 @@ def test_several_files_run_in_parallel(tmp_path, capsys):
 def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
     """A sampled file without output_dt records whole control periods, the number nearest 1 ms
     (at least one): a 500 Hz file no longer fails on the 1 ms default."""
-    text = PAPER["B"].read_text().replace('urdf = "../urdf/rrp.urdf"',
-                                          f'urdf = "{(PAPER["B"].parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    text = (
+        PAPER["B"]
+        .read_text()
+        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(PAPER["B"].parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    )
     text = text.replace("output_dt = 0.001               # [s]\n", "")
     text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n')
     assert "output_dt" not in text
@@ -202,7 +215,7 @@ def test_quantisation_noise_and_delay():
     qs = [np.array([0.12345, -0.5, 0.0004]) + 1e-3 * k for k in range(5)]
     got = [run._measure(q, np.zeros(3)) for q in qs]
     quant = [np.round(q / 1e-3) * 1e-3 for q in qs]
-    for k, (qm, vm) in enumerate(got):
+    for k, (qm, _vm) in enumerate(got):
         np.testing.assert_allclose(qm, quant[max(k - 2, 0)], atol=1e-15)
         assert np.all(np.abs(np.round(qm / 1e-3) - qm / 1e-3) < 1e-9)
     np.testing.assert_allclose(got[4][1], (quant[2] - quant[1]) / 1e-3, rtol=1e-6)
@@ -221,15 +234,19 @@ def test_sampled_run_with_each_velocity(kind, velocity):
     assert np.all(res.trajectory.mu >= res.torque_lower) and np.all(res.trajectory.mu <= res.torque_upper)
 
 
-@pytest.mark.parametrize("kind, extra, key", [
-    ("state_feedback", 'velocity = "observer"', "simulation.velocity"),
-    ("output_feedback", 'velocity = "measured"', "simulation.velocity"),
-    ("state_feedback", 'velocity = "measured"\nvelocity_filter = 0.01', "simulation.velocity_filter"),
-])
+@pytest.mark.parametrize(
+    "kind, extra, key",
+    [
+        ("state_feedback", 'velocity = "observer"', "simulation.velocity"),
+        ("output_feedback", 'velocity = "measured"', "simulation.velocity"),
+        ("state_feedback", 'velocity = "measured"\nvelocity_filter = 0.01', "simulation.velocity_filter"),
+    ],
+)
 def test_velocity_keys_are_checked(tmp_path, capsys, kind, extra, key):
     src = PAPER["B"] if kind == "state_feedback" else PAPER["C"]
-    text = src.read_text().replace('urdf = "../urdf/rrp.urdf"',
-                                   f'urdf = "{(src.parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
+    text = src.read_text().replace(
+        'urdf = "../urdf/rrp.urdf"', f'urdf = "{(src.parent.parent / "urdf" / "rrp.urdf").as_posix()}"'
+    )
     text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\n{extra}\n')
     f = tmp_path / "v.toml"
     f.write_text(text)

@@ -4,17 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import EXAMPLES
 
-from armbound.io.build import load
 from armbound.cli import main
+from armbound.io.build import load
 from armbound.io.results import compute_metrics
 from armbound.sim.simulation import simulate
 
-from conftest import EXAMPLES
-
 SHIPPED = {
-    "ur5": ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-            "wrist_2_joint", "wrist_3_joint"],
+    "ur5": [
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    ],
     "panda": [f"panda_joint{i}" for i in range(1, 8)],
     "double_pendulum": ["joint_1", "joint_2"],
 }
@@ -37,7 +42,12 @@ def test_shipped_scenario_meets_its_targets(name):
     np.testing.assert_allclose(setup.controller.torque_upper, setup.plant.effort_limit)
     nodes = 300 if name == "double_pendulum" else 150  # 150 per period of the slowest joint
     assert {k: m["network"][k] for k in ("layout", "nodes", "inputs", "normalize", "varsigma")} == {
-        "layout": "reference", "nodes": nodes, "inputs": 2 * len(SHIPPED[name]), "normalize": False, "varsigma": 0.0}
+        "layout": "reference",
+        "nodes": nodes,
+        "inputs": 2 * len(SHIPPED[name]),
+        "normalize": False,
+        "varsigma": 0.0,
+    }
 
 
 def test_tracking_error_shrinks_on_ur5():
@@ -62,8 +72,11 @@ def _network_file(tmp_path, body: str):
 
 
 def test_halton_layout(tmp_path):
-    p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nscaling = "reference"\nnodes = 300\n'
-                                'width = 2.0\nseed = 3\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    p = _network_file(
+        tmp_path,
+        'layout = "halton"\ninputs = ["q"]\nscaling = "reference"\nnodes = 300\n'
+        "width = 2.0\nseed = 3\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0",
+    )
     net = load(p).controller.network
     assert net.n_nodes == 300 and net.n_inputs == 6 and net.z_dim == 36  # Z = [q, q', z1, z2, q_d, q_d']
     assert np.all(np.abs(net.centres) <= 1.0)
@@ -87,31 +100,42 @@ def test_reference_layout_lies_on_the_reference(tmp_path):
 
 
 def test_grid_over_chosen_inputs(tmp_path):
-    p = _network_file(tmp_path, 'layout = "grid"\ninputs = ["z2"]\nlevels = [-1.0, 0.0, 1.0]\neta2 = 0.5\n'
-                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    p = _network_file(
+        tmp_path,
+        'layout = "grid"\ninputs = ["z2"]\nlevels = [-1.0, 0.0, 1.0]\neta2 = 0.5\n'
+        "gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0",
+    )
     net = load(p).controller.network
     assert net.n_nodes == 3**6 and net.grid_levels is not None
     np.testing.assert_array_equal(net.inputs, np.arange(18, 24))
 
 
 def test_paper_grid_on_a_ur5_is_refused(tmp_path, capsys):
-    p = _network_file(tmp_path, 'layout = "grid"\nlevels = [-1.0, 1.0]\neta2 = 1.0\n'
-                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    p = _network_file(
+        tmp_path,
+        'layout = "grid"\nlevels = [-1.0, 1.0]\neta2 = 1.0\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0',
+    )
     assert main(["run", str(p), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "network.levels" in err and "2^24 = 16777216 nodes" in err and "'reference'" in err
 
 
 def test_layout_keys_checked(tmp_path, capsys):
-    p = _network_file(tmp_path, 'layout = "reference"\nlevels = [-1.0, 1.0]\nnodes = 10\n'
-                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    p = _network_file(
+        tmp_path,
+        'layout = "reference"\nlevels = [-1.0, 1.0]\nnodes = 10\n'
+        "gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0",
+    )
     assert main(["run", str(p), "--no-progress"]) == 2
     assert "network.levels = [-1.0, 1.0]: is not used by network.layout = 'reference'" in capsys.readouterr().err
 
 
 def test_normalized_phi_sums_to_one(tmp_path):
-    p = _network_file(tmp_path, 'layout = "halton"\ninputs = ["q"]\nnodes = 64\nnormalize = true\n'
-                                'gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0')
+    p = _network_file(
+        tmp_path,
+        'layout = "halton"\ninputs = ["q"]\nnodes = 64\nnormalize = true\n'
+        "gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0",
+    )
     net = load(p).controller.network
     z = np.random.default_rng(2).normal(size=36)
     assert net.phi(z).sum() == pytest.approx(1.0, rel=1e-12)

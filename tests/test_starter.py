@@ -10,11 +10,10 @@ from importlib.metadata import version
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from armbound.cli import main
 from armbound.sim.robots import describe, robot_urdf
-
-from conftest import ROOT
 
 
 def test_version(capsys):
@@ -39,13 +38,16 @@ def test_ur3_by_name_is_the_ur3():
     assert "ur5_robot.urdf" in describe("ur3").note
 
 
-@pytest.mark.parametrize("name, locked, n", [
-    ("so101", ["gripper"], 5),            # flagged floating in example-robot-data; its URDF is fixed-base
-    ("talos_arm", ["gripper_left_joint"], 6),  # its mimic joints follow the locked gripper
-    ("tiago_no_hand", ["wheel_right_joint", "wheel_left_joint", "head_1_joint", "head_2_joint"], 8),
-    ("kinova", [], 6),                    # three continuous joints
-    ("panda", ["panda_finger_joint1", "panda_finger_joint2"], 7),
-])
+@pytest.mark.parametrize(
+    "name, locked, n",
+    [
+        ("so101", ["gripper"], 5),  # flagged floating in example-robot-data; its URDF is fixed-base
+        ("talos_arm", ["gripper_left_joint"], 6),  # its mimic joints follow the locked gripper
+        ("tiago_no_hand", ["wheel_right_joint", "wheel_left_joint", "head_1_joint", "head_2_joint"], 8),
+        ("kinova", [], 6),  # three continuous joints
+        ("panda", ["panda_finger_joint1", "panda_finger_joint2"], 7),
+    ],
+)
 def test_robots_that_load_by_name(name, locked, n):
     from armbound.sim.plant import PinocchioPlant
 
@@ -95,12 +97,15 @@ def test_inspect_shows_joints_limits_masses_and_default_bounds(capsys):
         assert float(row[-2]) == pytest.approx(-plant.effort_limit[i], rel=1e-3)
 
 
-@pytest.mark.parametrize("robot, controller", [
-    ("so101", "state_feedback"),
-    ("kinova", "state_feedback"),
-    ("talos_arm", "output_feedback"),
-    ("ur3", "model_based"),
-])
+@pytest.mark.parametrize(
+    "robot, controller",
+    [
+        ("so101", "state_feedback"),
+        ("kinova", "state_feedback"),
+        ("talos_arm", "output_feedback"),
+        ("ur3", "model_based"),
+    ],
+)
 def test_init_then_run(tmp_path, capsys, robot, controller):
     """init writes a file that runs as is on robots that do not ship: inside the limits, with
     the bounds from the efforts, and the run stays inside them."""
@@ -109,8 +114,10 @@ def test_init_then_run(tmp_path, capsys, robot, controller):
     text = gains.read_text()
     assert text.startswith("# Gains file for") and f'kind = "{controller}"' in text
     out = tmp_path / "run"
-    assert main(["run", str(gains), "--duration", "2", "--no-progress", "--no-figures", "--no-motion",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["run", str(gains), "--duration", "2", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)])
+        == 0
+    )
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"]
     for j in metrics["joints"]:
@@ -131,15 +138,31 @@ def test_init_never_replaces_a_file_and_writes_urdf_paths_relative(tmp_path, cap
     assert main(["init", str(urdf), "-o", str(out)]) == 0
     line = next(ln for ln in out.read_text().splitlines() if ln.startswith("urdf = "))
     assert (out.parent / line.split('"')[1]).resolve() == urdf.resolve()
-    assert main(["run", str(out), "--duration", "0.5", "--no-progress", "--no-figures", "--no-motion",
-                 "-o", str(tmp_path / "r")]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(out),
+                "--duration",
+                "0.5",
+                "--no-progress",
+                "--no-figures",
+                "--no-motion",
+                "-o",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 0
+    )
 
 
 def test_init_of_an_arm_too_weak_for_the_bound_is_one_error_per_joint(tmp_path, capsys):
     """hextilt's arm has 1 N m efforts: the bound 1 + K1 + mu cannot fit, and init says so."""
     assert main(["init", "hextilt", "-o", str(tmp_path / "h.toml")]) == 2
     err = capsys.readouterr().err.splitlines()
-    assert err and all(line.startswith("armbound: error: hextilt: no gains file runs on it") or
-                       line.startswith("armbound: error: ") for line in err)
+    assert err and all(
+        line.startswith("armbound: error: hextilt: no gains file runs on it") or line.startswith("armbound: error: ")
+        for line in err
+    )
     assert "leaves no budget" in "\n".join(err)
     assert not (tmp_path / "h.toml").exists()

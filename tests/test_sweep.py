@@ -14,12 +14,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from armbound.io.build import load
-from armbound.cli import main
-from armbound.studies.sweep import Case, load_sweep, read_log, run_case, run_sweep
-
 from conftest import EXAMPLES
+
+from armbound.cli import main
+from armbound.io.build import load
+from armbound.studies.sweep import Case, load_sweep, read_log, run_case, run_sweep
 
 PENDULUM = EXAMPLES / "double_pendulum.toml"
 
@@ -60,10 +59,15 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
 
     path = _sweep_file(tmp_path, '[zip]\n"plant.friction" = [0.0, 0.5]\n')
     sweep = load_sweep(path)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:
-        rows = run_sweep(sweep, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False,
-                         figures=False)
+    with LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        silence_logs=logging.ERROR,
+    ) as cluster:
+        rows = run_sweep(sweep, tmp_path / "out", scheduler=cluster.scheduler_address, progress=False, figures=False)
     assert [r["status"] for r in rows] == ["ok", "ok"]
     rough, smooth = rows[1]["joints"][0]["rms_z1"], rows[0]["joints"][0]["rms_z1"]
     assert rough != smooth  # the friction reached the plant
@@ -72,8 +76,19 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
 def test_a_killed_sweep_resumes_and_runs_each_case_once(tmp_path):
     path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [4.0, 6.0, 8.0, 10.0, 12.0, 14.0]\n', duration=6.0)
     out = tmp_path / "out"
-    cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-           "sweep", str(path), "-o", str(out), "--workers", "1", "--no-progress", "--no-figures"]
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from armbound.cli import main; sys.exit(main())",
+        "sweep",
+        str(path),
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--no-figures",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(read_log(out)) < 2:
@@ -95,8 +110,12 @@ def test_a_failing_case_is_recorded_and_the_rest_complete(tmp_path, capsys):
     """K1 = 40 leaves no budget inside the pendulum's 30 N m (an error at build time); a 20-times
     heavier plant swings faster than a 0.5 rad/s envelope allows (stopped early); the other case
     completes."""
-    path = _sweep_file(tmp_path, '[zip]\n"controller.K1[0]" = [10.0, 40.0, 10.0]\n"plant.mass_scale" = [1.0, 1.0, 20.0]\n'
-                       '"simulation.velocity_cap" = [100.0, 100.0, 0.5]\n', duration=3.0)
+    path = _sweep_file(
+        tmp_path,
+        '[zip]\n"controller.K1[0]" = [10.0, 40.0, 10.0]\n"plant.mass_scale" = [1.0, 1.0, 20.0]\n'
+        '"simulation.velocity_cap" = [100.0, 100.0, 0.5]\n',
+        duration=3.0,
+    )
     assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress", "--no-figures"]) == 1
     printed = capsys.readouterr().out
     assert "3 cases: 1 completed, 1 stopped early, 1 failed" in printed
@@ -123,8 +142,11 @@ def test_perturbations_the_controller_does_not_see():
     jac = pin.getFrameJacobian(plant.model, plant.data, tip, pin.LOCAL_WORLD_ALIGNED)[:3]
     np.testing.assert_allclose(loaded.mass_matrix(q) - plant.mass_matrix(q), 1.5 * jac.T @ jac, atol=1e-12)
     rough = plant.perturbed(friction=[0.5, 0.0, 2.0])
-    np.testing.assert_allclose(rough.forward_dynamics(q, dq, tau),
-                               plant.forward_dynamics(q, dq, tau - np.array([0.5, 0.0, 2.0]) * dq), rtol=1e-12)
+    np.testing.assert_allclose(
+        rough.forward_dynamics(q, dq, tau),
+        plant.forward_dynamics(q, dq, tau - np.array([0.5, 0.0, 2.0]) * dq),
+        rtol=1e-12,
+    )
     from armbound.studies.sweep import build_case
 
     case = build_case(EXAMPLES / "paper_model_based.toml", {"plant.mass_scale": 2.0}, duration=0.1)
@@ -132,17 +154,20 @@ def test_perturbations_the_controller_does_not_see():
     np.testing.assert_allclose(case.controller.model.mass_matrix(q), plant.mass_matrix(q), rtol=1e-12)
 
 
-@pytest.mark.parametrize("body, message", [
-    ('[grid]\n"controller.Kx" = [1.0]\n', "controller.Kx"),
-    ('[grid]\n"controller.K1" = [-1.0]\n', "controller.K1 = -1.0"),
-    ('[grid]\n"plant.payload" = [-2.0]\n', "plant.payload = -2.0: must be a mass >= 0 [kg]"),
-    ('[grid]\n"plant.gravity" = [1.0]\n', "plant.gravity = 1.0: unknown plant perturbation"),
-    ('[grid]\n"controller.K1[7]" = [1.0]\n', "controller.K1[7]: is not a key of the base gains file, or its index"),
-    ('[zip]\n"controller.K1[0]" = [1.0, 2.0]\n"plant.payload" = [1.0]\n', "zip: lists must have one length"),
-    ('[random]\nsamples = 0\n', "random.samples = 0"),
-    ('[random]\nsamples = 4\n"plant.payload" = { uniform = [2.0, 1.0] }\n', "random.plant.payload.uniform"),
-    ('speed = 3\n', "speed = 3: unknown key"),
-])
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        ('[grid]\n"controller.Kx" = [1.0]\n', "controller.Kx"),
+        ('[grid]\n"controller.K1" = [-1.0]\n', "controller.K1 = -1.0"),
+        ('[grid]\n"plant.payload" = [-2.0]\n', "plant.payload = -2.0: must be a mass >= 0 [kg]"),
+        ('[grid]\n"plant.gravity" = [1.0]\n', "plant.gravity = 1.0: unknown plant perturbation"),
+        ('[grid]\n"controller.K1[7]" = [1.0]\n', "controller.K1[7]: is not a key of the base gains file, or its index"),
+        ('[zip]\n"controller.K1[0]" = [1.0, 2.0]\n"plant.payload" = [1.0]\n', "zip: lists must have one length"),
+        ("[random]\nsamples = 0\n", "random.samples = 0"),
+        ('[random]\nsamples = 4\n"plant.payload" = { uniform = [2.0, 1.0] }\n', "random.plant.payload.uniform"),
+        ("speed = 3\n", "speed = 3: unknown key"),
+    ],
+)
 def test_bad_sweep_files(tmp_path, capsys, body, message):
     path = _sweep_file(tmp_path, body)
     assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress"]) == 2
@@ -151,11 +176,14 @@ def test_bad_sweep_files(tmp_path, capsys, body, message):
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("text, message", [
-    ('duration = 1.0\n', "base: is required"),
-    ('base = 3\n', "base = 3: must be a path (a string)"),
-    ('base = "nothere.toml"\n', "nothere.toml: no such file"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("duration = 1.0\n", "base: is required"),
+        ("base = 3\n", "base = 3: must be a path (a string)"),
+        ('base = "nothere.toml"\n', "nothere.toml: no such file"),
+    ],
+)
 def test_sweep_base(tmp_path, capsys, text, message):
     path = tmp_path / "study.toml"
     path.write_text(text)
@@ -165,7 +193,10 @@ def test_sweep_base(tmp_path, capsys, text, message):
 
 
 def test_random_samples_are_reproducible(tmp_path):
-    body = '[random]\nsamples = 5\nseed = 3\n"plant.mass_scale" = { uniform = [0.8, 1.2] }\n"controller.K1[1]" = { choice = [5.0, 10.0] }\n'
+    body = (
+        '[random]\nsamples = 5\nseed = 3\n"plant.mass_scale" = { uniform = [0.8, 1.2] }\n'
+        '"controller.K1[1]" = { choice = [5.0, 10.0] }\n'
+    )
     a, b = load_sweep(_sweep_file(tmp_path, body)), load_sweep(_sweep_file(tmp_path, body))
     assert [c.params for c in a.cases] == [c.params for c in b.cases] and len(a.cases) == 5
     assert all(0.8 <= c.params["plant.mass_scale"] <= 1.2 for c in a.cases)

@@ -8,13 +8,12 @@ import json
 
 import numpy as np
 import pytest
+from conftest import EXAMPLES, URDF
 
-from armbound.io.build import load, setup_from_parts
 from armbound.cli import main
 from armbound.control.reference import Piecewise, Sinusoid, kernel_reference, tabulate
+from armbound.io.build import load, setup_from_parts
 from armbound.sim.simulation import simulate
-
-from conftest import EXAMPLES, URDF
 
 RNG = np.random.default_rng(7)
 
@@ -97,8 +96,11 @@ def test_kernels_evaluate_the_reference_as_python_does():
     pts[-1] = pts[0]
     from armbound.sim.trajectories import spline_through
 
-    for ref in (spline_through(times, pts, repeat=True), spline_through(times, pts, repeat=False),
-                Sinusoid(np.array([0.3, 0.2]), np.array([1.0, 2.0]), np.array([0.1, 0.0]), np.array([0.0, 1.0]))):
+    for ref in (
+        spline_through(times, pts, repeat=True),
+        spline_through(times, pts, repeat=False),
+        Sinusoid(np.array([0.3, 0.2]), np.array([1.0, 2.0]), np.array([0.1, 0.0]), np.array([0.0, 1.0])),
+    ):
         args = kernel_reference(ref, 10.0)
         k = np.array([3.0, 5.0])
         for t in [0.0, 0.3, 0.5, 0.77, 1.0, 1.5, 2.0, 2.6, 7.3]:
@@ -124,8 +126,7 @@ class _MinimumJerkPendulum:
 
         a, w = np.array([0.5, 0.6]), np.array([1.0, 1.5])
         arg = w * t + np.array([0.0, 0.5])
-        return ReferenceSample(a * np.sin(arg) + np.array([0.8, -0.4]), a * w * np.cos(arg),
-                               -a * w * w * np.sin(arg))
+        return ReferenceSample(a * np.sin(arg) + np.array([0.8, -0.4]), a * w * np.cos(arg), -a * w * w * np.sin(arg))
 
 
 def test_a_users_own_reference_end_to_end():
@@ -150,8 +151,9 @@ def test_a_users_own_reference_end_to_end():
     np.testing.assert_allclose(sc_own.step(0.5, q, dq), sc_ref.step(0.5, q, dq), atol=1e-8)
     mb_own = ModelBasedController(c.gains, own, model=base.plant)
     mb_ref = ModelBasedController(c.gains, c.reference, model=base.plant)
-    np.testing.assert_allclose(mb_own.evaluate(0.7, q, dq, np.empty(0)).tau,
-                               mb_ref.evaluate(0.7, q, dq, np.empty(0)).tau, atol=1e-7)
+    np.testing.assert_allclose(
+        mb_own.evaluate(0.7, q, dq, np.empty(0)).tau, mb_ref.evaluate(0.7, q, dq, np.empty(0)).tau, atol=1e-7
+    )
 
 
 def test_fast_and_scipy_engines_agree_on_waypoints(tmp_path):
@@ -159,21 +161,42 @@ def test_fast_and_scipy_engines_agree_on_waypoints(tmp_path):
     cycle: the same trajectory to 1e-5 rad."""
     base = load(EXAMPLES / "ur5_waypoints.toml")
     fast = simulate(base, 1.0)
-    sc = simulate(type(base)(**{**base.__dict__, "simulation": base.simulation.model_copy(update={"engine": "scipy"})}), 1.0)
+    sc = simulate(
+        type(base)(**{**base.__dict__, "simulation": base.simulation.model_copy(update={"engine": "scipy"})}), 1.0
+    )
     assert fast.complete and sc.complete
     np.testing.assert_allclose(fast.trajectory.q, sc.trajectory.q, atol=1e-5)
 
 
-@pytest.mark.parametrize("name, extra", [
-    ("ur5_waypoints", []), ("panda_trajectory_file", []), ("panda_cartesian", []),
-])
+@pytest.mark.parametrize(
+    "name, extra",
+    [
+        ("ur5_waypoints", []),
+        ("panda_trajectory_file", []),
+        ("panda_cartesian", []),
+    ],
+)
 def test_each_kind_runs_from_its_gains_file(tmp_path, name, extra):
     """Each shipped kind, 1 s: complete, torques within bounds, started on the reference
     (z1(0) = 0, [initial] q left out or on the path), the peaks of the reference in
     metrics.json, and for the Cartesian path the end-effector error."""
     out = tmp_path / "run"
-    assert main(["run", str(EXAMPLES / f"{name}.toml"), "--duration", "1", "--no-progress", "--no-motion",
-                 "-o", str(out), *extra]) == 0
+    assert (
+        main(
+            [
+                "run",
+                str(EXAMPLES / f"{name}.toml"),
+                "--duration",
+                "1",
+                "--no-progress",
+                "--no-motion",
+                "-o",
+                str(out),
+                *extra,
+            ]
+        )
+        == 0
+    )
     m = json.loads((out / "metrics.json").read_text())
     assert m["complete"] and m["within_bounds"]
     assert len(m["reference"]["peak_velocity"]) == len(m["joints"])

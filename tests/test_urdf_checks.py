@@ -6,11 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, bad_input_lines
 
 from armbound.cli import main
 from armbound.sim.urdf_checks import check_urdf
-
-from conftest import ROOT, bad_input_lines
 
 DATA = Path(__file__).parent / "data" / "urdf"
 
@@ -43,26 +42,38 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
     return p
 
 
-@pytest.mark.parametrize("name,fragment", [
-    ("floating_base.urdf", "floating base"),
-    ("planar_joint.urdf", "planar joint"),
-    ("mimic_joint.urdf", "mimics 'j1'"),
-    ("negative_mass.urdf", "mass -1.0"),
-    ("non_psd_inertia.urdf", "not positive semi-definite"),
-    ("no_joints.urdf", "no revolute, prismatic or continuous joint"),
-    ("no_inertias.urdf", "inertia matrix is singular"),
-    ("missing_mesh.urdf", "link 'a': mesh 'meshes/nothere.stl' not found"),
-])
+@pytest.mark.parametrize(
+    "name,fragment",
+    [
+        ("floating_base.urdf", "floating base"),
+        ("planar_joint.urdf", "planar joint"),
+        ("mimic_joint.urdf", "mimics 'j1'"),
+        ("negative_mass.urdf", "mass -1.0"),
+        ("non_psd_inertia.urdf", "not positive semi-definite"),
+        ("no_joints.urdf", "no revolute, prismatic or continuous joint"),
+        ("no_inertias.urdf", "inertia matrix is singular"),
+        ("missing_mesh.urdf", "link 'a': mesh 'meshes/nothere.stl' not found"),
+    ],
+)
 def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
     path = gains(tmp_path, DATA / name, n=2 if name == "no_inertias.urdf" else 1)
-    lines = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
-                            capsys, str(path), "robot.urdf", name, fragment)
+    lines = bad_input_lines(
+        ["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
+        capsys,
+        str(path),
+        "robot.urdf",
+        name,
+        fragment,
+    )
     assert len(lines) == 1, lines
 
 
-@pytest.mark.parametrize("name,n,fragment", [
-    ("massless_link.urdf", 2, "link 'a' is moved by a joint but has neither mass nor inertia"),
-])
+@pytest.mark.parametrize(
+    "name,n,fragment",
+    [
+        ("massless_link.urdf", 2, "link 'a' is moved by a joint but has neither mass nor inertia"),
+    ],
+)
 def test_warnings_do_not_stop_the_run(tmp_path, capsys, name, n, fragment):
     path = gains(tmp_path, DATA / name, n=n)
     assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 0

@@ -18,17 +18,25 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from armbound.viz import viewer
-from armbound.cli import main
-
 from conftest import PAPER, as_in_a_terminal
+
+from armbound.cli import main
+from armbound.viz import viewer
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 #: Headless chromium on a machine without a GPU or network: software WebGL, no background traffic.
-CHROMIUM_ARGS = ["--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-                 "--enable-unsafe-swiftshader", "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--no-first-run", "--disable-quic"]
+CHROMIUM_ARGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 LAYERS = ("robot", "reference", "torque", "reference_path")
 
 
@@ -68,8 +76,10 @@ def _changed(a: np.ndarray, b: np.ndarray) -> float:
 def _check_drawn_and_animated(page) -> dict:
     """Two screenshots 1 s apart differ (the animation advances); with the animation paused,
     hiding the robot, its ghost, the markers and the path changes the picture (they are drawn)."""
-    page.wait_for_function("() => { const r = viewer.scene.getObjectByName('robot');"
-                           " return r !== undefined && r.children.length > 0; }", timeout=30000)
+    page.wait_for_function(
+        "() => { const r = viewer.scene.getObjectByName('robot'); return r !== undefined && r.children.length > 0; }",
+        timeout=30000,
+    )
     page.wait_for_timeout(300)
     first = _pixels(page)
     page.wait_for_timeout(1000)
@@ -78,8 +88,11 @@ def _check_drawn_and_animated(page) -> dict:
     page.evaluate("() => viewer.animator.pause()")
     page.wait_for_timeout(200)
     shown = _pixels(page)
-    page.evaluate("(names) => { for (const n of names) { const o = viewer.scene.getObjectByName(n);"
-                  " if (o) o.visible = false; } viewer.set_dirty(); }", list(LAYERS))
+    page.evaluate(
+        "(names) => { for (const n of names) { const o = viewer.scene.getObjectByName(n);"
+        " if (o) o.visible = false; } viewer.set_dirty(); }",
+        list(LAYERS),
+    )
     page.wait_for_timeout(300)
     hidden = _pixels(page)
     drawn = _changed(shown, hidden)
@@ -122,10 +135,17 @@ def _free_port() -> int:
 
 
 def _start_view(folder: Path, port: int, *extra: str) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())",
-           "view", str(folder), "--port", str(port), *extra]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=as_in_a_terminal)
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from armbound.cli import main; sys.exit(main())",
+        "view",
+        str(folder),
+        "--port",
+        str(port),
+        *extra,
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=as_in_a_terminal)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
@@ -203,13 +223,16 @@ def test_view_port_in_use(run_folder, capsys):
     assert err.count("\n") == 0 and f"port {port} on 127.0.0.1 is in use" in err
 
 
-@pytest.mark.parametrize("args, message", [
-    (["view", "/nonexistent/run"], "not a run folder (no such directory)"),
-    (["view", "{empty}"], "not a run folder (no timeseries.npz)"),
-    (["view", "{run}", "--speed", "0"], "--speed = 0.0: must be > 0"),
-    (["view", "{run}", "--port", "70000"], "--port = 70000: must be in 1 .. 65535"),
-    (["run", str(PAPER["B"]), str(PAPER["C"]), "--view"], "--view: replays one run, got 2 files"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["view", "/nonexistent/run"], "not a run folder (no such directory)"),
+        (["view", "{empty}"], "not a run folder (no timeseries.npz)"),
+        (["view", "{run}", "--speed", "0"], "--speed = 0.0: must be > 0"),
+        (["view", "{run}", "--port", "70000"], "--port = 70000: must be in 1 .. 65535"),
+        (["run", str(PAPER["B"]), str(PAPER["C"]), "--view"], "--view: replays one run, got 2 files"),
+    ],
+)
 def test_view_bad_input(run_folder, tmp_path, capsys, args, message):
     args = [a.format(empty=tmp_path, run=run_folder) for a in args]
     assert main(args) == 2

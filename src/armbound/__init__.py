@@ -10,16 +10,30 @@ __version__ = "0.1.0"
 
 # Every public name is imported on first use: `import armbound` loads neither numba nor
 # pinocchio, and importing the model-free parts (armbound.control) never loads a dynamics library.
-_LAZY = {"BoundedGains": "control", "Controller": "control", "ModelBasedController": "control",
-         "OutputFeedbackNN": "control", "StateFeedbackNN": "control",
-         "HighGainObserver": "control.observer", "RBFNetwork": "control.rbf",
-         "Piecewise": "control.reference", "ReferenceSample": "control.reference",
-         "Sinusoid": "control.reference", "paper_reference": "control.reference",
-         "tabulate": "control.reference",
-         "Setup": "io.build", "build": "io.build", "load": "io.build", "setup_from_parts": "io.build",
-         "PinocchioPlant": "sim.plant", "robot_urdf": "sim.robots", "compute_metrics": "io.results",
-         "figures": "viz.plots",
-         "simulate": "sim.simulation", "SimulationResult": "sim.simulation"}
+_LAZY = {
+    "BoundedGains": "control",
+    "Controller": "control",
+    "ModelBasedController": "control",
+    "OutputFeedbackNN": "control",
+    "StateFeedbackNN": "control",
+    "HighGainObserver": "control.observer",
+    "RBFNetwork": "control.rbf",
+    "Piecewise": "control.reference",
+    "ReferenceSample": "control.reference",
+    "Sinusoid": "control.reference",
+    "paper_reference": "control.reference",
+    "tabulate": "control.reference",
+    "Setup": "io.build",
+    "build": "io.build",
+    "load": "io.build",
+    "setup_from_parts": "io.build",
+    "PinocchioPlant": "sim.plant",
+    "robot_urdf": "sim.robots",
+    "compute_metrics": "io.results",
+    "figures": "viz.plots",
+    "simulate": "sim.simulation",
+    "SimulationResult": "sim.simulation",
+}
 
 
 def __getattr__(name: str):
@@ -28,6 +42,7 @@ def __getattr__(name: str):
 
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ArmboundError",

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from .errors import ArmboundError, InputError, RunError, Terminated
 
@@ -25,25 +25,42 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"armbound {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    sub.add_parser("robots", help="list the example-robot-data robots armbound can drive",
-                   description="List the robots of example-robot-data: the joints armbound drives, the "
-                   "joints a gains file must lock (grippers, wheels, heads), and why the others cannot be driven.")
-    insp = sub.add_parser("inspect", help="show a robot's joints, limits, masses and default bounds",
-                          description="Show each joint of a robot (an example-robot-data name or a URDF "
-                          "file): its type, position, velocity and effort limits, the mass of the link it "
-                          "moves, and the gains and torque bounds of the gains file `armbound init` writes.")
+    sub.add_parser(
+        "robots",
+        help="list the example-robot-data robots armbound can drive",
+        description="List the robots of example-robot-data: the joints armbound drives, the "
+        "joints a gains file must lock (grippers, wheels, heads), and why the others cannot be driven.",
+    )
+    insp = sub.add_parser(
+        "inspect",
+        help="show a robot's joints, limits, masses and default bounds",
+        description="Show each joint of a robot (an example-robot-data name or a URDF "
+        "file): its type, position, velocity and effort limits, the mass of the link it "
+        "moves, and the gains and torque bounds of the gains file `armbound init` writes.",
+    )
     insp.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
-    init = sub.add_parser("init", help="write a gains file that runs as is on a robot",
-                          description="Write a commented gains file for a robot (an example-robot-data name "
-                          "or a URDF file): grippers locked, a sinusoidal reference inside the joint limits "
-                          "about the pose gravity loads least, bounds from the URDF's efforts, K and K1 from "
-                          "the gain rule. It is checked as `armbound run` would check it before it is written.")
+    init = sub.add_parser(
+        "init",
+        help="write a gains file that runs as is on a robot",
+        description="Write a commented gains file for a robot (an example-robot-data name "
+        "or a URDF file): grippers locked, a sinusoidal reference inside the joint limits "
+        "about the pose gravity loads least, bounds from the URDF's efforts, K and K1 from "
+        "the gain rule. It is checked as `armbound run` would check it before it is written.",
+    )
     init.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
-    init.add_argument("-o", "--out", type=Path, metavar="FILE", help="the gains file (default ./ROBOT.toml); "
-                      "an existing file is never replaced")
-    init.add_argument("--controller", default="state_feedback",
-                      choices=["state_feedback", "output_feedback", "model_based"],
-                      help="the controller (default state_feedback)")
+    init.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="FILE",
+        help="the gains file (default ./ROBOT.toml); an existing file is never replaced",
+    )
+    init.add_argument(
+        "--controller",
+        default="state_feedback",
+        choices=["state_feedback", "output_feedback", "model_based"],
+        help="the controller (default state_feedback)",
+    )
     run = sub.add_parser(
         "run",
         help="simulate one or more gains files",
@@ -53,23 +70,29 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "one process each, on all cores.",
     )
     run.add_argument("files", nargs="*", metavar="FILE", help="gains files (TOML)")
-    run.add_argument("-o", "--out", type=Path, metavar="DIR",
-                     help="run folder (with several files: a parent folder, one sub-folder each); "
-                     "default runs/<name>-<date>-<time>")
-    run.add_argument("--duration", type=float, metavar="S",
-                     help="simulated time [s], overriding simulation.duration")
-    run.add_argument("--overwrite", action="store_true",
-                     help="empty and reuse a run folder armbound created (never a foreign one)")
+    run.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="run folder (with several files: a parent folder, one sub-folder each); default runs/<name>-<date>-<time>",
+    )
+    run.add_argument("--duration", type=float, metavar="S", help="simulated time [s], overriding simulation.duration")
+    run.add_argument(
+        "--overwrite", action="store_true", help="empty and reuse a run folder armbound created (never a foreign one)"
+    )
     run.add_argument("--no-figures", action="store_true", help="skip the figures")
     _format_option(run)
     _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    run.add_argument("--no-motion", action="store_true",
-                     help="skip motion.html, the offline 3-D replay of the run")
-    run.add_argument("--view", action="store_true",
-                     help="right after the run, replay it in the browser as `armbound view` does "
-                     "(the simulation is faster than real time, so the replay follows the finished run); "
-                     "one FILE only")
+    run.add_argument("--no-motion", action="store_true", help="skip motion.html, the offline 3-D replay of the run")
+    run.add_argument(
+        "--view",
+        action="store_true",
+        help="right after the run, replay it in the browser as `armbound view` does "
+        "(the simulation is faster than real time, so the replay follows the finished run); "
+        "one FILE only",
+    )
     _viewer_options(run)
     cmp = sub.add_parser(
         "compare",
@@ -88,16 +111,30 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "RMS(nn) / RMS(model-based).",
     )
     cmp.add_argument("file", type=Path, metavar="FILE", help="gains file (TOML)")
-    cmp.add_argument("-o", "--out", type=Path, metavar="DIR",
-                     help="folder (default runs/<name>-compare-<date>-<time>); one sub-folder per variant")
+    cmp.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="folder (default runs/<name>-compare-<date>-<time>); one sub-folder per variant",
+    )
     cmp.add_argument("--duration", type=float, metavar="S", help="simulated time [s]")
-    cmp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
-                     help="evaluation window [s] of the run (default: its last 20 s, or its second "
-                     "half when shorter); the continuations last as long as the window")
-    cmp.add_argument("--overwrite", action="store_true",
-                     help="empty and reuse a folder armbound created (never a foreign one)")
-    cmp.add_argument("--no-figures", action="store_true",
-                     help="skip the figures and motion.html (written for the first variant only)")
+    cmp.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        metavar=("T0", "T1"),
+        help="evaluation window [s] of the run (default: its last 20 s, or its second "
+        "half when shorter); the continuations last as long as the window",
+    )
+    cmp.add_argument(
+        "--overwrite", action="store_true", help="empty and reuse a folder armbound created (never a foreign one)"
+    )
+    cmp.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="skip the figures and motion.html (written for the first variant only)",
+    )
     _format_option(cmp)
     _strict_option(cmp)
     view = sub.add_parser(
@@ -122,14 +159,25 @@ def get_argument_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("file", type=Path, metavar="FILE", help="sweep file (TOML)")
     sw.add_argument("-o", "--out", type=Path, metavar="DIR", help="folder (default runs/<name>-sweep)")
-    sw.add_argument("--scheduler-timeout", type=float, default=30.0, metavar="S",
-                    help="seconds to connect to the scheduler and finish its handshake (default 30)")
-    sw.add_argument("--scheduler", metavar="ADDRESS", default=None,
-                    help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: $ARMBOUND_SCHEDULER, "
-                    "else a local cluster)")
+    sw.add_argument(
+        "--scheduler-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds to connect to the scheduler and finish its handshake (default 30)",
+    )
+    sw.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: $ARMBOUND_SCHEDULER, else a local cluster)",
+    )
     sw.add_argument("--workers", type=int, metavar="N", help="local cluster size (default: the number of cores)")
-    sw.add_argument("--overwrite", action="store_true",
-                    help="discard an earlier sweep in the folder and start afresh (never a foreign folder)")
+    sw.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="discard an earlier sweep in the folder and start afresh (never a foreign folder)",
+    )
     sw.add_argument("--no-figures", action="store_true", help="skip the summary figures")
     _format_option(sw)
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -162,14 +210,16 @@ def _init(args) -> int:
         _atomic_write(out, text.encode())
     except OSError as exc:
         raise InputError(f"-o {out}: cannot write it ({exc.strerror or exc.__class__.__name__})") from None
-    print(f"wrote {out}: {args.controller.replace('_', '-')} control of {args.target}; "
-          f"run it with `armbound run {out}`")
+    print(
+        f"wrote {out}: {args.controller.replace('_', '-')} control of {args.target}; run it with `armbound run {out}`"
+    )
     return EXIT_OK
 
 
 def _format_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--format", default="png", choices=["png", "svg", "pdf"],
-                   help="file format of the figures (default png)")
+    p.add_argument(
+        "--format", default="png", choices=["png", "svg", "pdf"], help="file format of the figures (default png)"
+    )
 
 
 def _figures(args) -> str | bool:
@@ -178,21 +228,25 @@ def _figures(args) -> str | bool:
 
 
 def _strict_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--strict", action="store_true",
-                   help="refuse (exit 2) a gains file that breaks a rate rule: a z2 loop too fast for its "
-                   "control rate or observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), or a learning "
-                   "controller whose feedback cannot hold the arm against gravity (1 + K1 < max |G|), "
-                   "which is otherwise a warning")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="refuse (exit 2) a gains file that breaks a rate rule: a z2 loop too fast for its "
+        "control rate or observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), or a learning "
+        "controller whose feedback cannot hold the arm against gravity (1 + K1 < max |G|), "
+        "which is otherwise a warning",
+    )
 
 
 def _viewer_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address the viewer listens on (default 127.0.0.1: this machine only; "
-                   "0.0.0.0 serves every network the machine is on)")
-    p.add_argument("--port", type=int, metavar="N",
-                   help="web port (default: the first free one from 7000)")
-    p.add_argument("--speed", type=float, default=1.0, metavar="X",
-                   help="playback speed, 1 = real time (default)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address the viewer listens on (default 127.0.0.1: this machine only; "
+        "0.0.0.0 serves every network the machine is on)",
+    )
+    p.add_argument("--port", type=int, metavar="N", help="web port (default: the first free one from 7000)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="playback speed, 1 = real time (default)")
     p.add_argument("--no-ghost", action="store_true", help="draw no ghost robot at the reference")
 
 
@@ -281,8 +335,7 @@ def _pool(workers: int):
 
     ctx = multiprocessing.get_context()
     stop = ctx.Event()
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                               initargs=(stop,)), stop
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init, initargs=(stop,)), stop
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -363,9 +416,10 @@ def _run_parallel(files, setups, folders, args) -> int:
     interrupted = False
     pool, stop = _pool(workers)
     with pool:
-        futures = {pool.submit(_worker, str(f), str(d), args.duration, _figures(args), None, None,
-                               not args.no_motion): k
-                   for k, (f, d) in enumerate(zip(files, folders))}
+        futures = {
+            pool.submit(_worker, str(f), str(d), args.duration, _figures(args), None, None, not args.no_motion): k
+            for k, (f, d) in enumerate(zip(files, folders))
+        }
         bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
         try:
             for fut in as_completed(futures):
@@ -396,14 +450,14 @@ def _run_parallel(files, setups, folders, args) -> int:
     return status
 
 
-def _simulate_and_save(setup, folder: Path, duration, figures: str | bool, window=None, progress=None,
-                       motion: bool = True):
+def _simulate_and_save(
+    setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True
+):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, or the figures' file format (True: png)."""
+    from .io import outdir
     from .io.results import compute_metrics, write_run
     from .sim.simulation import simulate
-
-    from .io import outdir
 
     outdir.lock(folder)
     try:
@@ -417,22 +471,47 @@ def _simulate_and_save(setup, folder: Path, duration, figures: str | bool, windo
             _IN_RUN[0] = False
         metrics = compute_metrics(setup, result, window=window)
         try:
-            write_run(folder, setup, result, metrics, figures=bool(figures), motion=motion,
-                      figure_format=figures if isinstance(figures, str) else "png")
+            write_run(
+                folder,
+                setup,
+                result,
+                metrics,
+                figures=bool(figures),
+                motion=motion,
+                figure_format=figures if isinstance(figures, str) else "png",
+            )
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             spare = outdir.fallback_folder(setup.name)
-            write_run(spare, setup, result, metrics, figures=bool(figures), motion=motion,
-                      figure_format=figures if isinstance(figures, str) else "png")
-            print(f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
-                  f"saved it in {spare}", file=sys.stderr)
+            write_run(
+                spare,
+                setup,
+                result,
+                metrics,
+                figures=bool(figures),
+                motion=motion,
+                figure_format=figures if isinstance(figures, str) else "png",
+            )
+            print(
+                f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
+                f"saved it in {spare}",
+                file=sys.stderr,
+            )
             metrics["saved_in"] = str(spare)
     finally:
         outdir.unlock(folder)
     return result, metrics
 
 
-def _worker(path: str, folder: str, duration: float | None, figures: str | bool, variant: str | None = None,
-            window=None, motion: bool | None = None, start=None):
+def _worker(
+    path: str,
+    folder: str,
+    duration: float | None,
+    figures: str | bool,
+    variant: str | None = None,
+    window=None,
+    motion: bool | None = None,
+    start=None,
+):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
     continuation variant starts."""
@@ -444,9 +523,14 @@ def _worker(path: str, folder: str, duration: float | None, figures: str | bool,
 
         state, t_final = start if start is not None else (None, None)
         setup = compare.variant(setup, variant, duration, state, t_final)
-    result, metrics = _simulate_and_save(setup, Path(folder), duration, figures,
-                                         None if window is None else tuple(window),
-                                         motion=figures if motion is None else motion)
+    result, metrics = _simulate_and_save(
+        setup,
+        Path(folder),
+        duration,
+        figures,
+        None if window is None else tuple(window),
+        motion=figures if motion is None else motion,
+    )
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
 
@@ -457,10 +541,10 @@ def _compare(args) -> int:
     import json
     import os
 
-    from .studies import compare
-    from .io.build import load
     from .control import StateFeedbackNN
+    from .io.build import load
     from .io.results import _atomic_write, default_run_folder
+    from .studies import compare
 
     _check_duration(args.duration)
     setup = load(args.file, meshes_required=not args.no_figures)
@@ -478,8 +562,12 @@ def _compare(args) -> int:
     _check_out(out, args.overwrite, "compare")
     span = window[1] - window[0]  # the continuations last as long as the window
     workers = min(len(names), os.cpu_count() or 1)
-    print(f"comparing {', '.join(names)}" + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN "
-          f"run's end for {span:g} s" if nn else "") + f", on {workers} processes", flush=True)
+    print(
+        f"comparing {', '.join(names)}"
+        + (f", then {' and '.join(compare.CONTINUATIONS)} from the NN run's end for {span:g} s" if nn else "")
+        + f", on {workers} processes",
+        flush=True,
+    )
     figs = _figures(args)
     interrupted = False
     results = {}
@@ -487,17 +575,21 @@ def _compare(args) -> int:
     with pool:
         # motion.html for the first variant only (nn, or off for a model-based file): a long
         # replay of a mesh robot is tens of MB
-        futures = {v: pool.submit(_worker, str(args.file), str(out / v), duration, figs, v, window,
-                                  bool(figs) and v == names[0])
-                   for v in names}
+        futures = {
+            v: pool.submit(
+                _worker, str(args.file), str(out / v), duration, figs, v, window, bool(figs) and v == names[0]
+            )
+            for v in names
+        }
         try:
             if nn:
                 results["nn"] = futures["nn"].result()
                 if results["nn"][0]["complete"]:
                     start = (results["nn"][4], duration)
                     for v in compare.CONTINUATIONS:
-                        futures[v] = pool.submit(_worker, str(args.file), str(out / v), span, figs, v,
-                                                 (0.0, span), False, start)
+                        futures[v] = pool.submit(
+                            _worker, str(args.file), str(out / v), span, figs, v, (0.0, span), False, start
+                        )
             for v, f in futures.items():
                 results[v] = f.result()
         except KeyboardInterrupt:
@@ -531,8 +623,15 @@ def _compare(args) -> int:
         series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
         from .viz.plots import close, encode
 
-        pngs = {"compare": compare_errors(series, setup.plant.joint_names, setup.plant.joint_units, window,
-                                              (duration, duration + span) if "frozen" in results else None)}
+        pngs = {
+            "compare": compare_errors(
+                series,
+                setup.plant.joint_names,
+                setup.plant.joint_units,
+                window,
+                (duration, duration + span) if "frozen" in results else None,
+            )
+        }
         if approx is not None:
             pngs["learned"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
         for stem, fig in pngs.items():
@@ -547,8 +646,11 @@ def _compare(args) -> int:
         spare = outdir.fallback_folder(f"{setup.name}-compare")
         for fname, data in files.items():
             _atomic_write(spare / fname, data)
-        print(f"armbound: {out}: cannot write the comparison ({exc.strerror or exc.__class__.__name__}); "
-              f"saved it in {spare}", file=sys.stderr)
+        print(
+            f"armbound: {out}: cannot write the comparison ({exc.strerror or exc.__class__.__name__}); "
+            f"saved it in {spare}",
+            file=sys.stderr,
+        )
         out = spare
     print(compare.table(summary))
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
@@ -581,15 +683,26 @@ def _sweep(args) -> int:
     from .studies.sweep import SweepInterrupted
 
     try:
-        rows = run_sweep(sweep, out, scheduler=scheduler, workers=args.workers, progress=not args.no_progress,
-                         figures=_figures(args), scheduler_timeout=args.scheduler_timeout)
+        rows = run_sweep(
+            sweep,
+            out,
+            scheduler=scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            figures=_figures(args),
+            scheduler_timeout=args.scheduler_timeout,
+        )
     except SweepInterrupted as stop:
-        print(f"armbound: interrupted; {stop.done} of {stop.total} cases finished, kept in {stop.folder} "
-              "(the same command resumes the rest)", file=sys.stderr)
+        print(
+            f"armbound: interrupted; {stop.done} of {stop.total} cases finished, kept in {stop.folder} "
+            "(the same command resumes the rest)",
+            file=sys.stderr,
+        )
         return _interrupt_status()
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "incomplete", "error")}
-    print(f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, "
-          f"{counts['error']} failed")
+    print(
+        f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, {counts['error']} failed"
+    )
     for r in rows:
         if r["status"] != "ok":
             print(f"  {r['id']} {r['params']}: {r['status']}: {r['error']}")
@@ -606,8 +719,7 @@ def _check_rates(setup, strict: bool) -> None:
     if setup.chosen:
         g = setup.controller.gains
         picked = ", ".join(f"{k} = [{', '.join(f'{x:.3g}' for x in getattr(g, k))}]" for k in setup.chosen)
-        print(f"armbound: {where}: the gain rule chose {picked} (docs/method.md, \"The gain rule\")",
-              file=sys.stderr)
+        print(f'armbound: {where}: the gain rule chose {picked} (docs/method.md, "The gain rule")', file=sys.stderr)
     for v in check_rates(setup):
         if strict:
             raise InputError(f"{where}: {v.message} (--strict)")
@@ -678,8 +790,14 @@ def _run_one(setup, folder: Path, args) -> int:
     from tqdm import tqdm
 
     duration = args.duration if args.duration is not None else setup.simulation.duration
-    bar = tqdm(total=duration, unit="s", desc=setup.name, delay=2.0, disable=args.no_progress,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+    bar = tqdm(
+        total=duration,
+        unit="s",
+        desc=setup.name,
+        delay=2.0,
+        disable=args.no_progress,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]",
+    )
     last = [0.0]
 
     def progress(t: float) -> None:
@@ -688,8 +806,9 @@ def _run_one(setup, folder: Path, args) -> int:
             last[0] = t
 
     try:
-        result, metrics = _simulate_and_save(setup, folder, duration, _figures(args), progress=progress,
-                                             motion=not args.no_motion)
+        result, metrics = _simulate_and_save(
+            setup, folder, duration, _figures(args), progress=progress, motion=not args.no_motion
+        )
     finally:
         bar.close()
     print(summary_table(metrics))
@@ -712,7 +831,8 @@ def summary_table(metrics: dict) -> str:
         f"{metrics['scenario']} ({metrics['controller']}): "
         f"{'complete' if metrics['complete'] else 'INCOMPLETE: ' + metrics['message']}, "
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
-        + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "") + f", {s['steps']} steps",
+        + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "")
+        + f", {s['steps']} steps",
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix
     lines += [
@@ -725,8 +845,9 @@ def summary_table(metrics: dict) -> str:
         rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
         bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
         unit = j["unit"]
-        lines.append(f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}"
-                     f"  ({unit})")
+        lines.append(
+            f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}  ({unit})"
+        )
     return "\n".join(lines)
 
 

@@ -1,20 +1,20 @@
 """Exceptions of armbound, in one hierarchy::
 
-    ArmboundError
-    ├── InputError            bad input the user can fix; the command line exits 2
-    │   ├── ConfigError       a gains file, or a file it names, is wrong (ConfigErrors: several)
-    │   ├── MeshError         a mesh that is missing, outside the known roots, or unreadable
-    │   ├── NetworkFileError  a network.npz that cannot be read (also a ValueError)
-    │   ├── ViewerError       a run folder that cannot be shown, a server that cannot start
-    │   └── StarterError      a robot that init or inspect cannot use
-    └── RunError              a run that cannot go on; a run stops early and exits 1
-        ├── StepFailure       the integrator cannot continue (also a RuntimeError)
-        ├── LeftEnvelope      the plant left its envelope (also a RuntimeError)
-        └── NonFiniteInput    a controller was given NaN or inf (also a ValueError)
+ArmboundError
+├── InputError            bad input the user can fix; the command line exits 2
+│   ├── ConfigError       a gains file, or a file it names, is wrong (ConfigErrors: several)
+│   ├── MeshError         a mesh that is missing, outside the known roots, or unreadable
+│   ├── NetworkFileError  a network.npz that cannot be read (also a ValueError)
+│   ├── ViewerError       a run folder that cannot be shown, a server that cannot start
+│   └── StarterError      a robot that init or inspect cannot use
+└── RunError              a run that cannot go on; a run stops early and exits 1
+    ├── StepFailure       the integrator cannot continue (also a RuntimeError)
+    ├── LeftEnvelope      the plant left its envelope (also a RuntimeError)
+    └── NonFiniteInput    a controller was given NaN or inf (also a ValueError)
 
-    KeyboardInterrupt
-    ├── Terminated            SIGTERM or SIGHUP, handled as Ctrl-C
-    └── SweepInterrupted      a sweep stopped after its finished cases were written
+KeyboardInterrupt
+├── Terminated            SIGTERM or SIGHUP, handled as Ctrl-C
+└── SweepInterrupted      a sweep stopped after its finished cases were written
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ class Collector:
     def __init__(self) -> None:
         self.errors: list[ConfigError] = []
 
-    def __enter__(self) -> "Collector":
+    def __enter__(self) -> Collector:
         return self
 
     def __exit__(self, kind, exc, tb) -> bool:

@@ -1,6 +1,6 @@
 """The three bounded controllers of the method, behind one interface."""
 
-from .base import BoundedGains, ControlOutput, Controller, NonFiniteInput, budget_term
+from .base import BoundedGains, Controller, ControlOutput, NonFiniteInput, budget_term
 from .model_based import ModelBasedController, RigidBodyDynamics
 from .neural import OutputFeedbackNN, StateFeedbackNN
 

@@ -45,7 +45,7 @@ class BoundedGains(NamedTuple):
     mu_minus: np.ndarray
 
     @classmethod
-    def make(cls, K, K1, mu_plus, mu_minus) -> "BoundedGains":
+    def make(cls, K, K1, mu_plus, mu_minus) -> BoundedGains:
         g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus)))
         n = g.K.shape[0]
         for name, v in zip(cls._fields, g):
@@ -103,8 +103,6 @@ class ControlOutput(NamedTuple):
     xc_dot: np.ndarray
     z1: np.ndarray
     z2: np.ndarray
-
-
 
 
 @dataclass

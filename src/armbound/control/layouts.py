@@ -103,13 +103,16 @@ def default_gamma(net, network: RBFNetwork, reference, n: int, duration: float, 
     if net.learning_rate is None:
         return np.full(n, HIGH_GAIN_GAMMA)
     if K1 is None:
-        raise ValueError("the default gamma (learning_rate x K1 / mean ||phi||^2) needs the gains' K1; "
-                         "pass K1 or give network.gamma")
+        raise ValueError(
+            "the default gamma (learning_rate x K1 / mean ||phi||^2) needs the gains' K1; pass K1 or give network.gamma"
+        )
     s = mean_phi_sq(network, reference, n, reference_span(reference, duration))
     if not s > 1e-6:
-        raise ValueError(f"the network is all but silent along the reference (mean ||phi||^2 = {s:.3g}), "
-                         "so no gamma follows from learning_rate; give network.gamma, or centres and "
-                         "widths that cover the reference")
+        raise ValueError(
+            f"the network is all but silent along the reference (mean ||phi||^2 = {s:.3g}), "
+            "so no gamma follows from learning_rate; give network.gamma, or centres and "
+            "widths that cover the reference"
+        )
     return net.learning_rate * np.asarray(K1, dtype=float) / s
 
 

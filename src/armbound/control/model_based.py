@@ -20,8 +20,8 @@ from typing import Protocol
 import numpy as np
 
 from ..kernels.loop import backstep_errors
+from .base import Controller, ControlOutput, NonFiniteInput, bounded_torque
 from .reference import kernel_reference
-from .base import ControlOutput, Controller, NonFiniteInput, bounded_torque
 
 
 class RigidBodyDynamics(Protocol):
@@ -54,8 +54,16 @@ class ModelBasedController(Controller):
         """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N]."""
         n = self.n
         z1, z2, alpha, dalpha = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        backstep_errors(float(t), np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float),
-                        *self._ref, z1, z2, alpha, dalpha)
+        backstep_errors(
+            float(t),
+            np.ascontiguousarray(q, dtype=float),
+            np.ascontiguousarray(dq, dtype=float),
+            *self._ref,
+            z1,
+            z2,
+            alpha,
+            dalpha,
+        )
         m = self.model
         f = m.gravity(q) + m.coriolis_matrix(q, dq) @ alpha + m.mass_matrix(q) @ dalpha
         return z1, z2, f

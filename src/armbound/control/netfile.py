@@ -24,8 +24,21 @@ from .rbf import RBFNetwork
 
 #: Written into every file; a file without it, or with another value, is refused.
 FORMAT = "armbound-network-1"
-_KEYS = ("format", "centres", "eta2", "inputs", "shift", "scale", "z_dim", "normalize", "theta",
-         "gamma", "varsigma", "robot", "joint_names")
+_KEYS = (
+    "format",
+    "centres",
+    "eta2",
+    "inputs",
+    "shift",
+    "scale",
+    "z_dim",
+    "normalize",
+    "theta",
+    "gamma",
+    "varsigma",
+    "robot",
+    "joint_names",
+)
 
 
 @dataclass(frozen=True)
@@ -50,11 +63,18 @@ def network_bytes(network: RBFNetwork, theta: np.ndarray, robot: str, joint_name
     theta = np.asarray(theta, dtype=float).reshape(network.n_outputs, network.n_nodes)
     arrays = {
         "format": np.array(FORMAT),
-        "centres": network.centres, "eta2": network.eta2, "inputs": network.inputs,
-        "shift": network.shift, "scale": network.scale, "z_dim": np.array(network.z_dim),
-        "normalize": np.array(bool(network.normalize)), "theta": theta,
-        "gamma": network.gamma, "varsigma": np.array(float(network.varsigma)),
-        "robot": np.array(str(robot)), "joint_names": np.array([str(j) for j in joint_names]),
+        "centres": network.centres,
+        "eta2": network.eta2,
+        "inputs": network.inputs,
+        "shift": network.shift,
+        "scale": network.scale,
+        "z_dim": np.array(network.z_dim),
+        "normalize": np.array(bool(network.normalize)),
+        "theta": theta,
+        "gamma": network.gamma,
+        "varsigma": np.array(float(network.varsigma)),
+        "robot": np.array(str(robot)),
+        "joint_names": np.array([str(j) for j in joint_names]),
         "signal": np.array(network.signal),
     }
     if network.grid_levels is not None:
@@ -84,13 +104,23 @@ def read_network(path: str | Path) -> StoredNetwork:
     theta = np.asarray(data["theta"], dtype=float)
     try:
         levels = tuple(data["grid_levels"]) if "grid_levels" in data else None
-        net = RBFNetwork(data["centres"], data["eta2"], data["gamma"], float(data["varsigma"]), levels,
-                         inputs=data["inputs"], shift=data["shift"], scale=data["scale"],
-                         z_dim=int(data["z_dim"]), normalize=bool(data["normalize"]),
-                         signal=str(data["signal"]) if "signal" in data else "z2")
+        net = RBFNetwork(
+            data["centres"],
+            data["eta2"],
+            data["gamma"],
+            float(data["varsigma"]),
+            levels,
+            inputs=data["inputs"],
+            shift=data["shift"],
+            scale=data["scale"],
+            z_dim=int(data["z_dim"]),
+            normalize=bool(data["normalize"]),
+            signal=str(data["signal"]) if "signal" in data else "z2",
+        )
     except (ValueError, TypeError) as exc:
         raise NetworkFileError(f"not a valid network: {exc}") from None
     if theta.shape != (net.n_outputs, net.n_nodes) or not np.all(np.isfinite(theta)):
-        raise NetworkFileError(f"weights of shape {theta.shape} do not fit {net.n_outputs} joints x "
-                               f"{net.n_nodes} nodes, or are not finite")
+        raise NetworkFileError(
+            f"weights of shape {theta.shape} do not fit {net.n_outputs} joints x {net.n_nodes} nodes, or are not finite"
+        )
     return StoredNetwork(net, theta, str(data["robot"]), [str(j) for j in data["joint_names"]])

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .base import Controller, ControlOutput, NonFiniteInput, bounded_torque, budget_term
 from .observer import HighGainObserver
 from .rbf import RBFNetwork
-from .base import ControlOutput, Controller, NonFiniteInput, bounded_torque, budget_term
 
 
 @dataclass
@@ -41,13 +41,16 @@ class StateFeedbackNN(Controller):
         if self.network.n_outputs != self.n:
             raise ValueError(f"network has {self.network.n_outputs} outputs, the gains {self.n} joints")
         if self.network.z_dim not in (4 * self.n, 6 * self.n):
-            raise ValueError(f"network reads a Z of {self.network.z_dim} entries; Z has {4 * self.n} "
-                             f"([q, q', z1, z2]) or {6 * self.n} (with [q_d, q_d'])")
+            raise ValueError(
+                f"network reads a Z of {self.network.z_dim} entries; Z has {4 * self.n} "
+                f"([q, q', z1, z2]) or {6 * self.n} (with [q_d, q_d'])"
+            )
         self._n_theta = self.n * self.network.n_nodes
         th = np.asarray(self.theta0, dtype=float)
         if th.ndim and th.shape != (self.n, self.network.n_nodes):
-            raise ValueError(f"theta0 must be a number or ({self.n}, {self.network.n_nodes}) weights, "
-                             f"got shape {th.shape}")
+            raise ValueError(
+                f"theta0 must be a number or ({self.n}, {self.network.n_nodes}) weights, got shape {th.shape}"
+            )
         if not np.all(np.isfinite(th)):
             raise ValueError("theta0 must be finite")
 
@@ -57,8 +60,7 @@ class StateFeedbackNN(Controller):
 
     def initial_weights(self) -> np.ndarray:
         """``theta_hat(0)`` flattened (``n * l`` values, a new array)."""
-        return np.broadcast_to(np.asarray(self.theta0, dtype=float),
-                               (self.n, self.network.n_nodes)).reshape(-1).copy()
+        return np.broadcast_to(np.asarray(self.theta0, dtype=float), (self.n, self.network.n_nodes)).reshape(-1).copy()
 
     def initial_state(self) -> np.ndarray:
         return self.initial_weights()

@@ -97,24 +97,23 @@ class RBFNetwork:
         eta2: float,
         gamma: np.ndarray,
         varsigma: float,
-    ) -> "RBFNetwork":
+    ) -> RBFNetwork:
         """Centres on the tensor grid ``levels[0] x levels[1] x ...`` with one width."""
         lv = tuple(np.asarray(v, dtype=float).reshape(-1) for v in levels)
         centres = np.array(list(itertools.product(*lv)), dtype=float)
         return cls(centres, np.full(len(centres), float(eta2)), gamma, varsigma, lv)
 
     @classmethod
-    def paper(cls, n: int, gamma: np.ndarray, varsigma: float, eta2: float = 1.0) -> "RBFNetwork":
+    def paper(cls, n: int, gamma: np.ndarray, varsigma: float, eta2: float = 1.0) -> RBFNetwork:
         """The paper's layout: centres on ``{-1, 1}^{4n}``, ``l = 2^{4n}``, one width ``eta^2``."""
         return cls.grid([np.array([-1.0, 1.0])] * (4 * n), eta2, gamma, varsigma)
 
     @classmethod
-    def constant(cls, n: int, gamma: np.ndarray, varsigma: float, z_dim: int) -> "RBFNetwork":
+    def constant(cls, n: int, gamma: np.ndarray, varsigma: float, z_dim: int) -> RBFNetwork:
         """One node with ``phi = 1`` everywhere (an infinite width): ``psi_hat_i = theta_i`` and
         the law (32) becomes the leaky integral ``theta_i' = -gamma_i (z2_i + varsigma theta_i)``.
         It can represent no function of the state: the no-capacity twin of a network."""
-        return cls(np.zeros((1, 1)), np.full(1, np.inf), gamma, varsigma, inputs=np.zeros(1, np.int64),
-                   z_dim=z_dim)
+        return cls(np.zeros((1, 1)), np.full(1, np.inf), gamma, varsigma, inputs=np.zeros(1, np.int64), z_dim=z_dim)
 
     # -- sizes ------------------------------------------------------------------------------
     @property
@@ -143,10 +142,17 @@ class RBFNetwork:
     def kernel_args(self) -> tuple:
         """The network as the compiled kernels take it (with a fresh input buffer)."""
         grid = self.grid_levels is not None
-        return (self.inputs, self.shift, 1.0 / self.scale, np.empty(self.n_inputs),
-                np.ascontiguousarray(self._levels) if grid else np.zeros((1, 1)),
-                np.zeros((1, 1)) if grid else self.centres, np.ascontiguousarray(self._inv_eta2), grid,
-                bool(self.normalize))
+        return (
+            self.inputs,
+            self.shift,
+            1.0 / self.scale,
+            np.empty(self.n_inputs),
+            np.ascontiguousarray(self._levels) if grid else np.zeros((1, 1)),
+            np.zeros((1, 1)) if grid else self.centres,
+            np.ascontiguousarray(self._inv_eta2),
+            grid,
+            bool(self.normalize),
+        )
 
     def phi(self, z: np.ndarray) -> np.ndarray:
         """Node activations ``phi(Z)``, shape ``(l,)``, each in ``(0, 1]``; ``z`` is the full Z."""

@@ -41,8 +41,9 @@ class Sinusoid:
     offset: np.ndarray
 
     def __post_init__(self) -> None:
-        arrs = [np.asarray(getattr(self, k), dtype=float).reshape(-1)
-                for k in ("amplitude", "omega", "phase", "offset")]
+        arrs = [
+            np.asarray(getattr(self, k), dtype=float).reshape(-1) for k in ("amplitude", "omega", "phase", "offset")
+        ]
         n = arrs[0].shape[0]
         if any(a.shape[0] != n for a in arrs):
             raise ValueError("amplitude, omega, phase and offset must have the same length")
@@ -59,7 +60,7 @@ class Sinusoid:
         a, w = self.amplitude, self.omega
         return ReferenceSample(a * s + self.offset, a * w * c, -a * w * w * s)
 
-    def shifted(self, t0: float) -> "Sinusoid":
+    def shifted(self, t0: float) -> Sinusoid:
         """The same reference started at ``t0`` [s]: ``shifted(t0)(t) = self(t0 + t)`` (exactly, up
         to rounding: only the phases change)."""
         return Sinusoid(self.amplitude, self.omega, self.phase + self.omega * float(t0), self.offset)
@@ -142,7 +143,7 @@ class Piecewise:
         """The period [s] of a repeating reference, else ``None``."""
         return self.cycle
 
-    def shifted(self, t0: float) -> "Piecewise":
+    def shifted(self, t0: float) -> Piecewise:
         """The same reference started at ``t0`` [s]: ``shifted(t0)(t) = self(t0 + t)``."""
         return Piecewise(self.knots - float(t0), self.coeffs, self.cycle)
 
@@ -170,7 +171,7 @@ class Piecewise:
         return z, z, z, z, self.knots, self.coeffs, float(self.cycle or 0.0)
 
     @classmethod
-    def hermite(cls, t, q, dq, ddq, cycle: float | None = None) -> "Piecewise":
+    def hermite(cls, t, q, dq, ddq, cycle: float | None = None) -> Piecewise:
         """The quintic through ``(t_k, q_k, q_k', q_k'')`` (``(K,)`` and ``(K, n)`` arrays): each
         segment matches position, velocity and acceleration at both ends, so the whole is C2 and
         reproduces any quintic exactly."""
@@ -189,7 +190,7 @@ class Piecewise:
         return cls(t, coeffs, cycle)
 
     @classmethod
-    def from_ppoly(cls, x, c, cycle: float | None = None) -> "Piecewise":
+    def from_ppoly(cls, x, c, cycle: float | None = None) -> Piecewise:
         """From scipy's piecewise-polynomial layout: breakpoints ``x`` (m + 1,) and ``c``
         ``(k, m, n)`` with k <= 6 powers, highest first (CubicSpline.c, PPoly.c)."""
         c = np.asarray(c, dtype=float)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Scenario, SimulationSection, check_lengths, load_scenario
 from ..control import (
     BoundedGains,
     Controller,
@@ -15,13 +14,14 @@ from ..control import (
     OutputFeedbackNN,
     StateFeedbackNN,
 )
-from ..errors import Collector, ConfigError
-from ..control.observer import HighGainObserver
-from ..sim.plant import PinocchioPlant
 from ..control.layouts import build_network, default_gamma
-from ..sim.robots import robot_urdf
+from ..control.observer import HighGainObserver
 from ..control.reference import Sinusoid
+from ..errors import Collector, ConfigError
+from ..sim.plant import PinocchioPlant
+from ..sim.robots import robot_urdf
 from ..sim.trajectories import check_limits
+from .config import Scenario, SimulationSection, check_lengths, load_scenario
 
 
 @dataclass
@@ -53,8 +53,9 @@ class Setup:
     pre-run limit check."""
 
 
-def setup_from_parts(plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom",
-                     **simulation) -> Setup:
+def setup_from_parts(
+    plant: PinocchioPlant, controller: Controller, q0, dq0=None, name: str = "custom", **simulation
+) -> Setup:
     """A :class:`Setup` built in code; ``simulation`` takes the ``[simulation]`` keys of a gains
     file (``duration`` [s] is required), validated the same way."""
     from pydantic import ValidationError
@@ -84,12 +85,23 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
             urdf, package_dir = robot_urdf(rob.name)
         except ValueError as exc:
             raise ConfigError(path, "robot.name", str(exc), rob.name) from None
-        plant = PinocchioPlant.from_urdf(urdf, origin=path, key="robot.name", written=rob.name,
-                                         locked_joints=rob.locked_joints, package_dirs=[package_dir],
-                                         meshes_required=meshes_required)
+        plant = PinocchioPlant.from_urdf(
+            urdf,
+            origin=path,
+            key="robot.name",
+            written=rob.name,
+            locked_joints=rob.locked_joints,
+            package_dirs=[package_dir],
+            meshes_required=meshes_required,
+        )
     else:
-        plant = PinocchioPlant.from_urdf(path.parent / rob.urdf, origin=path, written=rob.urdf,
-                                         locked_joints=rob.locked_joints, meshes_required=meshes_required)
+        plant = PinocchioPlant.from_urdf(
+            path.parent / rob.urdf,
+            origin=path,
+            written=rob.urdf,
+            locked_joints=rob.locked_joints,
+            meshes_required=meshes_required,
+        )
     n = plant.n
     # the checks that need no run, all at once (one line each): lengths first, as the others need them
     check_lengths(scenario, n, path)
@@ -104,8 +116,14 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     if reference is not None and (c.K is None or c.K1 is None):
         from ..sim.rates import rule_gains
 
-        rule = rule_gains(plant, reference, sim.duration, sim.control_rate if sim.mode == "sampled" else None,
-                          None if o is None else o.lambda1, None if o is None else o.rho)
+        rule = rule_gains(
+            plant,
+            reference,
+            sim.duration,
+            sim.control_rate if sim.mode == "sampled" else None,
+            None if o is None else o.lambda1,
+            None if o is None else o.rho,
+        )
     K = rule.K if c.K is None and rule is not None else (None if c.K is None else np.asarray(c.K, dtype=float))
     K1 = rule.K1 if c.K1 is None and rule is not None else (None if c.K1 is None else np.asarray(c.K1, dtype=float))
     mu_plus = mu_minus = None
@@ -134,16 +152,16 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     else:
         net = scenario.network
         if net.load is not None:
-            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration,
-                                              gains.K1)
+            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration, gains.K1)
         else:
             try:
                 network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
             except (ValueError, OverflowError) as exc:
                 if "eta2" in str(exc) or isinstance(exc, OverflowError):  # a square double precision cannot hold
                     key, value = ("network.eta2", net.eta2) if net.eta2 is not None else ("network.width", net.width)
-                    raise ConfigError(path, key, f"gives a squared width eta^2 that double precision cannot use "
-                                      f"({exc})", value) from None
+                    raise ConfigError(
+                        path, key, f"gives a squared width eta^2 that double precision cannot use ({exc})", value
+                    ) from None
                 raise ConfigError(path, "network", str(exc)) from None
             _check_widths(network, net, path)
             theta0 = net.theta0
@@ -152,14 +170,28 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         else:
             pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
             dt = 1.0 / sim.control_rate if sim.mode == "sampled" else 0.0
-            rho = (default_rho(o.lambda1, plant, reference, sim.duration, gains.K1, dt)
-                   if o.rho is None else np.asarray(o.rho, dtype=float))
-            controller = OutputFeedbackNN(gains, reference, network=network, theta0=theta0,
-                                          observer=HighGainObserver(o.lambda1, rho), pi0=pi0)
+            rho = (
+                default_rho(o.lambda1, plant, reference, sim.duration, gains.K1, dt)
+                if o.rho is None
+                else np.asarray(o.rho, dtype=float)
+            )
+            controller = OutputFeedbackNN(
+                gains, reference, network=network, theta0=theta0, observer=HighGainObserver(o.lambda1, rho), pi0=pi0
+            )
     layout = scenario.network.layout if scenario.network is not None else None
     chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
-    return Setup(scenario.name or path.stem, path, plant, controller, q0, dq0, scenario.simulation, layout,
-                 chosen, reference_peaks)
+    return Setup(
+        scenario.name or path.stem,
+        path,
+        plant,
+        controller,
+        q0,
+        dq0,
+        scenario.simulation,
+        layout,
+        chosen,
+        reference_peaks,
+    )
 
 
 def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
@@ -179,11 +211,11 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
     return tj.cartesian_reference(r, plant, seed, path)
 
 
-def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1,
-                dt: float = 0.0) -> np.ndarray:
+def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:
     """The observer's rho per joint [s] when the gains file gives none: lambda1 M_eff / (4 K1_i),
     half the rate rule's limit (:mod:`armbound.sim.rates`), with M_eff the lightest 1 / (M^-1)_ii
-    along the reference (the joint's inertia with the others free), kept within [max(1e-5, dt), 1e-2] s (``dt`` [s]: the control period of a sampled
+    along the reference (the joint's inertia with the others free), kept within [max(1e-5, dt),
+    1e-2] s (``dt`` [s]: the control period of a sampled
     run, 0 in continuous time)."""
     from ..sim.rates import OBSERVER_LIMIT, lightest_inertia
 
@@ -201,8 +233,13 @@ def _check_widths(network, net, path: Path) -> None:
     if network.n_nodes > 1 and bad.any():
         key = "network.eta2" if net.eta2 is not None else "network.width"
         value = net.eta2 if net.eta2 is not None else net.width
-        raise ConfigError(path, key, f"gives a squared width eta^2 = {eta2[bad][0]:.3g}, which double precision "
-                          "cannot use (it must be finite and > 0, and so must 1 / eta^2)", value)
+        raise ConfigError(
+            path,
+            key,
+            f"gives a squared width eta^2 = {eta2[bad][0]:.3g}, which double precision "
+            "cannot use (it must be finite and > 0, and so must 1 / eta^2)",
+            value,
+        )
 
 
 def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):
@@ -218,15 +255,27 @@ def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration:
     except NetworkFileError as exc:
         raise ConfigError(path, "network.load", f"{where}: {exc}", net.load) from None
     if stored.joint_names != list(plant.joint_names):
-        raise ConfigError(path, "network.load", f"{where} was learned on the joints {stored.joint_names} "
-                          f"({stored.robot}); this robot has {list(plant.joint_names)}", net.load)
+        raise ConfigError(
+            path,
+            "network.load",
+            f"{where} was learned on the joints {stored.joint_names} "
+            f"({stored.robot}); this robot has {list(plant.joint_names)}",
+            net.load,
+        )
     if stored.network.z_dim != 6 * plant.n:
-        raise ConfigError(path, "network.load", f"{where} reads a Z of {stored.network.z_dim} entries; "
-                          f"this robot's Z has {6 * plant.n}", net.load)
+        raise ConfigError(
+            path,
+            "network.load",
+            f"{where} reads a Z of {stored.network.z_dim} entries; this robot's Z has {6 * plant.n}",
+            net.load,
+        )
     resolved = net.resolved()
     network = replace(stored.network, varsigma=float(resolved.varsigma), signal=resolved.signal)
-    gamma = (default_gamma(resolved, network, reference, plant.n, duration, K1) if net.gamma is None
-             else np.asarray(net.gamma, dtype=float))
+    gamma = (
+        default_gamma(resolved, network, reference, plant.n, duration, K1)
+        if net.gamma is None
+        else np.asarray(net.gamma, dtype=float)
+    )
     return replace(network, gamma=gamma), stored.theta
 
 
@@ -240,18 +289,33 @@ def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
     for i, name in enumerate(plant.joint_names):
         effort = plant.effort_limit[i]
         if not (np.isfinite(effort) and effort > 0):
-            found.add(ConfigError(path, "controller.mu_plus",
-                                  f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})"))
+            found.add(
+                ConfigError(
+                    path,
+                    "controller.mu_plus",
+                    f"is needed: joint {name!r} has no effort limit in the URDF ({effort:g})",
+                )
+            )
         elif derived[i] <= 0:
             if c.K1 is None:
-                found.add(ConfigError(path, "controller.K1",
-                                      f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
-                                      f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
-                                      f"effort limit {effort:g}: give K1, or a reference that needs less torque"))
+                found.add(
+                    ConfigError(
+                        path,
+                        "controller.K1",
+                        f"is left out, and the gain rule's K1[{i}] = {k1[i]:.3g} (at least 1.25 x the "
+                        f"gravity along the reference, less 1) leaves no budget within joint {name!r}'s "
+                        f"effort limit {effort:g}: give K1, or a reference that needs less torque",
+                    )
+                )
             else:
-                found.add(ConfigError(path, f"controller.K1[{i}]",
-                                      f"leaves no budget within joint {name!r}'s effort limit {effort:g}: "
-                                      f"needs 1 + K1 < effort", float(k1[i])))
+                found.add(
+                    ConfigError(
+                        path,
+                        f"controller.K1[{i}]",
+                        f"leaves no budget within joint {name!r}'s effort limit {effort:g}: needs 1 + K1 < effort",
+                        float(k1[i]),
+                    )
+                )
     found.raise_any()
     mu_plus = c.mu_plus if c.mu_plus is not None else derived
     mu_minus = c.mu_minus if c.mu_minus is not None else -derived
@@ -275,10 +339,14 @@ def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
     found = Collector()
     for i, name in enumerate(plant.joint_names):
         if not plant.lower[i] <= q0[i] <= plant.upper[i]:
-            found.add(ConfigError(
-                path, f"initial.q[{i}]",
-                f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]", float(q0[i]),
-            ))
+            found.add(
+                ConfigError(
+                    path,
+                    f"initial.q[{i}]",
+                    f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]",
+                    float(q0[i]),
+                )
+            )
     found.raise_any()
 
 

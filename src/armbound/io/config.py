@@ -91,8 +91,10 @@ REFERENCE_KEYS = {
     "sinusoid": ({"amplitude", "omega", "phase", "offset"}, {"amplitude", "omega"}),
     "waypoints": ({"points", "times", "durations", "interpolation", "dwell", "repeat"}, {"points"}),
     "file": ({"path", "repeat"}, {"path"}),
-    "cartesian": ({"frame", "positions", "orientations", "times", "durations", "interpolation", "dwell",
-                   "repeat"}, {"frame", "positions"}),
+    "cartesian": (
+        {"frame", "positions", "orientations", "times", "durations", "interpolation", "dwell", "repeat"},
+        {"frame", "positions"},
+    ),
 }
 
 
@@ -107,7 +109,6 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: effort - 1 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
-
 
 
 InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
@@ -163,7 +164,7 @@ class NetworkSection(_Section):
     max_nodes: Annotated[int, Field(gt=0, le=1 << 16)] = 1 << 16
     """Refuse layouts with more nodes than this (memory: n * l weights)."""
 
-    def resolved(self) -> "NetworkSection":
+    def resolved(self) -> NetworkSection:
         """The section with the layout-dependent defaults filled in."""
         grid = self.layout == "grid"
         upd = {}
@@ -233,6 +234,7 @@ class SimulationSection(_Section):
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
     """seed of the measurement noise"""
+
     @model_validator(mode="before")
     @classmethod
     def _output_dt_follows_the_control_rate(cls, data: Any) -> Any:
@@ -312,8 +314,12 @@ def validate_scenario(raw: dict, path: Path) -> Scenario:
         meant: dict[int, str] = {}  # an unknown key that is a misspelling of a missing one
         for m in [e for e in errs if e["type"] == "missing"]:
             for u in unknown:
-                if (u["loc"][:-1] == m["loc"][:-1] and isinstance(u["loc"][-1], str) and isinstance(m["loc"][-1], str)
-                        and difflib.SequenceMatcher(None, u["loc"][-1], m["loc"][-1]).ratio() >= 0.6):
+                if (
+                    u["loc"][:-1] == m["loc"][:-1]
+                    and isinstance(u["loc"][-1], str)
+                    and isinstance(m["loc"][-1], str)
+                    and difflib.SequenceMatcher(None, u["loc"][-1], m["loc"][-1]).ratio() >= 0.6
+                ):
                     meant[id(u)] = m["loc"][-1]
                     m["type"] = "explained"
         found = []
@@ -338,14 +344,17 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
     allowed, needed = REFERENCE_KEYS[r.kind]
     given = set(r.model_fields_set) - {"kind"}
     for key in sorted(given - allowed):
-        raise ConfigError(path, f"reference.{key}", f"is not a key of reference.kind = {r.kind!r} "
-                          f"(its keys: {', '.join(sorted(allowed))})", getattr(r, key))
+        raise ConfigError(
+            path,
+            f"reference.{key}",
+            f"is not a key of reference.kind = {r.kind!r} (its keys: {', '.join(sorted(allowed))})",
+            getattr(r, key),
+        )
     for key in sorted(needed - given):
         raise ConfigError(path, f"reference.{key}", f"is required for reference.kind = {r.kind!r}")
     if r.kind in ("waypoints", "cartesian"):
         if (r.times is None) == (r.durations is None):
-            raise ConfigError(path, "reference.times", "give exactly one of reference.times and "
-                              "reference.durations")
+            raise ConfigError(path, "reference.times", "give exactly one of reference.times and reference.durations")
         pts = r.points if r.kind == "waypoints" else r.positions
         key = "reference.points" if r.kind == "waypoints" else "reference.positions"
         if len(pts) < 2:
@@ -356,39 +365,56 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
             raise ConfigError(path, f"{key}[{bad}]", "must be [x, y, z] in m", pts[bad])
         if len(widths) > 1:
             bad = next(i for i, p in enumerate(pts) if len(p) != len(pts[0]))
-            raise ConfigError(path, f"{key}[{bad}]", f"has {len(pts[bad])} entries, the first point "
-                              f"{len(pts[0])}", pts[bad])
+            raise ConfigError(
+                path, f"{key}[{bad}]", f"has {len(pts[bad])} entries, the first point {len(pts[0])}", pts[bad]
+            )
         if r.times is not None:
             if len(r.times) != len(pts):
-                raise ConfigError(path, "reference.times", f"has {len(r.times)} entries for {len(pts)} points",
-                                  r.times)
+                raise ConfigError(path, "reference.times", f"has {len(r.times)} entries for {len(pts)} points", r.times)
             for i in range(1, len(r.times)):
                 if not r.times[i] > r.times[i - 1]:
-                    raise ConfigError(path, f"reference.times[{i}]", f"must be above the time before it, "
-                                      f"{r.times[i - 1]:g} s", r.times[i])
+                    raise ConfigError(
+                        path,
+                        f"reference.times[{i}]",
+                        f"must be above the time before it, {r.times[i - 1]:g} s",
+                        r.times[i],
+                    )
         elif len(r.durations) != len(pts) - 1:
-            raise ConfigError(path, "reference.durations", f"has {len(r.durations)} entries for "
-                              f"{len(pts) - 1} segments", r.durations)
+            raise ConfigError(
+                path, "reference.durations", f"has {len(r.durations)} entries for {len(pts) - 1} segments", r.durations
+            )
         if isinstance(r.dwell, list) and len(r.dwell) != len(pts):
             raise ConfigError(path, "reference.dwell", f"has {len(r.dwell)} entries for {len(pts)} points", r.dwell)
         if r.dwell is not None and r.interpolation == "spline":
-            raise ConfigError(path, "reference.dwell", "needs interpolation = 'quintic' (a spline does "
-                              "not rest at its points)", r.dwell)
+            raise ConfigError(
+                path,
+                "reference.dwell",
+                "needs interpolation = 'quintic' (a spline does not rest at its points)",
+                r.dwell,
+            )
         if r.orientations is not None and len(r.orientations) != len(pts):
-            raise ConfigError(path, "reference.orientations", f"has {len(r.orientations)} entries for "
-                              f"{len(pts)} positions", r.orientations)
+            raise ConfigError(
+                path,
+                "reference.orientations",
+                f"has {len(r.orientations)} entries for {len(pts)} positions",
+                r.orientations,
+            )
         if r.orientations is not None:
             for i, o in enumerate(r.orientations):
                 if len(o) != 3:
-                    raise ConfigError(path, f"reference.orientations[{i}]", "must be roll-pitch-yaw [rad], "
-                                      "3 values", o)
+                    raise ConfigError(path, f"reference.orientations[{i}]", "must be roll-pitch-yaw [rad], 3 values", o)
         if r.repeat:
             last = pts[-1] if r.kind == "waypoints" else pts[-1]
             if any(abs(a - b) > 1e-9 for a, b in zip(pts[0], last)) or (
-                    r.orientations is not None and any(abs(a - b) > 1e-9
-                                                       for a, b in zip(r.orientations[0], r.orientations[-1]))):
-                raise ConfigError(path, f"{key}[{len(pts) - 1}]", "with repeat = true the path must close: "
-                                  "its last point must equal its first", pts[-1])
+                r.orientations is not None
+                and any(abs(a - b) > 1e-9 for a, b in zip(r.orientations[0], r.orientations[-1]))
+            ):
+                raise ConfigError(
+                    path,
+                    f"{key}[{len(pts) - 1}]",
+                    "with repeat = true the path must close: its last point must equal its first",
+                    pts[-1],
+                )
 
 
 #: The smallest rtol a double-precision step can honour: 10 machine epsilons.
@@ -397,8 +423,12 @@ MIN_RTOL = 10 * float(np.finfo(float).eps)
 
 def _check_sections(s: Scenario, path: Path) -> None:
     if s.simulation.rtol < MIN_RTOL:
-        raise ConfigError(path, "simulation.rtol", f"is below what double precision resolves; at least "
-                          f"{MIN_RTOL:.2g} (10 machine epsilons)", s.simulation.rtol)
+        raise ConfigError(
+            path,
+            "simulation.rtol",
+            f"is below what double precision resolves; at least {MIN_RTOL:.2g} (10 machine epsilons)",
+            s.simulation.rtol,
+        )
     if s.name is not None:
         from .outdir import check_name
 
@@ -411,8 +441,12 @@ def _check_sections(s: Scenario, path: Path) -> None:
         twice = next(j for j in locked if locked.count(j) > 1)
         raise ConfigError(path, "robot.locked_joints", f"names {twice!r} twice", locked)
     if (s.robot.urdf is None) == (s.robot.name is None):
-        raise ConfigError(path, "robot", "give exactly one of robot.urdf (a file) and robot.name "
-                          "(an example-robot-data robot)", {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v})
+        raise ConfigError(
+            path,
+            "robot",
+            "give exactly one of robot.urdf (a file) and robot.name (an example-robot-data robot)",
+            {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v},
+        )
     kind = s.controller.kind
     if kind == "model_based" and s.network is not None:
         raise ConfigError(path, "network", "is not used by controller.kind = 'model_based'; remove it")
@@ -428,63 +462,101 @@ def _check_sections(s: Scenario, path: Path) -> None:
             raise ConfigError(path, "network.inputs", "names an input twice", net.inputs)
         needed, unused = (("levels", "eta2"), ("nodes", "width", "seed")) if net.layout == "grid" else ((), ("levels",))
         if net.gamma is not None and net.learning_rate is not None:
-            raise ConfigError(path, "network.learning_rate", "sets gamma when gamma is absent; give one "
-                              "of network.gamma and network.learning_rate", net.learning_rate)
+            raise ConfigError(
+                path,
+                "network.learning_rate",
+                "sets gamma when gamma is absent; give one of network.gamma and network.learning_rate",
+                net.learning_rate,
+            )
         if net.design == "high_gain" and net.learning_rate is not None:
-            raise ConfigError(path, "network.learning_rate", "is not used by network.design = 'high_gain'",
-                              net.learning_rate)
+            raise ConfigError(
+                path, "network.learning_rate", "is not used by network.design = 'high_gain'", net.learning_rate
+            )
         for key in needed:
             if getattr(net, key) is None:
                 raise ConfigError(path, f"network.{key}", f"is required for network.layout = {net.layout!r}")
         for key in unused:
             if key in net.model_fields_set:
-                raise ConfigError(path, f"network.{key}", f"is not used by network.layout = {net.layout!r}",
-                                  getattr(net, key))
+                raise ConfigError(
+                    path, f"network.{key}", f"is not used by network.layout = {net.layout!r}", getattr(net, key)
+                )
         if net.load is not None:
-            for key in sorted(net.model_fields_set - {"load", "gamma", "varsigma", "max_nodes", "design",
-                                                      "learning_rate", "signal"}):
-                raise ConfigError(path, f"network.{key}", "is not used with network.load (the file "
-                                  "defines the network and its weights)", getattr(net, key))
+            for key in sorted(
+                net.model_fields_set - {"load", "gamma", "varsigma", "max_nodes", "design", "learning_rate", "signal"}
+            ):
+                raise ConfigError(
+                    path,
+                    f"network.{key}",
+                    "is not used with network.load (the file defines the network and its weights)",
+                    getattr(net, key),
+                )
         if net.layout != "halton" and "seed" in net.model_fields_set:
             raise ConfigError(path, "network.seed", f"is not used by network.layout = {net.layout!r}", net.seed)
     if s.simulation.engine == "fast" and s.simulation.method != "RK45":
         raise ConfigError(
-            path, "simulation.method",
+            path,
+            "simulation.method",
             "the fast engine implements RK45 (Dormand-Prince 5(4)) only; set simulation.engine = 'scipy'",
             s.simulation.method,
         )
     if s.simulation.engine == "implicit" and "method" in s.simulation.model_fields_set:
         raise ConfigError(
-            path, "simulation.method",
-            "applies to simulation.engine = 'scipy' (and 'fast', which is RK45); the implicit engine is "
-            "RODAS4", s.simulation.method,
+            path,
+            "simulation.method",
+            "applies to simulation.engine = 'scipy' (and 'fast', which is RK45); the implicit engine is RODAS4",
+            s.simulation.method,
         )
     sim = s.simulation
     if sim.mode == "continuous":
-        for key in ("control_rate", "noise_q", "seed", "velocity", "velocity_filter", "quantization_q",
-                    "delay_samples"):
+        for key in (
+            "control_rate",
+            "noise_q",
+            "seed",
+            "velocity",
+            "velocity_filter",
+            "quantization_q",
+            "delay_samples",
+        ):
             if key in sim.model_fields_set:
-                raise ConfigError(path, f"simulation.{key}", "applies to simulation.mode = 'sampled' only",
-                                  getattr(sim, key))
+                raise ConfigError(
+                    path, f"simulation.{key}", "applies to simulation.mode = 'sampled' only", getattr(sim, key)
+                )
     else:
         of = s.controller.kind == "output_feedback"
         if of and sim.velocity not in (None, "observer"):
-            raise ConfigError(path, "simulation.velocity", "output_feedback estimates the velocity with its "
-                              "observer; use 'observer' or leave it out", sim.velocity)
+            raise ConfigError(
+                path,
+                "simulation.velocity",
+                "output_feedback estimates the velocity with its observer; use 'observer' or leave it out",
+                sim.velocity,
+            )
         if not of and sim.velocity == "observer":
-            raise ConfigError(path, "simulation.velocity", "needs the observer of controller.kind = "
-                              "'output_feedback'; use 'measured' or 'difference'", sim.velocity)
+            raise ConfigError(
+                path,
+                "simulation.velocity",
+                "needs the observer of controller.kind = 'output_feedback'; use 'measured' or 'difference'",
+                sim.velocity,
+            )
         if sim.velocity_filter is not None and sim.velocity != "difference":
-            raise ConfigError(path, "simulation.velocity_filter", "applies to simulation.velocity = "
-                              "'difference' only", sim.velocity_filter)
+            raise ConfigError(
+                path,
+                "simulation.velocity_filter",
+                "applies to simulation.velocity = 'difference' only",
+                sim.velocity_filter,
+            )
         ratio = sim.output_dt * sim.control_rate
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ConfigError(path, "simulation.output_dt",
-                              f"must be a whole number of control periods (1 / {sim.control_rate:g} s)",
-                              sim.output_dt)
+            raise ConfigError(
+                path,
+                "simulation.output_dt",
+                f"must be a whole number of control periods (1 / {sim.control_rate:g} s)",
+                sim.output_dt,
+            )
     if s.simulation.output_dt > s.simulation.duration:
         raise ConfigError(
-            path, "simulation.output_dt", f"exceeds simulation.duration = {s.simulation.duration}",
+            path,
+            "simulation.output_dt",
+            f"exceeds simulation.duration = {s.simulation.duration}",
             s.simulation.output_dt,
         )
 
@@ -510,8 +582,11 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
             vectors["observer.rho"] = s.observer.rho
         vectors["observer.pi1"] = s.observer.pi1
         vectors["observer.pi2"] = s.observer.pi2
-    wrong = [ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
-             for key, v in vectors.items() if v is not None and len(v) != n]
+    wrong = [
+        ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
+        for key, v in vectors.items()
+        if v is not None and len(v) != n
+    ]
     if wrong:
         raise wrong[0] if len(wrong) == 1 else ConfigErrors(wrong)
     net = s.network.resolved() if s.network is not None else None
@@ -521,7 +596,8 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
             nodes = len(net.levels) ** d
             if nodes > net.max_nodes:
                 raise ConfigError(
-                    path, "network.levels",
+                    path,
+                    "network.levels",
                     f"gives {len(net.levels)}^{d} = {nodes} nodes, above network.max_nodes = "
                     f"{net.max_nodes}; use layout = 'halton' or 'reference', or fewer inputs",
                     net.levels,

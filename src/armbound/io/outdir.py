@@ -90,7 +90,8 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
             if mark is None:
                 raise InputError(
                     f"{flag} {folder}: folder is not empty and armbound did not create it (no {MARKER} "
-                    "marker); armbound writes only into a new or empty folder or one of its own")
+                    "marker); armbound writes only into a new or empty folder or one of its own"
+                )
             if resume and mark.get("kind") == kind:
                 pass
             elif overwrite:
@@ -110,8 +111,9 @@ def prepare(folder: Path, kind: str, overwrite: bool, flag: str = "--out", resum
         probe.write_bytes(b"armbound")
         probe.unlink()
     except OSError as exc:
-        raise InputError(f"{flag} {folder}: cannot create or write the folder: "
-                            f"{exc.strerror or exc.__class__.__name__}") from None
+        raise InputError(
+            f"{flag} {folder}: cannot create or write the folder: {exc.strerror or exc.__class__.__name__}"
+        ) from None
 
 
 def lock(folder: Path) -> None:

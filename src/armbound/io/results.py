@@ -14,10 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from ..sim.simulation import SimulationResult
 from ..viz import plots
 from .build import Setup
-from ..sim.simulation import SimulationResult
-
 
 #: The default evaluation window is the last this many seconds of the run, or its second half
 #: when the run is shorter than twice that (a learning run is judged where it has learned).
@@ -40,8 +39,9 @@ def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | No
 NEAR_BOUND = 0.9
 
 
-def compute_metrics(setup: Setup, result: SimulationResult,
-                    window: tuple[float, float] | None = None) -> dict[str, Any]:
+def compute_metrics(
+    setup: Setup, result: SimulationResult, window: tuple[float, float] | None = None
+) -> dict[str, Any]:
     """Per-joint RMS and max ``|z1|`` over the window, torque range against the bounds, timing.
 
     All values are plain Python floats/lists, ready for JSON.
@@ -56,38 +56,59 @@ def compute_metrics(setup: Setup, result: SimulationResult,
     any_sample = len(tr.t) > 0
     for i, name in enumerate(plant.joint_names):
         mu = tr.mu[:, i] if any_sample else np.full(1, np.nan)
-        joints.append({
-            "name": name,
-            "unit": plant.joint_units[i],
-            "rms_z1": float(np.sqrt(np.mean(z1[:, i] ** 2))) if has_window else None,
-            "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
-            "torque_min": float(mu.min()),
-            "torque_max": float(mu.max()),
-            "bound_lower": float(result.torque_lower[i]),
-            "bound_upper": float(result.torque_upper[i]),
-            "effort_limit": float(plant.effort_limit[i]),
-            "peak_abs_torque": float(np.abs(mu).max()),
-            "peak_over_effort": (float(np.abs(mu).max() / plant.effort_limit[i])
-                                 if plant.effort_limit[i] > 0 else None),
-            "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
-            "near_bound_fraction": (float(np.mean((tr.mu[m, i] > NEAR_BOUND * result.torque_upper[i])
-                                                  | (tr.mu[m, i] < NEAR_BOUND * result.torque_lower[i])))
-                                    if has_window else None),
-            "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
-        })
+        joints.append(
+            {
+                "name": name,
+                "unit": plant.joint_units[i],
+                "rms_z1": float(np.sqrt(np.mean(z1[:, i] ** 2))) if has_window else None,
+                "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
+                "torque_min": float(mu.min()),
+                "torque_max": float(mu.max()),
+                "bound_lower": float(result.torque_lower[i]),
+                "bound_upper": float(result.torque_upper[i]),
+                "effort_limit": float(plant.effort_limit[i]),
+                "peak_abs_torque": float(np.abs(mu).max()),
+                "peak_over_effort": (
+                    float(np.abs(mu).max() / plant.effort_limit[i]) if plant.effort_limit[i] > 0 else None
+                ),
+                "within_bounds": bool(mu.min() >= result.torque_lower[i] and mu.max() <= result.torque_upper[i]),
+                "near_bound_fraction": (
+                    float(
+                        np.mean(
+                            (tr.mu[m, i] > NEAR_BOUND * result.torque_upper[i])
+                            | (tr.mu[m, i] < NEAR_BOUND * result.torque_lower[i])
+                        )
+                    )
+                    if has_window
+                    else None
+                ),
+                "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
+            }
+        )
     st = result.stats
     net = getattr(setup.controller, "network", None)
-    network = None if net is None else {
-        "layout": setup.layout or "custom", "nodes": int(net.n_nodes), "inputs": int(net.n_inputs),
-        "normalize": bool(net.normalize), "gamma": [float(g) for g in net.gamma],
-        "varsigma": float(net.varsigma),
-    }
+    network = (
+        None
+        if net is None
+        else {
+            "layout": setup.layout or "custom",
+            "nodes": int(net.n_nodes),
+            "inputs": int(net.n_inputs),
+            "normalize": bool(net.normalize),
+            "gamma": [float(g) for g in net.gamma],
+            "varsigma": float(net.varsigma),
+        }
+    )
     c = setup.controller
     obs = getattr(c, "observer", None)
-    gains = {"K": c.gains.K.tolist(), "K1": c.gains.K1.tolist(), "mu_plus": c.gains.mu_plus.tolist(),
-             "mu_minus": c.gains.mu_minus.tolist(),
-             "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),
-             "chosen_by_rule": list(getattr(setup, "chosen", []))}
+    gains = {
+        "K": c.gains.K.tolist(),
+        "K1": c.gains.K1.tolist(),
+        "mu_plus": c.gains.mu_plus.tolist(),
+        "mu_minus": c.gains.mu_minus.tolist(),
+        "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),
+        "chosen_by_rule": list(getattr(setup, "chosen", [])),
+    }
     ref = c.reference
     reference = {"kind": type(ref).__name__, **(getattr(setup, "reference_peaks", None) or {})}
     ee = None
@@ -102,8 +123,15 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "gains_file": str(setup.source) if setup.source else None,
         "controller": setup.controller.kind,
         "robot": plant.source,
-        "robot_model": ({"urdf": str(plant.urdf_path), "package_dirs": list(plant.package_dirs),
-                         "locked_joints": list(plant.locked_joints)} if plant.urdf_path else None),
+        "robot_model": (
+            {
+                "urdf": str(plant.urdf_path),
+                "package_dirs": list(plant.package_dirs),
+                "locked_joints": list(plant.locked_joints),
+            }
+            if plant.urdf_path
+            else None
+        ),
         "gains": gains,
         "reference": reference,
         **({"ee_position_error": ee} if ee is not None else {}),
@@ -116,9 +144,18 @@ def compute_metrics(setup: Setup, result: SimulationResult,
         "joints": joints,
         "within_bounds": all(j["within_bounds"] for j in joints),
         "wall_time_s": result.wall_time,
-        "solver": {"engine": st.engine, "method": st.method, "rtol": st.rtol, "atol": st.atol, "rhs_calls": st.nfev,
-                   "jacobian_calls": st.njev, "steps": st.steps, "rejected_steps": st.rejected, "min_step_s": float(st.min_step) if st.steps else None,
-                   "max_step_s": float(st.max_step) if st.steps else None},
+        "solver": {
+            "engine": st.engine,
+            "method": st.method,
+            "rtol": st.rtol,
+            "atol": st.atol,
+            "rhs_calls": st.nfev,
+            "jacobian_calls": st.njev,
+            "steps": st.steps,
+            "rejected_steps": st.rejected,
+            "min_step_s": float(st.min_step) if st.steps else None,
+            "max_step_s": float(st.max_step) if st.steps else None,
+        },
     }
 
 
@@ -178,9 +215,15 @@ def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
     return c.theta(result.final_state[2 * setup.plant.n :]).copy()
 
 
-def write_run(folder: Path, setup: Setup, result: SimulationResult,
-              metrics: dict[str, Any], figures: bool = True, motion: bool = True,
-              figure_format: str = "png") -> list[Path]:
+def write_run(
+    folder: Path,
+    setup: Setup,
+    result: SimulationResult,
+    metrics: dict[str, Any],
+    figures: bool = True,
+    motion: bool = True,
+    figure_format: str = "png",
+) -> list[Path]:
     """Write the run folder; returns the files written. Each file is written atomically.
 
     ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
@@ -218,8 +261,10 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
     if weights is not None:
         from ..control.netfile import network_bytes
 
-        _atomic_write(folder / "network.npz", network_bytes(setup.controller.network, weights,
-                                                            setup.plant.source, setup.plant.joint_names))
+        _atomic_write(
+            folder / "network.npz",
+            network_bytes(setup.controller.network, weights, setup.plant.source, setup.plant.joint_names),
+        )
         written.append(folder / "network.npz")
 
     if setup.source is not None:
@@ -241,11 +286,25 @@ def write_run(folder: Path, setup: Setup, result: SimulationResult,
         from ..viz import viewer
 
         try:
-            m = viewer.Motion(tr.t, tr.q, tr.q_d, tr.mu, result.torque_lower, result.torque_upper,
-                              metrics["robot_model"], setup.name) if metrics.get("robot_model") else None
+            m = (
+                viewer.Motion(
+                    tr.t,
+                    tr.q,
+                    tr.q_d,
+                    tr.mu,
+                    result.torque_lower,
+                    result.torque_upper,
+                    metrics["robot_model"],
+                    setup.name,
+                )
+                if metrics.get("robot_model")
+                else None
+            )
             if m is None:
-                print(f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
-                      file=sys.stderr)
+                print(
+                    f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
+                    file=sys.stderr,
+                )
             else:
                 html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
                 _atomic_write(folder / "motion.html", html.encode())

@@ -79,85 +79,82 @@ K1 = [10.0, 10.0]     # [N m], one per joint
 SECTION_NOTES = {
     "": "Keys at the top of the file, before any section.",
     "robot": "Required. Give exactly one of `robot.urdf` (a file) and `robot.name` (an "
-             "example-robot-data robot); see [robots.md](robots.md) for what armbound checks in a "
-             "URDF and which robots it can drive (`armbound robots`).",
+    "example-robot-data robot); see [robots.md](robots.md) for what armbound checks in a "
+    "URDF and which robots it can drive (`armbound robots`).",
     "initial": "Optional. The run starts at x1(0) = q, x2(0) = dq.",
     "reference": "Required. The joint reference q_d(t), with q_d' and q_d'' exact; see "
-                 "[references.md](references.md). Each kind takes only its own keys (table "
-                 "below), and a key of another kind is an error. Before the run the whole "
-                 "reference is checked against the URDF's position and velocity limits.",
+    "[references.md](references.md). Each kind takes only its own keys (table "
+    "below), and a key of another kind is an error. Before the run the whole "
+    "reference is checked against the URDF's position and velocity limits.",
     "controller": "Required. The bounded control law and its gains; see "
-                  "[method.md](method.md#the-control-law). Each joint's torque stays inside "
-                  "[-(1 + K1_i + |mu_minus_i|), 1 + K1_i + mu_plus_i] for any state. Leave `K` "
-                  "and `K1` out and [the gain rule](method.md#the-gain-rule) chooses them per "
-                  "joint from the URDF; `armbound run` prints what it chose, and metrics.json "
-                  "records it under `gains`.",
-    "network": "Required for `controller.kind = \"state_feedback\"` and `\"output_feedback\"`, an "
-               "error for `\"model_based\"`. An empty `[network]` section is the default design. "
-               "See [learning.md](learning.md) for what the designs do and measure.",
-    "observer": "Required for `controller.kind = \"output_feedback\"`, an error for the other "
-                "kinds. The high-gain observer rho pi1' = pi2, rho pi2' = -lambda1 pi2 - pi1 + q, "
-                "with q'_hat = pi2 / rho ([method.md](method.md#the-control-law)).",
+    "[method.md](method.md#the-control-law). Each joint's torque stays inside "
+    "[-(1 + K1_i + |mu_minus_i|), 1 + K1_i + mu_plus_i] for any state. Leave `K` "
+    "and `K1` out and [the gain rule](method.md#the-gain-rule) chooses them per "
+    "joint from the URDF; `armbound run` prints what it chose, and metrics.json "
+    "records it under `gains`.",
+    "network": 'Required for `controller.kind = "state_feedback"` and `"output_feedback"`, an '
+    'error for `"model_based"`. An empty `[network]` section is the default design. '
+    "See [learning.md](learning.md) for what the designs do and measure.",
+    "observer": 'Required for `controller.kind = "output_feedback"`, an error for the other '
+    "kinds. The high-gain observer rho pi1' = pi2, rho pi2' = -lambda1 pi2 - pi1 + q, "
+    "with q'_hat = pi2 / rho ([method.md](method.md#the-control-law)).",
     "simulation": "Required. The keys `control_rate`, `velocity`, `velocity_filter`, "
-                  "`quantization_q`, `delay_samples`, `noise_q` and `seed` apply to "
-                  "`mode = \"sampled\"` only, and are errors in continuous mode; see "
-                  "[method.md](method.md#sampled-data-mode). Before the run armbound also budgets "
-                  "what the values imply: at most 2 GiB of output samples and at most 1e8 steps "
-                  "forced by `max_step` or control periods ([errors.md](errors.md)).",
+    "`quantization_q`, `delay_samples`, `noise_q` and `seed` apply to "
+    '`mode = "sampled"` only, and are errors in continuous mode; see '
+    "[method.md](method.md#sampled-data-mode). Before the run armbound also budgets "
+    "what the values imply: at most 2 GiB of output samples and at most 1e8 steps "
+    "forced by `max_step` or control periods ([errors.md](errors.md)).",
 }
 
 #: Sentences added to a key's description: rules checked across keys, and what a docstring
 #: leaves out. Keyed by the dotted key; a key the schema does not have is an error.
 KEY_NOTES = {
     "name": "The scenario name; it names the run folder (default: the file's stem). It must be a "
-            "name, not a path: no `/` or `\\`, not `.` or `..`, no control character, at most 200 "
-            "characters.",
+    "name, not a path: no `/` or `\\`, not `.` or `..`, no control character, at most 200 "
+    "characters.",
     "description": "Free text.",
     "robot.name": "An unknown name gets the list of known ones.",
     "initial.q": "It must lie within the URDF joint limits.",
-    "reference.kind": "See [references.md](references.md) and the table of each kind's keys "
-                      "below.",
+    "reference.kind": "See [references.md](references.md) and the table of each kind's keys below.",
     "reference.amplitude": "q_d,i = amplitude_i sin(omega_i t + phase_i) + offset_i.",
     "reference.points": "At least two.",
     "reference.times": "Give exactly one of `times` and `durations`.",
-    "reference.dwell": "Needs `interpolation = \"quintic\"`.",
+    "reference.dwell": 'Needs `interpolation = "quintic"`.',
     "reference.repeat": "Without it, the reference rests at its end.",
     "reference.path": "A CSV has a header of `t` and the joint names, with optional `<joint>.dq` "
-                      "and `<joint>.ddq` columns; an NPZ holds `t`, `q` and optionally `dq`, "
-                      "`ddq` and `joint_names`.",
+    "and `<joint>.ddq` columns; an NPZ holds `t`, `q` and optionally `dq`, "
+    "`ddq` and `joint_names`.",
     "reference.positions": "At least two.",
     "reference.orientations": "One per position.",
     "controller.K": "See [the gain rule](method.md#the-gain-rule).",
     "controller.kind": "`model_based`: eq. (23)-(25), with M, C and G from the model; "
-                       "`state_feedback`: (30)-(33), model-free; `output_feedback`: (41)-(46), "
-                       "model-free, with q' from the high-gain observer. See "
-                       "[method.md](method.md#the-control-law).",
+    "`state_feedback`: (30)-(33), model-free; `output_feedback`: (41)-(46), "
+    "model-free, with q' from the high-gain observer. See "
+    "[method.md](method.md#the-control-law).",
     "controller.mu_plus": "The upper bound is then the effort. A missing effort limit, or one "
-                          "below 1 + K1, is then an error.",
+    "below 1 + K1, is then an error.",
     "controller.mu_minus": "The lower bound is then minus the effort.",
-    "network.scaling": "q' and q_d' are scaled by amplitude x omega; the scales have floors of "
-                       "0.05.",
+    "network.scaling": "q' and q_d' are scaled by amplitude x omega; the scales have floors of 0.05.",
     "network.levels": "The paper's [-1, 1] gives l = 2^(4n) nodes.",
     "network.width": "An error for the grid layout. The spacing is 2 / l^(1/d) for `halton` and the median gap between "
-                     "consecutive centres for `reference`.",
+    "consecutive centres for `reference`.",
     "network.gamma": "Give at most one of `gamma` and `learning_rate`.",
     "network.learning_rate": "It is the rate at which the network's error along the path "
-                             "decays through the K1 z2 feedback. Not used by "
-                             "`design = \"high_gain\"`.",
+    "decays through the K1 z2 feedback. Not used by "
+    '`design = "high_gain"`.',
     "network.varsigma": "With 0, what is learned is kept.",
     "network.design": "See [learning.md](learning.md#why-the-default-design-learns).",
-    "network.signal": "The paper presets state `\"z2\"`.",
+    "network.signal": 'The paper presets state `"z2"`.',
     "network.load": "Only `gamma`, `learning_rate`, `varsigma`, `signal`, `design` and "
-                    "`max_nodes` may stand beside it: the file defines the network. It must have "
-                    "been learned on the same joints, in the same order. See "
-                    "[learning.md](learning.md#keeping-what-was-learned).",
+    "`max_nodes` may stand beside it: the file defines the network. It must have "
+    "been learned on the same joints, in the same order. See "
+    "[learning.md](learning.md#keeping-what-was-learned).",
     "network.theta0": "The initial value of every weight, theta_hat_i(0).",
     "observer.lambda1": "The observer's polynomial s^2 + lambda1 s + 1.",
     "observer.pi2": "pi2(0) (default zeros).",
     "simulation.engine": "See [method.md](method.md#integration-engines).",
-    "simulation.method": "An error with `engine = \"implicit\"`; the fast engine is RK45 only.",
-    "simulation.rtol": "The integrator's relative tolerance; at least 2.2e-15, 10 machine "
-                       "epsilons.",
+    "simulation.method": 'An error with `engine = "implicit"`; the fast engine is RK45 only.',
+    "simulation.rtol": "The integrator's relative tolerance; at least 2.2e-15, 10 machine epsilons.",
     "simulation.atol": "The integrator's absolute tolerance.",
     "simulation.max_step": "The largest integrator step (default unlimited).",
     "simulation.control_rate": "`output_dt` must be a whole number of control periods.",
@@ -179,9 +176,13 @@ def _docstrings(cls: type) -> dict[str, str]:
             continue
         body = ast.parse(source).body[0].body
         for stmt, nxt in zip(body, body[1:]):
-            if (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
-                    and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                    and isinstance(nxt.value.value, str)):
+            if (
+                isinstance(stmt, ast.AnnAssign)
+                and isinstance(stmt.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
                 out[stmt.target.id] = inspect.cleandoc(nxt.value.value)
     return out
 
@@ -225,8 +226,11 @@ def _bounds(items: list) -> str:
         text = f" {'<' if hi[0] == ')' else '<='} {_number(hi[1])}"
     if lengths != [None, None]:
         a, b = lengths
-        text += f", {a} to {b} entries" if a is not None and b is not None else (
-            f", at least {a} entries" if a is not None else f", at most {b} entries")
+        text += (
+            f", {a} to {b} entries"
+            if a is not None and b is not None
+            else (f", at least {a} entries" if a is not None else f", at most {b} entries")
+        )
     return text
 
 
@@ -315,7 +319,7 @@ def _sections() -> list[tuple[str, type[BaseModel] | None]]:
 
 
 def _section_model(tp: Any) -> type[BaseModel] | None:
-    for a in (typing.get_args(tp) or (tp,)):
+    for a in typing.get_args(tp) or (tp,):
         if isinstance(a, type) and issubclass(a, BaseModel):
             return a
     return None
@@ -363,8 +367,7 @@ def _reference_kinds() -> str:
 def _network_designs() -> str:
     """What each design and layout resolves the keys left out to."""
     keys = ["inputs", "scaling", "signal", "varsigma", "learning_rate", "nodes"]
-    lines = ["| `design`, `layout` | " + " | ".join(f"`{k}`" for k in keys) + " |",
-             "|---" * (len(keys) + 1) + "|"]
+    lines = ["| `design`, `layout` | " + " | ".join(f"`{k}`" for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for design in ("learning", "high_gain"):
         for layout in ("reference", "halton", "grid"):
             net = config.NetworkSection(design=design, layout=layout).resolved()
@@ -417,7 +420,7 @@ def render() -> str:
     per_joint = _per_joint_keys()
     out = [INTRO]
     sections = _sections()
-    for name, model in sections:
+    for name, _model in sections:
         title = "top-level keys" if not name else f"[{name}]"
         anchor = "top-level-keys" if not name else name
         out.append(f"- [`{title}`](#{anchor})" if name else f"- [{title}](#{anchor})")
@@ -438,13 +441,19 @@ def render() -> str:
             out.append("The keys each kind takes:\n")
             out.append(_reference_kinds() + "\n")
         if name == "network":
-            out.append(textwrap.fill(
-                "What the keys left out resolve to, for each design and layout. In `nodes`, \"-\" "
-                f"is {layouts.NODES_PER_PERIOD} centres per period of the slowest joint along the "
-                f"reference for `reference`, {HALTON_NODES} for `halton` and len(levels)^d for "
-                "`grid`, with d = n x the number of inputs; in `learning_rate`, \"-\" is `gamma` = "
-                f"{_number(layouts.HIGH_GAIN_GAMMA)} for every joint.", 96, break_on_hyphens=False,
-                break_long_words=False) + "\n")
+            out.append(
+                textwrap.fill(
+                    'What the keys left out resolve to, for each design and layout. In `nodes`, "-" '
+                    f"is {layouts.NODES_PER_PERIOD} centres per period of the slowest joint along the "
+                    f"reference for `reference`, {HALTON_NODES} for `halton` and len(levels)^d for "
+                    '`grid`, with d = n x the number of inputs; in `learning_rate`, "-" is `gamma` = '
+                    f"{_number(layouts.HIGH_GAIN_GAMMA)} for every joint.",
+                    96,
+                    break_on_hyphens=False,
+                    break_long_words=False,
+                )
+                + "\n"
+            )
             out.append(_network_designs() + "\n")
     return "\n".join(out).rstrip() + "\n"
 

@@ -22,11 +22,11 @@ The file is validated as ``armbound run`` would, before it is written.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 from ..errors import ArmboundError, StarterError
 
@@ -68,8 +68,9 @@ def resolve_target(target: str) -> Target:
     try:
         info = describe(target)
     except ValueError:
-        raise StarterError(f"{target}: neither a URDF file nor a robot of example-robot-data "
-                           f"(known: {', '.join(known_robots())})") from None
+        raise StarterError(
+            f"{target}: neither a URDF file nor a robot of example-robot-data (known: {', '.join(known_robots())})"
+        ) from None
     if info.problem is not None:
         raise StarterError(f"{target}: {info.problem}")
     return Target(target, info.urdf, info.package_dir, target, info.lock, info.note)
@@ -78,9 +79,9 @@ def resolve_target(target: str) -> Target:
 def load_plant(t: Target):
     from ..sim.plant import PinocchioPlant
 
-    return PinocchioPlant.from_urdf(t.urdf, locked_joints=t.lock,
-                                    package_dirs=[t.package_dir] if t.package_dir else [],
-                                    meshes_required=False)
+    return PinocchioPlant.from_urdf(
+        t.urdf, locked_joints=t.lock, package_dirs=[t.package_dir] if t.package_dir else [], meshes_required=False
+    )
 
 
 def _pose(plant, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -96,8 +97,7 @@ def _pose(plant, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     rng = np.random.default_rng(0)
     starts = [np.clip(np.zeros(plant.n), lo, hi), 0.5 * (lo + hi)]
     starts += [lo + (hi - lo) * rng.random(plant.n) for _ in range(4)]
-    best = min((minimize(cost, s, bounds=list(zip(lo, hi)), method="L-BFGS-B") for s in starts),
-               key=lambda r: r.fun)
+    best = min((minimize(cost, s, bounds=list(zip(lo, hi)), method="L-BFGS-B") for s in starts), key=lambda r: r.fun)
     return np.clip(best.x, lo, hi)
 
 
@@ -163,7 +163,7 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
         lines = [
             f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
             "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
-            "# (\"armbound init\"); `armbound inspect " + target + "` shows the robot's joints and limits.",
+            '# ("armbound init"); `armbound inspect ' + target + "` shows the robot's joints and limits.",
             f'name = "{t.label}"',
             f'description = "{t.label}, {controller.replace("_", "-")} control, bounds from the URDF efforts"',
             "",
@@ -190,7 +190,7 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
         ]
         if K is not None:
             lines += [
-                "# From the gain rule (docs/method.md, \"The gain rule\"): K1_i = max(min(0.5 effort_i, 250 M_ii),",
+                '# From the gain rule (docs/method.md, "The gain rule"): K1_i = max(min(0.5 effort_i, 250 M_ii),',
                 "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference.",
                 "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
                 f"K = {_vec(K)}   # [1/s]",
@@ -198,7 +198,8 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
             ]
         if mu is not None:
             lines += [
-                "# No effort limit in the URDF for " + ", ".join(names[i] for i in no_effort)
+                "# No effort limit in the URDF for "
+                + ", ".join(names[i] for i in no_effort)
                 + ": their budget is 1 + K1 (set it to the actuator's); the others' is effort - 1 - K1.",
                 f"mu_plus = {_vec(mu)}   # [N m] or [N]",
                 f"mu_minus = {_vec(-mu)}",
@@ -240,8 +241,9 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
     K, K1 = np.asarray(setup.controller.gains.K, float), np.asarray(setup.controller.gains.K1, float)
     from ..sim.rates import rule_gains
 
-    rule = rule_gains(setup.plant, setup.controller.reference, DURATION, None,
-                      2.0 if controller == "output_feedback" else None, None)
+    rule = rule_gains(
+        setup.plant, setup.controller.reference, DURATION, None, 2.0 if controller == "output_feedback" else None, None
+    )
     mu = None
     if no_effort:
         effort = plant.effort_limit
@@ -267,8 +269,10 @@ def inspect_text(target: str) -> str:
         jid = model.getJointId(name)
         kind = "continuous" if plant.continuous[i] else ("prismatic" if plant.joint_units[i] == "m" else "revolute")
         mass = float(model.inertias[jid].mass)
-        lines.append(f"{name:<24} {kind:<10} {plant.lower[i]:>9.4g} {plant.upper[i]:>9.4g} "
-                     f"{plant.velocity_limit[i]:>9.4g} {plant.effort_limit[i]:>8.4g} {mass:>10.4g}")
+        lines.append(
+            f"{name:<24} {kind:<10} {plant.lower[i]:>9.4g} {plant.upper[i]:>9.4g} "
+            f"{plant.velocity_limit[i]:>9.4g} {plant.effort_limit[i]:>8.4g} {mass:>10.4g}"
+        )
     total = sum(float(model.inertias[j].mass) for j in range(1, model.njoints))
     lines.append(f"moving mass: {total:.4g} kg")
     try:
@@ -282,8 +286,11 @@ def inspect_text(target: str) -> str:
     where = Path.cwd() / f"{t.label}.toml"
     setup = build(validate_scenario(tomllib.loads(text), where), where)
     g = setup.controller.gains
-    lines += ["", "the gains file `armbound init` writes (state feedback) gives:",
-              f"{'joint':<24} {'K [1/s]':>9} {'K1':>9} {'bound -':>10} {'bound +':>10}"]
+    lines += [
+        "",
+        "the gains file `armbound init` writes (state feedback) gives:",
+        f"{'joint':<24} {'K [1/s]':>9} {'K1':>9} {'bound -':>10} {'bound +':>10}",
+    ]
     for i, name in enumerate(plant.joint_names):
         lines.append(f"{name:<24} {g.K[i]:>9.4g} {g.K1[i]:>9.4g} {g.torque_lower[i]:>10.4g} {g.torque_upper[i]:>10.4g}")
     return "\n".join(lines)
@@ -302,5 +309,4 @@ def robots_text() -> str:
             ok.append(f"{name:<28} {len(info.controlled):>6}  {lock}" + (f"  ({info.note})" if info.note else ""))
         else:
             no.append(f"{name:<28} {info.problem}")
-    return "\n".join([f"{'robot':<28} {'joints':>6}  must be locked", *ok, "",
-                      "cannot be driven:", *no])
+    return "\n".join([f"{'robot':<28} {'joints':>6}  must be locked", *ok, "", "cannot be driven:", *no])

@@ -217,14 +217,46 @@ def _bounded(z1, z2, k1, mu_plus, mu_minus, psi):
 
 
 @njit(cache=True, fastmath=_FM)
-def nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
-               sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2):
+def nn_control(
+    t,
+    q,
+    v,
+    theta,
+    K,
+    K1,
+    mup,
+    mum,
+    amp,
+    omega,
+    phase,
+    offset,
+    RK,
+    RC,
+    RPER,
+    sel,
+    shift,
+    inv_scale,
+    zs,
+    levels,
+    centres,
+    inv_eta2,
+    grid,
+    normalize,
+    zz,
+    phi,
+    work,
+    tau,
+    z1,
+    z2,
+):
     """Torque of eq. (30) (v = measured q') or (43) (v = observer estimate) into ``tau``;
     z1, z2 and phi(Z) are left in their buffers for the adaptation law."""
     n = q.shape[0]
     ell = phi.shape[0]
     _errors_and_z(t, q, v, K, amp, omega, phase, offset, RK, RC, RPER, z1, z2, zz)
-    rbf_phi(zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, np.empty(levels.shape))
+    rbf_phi(
+        zz, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, phi, work, np.empty(levels.shape)
+    )
     for i in range(n):
         psi = 0.0
         for j in range(ell):
@@ -238,8 +270,7 @@ def combine(y, ks, a_row, h, out):
     a0, a1, a2, a3, a4, a5, a6 = a_row[0], a_row[1], a_row[2], a_row[3], a_row[4], a_row[5], a_row[6]
     k0, k1, k2, k3, k4, k5, k6 = ks[0], ks[1], ks[2], ks[3], ks[4], ks[5], ks[6]
     for p in range(y.shape[0]):
-        out[p] = y[p] + h * (a0 * k0[p] + a1 * k1[p] + a2 * k2[p] + a3 * k3[p] + a4 * k4[p]
-                             + a5 * k5[p] + a6 * k6[p])
+        out[p] = y[p] + h * (a0 * k0[p] + a1 * k1[p] + a2 * k2[p] + a3 * k3[p] + a4 * k4[p] + a5 * k5[p] + a6 * k6[p])
 
 
 @njit(cache=True, fastmath=_FM)
@@ -266,11 +297,45 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 
 
 @njit(cache=True)
-def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
-            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, gamma, varsigma, tanh_law, dt,
-            zz, phi, work, tau, z1, z2):
+def nn_step(
+    t,
+    q,
+    v,
+    theta,
+    K,
+    K1,
+    mup,
+    mum,
+    amp,
+    omega,
+    phase,
+    offset,
+    RK,
+    RC,
+    RPER,
+    sel,
+    shift,
+    inv_scale,
+    zs,
+    levels,
+    centres,
+    inv_eta2,
+    grid,
+    normalize,
+    gamma,
+    varsigma,
+    tanh_law,
+    dt,
+    zz,
+    phi,
+    work,
+    tau,
+    z1,
+    z2,
+):
     """Sampled-data step: torque at (t, q, v) into ``tau``, then the weights advanced over ``dt``
-    with phi and the law's signal (z2, or tanh z2 with ``tanh_law``) held (exact for the linear law (32) under zero-order hold). Returns False,
+    with phi and the law's signal (z2, or tanh z2 with ``tanh_law``) held (exact for the linear law
+    (32) under zero-order hold). Returns False,
     touching nothing, when t, q or v is not finite."""
     n = q.shape[0]
     ell = phi.shape[0]
@@ -279,8 +344,38 @@ def nn_step(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, 
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(v[i])):
             return False
-    nn_control(t, q, v, theta, K, K1, mup, mum, amp, omega, phase, offset, RK, RC, RPER,
-               sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, zz, phi, work, tau, z1, z2)
+    nn_control(
+        t,
+        q,
+        v,
+        theta,
+        K,
+        K1,
+        mup,
+        mum,
+        amp,
+        omega,
+        phase,
+        offset,
+        RK,
+        RC,
+        RPER,
+        sel,
+        shift,
+        inv_scale,
+        zs,
+        levels,
+        centres,
+        inv_eta2,
+        grid,
+        normalize,
+        zz,
+        phi,
+        work,
+        tau,
+        z1,
+        z2,
+    )
     for i in range(n):
         gs = gamma[i] * varsigma * dt
         if gs > 1e-12:
@@ -315,13 +410,53 @@ def _dot(a, b):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_stage(s, t, h, arow, yf0, KF, yf, n, observer, lam, rho, P, RK, RC, RPER, varsigma, tanh_law,
-            sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, work, U, G, CC, D, Z2, zz, tau, z1, v):
+def g_stage(
+    s,
+    t,
+    h,
+    arow,
+    yf0,
+    KF,
+    yf,
+    n,
+    observer,
+    lam,
+    rho,
+    P,
+    RK,
+    RC,
+    RPER,
+    varsigma,
+    tanh_law,
+    sel,
+    shift,
+    inv_scale,
+    zs,
+    levels,
+    centres,
+    inv_eta2,
+    grid,
+    normalize,
+    TH,
+    PHI,
+    FS,
+    work,
+    U,
+    G,
+    CC,
+    D,
+    Z2,
+    zz,
+    tau,
+    z1,
+    v,
+):
     """Stage ``s`` at time ``t`` (``rho``: the observer's time scale per joint [s]; ``tanh_law``:
-    the law adapts on tanh z2, so Z2[s] holds tanh z2 once the torque is computed): fast state ``yf = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the
-    observer), phi_s, U[s], G[:s+1, s], C[s], D[s], z2_s and the torque; writes KF[s] except
-    the q'' entries, which the caller fills from the plant. ``P`` rows: K, K1, mu+, mu-,
-    amplitude, omega, phase, offset, gamma. For grid layouts ``FS[s]`` keeps phi_s's factors,
+    the law adapts on tanh z2, so Z2[s] holds tanh z2 once the torque is computed): fast state ``yf
+    = yf0 + h sum_j arow[j] KF[j]`` (q, q' and the observer), phi_s, U[s], G[:s+1, s], C[s], D[s],
+    z2_s and the torque; writes KF[s] except the q'' entries, which the caller fills from the plant.
+    ``P`` rows: K, K1, mu+, mu-, amplitude, omega, phase, offset, gamma. For grid layouts ``FS[s]``
+    keeps phi_s's factors,
     and the Gram entries are products of factor dots (O(d m) instead of O(l))."""
     m = yf0.shape[0]
     for p in range(m):
@@ -437,8 +572,7 @@ def g_accept(TH, PHI, FS, CC, D, TN, U, G, Z2):
         row = TH[i]
         sq = 0.0
         for j in range(ell):
-            x = (c * row[j] + d0 * p0[j] + d1 * p1[j] + d2 * p2[j] + d3 * p3[j] + d4 * p4[j]
-                 + d5 * p5[j])
+            x = c * row[j] + d0 * p0[j] + d1 * p1[j] + d2 * p2[j] + d3 * p3[j] + d4 * p4[j] + d5 * p5[j]
             row[j] = x
             sq += x * x
         TN[i] = sq
@@ -459,8 +593,7 @@ def g_accept(TH, PHI, FS, CC, D, TN, U, G, Z2):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0, KF, yf_x, wbuf,
-            cx, dx):
+def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0, KF, yf_x, wbuf, cx, dx):
     """Dense output at t_n + x h: the fast state into ``yf_x`` and the coefficients of theta(x)
     into ``cx`` (n) and ``dx`` (7, n); returns nothing. ``wbuf`` (7) receives the weights."""
     for j in range(7):
@@ -484,8 +617,43 @@ def g_dense(x, h, pmat, n, P, varsigma, CC, D, Z2, U, G, TN, TH, PHI, phi_x, yf0
 
 
 @njit(cache=True, fastmath=_FM)
-def g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
-             G, U, TN, zz, phi, work, tau, z1, z2, norms, v):
+def g_output(
+    t,
+    yf,
+    n,
+    observer,
+    rho,
+    P,
+    RK,
+    RC,
+    RPER,
+    sel,
+    shift,
+    inv_scale,
+    zs,
+    levels,
+    centres,
+    inv_eta2,
+    grid,
+    normalize,
+    TH,
+    PHI,
+    FS,
+    FX,
+    cx,
+    dx,
+    G,
+    U,
+    TN,
+    zz,
+    phi,
+    work,
+    tau,
+    z1,
+    z2,
+    norms,
+    v,
+):
     """Torque, z1, z2, ||theta_i|| and the velocity used, at a fast state ``yf`` and weights
     ``theta = cx theta_n + sum_k dx[k] phi_k``."""
     for i in range(n):
@@ -513,12 +681,92 @@ def g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs
 
 
 @njit(cache=True, fastmath=_FM)
-def g_record(k, t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx,
-             G, U, TN, zz, phi, work, tau, z1, z2, norms, v, Q, DQ, QD, DQD, Z1, Z2o, MU, TNORM, DQH):
+def g_record(
+    k,
+    t,
+    yf,
+    n,
+    observer,
+    rho,
+    P,
+    RK,
+    RC,
+    RPER,
+    sel,
+    shift,
+    inv_scale,
+    zs,
+    levels,
+    centres,
+    inv_eta2,
+    grid,
+    normalize,
+    TH,
+    PHI,
+    FS,
+    FX,
+    cx,
+    dx,
+    G,
+    U,
+    TN,
+    zz,
+    phi,
+    work,
+    tau,
+    z1,
+    z2,
+    norms,
+    v,
+    Q,
+    DQ,
+    QD,
+    DQD,
+    Z1,
+    Z2o,
+    MU,
+    TNORM,
+    DQH,
+):
     """g_output at ``yf`` and the reference at ``t``, written into row ``k`` of the recorder's
     arrays (``DQH`` is written only with an observer)."""
-    g_output(t, yf, n, observer, rho, P, RK, RC, RPER, sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize, TH, PHI, FS, FX, cx, dx, G,
-             U, TN, zz, phi, work, tau, z1, z2, norms, v)
+    g_output(
+        t,
+        yf,
+        n,
+        observer,
+        rho,
+        P,
+        RK,
+        RC,
+        RPER,
+        sel,
+        shift,
+        inv_scale,
+        zs,
+        levels,
+        centres,
+        inv_eta2,
+        grid,
+        normalize,
+        TH,
+        PHI,
+        FS,
+        FX,
+        cx,
+        dx,
+        G,
+        U,
+        TN,
+        zz,
+        phi,
+        work,
+        tau,
+        z1,
+        z2,
+        norms,
+        v,
+    )
     seg, u, hold = (0, 0.0, False) if RK is None else ref_segment(t, RK, RPER)
     for i in range(n):
         qd, dqd, _ = ref_at(t, i, P[4], P[5], P[6], P[7], RK, RC, seg, u, hold)

@@ -50,18 +50,14 @@ C[1, 0] = -5.6688
 C[2, :2] = (-2.430093356833875, -0.2063599157091915)
 C[3, :3] = (-0.1073529058151375, -9.594562251023355, -20.47028614809616)
 C[4, :4] = (7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160)
-C[5, :5] = (8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136,
-            -6.058818238834054)
+C[5, :5] = (8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054)
 ALPHA = np.array([0.0, 0.386, 0.21, 0.63, 1.0, 1.0])  # stage times t + ALPHA h
 DT = np.array([0.25, -0.1043, 0.1035, -0.3620000000000023e-01, 0.0, 0.0])  # of h f_t
 M = np.array([*A[4, :4], 1.0, 1.0])  # y_{n+1} = y_n + sum M_k u_k; the error is u_5
 # dense output: y(s) = (1 - s) y_n + s (y_{n+1} + (1 - s) (sum D2_k u_k + s sum D3_k u_k))
-D2 = np.array([10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823,
-               1.025137723295662, 0.0])
-D3 = np.array([-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386,
-               -6.594389125716872, 0.0])
+D2 = np.array([10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662, 0.0])
+D3 = np.array([-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872, 0.0])
 STAGES = 6
-
 
 
 #: The fields of :class:`Work`, the one argument the kernels take (a numba StructRef: named
@@ -69,42 +65,69 @@ STAGES = 6
 #: nc active columns, nb = 6 + nc basis rows, L grid levels per input.
 WORK_FIELDS = (
     # problem
-    "n",          # joints
-    "observer",   # output feedback: the velocity is pi2 / rho
-    "lam",        # observer lambda1
-    "rho",        # (n,) observer time scale [s]
-    "P",          # (9, n) rows K, K1, mu+, mu-, amplitude, omega, phase, offset, gamma
-    "RK", "RC", "RPER",  # piecewise reference (RK empty: the sinusoid of P's rows)
-    "varsigma", "tanh_law",
-    "sel", "shift", "inv_scale", "zs", "levels", "centres", "inv_eta2", "grid", "normalize",  # network
-    "cols",       # (nc,) active columns of xi = [x, t] (m: time)
-    "fric",       # (n,) viscous friction [N m s/rad]
+    "n",  # joints
+    "observer",  # output feedback: the velocity is pi2 / rho
+    "lam",  # observer lambda1
+    "rho",  # (n,) observer time scale [s]
+    "P",  # (9, n) rows K, K1, mu+, mu-, amplitude, omega, phase, offset, gamma
+    "RK",
+    "RC",
+    "RPER",  # piecewise reference (RK empty: the sinusoid of P's rows)
+    "varsigma",
+    "tanh_law",
+    "sel",
+    "shift",
+    "inv_scale",
+    "zs",
+    "levels",
+    "centres",
+    "inv_eta2",
+    "grid",
+    "normalize",  # network
+    "cols",  # (nc,) active columns of xi = [x, t] (m: time)
+    "fric",  # (n,) viscous friction [N m s/rad]
     # state at t_n
-    "yf",         # (m,) fast state
-    "TH",         # (n, l) weights
-    "TN",         # (n,) ||theta_n,j||^2
+    "yf",  # (m,) fast state
+    "TH",  # (n, l) weights
+    "TN",  # (n,) ||theta_n,j||^2
     # basis and products
-    "BV",         # (nb, l) stage activations, then dphi/dxi_c (rows left implicit on a grid)
-    "FS",         # (7, d, L) grid factors of the stage activations (row 6: the output point)
-    "GC",         # (nc, d, L) grid: F_0[k] * E_c[k], the factors of dphi/dxi_c
-    "MU",         # (nc,) grid, normalised: the mean subtracted from dphi/dxi_c
-    "EK",         # (d, L) grid: -2 / eta^2 (zs_k - level_k,i), the log-derivative of the factors
-    "TU",         # (nb, n) theta_n,j . BV[b]
-    "GB",         # (nb, nb) Gram matrix of BV
+    "BV",  # (nb, l) stage activations, then dphi/dxi_c (rows left implicit on a grid)
+    "FS",  # (7, d, L) grid factors of the stage activations (row 6: the output point)
+    "GC",  # (nc, d, L) grid: F_0[k] * E_c[k], the factors of dphi/dxi_c
+    "MU",  # (nc,) grid, normalised: the mean subtracted from dphi/dxi_c
+    "EK",  # (d, L) grid: -2 / eta^2 (zs_k - level_k,i), the log-derivative of the factors
+    "TU",  # (nb, n) theta_n,j . BV[b]
+    "GB",  # (nb, nb) Gram matrix of BV
     # controller at the start
-    "DT",         # (n, m + 2) dtau_j/dxi_c, then dtau_j/dpsi_j in column m + 1
-    "DSX",        # (n, m + 2) ds_j/dxi_c
-    "SJ",         # (n,) s_j
-    "ZX",         # (d, nc) d(network input)/dxi along the active columns
+    "DT",  # (n, m + 2) dtau_j/dxi_c, then dtau_j/dpsi_j in column m + 1
+    "DSX",  # (n, m + 2) ds_j/dxi_c
+    "SJ",  # (n,) s_j
+    "ZX",  # (d, nc) d(network input)/dxi along the active columns
     # the step
-    "JS", "piv",  # (m, m) LU of the Schur matrix, pivots
-    "BJ",         # (m, n) df/dpsi_j
-    "FTX",        # (m,) df/dt of the fast part
-    "UX", "W", "WT",  # (6, m), (6, nb, n), (6, n): stage increments (fast; weights in coefficients)
-    "YS", "AT", "BT", "S2",  # stage points: fast, weights' coefficients, law signal
-    "ynew",       # (m,) fast state at t_n + h
+    "JS",
+    "piv",  # (m, m) LU of the Schur matrix, pivots
+    "BJ",  # (m, n) df/dpsi_j
+    "FTX",  # (m,) df/dt of the fast part
+    "UX",
+    "W",
+    "WT",  # (6, m), (6, nb, n), (6, n): stage increments (fast; weights in coefficients)
+    "YS",
+    "AT",
+    "BT",
+    "S2",  # stage points: fast, weights' coefficients, law signal
+    "ynew",  # (m,) fast state at t_n + h
     # scratch
-    "work", "zz", "z1", "z2", "v", "tau", "rhs", "cb", "phi_x", "yx", "ddq",
+    "work",
+    "zz",
+    "z1",
+    "z2",
+    "v",
+    "tau",
+    "rhs",
+    "cb",
+    "phi_x",
+    "yx",
+    "ddq",
 )
 
 
@@ -286,8 +309,9 @@ def _errors(w, t, yx):
 
 @njit(cache=True, inline="always")
 def _phi(w, phi, F):
-    rbf_phi(w.zz, w.sel, w.shift, w.inv_scale, w.zs, w.levels, w.centres, w.inv_eta2, w.grid, w.normalize, phi,
-            w.work, F)
+    rbf_phi(
+        w.zz, w.sel, w.shift, w.inv_scale, w.zs, w.levels, w.centres, w.inv_eta2, w.grid, w.normalize, phi, w.work, F
+    )
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")

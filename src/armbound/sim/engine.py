@@ -20,15 +20,16 @@ Pinocchio's ABA gives q'' at every stage, and the right-hand side is a pure func
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from scipy.integrate import RK45
 
-from ..kernels import loop as kern
 from ..control import Controller, OutputFeedbackNN, StateFeedbackNN
-from ..errors import StepFailure
 from ..control.reference import kernel_reference
+from ..errors import StepFailure
+from ..kernels import loop as kern
 
 _C = np.asarray(RK45.C, dtype=float)
 _A = np.zeros((7, 7))
@@ -76,8 +77,9 @@ class NNStepper:
         grid = net.grid_levels is not None
         self.netp = net.kernel_args()
         amp, omega, phase, offset, *self.refp = kernel_reference(ref, horizon)
-        self.P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset,
-                                                 net.gamma]))
+        self.P = np.ascontiguousarray(
+            np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma])
+        )
         self.varsigma = float(net.varsigma)
         self.tanh_law = net.signal == "tanh"
         xc0 = controller.initial_state()
@@ -105,10 +107,30 @@ class NNStepper:
     def _bind(self) -> None:
         """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
         n = self.n
-        self._args = (self.n, self.observer, self.lam, self.rho, self.P, *self.refp, self.varsigma, self.tanh_law,
-                      *self.netp,
-                      self.TH, self.PHI, self.FS, self.work, self.U, self.G, self.CC, self.D,
-                      self.Z2, self.zz, self.tau, self.z1, self.v)
+        self._args = (
+            self.n,
+            self.observer,
+            self.lam,
+            self.rho,
+            self.P,
+            *self.refp,
+            self.varsigma,
+            self.tanh_law,
+            *self.netp,
+            self.TH,
+            self.PHI,
+            self.FS,
+            self.work,
+            self.U,
+            self.G,
+            self.CC,
+            self.D,
+            self.Z2,
+            self.zz,
+            self.tau,
+            self.z1,
+            self.v,
+        )
         self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
         self._ddq = [self.KF[s, n : 2 * n] for s in range(7)]
 
@@ -138,8 +160,9 @@ class NNStepper:
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
         fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
-        slow = kern.g_theta_error(h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U,
-                                  self.G, self.TN, self.ell, rtol, atol)
+        slow = kern.g_theta_error(
+            h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G, self.TN, self.ell, rtol, atol
+        )
         return math.sqrt((fast + slow) / self.size)
 
     @property
@@ -161,17 +184,69 @@ class NNStepper:
             self.dx[:] = 0.0
             yf = self.yf
         else:
-            kern.g_dense(x, h, _P, n, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G,
-                         self.TN, self.TH, self.PHI, self.phi_x, self.yf, self.KF, self.yf_x,
-                         self.wbuf, self.cx, self.dx)
+            kern.g_dense(
+                x,
+                h,
+                _P,
+                n,
+                self.P,
+                self.varsigma,
+                self.CC,
+                self.D,
+                self.Z2,
+                self.U,
+                self.G,
+                self.TN,
+                self.TH,
+                self.PHI,
+                self.phi_x,
+                self.yf,
+                self.KF,
+                self.yf_x,
+                self.wbuf,
+                self.cx,
+                self.dx,
+            )
             yf = self.yf_x
         k = rec.k
         a = rec.arrays
-        kern.g_record(k, t, yf, n, self.observer, self.rho, self.P, *self.refp, *self.netp, self.TH, self.PHI,
-                      self.FS, self.FX, self.cx, self.dx, self.G, self.U, self.TN, self.zz, self.phi_x, self.work,
-                      self.tau, self.z1, self.z2, self.norms, self.v, a["q"], a["dq"], a["q_d"],
-                      a["dq_d"], a["z1"], a["z2"], a["mu"], rec.theta_norm,
-                      rec.dq_hat if rec.dq_hat is not None else rec.theta_norm)
+        kern.g_record(
+            k,
+            t,
+            yf,
+            n,
+            self.observer,
+            self.rho,
+            self.P,
+            *self.refp,
+            *self.netp,
+            self.TH,
+            self.PHI,
+            self.FS,
+            self.FX,
+            self.cx,
+            self.dx,
+            self.G,
+            self.U,
+            self.TN,
+            self.zz,
+            self.phi_x,
+            self.work,
+            self.tau,
+            self.z1,
+            self.z2,
+            self.norms,
+            self.v,
+            a["q"],
+            a["dq"],
+            a["q_d"],
+            a["dq_d"],
+            a["z1"],
+            a["z2"],
+            a["mu"],
+            rec.theta_norm,
+            rec.dq_hat if rec.dq_hat is not None else rec.theta_norm,
+        )
         rec.t[k] = t
         rec.k = k + 1
 
@@ -239,8 +314,7 @@ class GenericStepper:
         loop, c = self.loop, self.controller
         q, dq, xc = loop.split(y)
         out = loop.control(t, y)
-        return Sample(q.copy(), dq.copy(), out.tau, out.z1, out.z2, c.theta_norms(xc),
-                      c.velocity_estimate(xc))
+        return Sample(q.copy(), dq.copy(), out.tau, out.z1, out.z2, c.theta_norms(xc), c.velocity_estimate(xc))
 
     def state(self) -> np.ndarray:
         return self.y.copy()
@@ -255,8 +329,19 @@ def make_stepper(loop, q0, dq0, horizon: float = 600.0):
     return GenericStepper(loop, loop.initial_state(q0, dq0))
 
 
-def dopri5(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray,
-           rec, progress: Callable | None, stats, t0: float = 0.0, h0: float | None = None) -> float:
+def dopri5(
+    stepper,
+    t_end: float,
+    rtol: float,
+    atol: float,
+    max_step: float,
+    t_out: np.ndarray,
+    rec,
+    progress: Callable | None,
+    stats,
+    t0: float = 0.0,
+    h0: float | None = None,
+) -> float:
     """Integrate from ``t0`` to ``t_end``, recording into ``rec`` (a recorder with ``k``, ``t``,
     ``arrays``, ``theta_norm``, ``dq_hat`` and ``record(t, Sample)``) at each ``t_out`` (sorted,
     from ``t0``). ``h0``: first step to try (default: estimated). Returns the next step it would

@@ -17,8 +17,9 @@ def frame_id(plant, name: str, path) -> int:
     model = plant.model
     if not model.existFrame(name):
         frames = [f.name for f in model.frames if f.name not in ("universe", "root_joint")]
-        raise ConfigError(path, "reference.frame", f"is not a frame of the robot; its frames: {', '.join(frames)}",
-                          name)
+        raise ConfigError(
+            path, "reference.frame", f"is not a frame of the robot; its frames: {', '.join(frames)}", name
+        )
     return model.getFrameId(name)
 
 
@@ -32,8 +33,9 @@ def slerp(r0: np.ndarray, r1: np.ndarray, s: float) -> np.ndarray:
     return r0 @ pin.exp3(s * pin.log3(r0.T @ r1))
 
 
-def solve(plant, fid: int, position: np.ndarray, rotation: np.ndarray | None, q0: np.ndarray
-          ) -> tuple[np.ndarray, float]:
+def solve(
+    plant, fid: int, position: np.ndarray, rotation: np.ndarray | None, q0: np.ndarray
+) -> tuple[np.ndarray, float]:
     """``(q, error)``: joints within the URDF limits that put frame ``fid`` at ``position`` [m]
     (and ``rotation``, if given), from ``q0``; ``error`` is the remaining pose error (the norm of
     the position error [m], with the rotation error [rad] where one is asked)."""

@@ -21,14 +21,14 @@ changes a state inside a step's stages.
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from ..kernels import rosenbrock as ros
 from ..control import OutputFeedbackNN, StateFeedbackNN
-from .engine import StepFailure, accept_step, full_state
 from ..control.reference import kernel_reference
+from ..kernels import rosenbrock as ros
+from .engine import StepFailure, accept_step, full_state
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
 
@@ -58,8 +58,7 @@ class RosenbrockNN:
         obs = controller.observer if observer else None
         sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize = net.kernel_args()
         amp, omega, phase, offset, RK, RC, RPER = kernel_reference(ref, horizon)
-        P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset,
-                                            net.gamma]))
+        P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma]))
         if RK is None:  # the sinusoid: no segments
             RK, RC, RPER = np.zeros(0), np.zeros((1, n, 6)), 0.0
         cols = _active_columns(sel, n, observer)
@@ -74,22 +73,64 @@ class RosenbrockNN:
         S = ros.STAGES
         fric = getattr(plant, "friction", None)
         values = dict(
-            n=n, observer=observer, lam=float(obs.lambda1) if obs else 1.0,
-            rho=obs.rho_per_joint(n) if obs else np.ones(n), P=P, RK=RK, RC=RC, RPER=float(RPER),
-            varsigma=float(net.varsigma), tanh_law=net.signal == "tanh", sel=sel, shift=shift,
-            inv_scale=inv_scale, zs=zs, levels=levels, centres=centres, inv_eta2=inv_eta2, grid=grid,
-            normalize=normalize, cols=cols, fric=np.zeros(n) if fric is None else np.asarray(fric, float),
+            n=n,
+            observer=observer,
+            lam=float(obs.lambda1) if obs else 1.0,
+            rho=obs.rho_per_joint(n) if obs else np.ones(n),
+            P=P,
+            RK=RK,
+            RC=RC,
+            RPER=float(RPER),
+            varsigma=float(net.varsigma),
+            tanh_law=net.signal == "tanh",
+            sel=sel,
+            shift=shift,
+            inv_scale=inv_scale,
+            zs=zs,
+            levels=levels,
+            centres=centres,
+            inv_eta2=inv_eta2,
+            grid=grid,
+            normalize=normalize,
+            cols=cols,
+            fric=np.zeros(n) if fric is None else np.asarray(fric, float),
             yf=np.concatenate((q0, dq0, xc0[n * ell :])).astype(float),
-            TH=np.ascontiguousarray(controller.theta(xc0).copy()), TN=np.zeros(n),
-            BV=np.zeros((nb, ell)), FS=np.zeros((S + 1, *fshape)),
-            GC=np.zeros((max(nc, 1), *fshape)), MU=np.zeros(max(nc, 1)), EK=np.zeros(fshape), TU=np.zeros((nb, n)),
-            GB=np.zeros((nb, nb)), DT=np.zeros((n, m + 2)), DSX=np.zeros((n, m + 2)), SJ=np.zeros(n),
-            ZX=np.zeros((max(d, 1), max(nc, 1))), JS=np.zeros((m, m)), piv=np.zeros(m, dtype=np.int64),
-            BJ=np.zeros((m, n)), FTX=np.zeros(m), UX=np.zeros((S, m)), W=np.zeros((S, nb, n)),
-            WT=np.zeros((S, n)), YS=np.zeros((S, m)), AT=np.zeros((S, n)), BT=np.zeros((S, nb, n)),
-            S2=np.zeros((S, n)), ynew=np.zeros(m), work=np.zeros(ell + 1), zz=np.zeros(6 * n),
-            z1=np.zeros(n), z2=np.zeros(n), v=np.zeros(n), tau=np.zeros(n), rhs=np.zeros(m),
-            cb=np.zeros(nb), phi_x=np.zeros(ell), yx=np.zeros(m), ddq=np.zeros(n),
+            TH=np.ascontiguousarray(controller.theta(xc0).copy()),
+            TN=np.zeros(n),
+            BV=np.zeros((nb, ell)),
+            FS=np.zeros((S + 1, *fshape)),
+            GC=np.zeros((max(nc, 1), *fshape)),
+            MU=np.zeros(max(nc, 1)),
+            EK=np.zeros(fshape),
+            TU=np.zeros((nb, n)),
+            GB=np.zeros((nb, nb)),
+            DT=np.zeros((n, m + 2)),
+            DSX=np.zeros((n, m + 2)),
+            SJ=np.zeros(n),
+            ZX=np.zeros((max(d, 1), max(nc, 1))),
+            JS=np.zeros((m, m)),
+            piv=np.zeros(m, dtype=np.int64),
+            BJ=np.zeros((m, n)),
+            FTX=np.zeros(m),
+            UX=np.zeros((S, m)),
+            W=np.zeros((S, nb, n)),
+            WT=np.zeros((S, n)),
+            YS=np.zeros((S, m)),
+            AT=np.zeros((S, n)),
+            BT=np.zeros((S, nb, n)),
+            S2=np.zeros((S, n)),
+            ynew=np.zeros(m),
+            work=np.zeros(ell + 1),
+            zz=np.zeros(6 * n),
+            z1=np.zeros(n),
+            z2=np.zeros(n),
+            v=np.zeros(n),
+            tau=np.zeros(n),
+            rhs=np.zeros(m),
+            cb=np.zeros(nb),
+            phi_x=np.zeros(ell),
+            yx=np.zeros(m),
+            ddq=np.zeros(n),
         )
         values["TN"][:] = np.sum(values["TH"] ** 2, axis=1)
         self.work = ros.Work(*(values[k] for k in ros.WORK_FIELDS))
@@ -161,6 +202,7 @@ class RosenbrockNN:
         size = m + n * ell
         J = np.zeros((size, size))
         fast = np.r_[0 : 2 * n, 2 * n + n * ell : size] if self.observer else np.arange(2 * n)
+
         def th(j):
             return slice(2 * n + j * ell, 2 * n + (j + 1) * ell)
 
@@ -215,9 +257,21 @@ class RosenbrockNN:
         output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
         k = rec.k
         a = rec.arrays
-        ros.ros_record(self.work, k, t, -1.0 if x is None else float(x), a["q"], a["dq"], a["q_d"], a["dq_d"],
-                       a["z1"], a["z2"], a["mu"], rec.theta_norm,
-                       rec.dq_hat if rec.dq_hat is not None else rec.theta_norm)
+        ros.ros_record(
+            self.work,
+            k,
+            t,
+            -1.0 if x is None else float(x),
+            a["q"],
+            a["dq"],
+            a["q_d"],
+            a["dq_d"],
+            a["z1"],
+            a["z2"],
+            a["mu"],
+            rec.theta_norm,
+            rec.dq_hat if rec.dq_hat is not None else rec.theta_norm,
+        )
         rec.t[k] = t
         rec.k = k + 1
 
@@ -247,8 +301,18 @@ class ModelBasedLoop:
     def control(self, t: float, y: np.ndarray) -> bool:
         n, m = self.n, self.model
         q, dq = y[:n], y[n:]
-        return self._torque(float(t), q, dq, m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q), *self._args,
-                            self.tau, self.z1, self.z2)
+        return self._torque(
+            float(t),
+            q,
+            dq,
+            m.mass_matrix(q),
+            m.coriolis_matrix(q, dq),
+            m.gravity(q),
+            *self._args,
+            self.tau,
+            self.z1,
+            self.z2,
+        )
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         self.nfev += 1
@@ -297,8 +361,7 @@ class ModelBasedLoop:
             from ..control import NonFiniteInput
 
             raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
-        return Sample(y[:n].copy(), y[n:].copy(), self.tau.copy(), self.z1.copy(), self.z2.copy(), np.zeros(0),
-                      None)
+        return Sample(y[:n].copy(), y[n:].copy(), self.tau.copy(), self.z1.copy(), self.z2.copy(), np.zeros(0), None)
 
 
 class RosenbrockGeneric:
@@ -399,8 +462,19 @@ def make_implicit_stepper(loop, q0, dq0, horizon: float = 600.0, output: Callabl
     return RosenbrockGeneric(loop, loop.initial_state(q0, dq0), output)
 
 
-def rodas(stepper, t_end: float, rtol: float, atol: float, max_step: float, t_out: np.ndarray, rec,
-          progress: Callable | None, stats, t0: float = 0.0, h0: float | None = None) -> float:
+def rodas(
+    stepper,
+    t_end: float,
+    rtol: float,
+    atol: float,
+    max_step: float,
+    t_out: np.ndarray,
+    rec,
+    progress: Callable | None,
+    stats,
+    t0: float = 0.0,
+    h0: float | None = None,
+) -> float:
     """Integrate from ``t0`` to ``t_end`` with RODAS4, recording into ``rec`` at each ``t_out``
     (sorted, from ``t0``) by dense output. Returns the next step it would try."""
     stepper.set_tolerances(rtol, atol)

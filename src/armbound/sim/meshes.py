@@ -10,9 +10,10 @@
 ``package://pkg/rest`` is looked up as ``root/pkg/rest`` under each root folder, as ``root/rest``
 under a root named ``pkg``, in the URDF's own package when that is ``pkg`` (its folder's or its
 ``package.xml``'s name), and in the nearest folder above the URDF named ``pkg``; it must stay
-inside the folder it was found in. No other folder is searched. A plain, ``file://`` or absolute name is taken relative to the URDF and
-must end inside one of the roots. Symbolic links are followed before the check, and ``..`` cannot
-leave a root. Anything else is a :class:`MeshError` that names the mesh.
+inside the folder it was found in. No other folder is searched. A plain, ``file://`` or absolute
+name is taken relative to the URDF and must end inside one of the roots. Symbolic links are followed
+before the check, and ``..`` cannot leave a root. Anything else is a :class:`MeshError` that names
+the mesh.
 
 **Decoding.** :func:`decode` reads a mesh file (DAE, OBJ, STL, PLY, GLB) with trimesh and keeps
 its vertices, faces, vertex normals and colours, and nothing else: no comments, names, paths or
@@ -24,14 +25,13 @@ from __future__ import annotations
 import io
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
 from ..errors import MeshError
-
 
 #: File types :func:`decode` reads (trimesh's names).
 DECODED_TYPES = ("dae", "obj", "stl", "ply", "glb")
@@ -83,7 +83,7 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
     """
     known = roots(urdf, package_dirs)
     if filename.startswith("package://"):
-        rest = filename[len("package://"):]
+        rest = filename[len("package://") :]
         pkg, _, tail = rest.partition("/")
         candidates: list[tuple[Path, Path]] = []  # (file, the root it must stay in)
         own = _package_root(urdf)
@@ -106,18 +106,27 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
                 escaped = real
         if escaped is not None:
             raise MeshError(f"mesh {filename!r} resolves to {escaped}, outside its package")
-        where = ", ".join(str(b) for b in [*( [own] if own is not None else []), *[Path(d) for d in package_dirs],
-                                           *_ros_package_path()]) or "no package folder"
-        raise MeshError(f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; "
-                        "set ROS_PACKAGE_PATH to the folder that holds it)")
-    name = filename[len("file://"):] if filename.startswith("file://") else filename
+        where = (
+            ", ".join(
+                str(b)
+                for b in [*([own] if own is not None else []), *[Path(d) for d in package_dirs], *_ros_package_path()]
+            )
+            or "no package folder"
+        )
+        raise MeshError(
+            f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; "
+            "set ROS_PACKAGE_PATH to the folder that holds it)"
+        )
+    name = filename[len("file://") :] if filename.startswith("file://") else filename
     candidate = Path(name) if Path(name).is_absolute() else urdf.parent / name
     if not candidate.is_file():
         raise MeshError(f"mesh {filename!r} not found")
     real = candidate.resolve()
     if not _inside(real, known):
-        raise MeshError(f"mesh {filename!r} is outside the URDF's folder and the known package roots "
-                        f"({', '.join(map(str, known))}); add its package to ROS_PACKAGE_PATH to allow it")
+        raise MeshError(
+            f"mesh {filename!r} is outside the URDF's folder and the known package roots "
+            f"({', '.join(map(str, known))}); add its package to ROS_PACKAGE_PATH to allow it"
+        )
     return real
 
 
@@ -156,8 +165,9 @@ def decode(path: Path) -> DecodedMesh:
         data = path.read_bytes()
         mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh")
     except Exception as exc:  # noqa: BLE001 - trimesh and its readers raise many kinds
-        raise MeshError(f"{path}: cannot decode the mesh ({type(exc).__name__}: "
-                        f"{' '.join(str(exc).split())[:160]})") from None
+        raise MeshError(
+            f"{path}: cannot decode the mesh ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise MeshError(f"{path}: the mesh has no triangles")
     vertices = np.asarray(mesh.vertices, dtype=np.float32)

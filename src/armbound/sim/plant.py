@@ -12,8 +12,8 @@ import os
 import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
@@ -93,8 +93,12 @@ def mimic_followers(root: ET.Element, locked: Sequence[str]) -> list[str]:
     out = []
     for j in root.iter("joint"):
         m = j.find("mimic")
-        if (m is not None and m.get("joint") in locked and j.get("type") in ("revolute", "prismatic", "continuous")
-                and j.get("name") not in locked):
+        if (
+            m is not None
+            and m.get("joint") in locked
+            and j.get("type") in ("revolute", "prismatic", "continuous")
+            and j.get("name") not in locked
+        ):
             out.append(j.get("name", ""))
     return out
 
@@ -165,10 +169,17 @@ class PinocchioPlant:
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
 
     @classmethod
-    def from_urdf(cls, path: str | Path, origin: str | Path | None = None, key: str = "robot.urdf",
-                  written: str | None = None, locked_joints: Sequence[str] = (),
-                  locked_key: str = "robot.locked_joints",
-                  package_dirs: Sequence[Path] = (), meshes_required: bool = True) -> "PinocchioPlant":
+    def from_urdf(
+        cls,
+        path: str | Path,
+        origin: str | Path | None = None,
+        key: str = "robot.urdf",
+        written: str | None = None,
+        locked_joints: Sequence[str] = (),
+        locked_key: str = "robot.locked_joints",
+        package_dirs: Sequence[Path] = (),
+        meshes_required: bool = True,
+    ) -> PinocchioPlant:
         """Load a URDF; ``locked_joints`` (names) are fixed at their neutral position, clipped to
         their limits, in a reduced model. ``package_dirs``: package folders for its meshes (see
         :mod:`armbound.sim.meshes`); ``meshes_required=False``: a missing mesh is a warning (nothing
@@ -219,13 +230,22 @@ class PinocchioPlant:
         degenerate = []
         for j in range(1, model.njoints):
             i = model.joints[j].idx_q
-            if model.joints[j].nq == 1 and model.lowerPositionLimit[i] == model.upperPositionLimit[i] \
-                    and model.joints[j].shortname().startswith("JointModelR"):
+            if (
+                model.joints[j].nq == 1
+                and model.lowerPositionLimit[i] == model.upperPositionLimit[i]
+                and model.joints[j].shortname().startswith("JointModelR")
+            ):
                 degenerate.append(model.names[j])
         if degenerate:
             unbound_continuous(model, degenerate)
-            warnings = [*warnings, *(f"joint {nm!r} has lower = upper limit: taken as no position limit"
-                                     for nm in degenerate if nm not in locked_joints)]
+            warnings = [
+                *warnings,
+                *(
+                    f"joint {nm!r} has lower = upper limit: taken as no position limit"
+                    for nm in degenerate
+                    if nm not in locked_joints
+                ),
+            ]
         if locked_joints:
             model = _reduce(model, [*locked_joints, *followers], origin or path, locked_key)
         try:
@@ -235,8 +255,10 @@ class PinocchioPlant:
         q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
         eig = np.linalg.eigvalsh(plant.mass_matrix(q_ref))
         if not eig.min() > 1e-12 * max(1.0, eig.max()):
-            raise fail(f"{path.name}: the joint-space inertia matrix is singular at the neutral "
-                       f"configuration (smallest eigenvalue {eig.min():.3g}): links without mass or inertia")
+            raise fail(
+                f"{path.name}: the joint-space inertia matrix is singular at the neutral "
+                f"configuration (smallest eigenvalue {eig.min():.3g}): links without mass or inertia"
+            )
         plant.warnings = [f"{path}: {w}" for w in warnings]
         plant.urdf_path = path.resolve()
         plant.package_dirs = [str(Path(d).resolve()) for d in package_dirs]
@@ -256,8 +278,9 @@ class PinocchioPlant:
             tau = tau - self.friction * dq
         return pin.aba(self.model, self.data, q, dq, tau)
 
-    def perturbed(self, mass_scale: float = 1.0, inertia_scale: float = 1.0, payload: float = 0.0,
-                  friction=None) -> "PinocchioPlant":
+    def perturbed(
+        self, mass_scale: float = 1.0, inertia_scale: float = 1.0, payload: float = 0.0, friction=None
+    ) -> PinocchioPlant:
         """A copy with other dynamics, for robustness studies (the controller keeps its model):
         every link's mass and inertia times ``mass_scale``, the rotational inertias also times
         ``inertia_scale``, a point mass ``payload`` [kg] at the last frame of the chain (the end
@@ -265,8 +288,7 @@ class PinocchioPlant:
         model = pin.Model(self.model)
         for j in range(1, model.njoints):
             old = model.inertias[j]
-            model.inertias[j] = pin.Inertia(old.mass * mass_scale, old.lever,
-                                            old.inertia * mass_scale * inertia_scale)
+            model.inertias[j] = pin.Inertia(old.mass * mass_scale, old.lever, old.inertia * mass_scale * inertia_scale)
         if payload > 0:
             tip = model.frames[model.nframes - 1]
             j = tip.parentJoint

@@ -107,8 +107,7 @@ def along_reference(plant, reference, duration: float, samples: int = 400) -> Al
     return AlongReference(diag.min(axis=0), diag.max(axis=0), eff.min(axis=0), g.max(axis=0))
 
 
-def lightest_inertia(plant, reference, duration: float, samples: int = 400,
-                     effective: bool = False) -> np.ndarray:
+def lightest_inertia(plant, reference, duration: float, samples: int = 400, effective: bool = False) -> np.ndarray:
     """``min_t M_ii(q_d(t))`` per joint [kg m^2] or [kg] (:func:`along_reference`); with
     ``effective``, ``min_t 1 / (M^-1)_ii``."""
     a = along_reference(plant, reference, duration, samples)
@@ -139,8 +138,9 @@ class RuleGains:
     limited_by: list[str]
 
 
-def rule_gains(plant, reference, duration: float, control_rate: float | None = None,
-               lambda1: float | None = None, rho=None) -> RuleGains:
+def rule_gains(
+    plant, reference, duration: float, control_rate: float | None = None, lambda1: float | None = None, rho=None
+) -> RuleGains:
     """``K`` and ``K1`` per joint by the rule (module docstring).
 
     Args:
@@ -188,11 +188,21 @@ def check_rates(setup) -> list[RateViolation]:
         g = along.g_max
         for i, name in enumerate(plant.joint_names):
             if 1.0 + k1[i] < g[i]:
-                out.append(RateViolation(name, i, "(1 + K1) / max |G|", (1.0 + k1[i]) / g[i], 1.0, (
-                    f"joint {name!r}: 1 + K1 = {1.0 + k1[i]:.3g} {force[i]} cannot hold it against gravity "
-                    f"({g[i]:.3g} {force[i]} along the reference) until the network has learned it, so the "
-                    f"arm sags off the reference at first; controller.K1[{i}] >= {g[i] - 1.0:.3g} would "
-                    f"satisfy it")))
+                out.append(
+                    RateViolation(
+                        name,
+                        i,
+                        "(1 + K1) / max |G|",
+                        (1.0 + k1[i]) / g[i],
+                        1.0,
+                        (
+                            f"joint {name!r}: 1 + K1 = {1.0 + k1[i]:.3g} {force[i]} cannot hold it against gravity "
+                            f"({g[i]:.3g} {force[i]} along the reference) until the network has learned it, so the "
+                            f"arm sags off the reference at first; controller.K1[{i}] >= {g[i] - 1.0:.3g} would "
+                            f"satisfy it"
+                        ),
+                    )
+                )
     if not sampled and observer is None:
         return out
     m, m_eff = along.m_min, along.m_eff
@@ -203,28 +213,60 @@ def check_rates(setup) -> list[RateViolation]:
             dt = 1.0 / sim.control_rate
             v = dt * rate
             if v > SAMPLED_LIMIT:
-                out.append(RateViolation(name, i, "dt K1 / M_ii", v, SAMPLED_LIMIT, (
-                    f"{where}: dt K1 / M_ii = {v:.3g} > {SAMPLED_LIMIT:g} at {sim.control_rate:g} Hz, so its "
-                    f"sampled z2 loop overshoots (it chatters between its bounds above 2); "
-                    f"controller.K1[{i}] <= {SAMPLED_LIMIT * m[i] / dt:.3g} or simulation.control_rate >= "
-                    f"{rate / SAMPLED_LIMIT:.4g} Hz would satisfy it")))
+                out.append(
+                    RateViolation(
+                        name,
+                        i,
+                        "dt K1 / M_ii",
+                        v,
+                        SAMPLED_LIMIT,
+                        (
+                            f"{where}: dt K1 / M_ii = {v:.3g} > {SAMPLED_LIMIT:g} at {sim.control_rate:g} Hz, so its "
+                            f"sampled z2 loop overshoots (it chatters between its bounds above 2); "
+                            f"controller.K1[{i}] <= {SAMPLED_LIMIT * m[i] / dt:.3g} or simulation.control_rate >= "
+                            f"{rate / SAMPLED_LIMIT:.4g} Hz would satisfy it"
+                        ),
+                    )
+                )
         if observer is not None:
             lam = float(observer.lambda1)
             rho = float(observer.rho_per_joint(len(k1))[i])
             rate = k1[i] / m_eff[i]  # the joint with the others free
-            where = (f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} "
-                     f"along the reference)")
+            where = (
+                f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} "
+                f"along the reference)"
+            )
             v = rho * rate / lam
             if sampled and rho < 1.0 / sim.control_rate:
                 dt = 1.0 / sim.control_rate
-                out.append(RateViolation(name, i, "rho / dt", rho / dt, 1.0, (
-                    f"joint {name!r}: observer rho = {rho:.3g} s is shorter than the control period "
-                    f"{dt:.3g} s, so between samples its estimate of q' decays towards 0; "
-                    f"observer.rho >= {dt:.3g} s would satisfy it")))
+                out.append(
+                    RateViolation(
+                        name,
+                        i,
+                        "rho / dt",
+                        rho / dt,
+                        1.0,
+                        (
+                            f"joint {name!r}: observer rho = {rho:.3g} s is shorter than the control period "
+                            f"{dt:.3g} s, so between samples its estimate of q' decays towards 0; "
+                            f"observer.rho >= {dt:.3g} s would satisfy it"
+                        ),
+                    )
+                )
             if v > OBSERVER_LIMIT:
-                out.append(RateViolation(name, i, "rho K1 / M_ii", rho * rate, OBSERVER_LIMIT * lam, (
-                    f"{where}: rho K1 / M_ii = {rho * rate:.3g} > lambda1 / 2 = {OBSERVER_LIMIT * lam:.3g}, so "
-                    f"the observer lags its z2 loop (unstable above lambda1, then it chatters between its "
-                    f"bounds); observer.rho <= {OBSERVER_LIMIT * lam / rate:.3g} s or controller.K1[{i}] <= "
-                    f"{OBSERVER_LIMIT * lam * m_eff[i] / rho:.3g} would satisfy it")))
+                out.append(
+                    RateViolation(
+                        name,
+                        i,
+                        "rho K1 / M_ii",
+                        rho * rate,
+                        OBSERVER_LIMIT * lam,
+                        (
+                            f"{where}: rho K1 / M_ii = {rho * rate:.3g} > lambda1 / 2 = {OBSERVER_LIMIT * lam:.3g}, so "
+                            f"the observer lags its z2 loop (unstable above lambda1, then it chatters between its "
+                            f"bounds); observer.rho <= {OBSERVER_LIMIT * lam / rate:.3g} s or controller.K1[{i}] <= "
+                            f"{OBSERVER_LIMIT * lam * m_eff[i] / rho:.3g} would satisfy it"
+                        ),
+                    )
+                )
     return out

@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from ..kernels import loop as kern
 from ..control import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
 from ..control.reference import kernel_reference
+from ..kernels import loop as kern
 
 
 class SampledController:
@@ -92,12 +92,26 @@ class SampledController:
             v = pi[1] * self._inv_rho
         else:
             v = dq
-        ok = kern.nn_step(t, q, v, self._theta, *self._gains, *self._netp, *self._law, self.dt,
-                          self._zz, self._phi, self._work, self.tau, self.z1, self.z2)
+        ok = kern.nn_step(
+            t,
+            q,
+            v,
+            self._theta,
+            *self._gains,
+            *self._netp,
+            *self._law,
+            self.dt,
+            self._zz,
+            self._phi,
+            self._work,
+            self.tau,
+            self.z1,
+            self.z2,
+        )
         if not ok:
             raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
         if self._obs:
-            pi[:] = (np.einsum("ijk,ki->ji", self._ad, pi) + self._bd.T * q)
+            pi[:] = np.einsum("ijk,ki->ji", self._ad, pi) + self._bd.T * q
         return self.tau.copy()
 
 
@@ -129,4 +143,3 @@ class DifferenceVelocity:
             self._v = self._v + self._a * ((q - self._q) / self.dt - self._v)
         self._q = q.copy()
         return self._v.copy()
-

@@ -79,8 +79,15 @@ def urdf_joints(urdf: Path) -> tuple[str, list[Joint]]:
         if j.find("parent") is None or j.find("child") is None:
             continue
         mimic = j.find("mimic")
-        joints.append(Joint(j.get("name", ""), j.get("type", ""), j.find("parent").get("link", ""),
-                            j.find("child").get("link", ""), None if mimic is None else mimic.get("joint")))
+        joints.append(
+            Joint(
+                j.get("name", ""),
+                j.get("type", ""),
+                j.find("parent").get("link", ""),
+                j.find("child").get("link", ""),
+                None if mimic is None else mimic.get("joint"),
+            )
+        )
     return root.get("name", ""), joints
 
 
@@ -108,6 +115,7 @@ def _chains(joints: list[Joint]) -> list[list[Joint]]:
 def _accessory_filter(joints: list[Joint]):
     """Whether a joint is armbound's to drive: movable, not a mimic joint, and not an accessory
     (unless every joint is named as one: a robot that is itself a finger or a hand)."""
+
     def movable(j: Joint) -> bool:
         return j.type in MOVABLE and j.mimic is None
 
@@ -154,8 +162,9 @@ def _identify(name: str, urdf: Path) -> tuple[Path, str]:
         except (OSError, ET.ParseError):
             continue
         if joints and token in other.lower():
-            return candidate, (f"example-robot-data's loader gives {urdf.name} (robot {robot_name!r}); "
-                               f"armbound loads {candidate.name}")
+            return candidate, (
+                f"example-robot-data's loader gives {urdf.name} (robot {robot_name!r}); armbound loads {candidate.name}"
+            )
     return urdf, ""
 
 
@@ -194,8 +203,10 @@ def describe(name: str) -> RobotInfo:
         if is_serial(joints):
             info.note = "; ".join(filter(None, [note, "a floating base in example-robot-data, held fixed here"]))
         else:
-            info.problem = ("a floating base whose joints branch into limbs (a legged robot or a humanoid), "
-                            "which armbound does not support (fixed-base arms only)")
+            info.problem = (
+                "a floating base whose joints branch into limbs (a legged robot or a humanoid), "
+                "which armbound does not support (fixed-base arms only)"
+            )
     return info
 
 

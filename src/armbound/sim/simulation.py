@@ -13,16 +13,16 @@ import math
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from scipy.integrate import DOP853, RK23, RK45
 
-from ..io.build import Setup
 from ..control import Controller, NonFiniteInput
-from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from ..errors import LeftEnvelope
+from ..io.build import Setup
+from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
@@ -153,20 +153,22 @@ class Envelope:
     units: list[str]
 
     @classmethod
-    def of(cls, plant, sim) -> "Envelope":
+    def of(cls, plant, sim) -> Envelope:
         margin = float(sim.limit_margin)
         if sim.velocity_cap is not None:
             cap = np.full(plant.n, float(sim.velocity_cap))
         else:
             vl = np.asarray(plant.velocity_limit, dtype=float)
             cap = np.where(np.isfinite(vl) & (vl > 0), VELOCITY_CAP_FACTOR * vl, np.inf)
-        return cls(plant.lower - margin, plant.upper + margin, cap, margin, list(plant.joint_names),
-                   list(plant.joint_units))
+        return cls(
+            plant.lower - margin, plant.upper + margin, cap, margin, list(plant.joint_names), list(plant.joint_units)
+        )
 
     def violation(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> tuple[int, str] | None:
         """The first sample outside the envelope: ``(row, one-line message)``, or ``None``."""
-        bad = (~np.isfinite(q) | (q < self.lower) | (q > self.upper) | ~np.isfinite(dq)
-               | (np.abs(dq) > self.velocity_cap))
+        bad = (
+            ~np.isfinite(q) | (q < self.lower) | (q > self.upper) | ~np.isfinite(dq) | (np.abs(dq) > self.velocity_cap)
+        )
         if not bad.any():
             return None
         r, j = (int(x) for x in np.argwhere(bad)[0])
@@ -178,13 +180,19 @@ class Envelope:
         if not np.isfinite(v) or not np.isfinite(w):
             return f"{where} has a non-finite state (q = {v}, q' = {w})"
         if v < self.lower[j]:
-            return (f"{where} q = {v:.4g} {unit}, below its lower limit {self.lower[j] + self.margin:.4g} "
-                    f"{unit} minus the margin {self.margin:g} {unit} (simulation.limit_margin)")
+            return (
+                f"{where} q = {v:.4g} {unit}, below its lower limit {self.lower[j] + self.margin:.4g} "
+                f"{unit} minus the margin {self.margin:g} {unit} (simulation.limit_margin)"
+            )
         if v > self.upper[j]:
-            return (f"{where} q = {v:.4g} {unit}, above its upper limit {self.upper[j] - self.margin:.4g} "
-                    f"{unit} plus the margin {self.margin:g} {unit} (simulation.limit_margin)")
-        return (f"{where} |q'| = {abs(w):.4g} {unit}/s, above the velocity cap {self.velocity_cap[j]:.4g} "
-                f"{unit}/s (simulation.velocity_cap)")
+            return (
+                f"{where} q = {v:.4g} {unit}, above its upper limit {self.upper[j] - self.margin:.4g} "
+                f"{unit} plus the margin {self.margin:g} {unit} (simulation.limit_margin)"
+            )
+        return (
+            f"{where} |q'| = {abs(w):.4g} {unit}/s, above the velocity cap {self.velocity_cap[j]:.4g} "
+            f"{unit}/s (simulation.velocity_cap)"
+        )
 
 
 class _Recorder:
@@ -231,8 +239,9 @@ class _Recorder:
     def trajectory(self) -> Trajectory:
         k = self.k
         a = {key: v[:k] for key, v in self.arrays.items()}
-        return Trajectory(self.t[:k], theta_norm=self.theta_norm[:k],
-                          dq_hat=None if self.dq_hat is None else self.dq_hat[:k], **a)
+        return Trajectory(
+            self.t[:k], theta_norm=self.theta_norm[:k], dq_hat=None if self.dq_hat is None else self.dq_hat[:k], **a
+        )
 
 
 #: What a run may need before it starts: the output samples' memory [bytes] and the number of
@@ -255,20 +264,32 @@ def check_budget(setup: Setup, duration: float | None = None) -> None:
     samples = math.floor(t_end / sim.output_dt + 1e-9) + 2
     need = samples * (10 * n + 1) * 8
     if need > MAX_SAMPLE_BYTES:
-        raise ConfigError(where, "simulation.output_dt",
-                          f"{samples:,} samples of {n} joints over {t_end:g} s would need about "
-                          f"{need / 2**30:.3g} GiB; at most {MAX_SAMPLE_BYTES / 2**30:g} GiB: raise output_dt or "
-                          "shorten the run", sim.output_dt)
+        raise ConfigError(
+            where,
+            "simulation.output_dt",
+            f"{samples:,} samples of {n} joints over {t_end:g} s would need about "
+            f"{need / 2**30:.3g} GiB; at most {MAX_SAMPLE_BYTES / 2**30:g} GiB: raise output_dt or "
+            "shorten the run",
+            sim.output_dt,
+        )
     if sim.mode == "sampled":
         periods = t_end * sim.control_rate
         if periods > MAX_FORCED_STEPS:
-            raise ConfigError(where, "simulation.control_rate",
-                              f"{periods:.3g} control periods over {t_end:g} s; at most {MAX_FORCED_STEPS:.0e}: "
-                              "lower the rate or shorten the run", sim.control_rate)
+            raise ConfigError(
+                where,
+                "simulation.control_rate",
+                f"{periods:.3g} control periods over {t_end:g} s; at most {MAX_FORCED_STEPS:.0e}: "
+                "lower the rate or shorten the run",
+                sim.control_rate,
+            )
     if math.isfinite(sim.max_step) and t_end / sim.max_step > MAX_FORCED_STEPS:
-        raise ConfigError(where, "simulation.max_step",
-                          f"forces at least {t_end / sim.max_step:.3g} steps over {t_end:g} s; at most "
-                          f"{MAX_FORCED_STEPS:.0e}: raise max_step or shorten the run", sim.max_step)
+        raise ConfigError(
+            where,
+            "simulation.max_step",
+            f"forces at least {t_end / sim.max_step:.3g} steps over {t_end:g} s; at most "
+            f"{MAX_FORCED_STEPS:.0e}: raise max_step or shorten the run",
+            sim.max_step,
+        )
 
 
 def simulate(
@@ -292,8 +313,9 @@ def simulate(
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
     implicit = sim.engine == "implicit" and sim.mode == "continuous"
-    stats = SolverStats("RODAS4" if implicit else sim.method, sim.rtol, sim.atol,
-                        sim.engine if sim.mode == "continuous" else "fast")
+    stats = SolverStats(
+        "RODAS4" if implicit else sim.method, sim.rtol, sim.atol, sim.engine if sim.mode == "continuous" else "fast"
+    )
     complete, message = False, ""
     start = time.perf_counter()
     notice = _CompileNotice() if (sim.mode == "sampled" or sim.engine != "scipy") else None
@@ -327,9 +349,17 @@ def simulate(
         stats.nfev = loop.nfev
     if sim.engine == "implicit" and sim.mode == "continuous":
         stats.nfev, stats.njev = runner.stepper.nfev, runner.stepper.njev
-    return SimulationResult(rec.trajectory(), complete, message, t_end, wall, stats,
-                            setup.controller.torque_lower, setup.controller.torque_upper,
-                            runner.state())
+    return SimulationResult(
+        rec.trajectory(),
+        complete,
+        message,
+        t_end,
+        wall,
+        stats,
+        setup.controller.torque_lower,
+        setup.controller.torque_upper,
+        runner.state(),
+    )
 
 
 class _CompileNotice:
@@ -350,8 +380,11 @@ class _CompileNotice:
 
     def _show(self) -> None:
         _CompileNotice.shown = True
-        print("armbound: compiling the numerical kernels; once after an install (numba caches them), "
-              "20-60 s", file=sys.stderr, flush=True)
+        print(
+            "armbound: compiling the numerical kernels; once after an install (numba caches them), 20-60 s",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def cancel(self) -> None:
         self._timer.cancel()
@@ -414,8 +447,9 @@ class _ScipyRun:
         self.sampler = GenericStepper(loop, y0)
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
-        solver = _METHODS[sim.method](self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol,
-                                      max_step=sim.max_step)
+        solver = _METHODS[sim.method](
+            self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol, max_step=sim.max_step
+        )
         rec.record(0.0, self.sampler.output(0.0, self.y))
         rec.check_new()
         j = 1
@@ -425,8 +459,9 @@ class _ScipyRun:
             if solver.status == "failed":
                 return False, f"integrator failed at t = {solver.t:.6g} s: {msg}"
             if not np.all(np.isfinite(solver.y)):
-                raise StepFailure(f"non-finite state at t = {solver.t:.6g} s",
-                                  int(np.flatnonzero(~np.isfinite(solver.y))[0]))
+                raise StepFailure(
+                    f"non-finite state at t = {solver.t:.6g} s", int(np.flatnonzero(~np.isfinite(solver.y))[0])
+                )
             h = solver.t - t_old
             stats.steps += 1
             stats.min_step = min(stats.min_step, h)
@@ -500,8 +535,9 @@ class _SampledRun:
             if k == n_steps:
                 break
             self.tau[:] = tau
-            h = dopri5(self.stepper, t + dt, sim.rtol, sim.atol, min(sim.max_step, dt), empty,
-                       None, None, stats, t0=t, h0=h)
+            h = dopri5(
+                self.stepper, t + dt, sim.rtol, sim.atol, min(sim.max_step, dt), empty, None, None, stats, t0=t, h0=h
+            )
             if progress is not None:
                 progress(t + dt)
         if rec.k == expected:

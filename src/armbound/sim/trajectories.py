@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import Collector, ConfigError
 from ..control.reference import Piecewise, sample
+from ..errors import Collector, ConfigError
 
 #: [s] between the inverse-kinematics samples of a Cartesian path.
 IK_STEP = 0.02
@@ -71,8 +71,9 @@ def spline_through(times: np.ndarray, points: np.ndarray, repeat: bool) -> Piece
 def waypoints(r, n: int, path: Path) -> Piecewise:
     points = np.asarray(r.points, dtype=float)
     if points.shape[1] != n:
-        raise ConfigError(path, "reference.points[0]", f"has {points.shape[1]} entries, the robot has {n} joints",
-                          r.points[0])
+        raise ConfigError(
+            path, "reference.points[0]", f"has {points.shape[1]} entries, the robot has {n} joints", r.points[0]
+        )
     t = _times(r)
     if r.interpolation == "spline":
         return spline_through(t, points, r.repeat)
@@ -105,18 +106,29 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
             raise ConfigError(path, key, f"{where}: not a readable NPZ ({exc.__class__.__name__})", shown) from None
         for need in ("t", "q"):
             if need not in data:
-                raise ConfigError(path, key, f"{where}: has no array {need!r} (it has {', '.join(data) or 'none'})", shown)
+                raise ConfigError(
+                    path, key, f"{where}: has no array {need!r} (it has {', '.join(data) or 'none'})", shown
+                )
         if "joint_names" in data and [str(x) for x in data["joint_names"]] != joint_names:
-            raise ConfigError(path, key, f"{where}: its joint_names {[str(x) for x in data['joint_names']]} "
-                              f"are not the robot's {joint_names}", shown)
+            raise ConfigError(
+                path,
+                key,
+                f"{where}: its joint_names {[str(x) for x in data['joint_names']]} are not the robot's {joint_names}",
+                shown,
+            )
         t = data["t"].astype(float).reshape(-1)
         cols = {}
         for name in ("q", "dq", "ddq"):
             if name in data:
                 a = np.atleast_2d(data[name].astype(float))
                 if a.shape != (len(t), n):
-                    raise ConfigError(path, key, f"{where}: {name} has shape {a.shape}, expected "
-                                      f"({len(t)}, {n}) (t has {len(t)} rows, the robot {n} joints)", shown)
+                    raise ConfigError(
+                        path,
+                        key,
+                        f"{where}: {name} has shape {a.shape}, expected "
+                        f"({len(t)}, {n}) (t has {len(t)} rows, the robot {n} joints)",
+                        shown,
+                    )
                 cols[name] = a
         table = Table(t, cols["q"], cols.get("dq"), cols.get("ddq"))
     elif where.suffix.lower() == ".csv":
@@ -131,25 +143,39 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
         known = {"t"} | set(joint_names) | {f"{j}.{d}" for j in joint_names for d in ("dq", "ddq")}
         unknown = [h for h in header if h not in known]
         if unknown:
-            raise ConfigError(path, key, f"{where}: unknown column {unknown[0]!r} (the columns are t, the "
-                              f"joint names {joint_names}, and <joint>.dq, <joint>.ddq)", shown)
+            raise ConfigError(
+                path,
+                key,
+                f"{where}: unknown column {unknown[0]!r} (the columns are t, the "
+                f"joint names {joint_names}, and <joint>.dq, <joint>.ddq)",
+                shown,
+            )
         missing = [h for h in ["t", *joint_names] if h not in header]
         if missing:
-            raise ConfigError(path, key, f"{where}: no column {missing[0]!r} (the header needs t and every "
-                              f"joint: {', '.join(joint_names)})", shown)
+            raise ConfigError(
+                path,
+                key,
+                f"{where}: no column {missing[0]!r} (the header needs t and every joint: {', '.join(joint_names)})",
+                shown,
+            )
         if len(set(header)) != len(header):
             raise ConfigError(path, key, f"{where}: a column appears twice in the header", shown)
         values = np.empty((len(rows) - 1, len(header)))
         for i, row in enumerate(rows[1:]):
             if len(row) != len(header):
-                raise ConfigError(path, key, f"{where}: row {i + 2} has {len(row)} fields, the header "
-                                  f"{len(header)}", shown)
+                raise ConfigError(
+                    path, key, f"{where}: row {i + 2} has {len(row)} fields, the header {len(header)}", shown
+                )
             for j, cell in enumerate(row):
                 try:
                     values[i, j] = float(cell)
                 except ValueError:
-                    raise ConfigError(path, key, f"{where}: row {i + 2}, column {header[j]!r}: {cell.strip()!r} "
-                                      "is not a number", shown) from None
+                    raise ConfigError(
+                        path,
+                        key,
+                        f"{where}: row {i + 2}, column {header[j]!r}: {cell.strip()!r} is not a number",
+                        shown,
+                    ) from None
         col = {h: values[:, j] for j, h in enumerate(header)}
 
         def block(suffix):
@@ -158,8 +184,12 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
             if not any(have):
                 return None
             if not all(have):
-                raise ConfigError(path, key, f"{where}: has {suffix} columns for some joints only (missing "
-                                  f"{names[have.index(False)]!r})", shown)
+                raise ConfigError(
+                    path,
+                    key,
+                    f"{where}: has {suffix} columns for some joints only (missing {names[have.index(False)]!r})",
+                    shown,
+                )
             return np.stack([col[h] for h in names], axis=1)
 
         table = Table(col["t"], np.stack([col[j] for j in joint_names], axis=1), block("dq"), block("ddq"))
@@ -171,13 +201,23 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
         a = getattr(table, name)
         if a is not None and not np.all(np.isfinite(a)):
             bad = int(np.argwhere(~np.isfinite(a))[0][0])
-            raise ConfigError(path, key, f"{where}: {name} is not finite at row {bad + 1} (t = {table.t[bad]:g} s)"
-                              if name != "t" else f"{where}: t is not finite at row {bad + 1}", shown)
+            raise ConfigError(
+                path,
+                key,
+                f"{where}: {name} is not finite at row {bad + 1} (t = {table.t[bad]:g} s)"
+                if name != "t"
+                else f"{where}: t is not finite at row {bad + 1}",
+                shown,
+            )
     d = np.diff(table.t)
     if np.any(d <= 0):
         bad = int(np.argmax(d <= 0)) + 1
-        raise ConfigError(path, key, f"{where}: t must increase, but row {bad + 1} has t = {table.t[bad]:g} s "
-                          f"after {table.t[bad - 1]:g} s", shown)
+        raise ConfigError(
+            path,
+            key,
+            f"{where}: t must increase, but row {bad + 1} has t = {table.t[bad]:g} s after {table.t[bad - 1]:g} s",
+            shown,
+        )
     if table.t[0] < 0:
         raise ConfigError(path, key, f"{where}: t starts at {table.t[0]:g} s, below 0", shown)
     if (table.dq is None) != (table.ddq is None):
@@ -189,8 +229,9 @@ def file_reference(r, joint_names: list[str], path: Path) -> Piecewise:
     where = path.parent / r.path
     tb = read_trajectory(where, joint_names, path)
     if r.repeat and not np.allclose(tb.q[0], tb.q[-1], rtol=0.0, atol=1e-9):
-        raise ConfigError(path, "reference.repeat", f"{where}: with repeat = true the last row must equal the "
-                          "first", True)
+        raise ConfigError(
+            path, "reference.repeat", f"{where}: with repeat = true the last row must equal the first", True
+        )
     cycle = float(tb.t[-1] - tb.t[0]) if r.repeat else None
     if tb.dq is not None:
         return Piecewise.hermite(tb.t, tb.q, tb.dq, tb.ddq, cycle)
@@ -272,18 +313,27 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
                     break
         if err > ik.TOLERANCE:
             wp = samples_w[k]
-            raise ConfigError(path, f"reference.positions[{wp}]",
-                              f"cannot be reached by frame {r.frame!r} within the joint limits: the nearest "
-                              f"pose found is {err:.3g} m (or rad) away on the way there", [float(x) for x in pos[wp]])
+            raise ConfigError(
+                path,
+                f"reference.positions[{wp}]",
+                f"cannot be reached by frame {r.frame!r} within the joint limits: the nearest "
+                f"pose found is {err:.3g} m (or rad) away on the way there",
+                [float(x) for x in pos[wp]],
+            )
         qs.append(q.copy())
     st = np.asarray(samples_t)
     qs = np.asarray(qs)
     if r.repeat:
         gap = float(np.abs(qs[-1] - qs[0]).max())
         if gap > 1e-3:
-            raise ConfigError(path, "reference.repeat", f"the inverse kinematics ends the cycle {gap:.3g} rad away "
-                              "from where it starts (another arm configuration for the same pose); give "
-                              "initial.q near the path, or repeat = false", True)
+            raise ConfigError(
+                path,
+                "reference.repeat",
+                f"the inverse kinematics ends the cycle {gap:.3g} rad away "
+                "from where it starts (another arm configuration for the same pose); give "
+                "initial.q near the path, or repeat = false",
+                True,
+            )
         qs[-1] = qs[0]
     cs = CubicSpline(st, qs, bc_type="periodic" if r.repeat else "clamped", axis=0)
     cycle = float(st[-1] - st[0]) if r.repeat else None
@@ -311,15 +361,33 @@ def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
         k_hi, k_lo = int(np.argmax(q[:, i])), int(np.argmin(q[:, i]))
         unit = "m" if plant.joint_units[i] == "m" else "rad"
         if np.isfinite(hi) and q[k_hi, i] > hi + LIMIT_TOL:
-            found.add(ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_hi, i]:.6g} {unit} at "
-                                  f"t = {t[k_hi]:.4g} s, above its upper limit {hi:.6g} {unit}"))
+            found.add(
+                ConfigError(
+                    path,
+                    "reference",
+                    f"q_d of joint {name!r} reaches {q[k_hi, i]:.6g} {unit} at "
+                    f"t = {t[k_hi]:.4g} s, above its upper limit {hi:.6g} {unit}",
+                )
+            )
         if np.isfinite(lo) and q[k_lo, i] < lo - LIMIT_TOL:
-            found.add(ConfigError(path, "reference", f"q_d of joint {name!r} reaches {q[k_lo, i]:.6g} {unit} at "
-                                  f"t = {t[k_lo]:.4g} s, below its lower limit {lo:.6g} {unit}"))
+            found.add(
+                ConfigError(
+                    path,
+                    "reference",
+                    f"q_d of joint {name!r} reaches {q[k_lo, i]:.6g} {unit} at "
+                    f"t = {t[k_lo]:.4g} s, below its lower limit {lo:.6g} {unit}",
+                )
+            )
         vmax = plant.velocity_limit[i]
         k_v = int(np.argmax(np.abs(dq[:, i])))
         if np.isfinite(vmax) and vmax > 0 and abs(dq[k_v, i]) > vmax * (1 + VELOCITY_RTOL):
-            found.add(ConfigError(path, "reference", f"q_d' of joint {name!r} reaches {dq[k_v, i]:.6g} {unit}/s at "
-                                  f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s"))
+            found.add(
+                ConfigError(
+                    path,
+                    "reference",
+                    f"q_d' of joint {name!r} reaches {dq[k_v, i]:.6g} {unit}/s at "
+                    f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s",
+                )
+            )
     found.raise_any()
     return {"peak_velocity": np.abs(dq).max(axis=0).tolist(), "peak_acceleration": np.abs(ddq).max(axis=0).tolist()}

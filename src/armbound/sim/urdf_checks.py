@@ -4,7 +4,8 @@ Errors (the run does not start): floating and planar joints (armbound needs one 
 joint; a continuous joint is one angle, see :mod:`armbound.sim.plant`), mimic joints whose leader is
 not locked, revolute or prismatic joints without a <limit>, negative or non-finite masses, a zero
 mass with a non-zero inertia, inertia matrices that are not positive semi-definite (links that no
-joint moves are not checked: they never enter the dynamics), meshes outside the URDF's folder and the known package roots (see
+joint moves are not checked: they never enter the dynamics), meshes outside the URDF's folder and
+the known package roots (see
 :mod:`armbound.sim.meshes`), mesh files that do not exist (the replay draws them; a warning when
 nothing will draw them). Warnings: movable links without mass or inertia, joints whose <limit>
 gives no effort or velocity.
@@ -23,8 +24,9 @@ _UNSUPPORTED = {
 _MOVABLE = ("revolute", "prismatic", "continuous")
 
 
-def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...] = (),
-               meshes_required: bool = True) -> tuple[list[str], list[str]]:
+def check_urdf(
+    path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...] = (), meshes_required: bool = True
+) -> tuple[list[str], list[str]]:
     """``(errors, warnings)`` for the URDF at ``path``, each a short sentence. Joints in
     ``locked`` are fixed by the caller and not checked. ``meshes_required=False`` (nothing will
     draw the robot) makes a missing mesh a warning; a mesh outside the known roots stays an error."""
@@ -33,8 +35,13 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
     from .meshes import MeshError, resolve
 
     try:
-        urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
-                                  build_collision_scene_graph=False, load_collision_meshes=False)
+        urdf = yourdfpy.URDF.load(
+            str(path),
+            build_scene_graph=False,
+            load_meshes=False,
+            build_collision_scene_graph=False,
+            load_collision_meshes=False,
+        )
     except Exception as exc:  # yourdfpy raises plain KeyError/ValueError on malformed robots
         return [f"yourdfpy cannot read it: {type(exc).__name__}: {exc}"], []
     robot = urdf.robot
@@ -48,8 +55,10 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
         if j.mimic is not None and j.type in _MOVABLE:
             if j.mimic.joint in locked:
                 continue  # locked with its leader
-            errors.append(f"joint {j.name!r} mimics {j.mimic.joint!r}; mimic joints are not supported "
-                          f"(lock {j.mimic.joint!r}, and armbound locks its followers with it)")
+            errors.append(
+                f"joint {j.name!r} mimics {j.mimic.joint!r}; mimic joints are not supported "
+                f"(lock {j.mimic.joint!r}, and armbound locks its followers with it)"
+            )
         if j.type == "continuous":
             movable_children.add(j.child)
             lim = j.limit
@@ -60,8 +69,7 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
             movable_children.add(j.child)
             lim = j.limit
             if lim is None:
-                errors.append(f"joint {j.name!r} is {j.type} but has no <limit> (lower, upper, effort "
-                              "and velocity)")
+                errors.append(f"joint {j.name!r} is {j.type} but has no <limit> (lower, upper, effort and velocity)")
                 continue
             if lim.effort is None or not lim.effort > 0:
                 warnings.append(f"joint {j.name!r} has no effort limit")
@@ -73,8 +81,11 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
     for link in robot.links:
         inertial = link.inertial
         mass = inertial.mass if inertial is not None and inertial.mass is not None else 0.0
-        inertia = (np.asarray(inertial.inertia, dtype=float) if inertial is not None and inertial.inertia is not None
-                   else np.zeros((3, 3)))
+        inertia = (
+            np.asarray(inertial.inertia, dtype=float)
+            if inertial is not None and inertial.inertia is not None
+            else np.zeros((3, 3))
+        )
         if link.name not in moved:
             pass  # fixed to the base: its inertia never enters the dynamics
         elif not np.isfinite(mass) or mass < 0:
@@ -86,8 +97,10 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
             errors.append(f"link {link.name!r} has a non-finite inertia")
         eig = np.linalg.eigvalsh(0.5 * (inertia + inertia.T)) if finite else np.zeros(3)
         if link.name in moved and eig.min() < -1e-9 * max(1.0, abs(eig).max()):
-            errors.append(f"link {link.name!r} has an inertia that is not positive semi-definite "
-                          f"(principal moments {', '.join(f'{e:.3g}' for e in eig)} kg m^2)")
+            errors.append(
+                f"link {link.name!r} has an inertia that is not positive semi-definite "
+                f"(principal moments {', '.join(f'{e:.3g}' for e in eig)} kg m^2)"
+            )
         if link.name in movable_children and mass == 0 and not np.any(inertia):
             warnings.append(f"link {link.name!r} is moved by a joint but has neither mass nor inertia")
         for geom in [*link.visuals, *link.collisions]:
@@ -99,7 +112,9 @@ def check_urdf(path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...
             except MeshError as exc:
                 missing = " not found" in str(exc)
                 (warnings if missing and not meshes_required else errors).append(
-                    f"link {link.name!r}: {exc}" + (" (nothing will draw it)" if missing and not meshes_required else ""))
+                    f"link {link.name!r}: {exc}"
+                    + (" (nothing will draw it)" if missing and not meshes_required else "")
+                )
     return errors, warnings
 
 

@@ -37,20 +37,30 @@ Figures of merit, with RMS_j the per-joint RMS of z1, geometric means over the j
 
 from __future__ import annotations
 
-import math
-
 import dataclasses
+import math
 
 import numpy as np
 
-from ..io.build import Setup
 from ..control import ModelBasedController, OutputFeedbackNN, StateFeedbackNN, budget_term
 from ..control.layouts import mean_phi_sq, reference_inputs
 from ..control.rbf import RBFNetwork
+from ..io.build import Setup
 from ..io.results import default_window
 
-__all__ = ["VARIANTS", "CONTINUATIONS", "approximation", "default_window", "learning_gain", "mean_phi_sq",
-           "model_gap", "reference_inputs", "summarize", "twin_network", "variant"]
+__all__ = [
+    "VARIANTS",
+    "CONTINUATIONS",
+    "approximation",
+    "default_window",
+    "learning_gain",
+    "mean_phi_sq",
+    "model_gap",
+    "reference_inputs",
+    "summarize",
+    "twin_network",
+    "variant",
+]
 
 #: Variants run from t = 0 (in this order), and the continuations from the NN run's final state.
 VARIANTS = ("nn", "off", "twin", "model_based")
@@ -83,8 +93,9 @@ def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBF
     s = mean_phi_sq(network, reference, n, duration)
     if not s > 1e-12:  # a network silent along the reference: its twin neither adapts nor leaks
         return RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
-    return dataclasses.replace(RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim),
-                               signal=network.signal)
+    return dataclasses.replace(
+        RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim), signal=network.signal
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,8 +119,13 @@ def shifted(reference, t0: float):
     return reference.shifted(t0) if hasattr(reference, "shifted") else _Shifted(reference, float(t0))
 
 
-def variant(setup: Setup, name: str, duration: float | None = None,
-            final_state: np.ndarray | None = None, t_final: float | None = None) -> Setup | None:
+def variant(
+    setup: Setup,
+    name: str,
+    duration: float | None = None,
+    final_state: np.ndarray | None = None,
+    t_final: float | None = None,
+) -> Setup | None:
     """The setup of one variant, or ``None`` where it does not apply (``nn``, ``twin`` and the
     continuations of a model-based file). ``duration`` [s]: the run's, for the twin's average;
     ``final_state`` (the NN run's ``[q, q', theta, (pi)]``) and ``t_final`` [s]: where the
@@ -147,8 +163,9 @@ def variant(setup: Setup, name: str, duration: float | None = None,
         if isinstance(c, OutputFeedbackNN):
             extra["pi0"] = tuple(p.copy() for p in c.observer_state(y[2 * n :]))
         cont = dataclasses.replace(c, network=net, theta0=theta, reference=shifted(c.reference, t_final), **extra)
-        return dataclasses.replace(setup, name=f"{setup.name}-{name}", controller=cont,
-                                   q0=y[:n].copy(), dq0=y[n : 2 * n].copy())
+        return dataclasses.replace(
+            setup, name=f"{setup.name}-{name}", controller=cont, q0=y[:n].copy(), dq0=y[n : 2 * n].copy()
+        )
     raise ValueError(f"unknown variant {name!r}; known: {', '.join(VARIANTS + CONTINUATIONS)}")
 
 
@@ -194,9 +211,23 @@ def summarize(metrics: dict[str, dict], approx: dict | None = None, joint_names=
             "message": m["message"],
             "window_s": m["window_s"],
             "wall_time_s": m["wall_time_s"],
-            "joints": [{key: j[key] for key in ("name", "unit", "rms_z1", "max_abs_z1", "torque_min",
-                                                "torque_max", "bound_lower", "bound_upper", "effort_limit")}
-                       for j in m["joints"]],
+            "joints": [
+                {
+                    key: j[key]
+                    for key in (
+                        "name",
+                        "unit",
+                        "rms_z1",
+                        "max_abs_z1",
+                        "torque_min",
+                        "torque_max",
+                        "bound_lower",
+                        "bound_upper",
+                        "effort_limit",
+                    )
+                }
+                for j in m["joints"]
+            ],
         }
     out["stopped_early"] = {k: m["message"] for k, m in metrics.items() if not m["complete"]}
     ratio = geometric_mean_ratio
@@ -204,8 +235,9 @@ def summarize(metrics: dict[str, dict], approx: dict | None = None, joint_names=
     def per_joint(num, den):
         if rms.get(num) is None or rms.get(den) is None:
             return None
-        return [None if a is None or b is None else (a / b if b > 0 else float("inf"))
-                for a, b in zip(rms[num], rms[den])]
+        return [
+            None if a is None or b is None else (a / b if b > 0 else float("inf")) for a, b in zip(rms[num], rms[den])
+        ]
 
     has_nn = "nn" in rms
     out["learning_gain"] = ratio(rms.get("off"), rms.get("nn")) if has_nn else None
@@ -213,15 +245,25 @@ def summarize(metrics: dict[str, dict], approx: dict | None = None, joint_names=
     out["twin_gain"] = ratio(rms.get("twin"), rms.get("nn")) if "twin" in rms else None
     out["model_gap"] = ratio(rms.get("nn"), rms.get("model_based")) if has_nn else None
     out["off_over_model_based"] = ratio(rms.get("off"), rms.get("model_based"))
-    out["per_joint"] = {"learning_gain": per_joint("off", "nn"), "frozen_gain": per_joint("zero", "frozen"),
-                        "twin_gain": per_joint("twin", "nn")}
+    out["per_joint"] = {
+        "learning_gain": per_joint("off", "nn"),
+        "frozen_gain": per_joint("zero", "frozen"),
+        "twin_gain": per_joint("twin", "nn"),
+    }
     if approx is not None:
         out["approximation_error"] = [float(e) for e in approx["error"]]
         out["approximation"] = {
             "span_s": [float(approx["t"][0]), float(approx["t"][-1])],
-            "joints": [{"name": nm, "error": float(e), "saturated": bool(s),
-                        "f_d_min": float(f.min()), "f_d_max": float(f.max())}
-                       for nm, e, s, f in zip(joint_names, approx["error"], approx["saturated"], approx["f_d"].T)],
+            "joints": [
+                {
+                    "name": nm,
+                    "error": float(e),
+                    "saturated": bool(s),
+                    "f_d_min": float(f.min()),
+                    "f_d_max": float(f.max()),
+                }
+                for nm, e, s, f in zip(joint_names, approx["error"], approx["saturated"], approx["f_d"].T)
+            ],
         }
     else:
         out["approximation_error"] = None
@@ -246,32 +288,73 @@ def table(summary: dict) -> str:
     for k, v in summary["variants"].items():
         lo, hi = v["window_s"]
         if not lines or k in CONTINUATIONS[:1]:
-            lines.append(f"per-joint RMS and max |z1| over [{lo:g}, {hi:g}] s"
-                         + (" of the continuation" if k in CONTINUATIONS else ""))
+            lines.append(
+                f"per-joint RMS and max |z1| over [{lo:g}, {hi:g}] s"
+                + (" of the continuation" if k in CONTINUATIONS else "")
+            )
             lines.append(f"{'variant':<12} {'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10} {'torque range':>20}")
         for j in v["joints"]:
             rms, mx = _num(j.get("rms_z1"), ".3e"), _num(j.get("max_abs_z1"), ".3e")
-            lines.append(f"{k:<12} {j['name']:<{w}} {rms:>10} {mx:>10} "
-                         f"[{_num(j.get('torque_min'), '8.3f'):>8}, {_num(j.get('torque_max'), '8.3f'):>8}]")
+            lines.append(
+                f"{k:<12} {j['name']:<{w}} {rms:>10} {mx:>10} "
+                f"[{_num(j.get('torque_min'), '8.3f'):>8}, {_num(j.get('torque_max'), '8.3f'):>8}]"
+            )
         if not v["complete"]:
             lines.append(f"{k:<12} STOPPED EARLY: {v['message']}")
-    lines.append("learning gain (off / nn): " + _fmt(summary["learning_gain"])
-                 + "   frozen gain (zero / frozen): " + _fmt(summary["frozen_gain"])
-                 + "   twin gain (twin / nn): " + _fmt(summary["twin_gain"])
-                 + "   model gap (nn / model_based): " + _fmt(summary["model_gap"]))
+    lines.append(
+        "learning gain (off / nn): "
+        + _fmt(summary["learning_gain"])
+        + "   frozen gain (zero / frozen): "
+        + _fmt(summary["frozen_gain"])
+        + "   twin gain (twin / nn): "
+        + _fmt(summary["twin_gain"])
+        + "   model gap (nn / model_based): "
+        + _fmt(summary["model_gap"])
+    )
     ap = summary.get("approximation")
     if ap:
-        lines.append("learned term against f_d along the reference, relative RMS error: " + ", ".join(
-            f"{j['name']} {_num(j.get('error'), '.2%')}" + (" (saturated)" if j.get("saturated") else "")
-            for j in ap["joints"]))
+        lines.append(
+            "learned term against f_d along the reference, relative RMS error: "
+            + ", ".join(
+                f"{j['name']} {_num(j.get('error'), '.2%')}" + (" (saturated)" if j.get("saturated") else "")
+                for j in ap["joints"]
+            )
+        )
     return "\n".join(lines)
 
 
 def csv_rows(summary: dict) -> list[list]:
-    rows = [["variant", "joint", "window_start_s", "window_end_s", "rms_z1", "max_abs_z1", "torque_min",
-             "torque_max", "bound_lower", "bound_upper", "effort_limit", "complete"]]
+    rows = [
+        [
+            "variant",
+            "joint",
+            "window_start_s",
+            "window_end_s",
+            "rms_z1",
+            "max_abs_z1",
+            "torque_min",
+            "torque_max",
+            "bound_lower",
+            "bound_upper",
+            "effort_limit",
+            "complete",
+        ]
+    ]
     for k, v in summary["variants"].items():
         for j in v["joints"]:
-            rows.append([k, j["name"], *v["window_s"], j["rms_z1"], j["max_abs_z1"], j["torque_min"],
-                         j["torque_max"], j["bound_lower"], j["bound_upper"], j["effort_limit"], v["complete"]])
+            rows.append(
+                [
+                    k,
+                    j["name"],
+                    *v["window_s"],
+                    j["rms_z1"],
+                    j["max_abs_z1"],
+                    j["torque_min"],
+                    j["torque_max"],
+                    j["bound_lower"],
+                    j["bound_upper"],
+                    j["effort_limit"],
+                    v["complete"],
+                ]
+            )
     return rows

@@ -41,22 +41,25 @@ import os
 import re
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from ..io.config import read_toml, validate_scenario
 from ..errors import ConfigError, ConfigErrors, InputError, SweepInterrupted
+from ..io.config import read_toml, validate_scenario
 
 #: Plant perturbations (not gains-file keys): name -> (check, what it must be).
 PLANT_KEYS = {
     "plant.mass_scale": (lambda v: _num(v) and v > 0, "a number > 0"),
     "plant.inertia_scale": (lambda v: _num(v) and v > 0, "a number > 0"),
     "plant.payload": (lambda v: _num(v) and v >= 0, "a mass >= 0 [kg]"),
-    "plant.friction": (lambda v: (_num(v) and v >= 0) or (isinstance(v, list) and all(_num(x) and x >= 0 for x in v)),
-                       "a coefficient >= 0, or one per joint"),
+    "plant.friction": (
+        lambda v: (_num(v) and v >= 0) or (isinstance(v, list) and all(_num(x) and x >= 0 for x in v)),
+        "a coefficient >= 0, or one per joint",
+    ),
 }
 _TOP = {"base", "name", "duration", "window", "learning_gain", "grid", "zip", "random"}
 _DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
@@ -95,8 +98,16 @@ class Sweep:
 
     def fingerprint(self) -> str:
         """What makes two sweeps the same: base file, settings and cases."""
-        text = json.dumps([str(self.base), self.base.read_text(), self.duration, self.window, self.learning_gain,
-                           [c.id for c in self.cases]])
+        text = json.dumps(
+            [
+                str(self.base),
+                self.base.read_text(),
+                self.duration,
+                self.window,
+                self.learning_gain,
+                [c.id for c in self.cases],
+            ]
+        )
         return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
@@ -119,8 +130,12 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(path, "duration", "must be in (0, 1e5] s", duration)
     window = raw.get("window")
     if window is not None:
-        if not (isinstance(window, list) and len(window) == 2 and all(_num(w) for w in window)
-                and 0 <= window[0] < window[1]):
+        if not (
+            isinstance(window, list)
+            and len(window) == 2
+            and all(_num(w) for w in window)
+            and 0 <= window[0] < window[1]
+        ):
             raise ConfigError(path, "window", "must be [T0, T1] with 0 <= T0 < T1 [s]", window)
         window = (float(window[0]), float(window[1]))
     lg = raw.get("learning_gain", False)
@@ -129,7 +144,7 @@ def load_sweep(path: str | Path) -> Sweep:
     parts = [_grid(path, raw.get("grid", {})), _zip(path, raw.get("zip", {})), _random(path, raw.get("random"))]
     cases, swept = [], []
     for part in parts:
-        for k in (part[0].keys() if part else []):
+        for k in part[0].keys() if part else []:
             if k not in swept:
                 swept.append(k)
     for combo in itertools.product(*parts):
@@ -191,7 +206,9 @@ def _random(path: Path, table) -> list[dict]:
     draws = {}
     for k, spec in table.items():
         if not (isinstance(spec, dict) and len(spec) == 1 and next(iter(spec)) in _DISTRIBUTIONS):
-            raise ConfigError(path, f"random.{k}", f"must be one of {{ {' | '.join(d + ' = [...]' for d in _DISTRIBUTIONS)} }}", spec)
+            raise ConfigError(
+                path, f"random.{k}", f"must be one of {{ {' | '.join(d + ' = [...]' for d in _DISTRIBUTIONS)} }}", spec
+            )
         kind, args = next(iter(spec.items()))
         if kind == "choice":
             if not isinstance(args, list) or not args:
@@ -208,8 +225,14 @@ def _random(path: Path, table) -> list[dict]:
         elif kind == "normal" and b >= 0:
             draws[k] = rng.normal(a, b, samples).tolist()
         else:
-            raise ConfigError(path, f"random.{k}.{kind}", {"uniform": "needs a < b", "loguniform": "needs 0 < a < b",
-                                                           "normal": "needs [mean, sd] with sd >= 0"}[kind], args)
+            raise ConfigError(
+                path,
+                f"random.{k}.{kind}",
+                {"uniform": "needs a < b", "loguniform": "needs 0 < a < b", "normal": "needs [mean, sd] with sd >= 0"}[
+                    kind
+                ],
+                args,
+            )
     keys = list(draws)
     return [{k: draws[k][i] for k in keys} for i in range(samples)] if keys else [{}]
 
@@ -259,8 +282,9 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
     try:
         raw, _ = _apply(base_raw, case.params)
     except KeyError as exc:
-        raise ConfigError(sweep.path, str(exc.args[0]), "is not a key of the base gains file, or its index "
-                          "is out of range") from None
+        raise ConfigError(
+            sweep.path, str(exc.args[0]), "is not a key of the base gains file, or its index is out of range"
+        ) from None
     if sweep.duration is not None:
         raw.setdefault("simulation", {})["duration"] = sweep.duration
     try:
@@ -273,7 +297,9 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
             key = swept or e.key
             value = case.params[swept] if swept else e.value
             args = (sweep.path, key, f"{e.reason} (in the case {case.params})")
-            found.setdefault(key, ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args))
+            found.setdefault(
+                key, ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args)
+            )
         errors = list(found.values())
         raise (errors[0] if len(errors) == 1 else ConfigErrors(errors)) from None
 
@@ -294,14 +320,13 @@ def build_case(base: str | Path, params: dict, duration: float | None = None):
     return setup
 
 
-def run_case(base: str, params: dict, duration: float | None = None, window=None,
-             learning_gain: bool = False) -> dict:
+def run_case(base: str, params: dict, duration: float | None = None, window=None, learning_gain: bool = False) -> dict:
     """Run one case and return its row: parameters, status, error and metrics. Never raises for
     a failing case: the error is in the row (a Dask task that returns)."""
-    from .compare import learning_gain as gain
-    from .compare import variant
     from ..io.results import compute_metrics
     from ..sim.simulation import simulate
+    from .compare import learning_gain as gain
+    from .compare import variant
 
     start = time.perf_counter()
     row: dict[str, Any] = {"id": Case(params).id, "params": params}
@@ -311,8 +336,21 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
         metrics = compute_metrics(setup, result, window=window)
         row["status"] = "ok" if result.complete else "incomplete"
         row["error"] = result.message
-        row["joints"] = [{k: j[k] for k in ("name", "rms_z1", "max_abs_z1", "peak_abs_torque", "bound_lower",
-                                             "bound_upper", "effort_limit")} for j in metrics["joints"]]
+        row["joints"] = [
+            {
+                k: j[k]
+                for k in (
+                    "name",
+                    "rms_z1",
+                    "max_abs_z1",
+                    "peak_abs_torque",
+                    "bound_lower",
+                    "bound_upper",
+                    "effort_limit",
+                )
+            }
+            for j in metrics["joints"]
+        ]
         row["simulated_until_s"] = metrics["simulated_until_s"]
         row["runs"] = {"nn": {"complete": result.complete, "message": result.message}}
         if learning_gain:
@@ -320,8 +358,9 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
             off_result = simulate(off)
             off_metrics = compute_metrics(off, off_result, window=window)
             row["runs"]["off"] = {"complete": off_result.complete, "message": off_result.message}
-            row["learning_gain"] = gain([j["rms_z1"] for j in off_metrics["joints"]],
-                                        [j["rms_z1"] for j in metrics["joints"]])
+            row["learning_gain"] = gain(
+                [j["rms_z1"] for j in off_metrics["joints"]], [j["rms_z1"] for j in metrics["joints"]]
+            )
             if not off_result.complete and row["status"] == "ok":
                 # the learning gain needs both runs: say which one stopped, and why
                 row["status"] = "incomplete"
@@ -334,6 +373,7 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
 
 
 # -- the study ----------------------------------------------------------------------------------
+
 
 def read_log(folder: Path) -> dict[str, dict]:
     """The rows recorded in ``folder/cases.jsonl`` by id (a truncated last line is ignored)."""
@@ -373,10 +413,19 @@ def parse_scheduler(address: str) -> str:
         port = u.port
     except ValueError:
         port, u = None, None
-    if (u is None or u.scheme not in _SCHEMES or not u.hostname or port is None or not (0 < port < 65536)
-            or u.path not in ("", "/") or u.query or u.fragment):
-        raise InputError(f"--scheduler {address!r}: not a scheduler address; give tcp://HOST:PORT "
-                            "(or tls://, ws://, wss://)")
+    if (
+        u is None
+        or u.scheme not in _SCHEMES
+        or not u.hostname
+        or port is None
+        or not (0 < port < 65536)
+        or u.path not in ("", "/")
+        or u.query
+        or u.fragment
+    ):
+        raise InputError(
+            f"--scheduler {address!r}: not a scheduler address; give tcp://HOST:PORT (or tls://, ws://, wss://)"
+        )
     return text
 
 
@@ -399,8 +448,9 @@ def _connect(scheduler: str, timeout: float):
     th.start()
     th.join(timeout + 5.0)
     if th.is_alive():
-        raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s "
-                            "(--scheduler-timeout)")
+        raise InputError(
+            f"--scheduler {scheduler}: no Dask scheduler answered within {timeout:g} s (--scheduler-timeout)"
+        )
     if "error" in box:
         exc = box["error"]
         why = " ".join(str(exc).split()) or exc.__class__.__name__
@@ -418,14 +468,27 @@ def _client(scheduler: str | None, workers: int | None, timeout: float = SCHEDUL
     if scheduler:
         return _connect(parse_scheduler(scheduler), timeout)
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        silence_logs=logging.ERROR,
+    )
     return Client(cluster)
 
 
-def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, figures: str | bool = True,
-              on_row: Callable[[dict], None] | None = None, scheduler_timeout: float = SCHEDULER_TIMEOUT) -> list[dict]:
+def run_sweep(
+    sweep: Sweep,
+    folder: Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    figures: str | bool = True,
+    on_row: Callable[[dict], None] | None = None,
+    scheduler_timeout: float = SCHEDULER_TIMEOUT,
+) -> list[dict]:
     """Run the missing cases of ``sweep`` into ``folder`` and write the table (``figures``: False,
     or the summary figures' file format; True: png); returns the rows
     in the order of the cases."""
@@ -438,24 +501,45 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
     if stamp.is_file():
         old = json.loads(stamp.read_text())
         if old.get("fingerprint") != fp:
-            raise InputError(f"-o {folder}: holds another sweep ({old.get('sweep_file')}); "
-                                "give another folder, or --overwrite to start this one afresh")
+            raise InputError(
+                f"-o {folder}: holds another sweep ({old.get('sweep_file')}); "
+                "give another folder, or --overwrite to start this one afresh"
+            )
     else:
-        _write(stamp, json.dumps({"sweep_file": str(sweep.path), "base": str(sweep.base), "fingerprint": fp,
-                                  "cases": len(sweep.cases)}, indent=2) + "\n")
+        _write(
+            stamp,
+            json.dumps(
+                {"sweep_file": str(sweep.path), "base": str(sweep.base), "fingerprint": fp, "cases": len(sweep.cases)},
+                indent=2,
+            )
+            + "\n",
+        )
     done = read_log(folder)
     pending = [c for c in sweep.cases if c.id not in done]
     interrupted: BaseException | None = None
     unlogged: OSError | None = None
-    print(f"{sweep.name}: {len(sweep.cases)} cases, {len(sweep.cases) - len(pending)} already done, "
-          f"{len(pending)} to run", flush=True)
+    print(
+        f"{sweep.name}: {len(sweep.cases)} cases, {len(sweep.cases) - len(pending)} already done, "
+        f"{len(pending)} to run",
+        flush=True,
+    )
     if pending:
         with _client(scheduler, workers, scheduler_timeout) as client:
             where = scheduler or f"a local Dask cluster of {len(client.scheduler_info()['workers'])} processes"
             print(f"running on {where}", flush=True)
-            futures = {client.submit(run_case, str(sweep.base), c.params, sweep.duration, sweep.window,
-                                     sweep.learning_gain, key=f"armbound-case-{c.id}", pure=False): c
-                       for c in pending}
+            futures = {
+                client.submit(
+                    run_case,
+                    str(sweep.base),
+                    c.params,
+                    sweep.duration,
+                    sweep.window,
+                    sweep.learning_gain,
+                    key=f"armbound-case-{c.id}",
+                    pure=False,
+                ): c
+                for c in pending
+            }
             bar = tqdm(total=len(pending), unit="case", desc=sweep.name, disable=not progress)
             try:
                 for fut in as_completed(futures):
@@ -463,8 +547,13 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
                     try:
                         row = fut.result()
                     except Exception as exc:  # noqa: BLE001 - a worker that died
-                        row = {"id": case.id, "params": case.params, "status": "error",
-                               "error": f"{type(exc).__name__}: {exc}", "wall_s": None}
+                        row = {
+                            "id": case.id,
+                            "params": case.params,
+                            "status": "error",
+                            "error": f"{type(exc).__name__}: {exc}",
+                            "wall_s": None,
+                        }
                     try:
                         _append(folder, row)
                     except OSError as exc:  # the table below goes to a fallback folder
@@ -489,13 +578,15 @@ def run_sweep(sweep: Sweep, folder: Path, scheduler: str | None = None, workers:
         for row in rows:
             _append(spare, row)
         write_table(sweep, rows, spare, bool(figures), figure_format=figures if isinstance(figures, str) else "png")
-        print(f"armbound: {folder}: cannot write the sweep ({exc.strerror or exc.__class__.__name__}); "
-              f"saved its {len(rows)} finished cases in {spare}", file=sys.stderr)
+        print(
+            f"armbound: {folder}: cannot write the sweep ({exc.strerror or exc.__class__.__name__}); "
+            f"saved its {len(rows)} finished cases in {spare}",
+            file=sys.stderr,
+        )
         folder = spare
     if interrupted is not None:
         raise SweepInterrupted(folder, len(rows), len(sweep.cases)) from interrupted
     return rows
-
 
 
 def _write(path: Path, text: str | bytes) -> None:
@@ -521,24 +612,33 @@ def table_rows(sweep: Sweep, rows: list[dict]) -> tuple[list[str], list[list]]:
     for r in rows:
         joints = r.get("joints") or []
         rms = [j["rms_z1"] for j in joints if j["rms_z1"] is not None]
-        line = [r["id"], *[_cell(r["params"].get(k)) for k in sweep.swept], r["status"], r.get("error", ""),
-                r.get("wall_s"), max(rms) if rms else None]
+        line = [
+            r["id"],
+            *[_cell(r["params"].get(k)) for k in sweep.swept],
+            r["status"],
+            r.get("error", ""),
+            r.get("wall_s"),
+            max(rms) if rms else None,
+        ]
         for nm in names:
             j = next((x for x in joints if x["name"] == nm), None)
             if j is None:
                 line += [None] * 4
                 continue
             bound = max(abs(j["bound_lower"]), abs(j["bound_upper"]))
-            line += [j["rms_z1"], j["max_abs_z1"], j["peak_abs_torque"] / bound if bound else None,
-                     j["peak_abs_torque"] / j["effort_limit"] if j["effort_limit"] else None]
+            line += [
+                j["rms_z1"],
+                j["max_abs_z1"],
+                j["peak_abs_torque"] / bound if bound else None,
+                j["peak_abs_torque"] / j["effort_limit"] if j["effort_limit"] else None,
+            ]
         if sweep.learning_gain:
             line.append(r.get("learning_gain"))
         out.append(line)
     return header, out
 
 
-def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = True,
-                figure_format: str = "png") -> None:
+def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = True, figure_format: str = "png") -> None:
     """sweep.csv (and sweep.parquet when pyarrow is installed) and the summary figures,
     ``sweep.<figure_format>`` and ``sweep_heatmap.<figure_format>`` (png, svg or pdf)."""
     import csv

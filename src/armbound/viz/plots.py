@@ -68,6 +68,7 @@ def close(fig: Figure) -> None:
 
 # -- labels --------------------------------------------------------------------------------------
 
+
 def _text(name: str) -> str:
     """A name shown as plain text inside a label that also holds mathtext ("$" escaped)."""
     return str(name).replace("$", r"\$")
@@ -122,6 +123,7 @@ def _axes(n: int, title: str, cols: int = 1, width: float = 7.5) -> tuple[Figure
 
 
 # -- the figures of a run --------------------------------------------------------------------------
+
 
 def tracking(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
     """Per joint (one row each): ``q`` against ``q_d`` on the left (paper Figs. 1, 4, 8) and the
@@ -186,8 +188,9 @@ def weight_norms(result: SimulationResult, names: list[str], units: list[str] | 
     fig = _new((7.5, 3.4))
     ax = fig.subplots()
     for i in range(n):
-        ax.plot(tr.t, tr.theta_norm[:, i], lw=1.2,
-                label=rf"$\|\hat\theta_{{{i + 1}}}\|$ ({_text(names[i])}) [{forces[i]}]")
+        ax.plot(
+            tr.t, tr.theta_norm[:, i], lw=1.2, label=rf"$\|\hat\theta_{{{i + 1}}}\|$ ({_text(names[i])}) [{forces[i]}]"
+        )
     ax.set_xlabel("$t$ [s]")
     ax.set_ylabel(rf"$\|\hat\theta_i\|$ [{_joined(forces)}]")
     ax.set_title("Euclidean norm of the weight vectors")
@@ -262,23 +265,33 @@ def figures(setup, result: SimulationResult) -> dict[str, Figure]:
 
 # -- compare ---------------------------------------------------------------------------------------
 
-def compare_errors(series: dict[str, tuple[np.ndarray, np.ndarray]], names: list[str],
-                   units: list[str], window: tuple[float, float],
-                   continuation: tuple[float, float] | None = None) -> Figure:
+
+def compare_errors(
+    series: dict[str, tuple[np.ndarray, np.ndarray]],
+    names: list[str],
+    units: list[str],
+    window: tuple[float, float],
+    continuation: tuple[float, float] | None = None,
+) -> Figure:
     """|z1| of each variant per joint, on a log scale, with the evaluation window shaded (and the
     continuation, where the frozen and zero runs go on from the NN run's end), both named in
     the legend; ``series[variant] = (t, z1)``."""
     n = len(names)
-    fig, axes = _axes(n, r"Tracking error $|z_1|$: NN, adaptation off, twin, model-based; then frozen and zero",
-                      width=8.5)
+    fig, axes = _axes(
+        n, r"Tracking error $|z_1|$: NN, adaptation off, twin, model-based; then frozen and zero", width=8.5
+    )
     styles = {"frozen": {"color": "k"}, "zero": {"color": "0.55", "ls": "--"}}
     for i, ax in enumerate(axes[:, 0]):
         for label, (t, z1) in series.items():
             ax.semilogy(t, _floor(z1[:, i]), lw=0.9, label=_text(label), **styles.get(label, {}))
         ax.axvspan(*window, color="0.9", zorder=0, label=f"metrics window [{window[0]:g}, {window[1]:g}] s")
         if continuation is not None:
-            ax.axvspan(*continuation, color="#dde8f5", zorder=0,
-                       label=f"continuation [{continuation[0]:g}, {continuation[1]:g}] s")
+            ax.axvspan(
+                *continuation,
+                color="#dde8f5",
+                zorder=0,
+                label=f"continuation [{continuation[0]:g}, {continuation[1]:g}] s",
+            )
         ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
         ax.set_title(_text(names[i]), loc="left", fontsize=9)
     _legend(fig)
@@ -289,13 +302,18 @@ def learned_term(approx: dict, names: list[str], units: list[str]) -> Figure:
     """The learned term B tanh(B^-1 theta^T phi(Z_d)) against the ideal f_d along the reference,
     per joint (``approx`` from :func:`armbound.studies.compare.approximation`)."""
     n = len(names)
-    fig, axes = _axes(n, r"What the network learned: its term against $f_d = M\ddot q_d + C\dot q_d + G$",
-                      width=8.5)
+    fig, axes = _axes(n, r"What the network learned: its term against $f_d = M\ddot q_d + C\dot q_d + G$", width=8.5)
     t = approx["t"]
     for i, ax in enumerate(axes[:, 0]):
         ax.plot(t, approx["f_d"][:, i], color="k", lw=1.6, label=r"$f_d$ (Pinocchio)")
-        ax.plot(t, approx["learned"][:, i], color="tab:orange", lw=1.0, ls="--",
-                label=r"$B\tanh(B^{-1}\hat{\theta}{}^{T}\phi(Z_d))$ (final weights)")
+        ax.plot(
+            t,
+            approx["learned"][:, i],
+            color="tab:orange",
+            lw=1.0,
+            ls="--",
+            label=r"$B\tanh(B^{-1}\hat{\theta}{}^{T}\phi(Z_d))$ (final weights)",
+        )
         sat = " (saturated)" if approx["saturated"][i] else ""
         ax.set_ylabel(rf"$f_{{d,{i + 1}}}$ [{_torque_unit(units[i])}]")
         ax.set_title(_text(names[i]), loc="left", fontsize=9)
@@ -327,8 +345,11 @@ PARAMETERS: dict[str, tuple[str, str | None]] = {
     "reference.amplitude": ("reference amplitude", "position"),
     "reference.omega": (r"reference frequency $\omega$", "rad/s"),
 }
-_PER_JOINT = {"force": {"rad": "N m", "m": "N"}, "friction": {"rad": "N m s/rad", "m": "N s/m"},
-              "position": {"rad": "rad", "m": "m"}}
+_PER_JOINT = {
+    "force": {"rad": "N m", "m": "N"},
+    "friction": {"rad": "N m s/rad", "m": "N s/m"},
+    "position": {"rad": "rad", "m": "m"},
+}
 _INDEX = re.compile(r"(.*)\[(\d+)(:)?(\d+)?\]")
 
 
@@ -368,8 +389,9 @@ def _error_label(joint_units: list[str] | None) -> str:
     return rf"worst joint's RMS $|z_1|$ [{unit}]"
 
 
-def sweep_figures(swept: list[str], header: list[str], table: list[list],
-                  joint_units: list[str] | None = None) -> dict[str, Figure]:
+def sweep_figures(
+    swept: list[str], header: list[str], table: list[list], joint_units: list[str] | None = None
+) -> dict[str, Figure]:
     """By file stem: ``sweep``, the worst joint's RMS |z1| against each swept scalar parameter
     (failed or incomplete cases as red crosses at their last value, or at the largest error
     when they have none); ``sweep_heatmap`` when two scalar parameters are swept: that metric on
@@ -377,8 +399,9 @@ def sweep_figures(swept: list[str], header: list[str], table: list[list],
     :func:`armbound.studies.sweep.table_rows`; ``joint_units`` (``"rad"``/``"m"`` per joint) give the
     units of the error and of per-joint parameters (unknown: the error is in [rad or m])."""
     col = {h: i for i, h in enumerate(header)}
-    scalar = [k for k in swept if all(isinstance(r[col[k]], (int, float)) and not isinstance(r[col[k]], bool)
-                                      for r in table)]
+    scalar = [
+        k for k in swept if all(isinstance(r[col[k]], (int, float)) and not isinstance(r[col[k]], bool) for r in table)
+    ]
     out: dict[str, Figure] = {}
     if not scalar or not table:
         return out
@@ -407,8 +430,11 @@ def sweep_figures(swept: list[str], header: list[str], table: list[list],
         grid = np.full((len(ys), len(xs)), np.nan)
         for i, yv in enumerate(ys):
             for j, xv in enumerate(xs):
-                vals = [v for r, v, good in zip(table, y, ok)
-                        if r[col[kx]] == xv and r[col[ky]] == yv and good and np.isfinite(v)]
+                vals = [
+                    v
+                    for r, v, good in zip(table, y, ok)
+                    if r[col[kx]] == xv and r[col[ky]] == yv and good and np.isfinite(v)
+                ]
                 if vals:
                     grid[i, j] = np.median(vals)
         fig = _new((5.6, 4.4))
@@ -425,8 +451,15 @@ def sweep_figures(swept: list[str], header: list[str], table: list[list],
             for j in range(len(xs)):
                 failed = np.isnan(grid[i, j])  # dark text on an empty (white) cell and on yellow
                 dark = failed or im.norm(shown[i, j]) > 0.6
-                a.text(j, i, "failed" if failed else f"{grid[i, j]:.1e}", ha="center", va="center",
-                       fontsize=7, color="k" if dark else "w")
+                a.text(
+                    j,
+                    i,
+                    "failed" if failed else f"{grid[i, j]:.1e}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="k" if dark else "w",
+                )
         fig.colorbar(im, ax=a, label=ylabel)
         a.set_title("sweep: tracking error (median over the other parameters)", fontsize=9)
         out["sweep_heatmap"] = fig

@@ -19,9 +19,9 @@ import json
 import socket
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -60,7 +60,7 @@ class Motion:
     name: str = "armbound"
 
     @classmethod
-    def from_folder(cls, folder: str | Path) -> "Motion":
+    def from_folder(cls, folder: str | Path) -> Motion:
         """Read ``timeseries.npz`` and ``metrics.json`` of a run folder."""
         folder = Path(folder)
         if not folder.is_dir():
@@ -76,8 +76,10 @@ class Motion:
             raise ViewerError(f"{folder / 'metrics.json'}: not a run's metrics (a JSON {type(metrics).__name__})")
         robot = metrics.get("robot_model")
         if not robot:
-            raise ViewerError(f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
-                              "loaded from a URDF, so there is nothing to draw")
+            raise ViewerError(
+                f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
+                "loaded from a URDF, so there is nothing to draw"
+            )
         if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
             raise ViewerError(f"{folder / 'metrics.json'}: robot_model = {robot!r}: not a robot description")
         keys = ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")
@@ -85,8 +87,10 @@ class Motion:
             with open(folder / "timeseries.npz", "rb") as fh, np.load(fh, allow_pickle=False) as d:
                 arrays = {k: np.asarray(d[k], dtype=float) for k in keys}
         except KeyError as exc:
-            raise ViewerError(f"{folder / 'timeseries.npz'}: {exc.args[0].split()[0] if exc.args else ''} "
-                              "missing: not a run's time series") from None
+            raise ViewerError(
+                f"{folder / 'timeseries.npz'}: {exc.args[0].split()[0] if exc.args else ''} "
+                "missing: not a run's time series"
+            ) from None
         except Exception as exc:  # noqa: BLE001 - a damaged file: zip, header or data errors
             raise ViewerError(f"{folder / 'timeseries.npz'}: cannot read it ({_why(exc)})") from None
         t = arrays["t"]
@@ -95,12 +99,22 @@ class Motion:
         n = arrays["torque_lower"].shape[0] if arrays["torque_lower"].ndim == 1 else -1
         for k in ("q", "q_d", "mu"):
             if arrays[k].shape != (len(t), n):
-                raise ViewerError(f"{folder / 'timeseries.npz'}: {k}: shape {arrays[k].shape}, expected "
-                                  f"({len(t)}, {n}): not a run's time series")
+                raise ViewerError(
+                    f"{folder / 'timeseries.npz'}: {k}: shape {arrays[k].shape}, expected "
+                    f"({len(t)}, {n}): not a run's time series"
+                )
         if arrays["torque_upper"].shape != (n,) or not np.all(np.isfinite(t)):
             raise ViewerError(f"{folder / 'timeseries.npz'}: damaged (bounds or times)")
-        return cls(arrays["t"], arrays["q"], arrays["q_d"], arrays["mu"], arrays["torque_lower"],
-                   arrays["torque_upper"], robot, metrics.get("scenario", folder.name))
+        return cls(
+            arrays["t"],
+            arrays["q"],
+            arrays["q_d"],
+            arrays["mu"],
+            arrays["torque_lower"],
+            arrays["torque_upper"],
+            robot,
+            metrics.get("scenario", folder.name),
+        )
 
 
 def _import_meshcat():
@@ -189,8 +203,11 @@ def _decoded_visualizer():
             attrs = {"position": mg.pack_numpy_array(m.vertices.T), "normal": mg.pack_numpy_array(m.normals.T)}
             if m.colors is not None:
                 attrs["color"] = mg.pack_numpy_array(m.colors.T)
-            return {"uuid": self.uuid, "type": "BufferGeometry",
-                    "data": {"attributes": attrs, "index": mg.pack_numpy_array(m.faces.T)}}
+            return {
+                "uuid": self.uuid,
+                "type": "BufferGeometry",
+                "data": {"attributes": attrs, "index": mg.pack_numpy_array(m.faces.T)},
+            }
 
     class _Visualizer(MeshcatVisualizer):
         cache: dict = {}
@@ -246,8 +263,15 @@ def torque_color(ratio: float) -> list[float]:
     return [min(1.0, 2.0 * r), min(1.0, 2.0 * (1.0 - r)), 0.1]
 
 
-def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path: bool = True,
-                   torque: bool = True, fps: float = FPS, repetitions: int = 1000) -> list[tuple[str, str, bytes]]:
+def scene_commands(
+    motion: Motion,
+    speed: float = 1.0,
+    ghost: bool = True,
+    path: bool = True,
+    torque: bool = True,
+    fps: float = FPS,
+    repetitions: int = 1000,
+) -> list[tuple[str, str, bytes]]:
     """The meshcat commands that draw and animate ``motion`` (``speed``: playback rate, 1 = real
     time). Returns ``(type, path, msgpack bytes)`` per command."""
     meshcat = _import_meshcat()
@@ -292,8 +316,9 @@ def scene_commands(motion: Motion, speed: float = 1.0, ghost: bool = True, path:
             pts.append(data.oMf[tip].translation.copy())
         pts = np.array(pts)
         reach = float(np.max(np.linalg.norm(pts, axis=1))) if len(pts) else 0.0
-        vis["reference_path"].set_object(mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)),
-                                                 mg.LineBasicMaterial(color=PATH_COLOR, linewidth=3)))
+        vis["reference_path"].set_object(
+            mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)), mg.LineBasicMaterial(color=PATH_COLOR, linewidth=3))
+        )
     bound = np.maximum(np.abs(motion.lower), np.abs(motion.upper))
     radius = MARKER_SCALE * max(reach, 0.5)
     if torque:
@@ -365,8 +390,10 @@ window.armboundReady = true;
 </html>
 """
 
-_LABEL = ("{name}: the arm, its reference as a blue ghost and a green path; joint markers from green "
-          "(no torque) to red (at the bound). Open Animations in the controls to pause or scrub.")
+_LABEL = (
+    "{name}: the arm, its reference as a blue ghost and a green path; joint markers from green "
+    "(no torque) to red (at the bound). Open Animations in the controls to pause or scrub."
+)
 
 
 def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armbound") -> str:
@@ -377,8 +404,12 @@ def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armboun
     viewer_js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
     blobs = json.dumps([base64.b64encode(data).decode("ascii") for _, _, data in commands])
     safe = name.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-    return _PAGE.format(title=f"{safe}: armbound motion", label=_LABEL.format(name=safe),
-                        viewer_js=viewer_js.replace("</script", "<\\/script"), commands=blobs)
+    return _PAGE.format(
+        title=f"{safe}: armbound motion",
+        label=_LABEL.format(name=safe),
+        viewer_js=viewer_js.replace("</script", "<\\/script"),
+        commands=blobs,
+    )
 
 
 def _why(exc: BaseException) -> str:
@@ -395,8 +426,10 @@ def is_loopback(host: str) -> bool:
     import ipaddress
 
     try:
-        return all(ipaddress.ip_address(info[4][0]).is_loopback
-                   for info in socket.getaddrinfo(host, None, type=socket.SOCK_STREAM))
+        return all(
+            ipaddress.ip_address(info[4][0]).is_loopback
+            for info in socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+        )
     except (socket.gaierror, ValueError):
         return False
 
@@ -414,13 +447,19 @@ def _check_port(host: str, port: int) -> None:
             s.bind(addr)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise ViewerError(f"port {port} on {host} is in use: pass --port with a free one, "
-                                  "or leave it out to take the first free port from 7000") from None
+                raise ViewerError(
+                    f"port {port} on {host} is in use: pass --port with a free one, "
+                    "or leave it out to take the first free port from 7000"
+                ) from None
             raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
-def serve(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port: int | None = None,
-          on_ready: Callable[[str], None] | None = None) -> None:
+def serve(
+    commands: list[tuple[str, str, bytes]],
+    host: str = "127.0.0.1",
+    port: int | None = None,
+    on_ready: Callable[[str], None] | None = None,
+) -> None:
     """Serve the scene with meshcat's server on ``host`` (default loopback only) until Ctrl-C.
 
     ``port``: the web port (default: the first free one from 7000). ``on_ready(url)`` is called
@@ -451,9 +490,13 @@ def serve(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port:
     except OSError as exc:
         raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
     if not is_loopback(host):
-        print(f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
-              f"command port ({bridge.zmq_url}, which takes scene commands from anyone and has no "
-              "authentication) are open to the network", file=sys.stderr, flush=True)
+        print(
+            f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
+            f"command port ({bridge.zmq_url}, which takes scene commands from anyone and has no "
+            "authentication) are open to the network",
+            file=sys.stderr,
+            flush=True,
+        )
     for kind, path, data in commands:
         node = find_node(bridge.tree, [p for p in path.split("/") if p])
         if kind == "set_object":
