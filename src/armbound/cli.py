@@ -12,6 +12,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 from .errors import ArmboundError, InputError, RunError, Terminated
 
@@ -222,7 +223,7 @@ def _format_option(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _figures(args) -> str | bool:
+def _figures(args) -> str | Literal[False]:
     """What the figures option says: ``False`` (none) or the file format."""
     return False if args.no_figures else args.format
 
@@ -522,14 +523,16 @@ def _worker(
         from .studies import compare
 
         state, t_final = start if start is not None else (None, None)
-        setup = compare.variant(setup, variant, duration, state, t_final)
+        chosen = compare.variant(setup, variant, duration, state, t_final)
+        assert chosen is not None  # _compare submits only the variants that apply
+        setup = chosen
     result, metrics = _simulate_and_save(
         setup,
         Path(folder),
         duration,
         figures,
         None if window is None else tuple(window),
-        motion=figures if motion is None else motion,
+        motion=bool(figures if motion is None else motion),
     )
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
@@ -606,7 +609,7 @@ def _compare(args) -> int:
         return _interrupt_status()
     metrics = {v: r[0] for v, r in results.items()}
     approx = None
-    if nn and "frozen" in results:
+    if isinstance(setup.controller, StateFeedbackNN) and "frozen" in results:  # nn
         theta = setup.controller.theta(results["nn"][4][2 * setup.plant.n :])
         approx = compare.approximation(setup, theta, duration, span)
     summary = compare.summarize(metrics, approx, setup.plant.joint_names)

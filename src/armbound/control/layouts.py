@@ -20,7 +20,7 @@ import numpy as np
 from scipy.stats import qmc
 
 from .rbf import RBFNetwork
-from .reference import Sinusoid, sample, scaling_of, slowest_period
+from .reference import Reference, Sinusoid, sample, scaling_of, slowest_period
 
 #: halton: the default number of centres.
 HALTON_NODES = 600
@@ -44,10 +44,12 @@ LEARNING_RATE, LEARNING_VARSIGMA, NODES_PER_PERIOD = 1.25, 0.0, 150
 HIGH_GAIN_GAMMA, HIGH_GAIN_VARSIGMA, HIGH_GAIN_NODES = 1.0e4, 1.0e-2, 600
 
 
-def input_map(inputs: list[str], n: int, reference: Sinusoid, scaling: str, span: float = 20.0):
+def input_map(inputs: list[str], n: int, reference: Reference, scaling: str, span: float = 20.0):
     """(indices into Z, shift, scale) of the selected inputs; a reference other than a sinusoid
     is measured over ``[0, span]`` [s] (:func:`armbound.control.reference.scaling_of`)."""
-    sel, shift, scale = [], [], []
+    sel: list[int] = []
+    shift: list[float] = []
+    scale: list[float] = []
     centre, amp, speed = scaling_of(reference, span)
     for name in inputs:
         g = _GROUPS.index(name)
@@ -127,7 +129,7 @@ def _even_along_path(reference, n: int, span: float, nodes: int, sel, shift, sca
     return np.interp(np.linspace(0.0, arc[-1], nodes, endpoint=False), arc, fine)
 
 
-def build_network(net, n: int, reference: Sinusoid, duration: float, K1=None) -> RBFNetwork:
+def build_network(net, n: int, reference: Reference, duration: float, K1=None) -> RBFNetwork:
     """The :class:`RBFNetwork` a ``[network]`` section describes; ``K1`` [N m] / [N] sets the
     default gamma (see :func:`default_gamma`)."""
     import dataclasses

@@ -65,6 +65,7 @@ class ModelBasedController(Controller):
             dalpha,
         )
         m = self.model
+        assert m is not None  # __post_init__ refuses None
         f = m.gravity(q) + m.coriolis_matrix(q, dq) @ alpha + m.mass_matrix(q) @ dalpha
         return z1, z2, f
 

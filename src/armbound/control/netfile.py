@@ -61,6 +61,8 @@ class StoredNetwork:
 def network_bytes(network: RBFNetwork, theta: np.ndarray, robot: str, joint_names: list[str]) -> bytes:
     """The ``.npz`` file of ``network`` with weights ``theta`` ``(n, l)``."""
     theta = np.asarray(theta, dtype=float).reshape(network.n_outputs, network.n_nodes)
+    # RBFNetwork.__post_init__ fills these in
+    assert network.inputs is not None and network.shift is not None and network.scale is not None
     arrays = {
         "format": np.array(FORMAT),
         "centres": network.centres,
@@ -80,7 +82,7 @@ def network_bytes(network: RBFNetwork, theta: np.ndarray, robot: str, joint_name
     if network.grid_levels is not None:
         arrays["grid_levels"] = np.array(network.grid_levels)
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub lets **arrays fill allow_pickle: bool
     return buf.getvalue()
 
 

@@ -60,6 +60,7 @@ class StateFeedbackNN(Controller):
 
     def initial_weights(self) -> np.ndarray:
         """``theta_hat(0)`` flattened (``n * l`` values, a new array)."""
+        assert self.network is not None  # __post_init__ refuses None
         return np.broadcast_to(np.asarray(self.theta0, dtype=float), (self.n, self.network.n_nodes)).reshape(-1).copy()
 
     def initial_state(self) -> np.ndarray:
@@ -67,6 +68,7 @@ class StateFeedbackNN(Controller):
 
     def theta(self, xc: np.ndarray) -> np.ndarray:
         """``theta_hat`` as ``(n, l)`` (a view into ``xc``)."""
+        assert self.network is not None  # __post_init__ refuses None
         return xc[: self._n_theta].reshape(self.n, self.network.n_nodes)
 
     def theta_norms(self, xc: np.ndarray) -> np.ndarray:
@@ -118,11 +120,14 @@ class OutputFeedbackNN(StateFeedbackNN):
         return xc[k : k + n], xc[k + n : k + 2 * n]
 
     def velocity_estimate(self, xc: np.ndarray) -> np.ndarray:
+        assert self.observer is not None  # __post_init__ refuses None
         return self.observer.estimate(self.observer_state(xc)[1])
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
+        obs = self.observer
+        assert obs is not None  # __post_init__ refuses None
         pi1, pi2 = self.observer_state(xc)
-        v_hat = self.observer.estimate(pi2)
+        v_hat = obs.estimate(pi2)
         tau, dtheta, z1, z2 = self._law(t, q, v_hat, xc)
-        dpi1, dpi2 = self.observer.derivative(pi1, pi2, q)
+        dpi1, dpi2 = obs.derivative(pi1, pi2, q)
         return ControlOutput(tau, np.concatenate((dtheta, dpi1, dpi2)), z1, z2)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,6 +51,10 @@ class RBFNetwork:
     z_dim: int | None = None
     normalize: bool = False
     signal: str = "z2"
+
+    if TYPE_CHECKING:  # set by __post_init__ (not fields at run time)
+        _inv_eta2: np.ndarray = field(init=False)
+        _levels: np.ndarray = field(init=False)  # only when grid_levels is not None
 
     def __post_init__(self) -> None:
         c = np.ascontiguousarray(self.centres, dtype=float)
@@ -139,8 +144,11 @@ class RBFNetwork:
             raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
         return (z[self.inputs] - self.shift) / self.scale
 
-    def kernel_args(self) -> tuple:
+    def kernel_args(
+        self,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool]:
         """The network as the compiled kernels take it (with a fresh input buffer)."""
+        assert self.inputs is not None and self.shift is not None and self.scale is not None  # __post_init__ sets them
         grid = self.grid_levels is not None
         return (
             self.inputs,

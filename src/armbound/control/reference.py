@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, TypeAlias
 
 import numpy as np
 
@@ -22,6 +22,13 @@ class Reference(Protocol):
     n: int
 
     def __call__(self, t: float) -> ReferenceSample: ...
+
+
+#: The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots, coeffs,
+#: cycle)``; knots and coeffs are None for a sinusoid.
+KernelReference: TypeAlias = tuple[
+    np.ndarray, np.ndarray, np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None", float
+]
 
 
 @dataclass(frozen=True)
@@ -65,7 +72,7 @@ class Sinusoid:
         to rounding: only the phases change)."""
         return Sinusoid(self.amplitude, self.omega, self.phase + self.omega * float(t0), self.offset)
 
-    def kernel_args(self):
+    def kernel_args(self) -> KernelReference:
         """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots,
         coeffs, cycle)``, with no segments (None: the kernels then evaluate the sinusoid exactly)."""
         return (self.amplitude, self.omega, self.phase, self.offset, None, None, 0.0)
@@ -164,7 +171,7 @@ class Piecewise:
         d2 = d1[:, :-1] * np.arange(DEGREE - 1, 0, -1)
         return ReferenceSample(_horner(cs, u), _horner(d1, u), _horner(d2, u))
 
-    def kernel_args(self):
+    def kernel_args(self) -> KernelReference:
         """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset,
         knots, coeffs, cycle)``, the sinusoid's four unused (zeros), cycle 0 for none."""
         z = np.zeros(self.n)
@@ -217,7 +224,7 @@ def tabulate(reference, duration: float, step: float = 1e-2) -> Piecewise:
     return Piecewise.hermite(t, q, dq, ddq)
 
 
-def kernel_reference(reference, duration: float):
+def kernel_reference(reference, duration: float) -> KernelReference:
     """The kernels' reference arguments for any reference: its own ``kernel_args()``, or those
     of its :func:`tabulate` over ``[0, duration]`` [s] (with 1 s to spare)."""
     if hasattr(reference, "kernel_args"):
@@ -234,7 +241,8 @@ def sample(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
         a, w = reference.amplitude, reference.omega
         return a * np.sin(arg) + reference.offset, a * w * np.cos(arg), -a * w * w * np.sin(arg)
     rows = [reference(float(tk)) for tk in t]
-    return tuple(np.array([np.asarray(r[j], dtype=float) for r in rows]).reshape(len(t), -1) for j in range(3))
+    q, dq, ddq = (np.array([np.asarray(r[j], dtype=float) for r in rows]).reshape(len(t), -1) for j in range(3))
+    return q, dq, ddq
 
 
 def scaling_of(reference, span: float, samples: int = 2000):

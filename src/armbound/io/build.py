@@ -95,6 +95,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
             meshes_required=meshes_required,
         )
     else:
+        assert rob.urdf is not None  # exactly one of robot.name and robot.urdf (config._check_sections)
         plant = PinocchioPlant.from_urdf(
             path.parent / rob.urdf,
             origin=path,
@@ -138,9 +139,12 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     given_q = scenario.initial.q is not None
     q0 = np.asarray(scenario.initial.q, dtype=float) if given_q else (start.q.copy() if start is not None else None)
     if given_q:  # a start taken from the reference is checked with it
+        assert q0 is not None
         with found:
             _check_limits(plant, q0, path)
     found.raise_any()
+    # without an error, the reference was made (and q0 with it)
+    assert reference is not None and start is not None and q0 is not None
     gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
     if scenario.initial.dq is not None:
         dq0 = np.asarray(scenario.initial.dq, dtype=float)
@@ -151,6 +155,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         controller: Controller = ModelBasedController(gains, reference, model=plant)
     else:
         net = scenario.network
+        assert net is not None  # required for a network controller (config._check_sections)
         if net.load is not None:
             network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration, gains.K1)
         else:
@@ -168,6 +173,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         if c.kind == "state_feedback":
             controller = StateFeedbackNN(gains, reference, network=network, theta0=theta0)
         else:
+            assert o is not None  # required for output_feedback (config._check_sections)
             pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
             dt = 1.0 / sim.control_rate if sim.mode == "sampled" else 0.0
             rho = (

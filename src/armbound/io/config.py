@@ -167,7 +167,7 @@ class NetworkSection(_Section):
     def resolved(self) -> NetworkSection:
         """The section with the layout-dependent defaults filled in."""
         grid = self.layout == "grid"
-        upd = {}
+        upd: dict[str, object] = {}
         if self.inputs is None:
             upd["inputs"] = ["q", "dq", "z1", "z2"] if grid else ["qd", "dqd"]
         high = self.design == "high_gain"
@@ -357,6 +357,7 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
             raise ConfigError(path, "reference.times", "give exactly one of reference.times and reference.durations")
         pts = r.points if r.kind == "waypoints" else r.positions
         key = "reference.points" if r.kind == "waypoints" else "reference.positions"
+        assert pts is not None  # a needed key of both kinds, checked above (TOML has no null)
         if len(pts) < 2:
             raise ConfigError(path, key, f"needs at least two points, got {len(pts)}", pts)
         widths = {len(p) for p in pts}
@@ -379,7 +380,7 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
                         f"must be above the time before it, {r.times[i - 1]:g} s",
                         r.times[i],
                     )
-        elif len(r.durations) != len(pts) - 1:
+        elif r.durations is not None and len(r.durations) != len(pts) - 1:  # not None: exactly one is given
             raise ConfigError(
                 path, "reference.durations", f"has {len(r.durations)} entries for {len(pts) - 1} segments", r.durations
             )
@@ -591,8 +592,10 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         raise wrong[0] if len(wrong) == 1 else ConfigErrors(wrong)
     net = s.network.resolved() if s.network is not None else None
     if net is not None and net.load is None:
+        assert net.inputs is not None  # resolved() fills it in
         d = n * len(net.inputs)
         if net.layout == "grid":
+            assert net.levels is not None  # needed for a grid, checked by _check_sections
             nodes = len(net.levels) ** d
             if nodes > net.max_nodes:
                 raise ConfigError(

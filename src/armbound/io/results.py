@@ -10,13 +10,17 @@ import sys
 import tempfile
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from ..control import StateFeedbackNN
 from ..sim.simulation import SimulationResult
 from ..viz import plots
 from .build import Setup
+
+if TYPE_CHECKING:
+    from ..sim.trajectories import CartesianPath
 
 #: The default evaluation window is the last this many seconds of the run, or its second half
 #: when the run is shorter than twice that (a learning run is judged where it has learned).
@@ -115,9 +119,10 @@ def compute_metrics(
     if hasattr(ref, "ee_position") and has_window:
         from ..sim.ik import frame_positions
 
-        fid = plant.model.getFrameId(ref.frame)
-        err = np.linalg.norm(frame_positions(plant, fid, tr.q[m]) - ref.ee_position(tr.t[m]), axis=1)
-        ee = {"frame": ref.frame, "rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
+        path_ref = cast("CartesianPath", ref)  # the reference with an end-effector path
+        fid = plant.model.getFrameId(path_ref.frame)
+        err = np.linalg.norm(frame_positions(plant, fid, tr.q[m]) - path_ref.ee_position(tr.t[m]), axis=1)
+        ee = {"frame": path_ref.frame, "rms": float(np.sqrt(np.mean(err**2))), "max": float(err.max())}
     return {
         "scenario": setup.name,
         "gains_file": str(setup.source) if setup.source else None,
@@ -210,7 +215,7 @@ def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndar
 def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
     """theta_hat ``(n, l)`` at the end of the run (``None`` without a network)."""
     c = setup.controller
-    if getattr(c, "network", None) is None:
+    if not isinstance(c, StateFeedbackNN):  # the controllers with a network
         return None
     return c.theta(result.final_state[2 * setup.plant.n :]).copy()
 
@@ -261,9 +266,11 @@ def write_run(
     if weights is not None:
         from ..control.netfile import network_bytes
 
+        c = setup.controller
+        assert isinstance(c, StateFeedbackNN) and c.network is not None  # final_weights gave its weights
         _atomic_write(
             folder / "network.npz",
-            network_bytes(setup.controller.network, weights, setup.plant.source, setup.plant.joint_names),
+            network_bytes(c.network, weights, setup.plant.source, setup.plant.joint_names),
         )
         written.append(folder / "network.npz")
 

@@ -174,7 +174,9 @@ def _docstrings(cls: type) -> dict[str, str]:
             source = textwrap.dedent(inspect.getsource(klass))
         except (OSError, TypeError):
             continue
-        body = ast.parse(source).body[0].body
+        node = ast.parse(source).body[0]
+        assert isinstance(node, ast.ClassDef)  # the source of a class
+        body = node.body
         for stmt, nxt in zip(body, body[1:]):
             if (
                 isinstance(stmt, ast.AnnAssign)
@@ -338,7 +340,7 @@ def _per_joint_keys() -> set[str]:
         candidates[name] = values
     found: set[str] = set()
     for _ in range(100):
-        parts = {name: sections[name].model_construct(**candidates[name]) for name in sections}
+        parts: dict[str, Any] = {name: sections[name].model_construct(**candidates[name]) for name in sections}
         scenario = config.Scenario.model_construct(**parts)
         try:
             config.check_lengths(scenario, 2, Path("probe.toml"))

@@ -73,6 +73,7 @@ def resolve_target(target: str) -> Target:
         ) from None
     if info.problem is not None:
         raise StarterError(f"{target}: {info.problem}")
+    assert info.urdf is not None  # describe() sets it when there is no problem
     return Target(target, info.urdf, info.package_dir, target, info.lock, info.note)
 
 

@@ -68,15 +68,17 @@ class NNStepper:
 
     def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
         net, g, ref = controller.network, controller.gains, controller.reference
+        assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
         self.observer = isinstance(controller, OutputFeedbackNN)
-        obs = controller.observer if self.observer else None
+        obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
         self.lam = float(obs.lambda1) if obs else 1.0
         self.rho = obs.rho_per_joint(n) if obs else np.ones(n)
         grid = net.grid_levels is not None
         self.netp = net.kernel_args()
-        amp, omega, phase, offset, *self.refp = kernel_reference(ref, horizon)
+        amp, omega, phase, offset, rk, rc, rper = kernel_reference(ref, horizon)
+        self.refp = (rk, rc, rper)
         self.P = np.ascontiguousarray(
             np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma])
         )
@@ -312,6 +314,7 @@ class GenericStepper:
     def output(self, t, y) -> Sample:
         """Outputs at an arbitrary full state ``y``."""
         loop, c = self.loop, self.controller
+        assert c is not None  # outputs are only asked of a closed loop
         q, dq, xc = loop.split(y)
         out = loop.control(t, y)
         return Sample(q.copy(), dq.copy(), out.tau, out.z1, out.z2, c.theta_norms(xc), c.velocity_estimate(xc))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -51,11 +52,12 @@ class RosenbrockNN:
         import pinocchio as pin
 
         net, g, ref = controller.network, controller.gains, controller.reference
+        assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
         observer = isinstance(controller, OutputFeedbackNN)
         self.observer = observer
-        obs = controller.observer if observer else None
+        obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
         sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize = net.kernel_args()
         amp, omega, phase, offset, RK, RC, RPER = kernel_reference(ref, horizon)
         P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma]))
@@ -72,7 +74,7 @@ class RosenbrockNN:
         fshape = (d, levels.shape[1]) if grid else (1, 1)
         S = ros.STAGES
         fric = getattr(plant, "friction", None)
-        values = dict(
+        values: dict[str, Any] = dict(  # heterogeneous: the kernels' arguments by name
             n=n,
             observer=observer,
             lam=float(obs.lambda1) if obs else 1.0,
@@ -442,6 +444,8 @@ class RosenbrockGeneric:
 
     def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
         y = self.y if x is None else self.dense(x)
+        if self._output is None:
+            raise TypeError("RosenbrockGeneric.record needs the output function (output=)")
         rec.record(t, self._output(t, y))
 
     def state(self) -> np.ndarray:

@@ -174,8 +174,14 @@ def decode(path: Path) -> DecodedMesh:
     faces = np.asarray(mesh.faces, dtype=np.uint32)
     normals = np.asarray(mesh.vertex_normals, dtype=np.float32)
     colors = color = None
+    visual = mesh.visual
     try:
-        rgba = np.asarray(mesh.visual.to_color().vertex_colors)
+        if isinstance(visual, trimesh.visual.TextureVisuals):  # a texture, sampled into colours
+            rgba = np.asarray(visual.to_color().vertex_colors)
+        elif visual is not None and visual.kind is not None:  # colours of its own (kind None: none given)
+            rgba = np.asarray(visual.vertex_colors)
+        else:
+            rgba = np.zeros((0,))
     except Exception:  # noqa: BLE001 - a visual trimesh cannot turn into colours: draw it plain
         rgba = np.zeros((0,))
     if rgba.ndim == 1 and rgba.size >= 3:

@@ -49,8 +49,9 @@ def pinocchio_urdf(root: ET.Element) -> tuple[str, list[str]]:
     """
     joint_names = {j.get("name") for j in root.iter("joint")}
     link_names = {ln.get("name") for ln in root.iter("link")}
-    renamed = {}
-    for name in sorted(joint_names & link_names):
+    renamed: dict[str | None, str] = {}
+    # every joint and link has a name once check_urdf passed (yourdfpy refuses a nameless one)
+    for name in sorted(n for n in joint_names & link_names if n is not None):
         new = f"{name}_link"
         while new in link_names or new in joint_names:
             new += "_"

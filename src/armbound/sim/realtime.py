@@ -39,8 +39,9 @@ class SampledController:
         self.z1, self.z2 = np.empty(n), np.empty(n)
         self._nn = isinstance(controller, StateFeedbackNN)
         self._obs = isinstance(controller, OutputFeedbackNN)
-        if self._nn:
+        if isinstance(controller, StateFeedbackNN):
             net, g, ref = controller.network, controller.gains, controller.reference
+            assert net is not None  # StateFeedbackNN refuses None
             ell = net.n_nodes
             self._ell = ell
             self._netp = net.kernel_args()
@@ -50,8 +51,9 @@ class SampledController:
             self._zz, self._phi, self._work = np.empty(6 * n), np.empty(ell), np.empty(ell + 1)
             self._theta = self.xc[: n * ell]  # views into xc, updated in place
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
-        if self._obs:
+        if isinstance(controller, OutputFeedbackNN):
             o = controller.observer
+            assert o is not None  # OutputFeedbackNN refuses None
             rho = o.rho_per_joint(n)
             # per joint, the exact ZOH discretisation of rho pi' = [[0, 1], [-1, -lambda1]] pi + [0, 1] q
             self._ad, self._bd = np.empty((n, 2, 2)), np.empty((n, 2))
@@ -82,13 +84,13 @@ class SampledController:
             if dq.shape != (self.n,):
                 raise ValueError(f"{c.kind} step: dq must have {self.n} entries, got shape {dq.shape}")
         if not self._nn:
-            if not (np.isfinite(t) and np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            if not (np.isfinite(t) and np.all(np.isfinite(q)) and (dq is None or np.all(np.isfinite(dq)))):
                 raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
             out = c.evaluate(t, q, dq, self.xc)
             self.z1[:], self.z2[:] = out.z1, out.z2
             return out.tau.copy()
-        if self._obs:
-            pi = self._pi
+        pi = self._pi  # None without an observer
+        if pi is not None:
             v = pi[1] * self._inv_rho
         else:
             v = dq
@@ -110,7 +112,7 @@ class SampledController:
         )
         if not ok:
             raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
-        if self._obs:
+        if pi is not None:
             pi[:] = np.einsum("ijk,ki->ji", self._ad, pi) + self._bd.T * q
         return self.tau.copy()
 

@@ -76,15 +76,16 @@ def urdf_joints(urdf: Path) -> tuple[str, list[Joint]]:
     root = ET.parse(urdf).getroot()
     joints = []
     for j in root.iter("joint"):
-        if j.find("parent") is None or j.find("child") is None:
+        parent, child = j.find("parent"), j.find("child")
+        if parent is None or child is None:
             continue
         mimic = j.find("mimic")
         joints.append(
             Joint(
                 j.get("name", ""),
                 j.get("type", ""),
-                j.find("parent").get("link", ""),
-                j.find("child").get("link", ""),
+                parent.get("link", ""),
+                child.get("link", ""),
                 None if mimic is None else mimic.get("joint"),
             )
         )
@@ -225,4 +226,5 @@ def robot_urdf(name: str) -> tuple[Path, Path]:
     info = describe(name)
     if info.problem is not None:
         raise ValueError(f"{name!r}: {info.problem}")
+    assert info.urdf is not None and info.package_dir is not None  # describe() sets both when there is no problem
     return info.urdf, info.package_dir

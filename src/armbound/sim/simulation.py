@@ -322,6 +322,7 @@ def simulate(
     if notice is not None:
         progress = notice.wrap(progress)
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
+    runner: _SampledRun | _ImplicitRun | _FastRun | _ScipyRun
     if sim.mode == "sampled":
         runner = _SampledRun(loop, setup, t_end)
     elif sim.engine == "implicit":
@@ -348,6 +349,7 @@ def simulate(
     if sim.engine == "scipy" and sim.mode == "continuous":
         stats.nfev = loop.nfev
     if sim.engine == "implicit" and sim.mode == "continuous":
+        assert isinstance(runner, _ImplicitRun)
         stats.nfev, stats.njev = runner.stepper.nfev, runner.stepper.njev
     return SimulationResult(
         rec.trajectory(),

@@ -48,15 +48,15 @@ def quintic_through(times: np.ndarray, points: np.ndarray, dwell: np.ndarray, re
     """Rest-to-rest quintic segments through ``points`` ``(k, n)`` at ``times`` [s], resting
     ``dwell[j]`` [s] at point j (the later times shift by it): the quintic Hermite with
     q' = q'' = 0 at every point, where a dwell is a point repeated."""
-    knots, rows = [times[0]], [points[0]]
+    knot_list, row_list = [times[0]], [points[0]]
     for j in range(len(points)):
         if dwell[j] > 0 and (j < len(points) - 1 or repeat):
-            knots.append(knots[-1] + dwell[j])
-            rows.append(points[j])
+            knot_list.append(knot_list[-1] + dwell[j])
+            row_list.append(points[j])
         if j < len(points) - 1:
-            knots.append(knots[-1] + times[j + 1] - times[j])
-            rows.append(points[j + 1])
-    knots, rows = np.asarray(knots), np.asarray(rows)
+            knot_list.append(knot_list[-1] + times[j + 1] - times[j])
+            row_list.append(points[j + 1])
+    knots, rows = np.asarray(knot_list), np.asarray(row_list)
     zero = np.zeros_like(rows)
     return Piecewise.hermite(knots, rows, zero, zero, float(knots[-1] - knots[0]) if repeat else None)
 
@@ -299,7 +299,7 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
             samples_r.append(None if rots is None else ik.slerp(rots[j], rots[j + 1], s))
         t += h
     q = np.asarray(q_seed, dtype=float)
-    qs = []
+    q_list = []
     for k, (p, rot) in enumerate(zip(samples_p, samples_r)):
         q_prev = q
         q, err = ik.solve(plant, frame_id, p, rot, q_prev)
@@ -320,9 +320,9 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
                 f"pose found is {err:.3g} m (or rad) away on the way there",
                 [float(x) for x in pos[wp]],
             )
-        qs.append(q.copy())
+        q_list.append(q.copy())
     st = np.asarray(samples_t)
-    qs = np.asarray(qs)
+    qs = np.asarray(q_list)
     if r.repeat:
         gap = float(np.abs(qs[-1] - qs[0]).max())
         if gap > 1e-3:
@@ -345,7 +345,7 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
     return out
 
 
-def check_limits(plant, reference, duration: float, path: Path | None) -> dict:
+def check_limits(plant, reference, duration: float, path: Path) -> dict:
     """Check the reference over ``[0, duration]`` [s] against each joint's URDF position limits
     (tolerance :data:`LIMIT_TOL`) and velocity limits where the URDF gives them (relative
     :data:`VELOCITY_RTOL`). Returns the peaks per joint (``peak_velocity``, ``peak_acceleration``);

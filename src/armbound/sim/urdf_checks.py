@@ -13,6 +13,7 @@ gives no effort or velocity.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ _MOVABLE = ("revolute", "prismatic", "continuous")
 
 
 def check_urdf(
-    path: Path, package_dirs: list[Path] = (), locked: tuple[str, ...] = (), meshes_required: bool = True
+    path: Path, package_dirs: Sequence[Path] = (), locked: tuple[str, ...] = (), meshes_required: bool = True
 ) -> tuple[list[str], list[str]]:
     """``(errors, warnings)`` for the URDF at ``path``, each a short sentence. Joints in
     ``locked`` are fixed by the caller and not checked. ``meshes_required=False`` (nothing will

@@ -39,12 +39,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
 from ..control import ModelBasedController, OutputFeedbackNN, StateFeedbackNN, budget_term
 from ..control.layouts import mean_phi_sq, reference_inputs
 from ..control.rbf import RBFNetwork
+from ..control.reference import Reference
 from ..io.build import Setup
 from ..io.results import default_window
 
@@ -91,6 +93,7 @@ def model_gap(rms_nn, rms_model_based) -> float | None:
 def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBFNetwork:
     """The one-node twin of ``network``: same leak rate and quasi-static gain on average."""
     s = mean_phi_sq(network, reference, n, duration)
+    assert network.z_dim is not None  # RBFNetwork.__post_init__ fills it in
     if not s > 1e-12:  # a network silent along the reference: its twin neither adapts nor leaks
         return RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
     return dataclasses.replace(
@@ -102,7 +105,7 @@ def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBF
 class _Shifted:
     """A user's own reference started at ``t0`` [s]: ``self(t) = reference(t0 + t)``."""
 
-    reference: object
+    reference: Reference
     t0: float
 
     @property
@@ -131,14 +134,14 @@ def variant(
     ``final_state`` (the NN run's ``[q, q', theta, (pi)]``) and ``t_final`` [s]: where the
     continuations start."""
     c = setup.controller
-    nn = isinstance(c, StateFeedbackNN)
     if name == "nn":
-        return setup if nn else None
+        return setup if isinstance(c, StateFeedbackNN) else None
     if name == "model_based":
         mb = ModelBasedController(c.gains, c.reference, model=setup.plant)
         return dataclasses.replace(setup, name=f"{setup.name}-model_based", controller=mb)
     if name == "off":
-        if nn:
+        if isinstance(c, StateFeedbackNN):
+            assert c.network is not None  # StateFeedbackNN refuses None
             net = dataclasses.replace(c.network, gamma=np.zeros_like(c.network.gamma))
             off = dataclasses.replace(c, network=net, theta0=0.0)
         else:  # a model-based file: the bounded part alone, psi = 0
@@ -146,8 +149,9 @@ def variant(
             net = RBFNetwork(np.zeros((1, 4 * n)), np.ones(1), np.zeros(n), 0.0)
             off = StateFeedbackNN(c.gains, c.reference, network=net)
         return dataclasses.replace(setup, name=f"{setup.name}-off", controller=off)
-    if not nn:
+    if not isinstance(c, StateFeedbackNN):
         return None
+    assert c.network is not None  # StateFeedbackNN refuses None
     if name == "twin":
         d = setup.simulation.duration if duration is None else duration
         twin = dataclasses.replace(c, network=twin_network(c.network, c.reference, c.n, d), theta0=0.0)
@@ -159,7 +163,7 @@ def variant(
         y = np.asarray(final_state, dtype=float)
         theta = c.theta(y[2 * n :]).copy() if name == "frozen" else 0.0
         net = dataclasses.replace(c.network, gamma=np.zeros_like(c.network.gamma))
-        extra = {}
+        extra: dict[str, Any] = {}
         if isinstance(c, OutputFeedbackNN):
             extra["pi0"] = tuple(p.copy() for p in c.observer_state(y[2 * n :]))
         cont = dataclasses.replace(c, network=net, theta0=theta, reference=shifted(c.reference, t_final), **extra)
@@ -179,7 +183,9 @@ def approximation(setup: Setup, theta: np.ndarray, t0: float, length: float) -> 
     n = c.n
     t = np.linspace(t0, t0 + length, min(_ALONG, max(200, int(length * 200))))
     z = reference_inputs(c.reference, n, t)
-    psi = np.array([c.network.output(theta, c.network.phi(zk)) for zk in z])
+    assert isinstance(c, StateFeedbackNN) and c.network is not None  # an NN setup: only it learns a term
+    net = c.network
+    psi = np.array([net.output(theta, net.phi(zk)) for zk in z])
     g = c.gains
     learned = np.array([budget_term(p, g.mu_plus, g.mu_minus) for p in psi])
     f_d = np.empty_like(learned)
@@ -283,7 +289,7 @@ def _num(x, spec: str) -> str:
 
 def table(summary: dict) -> str:
     """The comparison as printed text."""
-    lines = []
+    lines: list[str] = []
     w = max([14, *(len(j["name"]) for v in summary["variants"].values() for j in v["joints"])])
     for k, v in summary["variants"].items():
         lo, hi = v["window_s"]

@@ -291,14 +291,14 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
         validate_scenario(raw, sweep.base)
     except (ConfigError, ConfigErrors) as exc:
         # each error names the sweep file and the swept key it comes from (once per key)
-        found = {}
+        found: dict[str | None, ConfigError] = {}
         for e in exc.errors if isinstance(exc, ConfigErrors) else [exc]:
             swept = next((k for k in case.params if e.key and (e.key == k or e.key.startswith(k + "["))), None)
-            key = swept or e.key
+            err_key = swept or e.key
             value = case.params[swept] if swept else e.value
-            args = (sweep.path, key, f"{e.reason} (in the case {case.params})")
+            args = (sweep.path, err_key, f"{e.reason} (in the case {case.params})")
             found.setdefault(
-                key, ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args)
+                err_key, ConfigError(*args, value) if value is not ConfigError._MISSING else ConfigError(*args)
             )
         errors = list(found.values())
         raise (errors[0] if len(errors) == 1 else ConfigErrors(errors)) from None
@@ -355,6 +355,7 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
         row["runs"] = {"nn": {"complete": result.complete, "message": result.message}}
         if learning_gain:
             off = variant(setup, "off")
+            assert off is not None  # the "off" variant applies to every setup
             off_result = simulate(off)
             off_metrics = compute_metrics(off, off_result, window=window)
             row["runs"]["off"] = {"complete": off_result.complete, "message": off_result.message}

@@ -11,9 +11,11 @@ from __future__ import annotations
 import io
 import re
 import sys
+from typing import Final
 
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
@@ -28,7 +30,7 @@ LOG_FLOOR = 1e-12
 
 #: Where every legend goes: in the figure's right margin, beside the axes (constrained layout
 #: makes room for it, so it covers no data), and clear of the title.
-_OUTSIDE = "outside right center"
+_OUTSIDE: Final = "outside right center"
 
 
 def check_format(fmt: str) -> str:
@@ -94,7 +96,8 @@ def _floor(a: np.ndarray) -> np.ndarray:
 def _legend(fig: Figure, ncols: int = 1) -> None:
     """One legend for the whole figure, outside the axes: every labelled artist of every axes,
     each label once."""
-    handles, labels = [], []
+    handles: list[Artist] = []
+    labels: list[str] = []
     for ax in fig.axes:
         for h, lab in zip(*ax.get_legend_handles_labels()):
             if lab not in labels:
@@ -450,7 +453,7 @@ def sweep_figures(
         for i in range(len(ys)):
             for j in range(len(xs)):
                 failed = np.isnan(grid[i, j])  # dark text on an empty (white) cell and on yellow
-                dark = failed or im.norm(shown[i, j]) > 0.6
+                dark = failed or im.norm(shown[i, j]) > 0.6  # type: ignore[operator]  # matplotlib's stub: Normalize() of a float is typed ArrayLike
                 a.text(
                     j,
                     i,

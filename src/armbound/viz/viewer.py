@@ -162,8 +162,9 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
         raise ViewerError(f"{urdf}: cannot read the URDF ({_why(exc)})") from None
     try:
         for mesh in root.iter("mesh"):
-            if mesh.get("filename"):
-                mesh.set("filename", str(resolve(mesh.get("filename"), urdf, package_dirs)))
+            filename = mesh.get("filename")
+            if filename:
+                mesh.set("filename", str(resolve(filename, urdf, package_dirs)))
     except MeshError as exc:
         raise ViewerError(f"{urdf}: {exc}") from None
     from ..sim.plant import pinocchio_urdf, unbound_continuous
@@ -310,11 +311,11 @@ def scene_commands(
     reach = 0.0
     tip = model.nframes - 1  # the last frame of the chain: the end effector
     if path:
-        pts = []
+        tips = []
         for qd in motion.q_d[frames]:
             pin.framesForwardKinematics(model, data, qd)
-            pts.append(data.oMf[tip].translation.copy())
-        pts = np.array(pts)
+            tips.append(data.oMf[tip].translation.copy())
+        pts = np.array(tips)
         reach = float(np.max(np.linalg.norm(pts, axis=1))) if len(pts) else 0.0
         vis["reference_path"].set_object(
             mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)), mg.LineBasicMaterial(color=PATH_COLOR, linewidth=3))
