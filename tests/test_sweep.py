@@ -201,3 +201,18 @@ def test_random_samples_are_reproducible(tmp_path):
     assert [c.params for c in a.cases] == [c.params for c in b.cases] and len(a.cases) == 5
     assert all(0.8 <= c.params["plant.mass_scale"] <= 1.2 for c in a.cases)
     assert Case({"x": 1}).id == Case({"x": 1}).id != Case({"x": 2}).id
+
+
+def test_sweep_without_dask_says_how_to_install_it(tmp_path, capsys, monkeypatch):
+    """Dask is the `sweep` extra: without it, `armbound sweep` is one line naming the extra."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "distributed" else real(name, *a))
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0]\n')
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "armbound: error: armbound sweep runs on Dask, which is not installed: pip install 'armbound[sweep]'"
+    ]
+    assert not (tmp_path / "out").exists()

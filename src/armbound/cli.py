@@ -666,10 +666,13 @@ def _compare(args) -> int:
 
 def _sweep(args) -> int:
     """`armbound sweep FILE`."""
+    import importlib.util
     import os
 
     from .studies.sweep import load_sweep, run_sweep
 
+    if importlib.util.find_spec("dask") is None or importlib.util.find_spec("distributed") is None:
+        raise InputError("armbound sweep runs on Dask, which is not installed: pip install 'armbound[sweep]'")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers = {args.workers}: must be >= 1")
     from .io import outdir
