@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Below this |z| the Taylor series is used (its truncation error is below 1e-22 relative).
-SERIES_THRESHOLD = 1e-4
+from ..kernels.constants import SERIES_THRESHOLD  # one value for the NumPy path and the kernels
 
 _LOG2 = float(np.log(2.0))
 

@@ -12,8 +12,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .constants import SERIES_THRESHOLD as _SERIES
+
 _LOG2 = math.log(2.0)
-_SERIES = 1e-4  # armbound.control.numerics.SERIES_THRESHOLD
 # Reassociation and contraction only (vectorised sums and FMAs); NaN and inf keep their meaning.
 _FM = {"reassoc", "contract"}
 

@@ -211,7 +211,6 @@ class NNStepper:
             )
             yf = self.yf_x
         k = rec.k
-        a = rec.arrays
         kern.g_record(
             k,
             t,
@@ -239,15 +238,7 @@ class NNStepper:
             self.z2,
             self.norms,
             self.v,
-            a["q"],
-            a["dq"],
-            a["q_d"],
-            a["dq_d"],
-            a["z1"],
-            a["z2"],
-            a["mu"],
-            rec.theta_norm,
-            rec.dq_hat if rec.dq_hat is not None else rec.theta_norm,
+            *rec.columns(),
         )
         rec.t[k] = t
         rec.k = k + 1

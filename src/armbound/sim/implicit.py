@@ -258,21 +258,12 @@ class RosenbrockNN:
         """Append the outputs at ``t`` to ``rec``: at the step's start (``x`` None) or by dense
         output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
         k = rec.k
-        a = rec.arrays
         ros.ros_record(
             self.work,
             k,
             t,
             -1.0 if x is None else float(x),
-            a["q"],
-            a["dq"],
-            a["q_d"],
-            a["dq_d"],
-            a["z1"],
-            a["z2"],
-            a["mu"],
-            rec.theta_norm,
-            rec.dq_hat if rec.dq_hat is not None else rec.theta_norm,
+            *rec.columns(),
         )
         rec.t[k] = t
         rec.k = k + 1

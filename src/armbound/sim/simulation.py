@@ -212,6 +212,14 @@ class _Recorder:
         self.theta_norm = np.empty((n_samples, len(c.theta_norms(xc0))))
         self.dq_hat = np.empty((n_samples, n)) if c.velocity_estimate(xc0) is not None else None
 
+    def columns(self) -> tuple[np.ndarray, ...]:
+        """The output arrays a compiled recorder writes row by row: q, q', q_d, q_d', z1, z2, the
+        torque, the weight norms and the velocity estimate (the weight norms again, unwritten,
+        without an observer)."""
+        a = self.arrays
+        dq_hat = self.dq_hat if self.dq_hat is not None else self.theta_norm
+        return (a["q"], a["dq"], a["q_d"], a["dq_d"], a["z1"], a["z2"], a["mu"], self.theta_norm, dq_hat)
+
     def record(self, t: float, s: Sample) -> None:
         k = self.k
         ref = self.loop.controller.reference(t)
