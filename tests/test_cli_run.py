@@ -33,7 +33,8 @@ def test_run_folder_contents(tmp_path, capsys):
     assert m["complete"] and m["within_bounds"] and m["window_s"] == [0.25, 0.5]
     assert [j["name"] for j in m["joints"]] == ["joint_1", "joint_2", "joint_3"]
     assert m["joints"][0]["bound_lower"] == -13.0 and m["joints"][0]["bound_upper"] == 12.0
-    ts = np.load(out / "timeseries.npz")
+    with np.load(out / "timeseries.npz") as z:  # read and closed (an open file is a ResourceWarning)
+        ts = {k: z[k] for k in z.files}
     assert ts["t"].shape == (501,) and ts["q"].shape == (501, 3) and ts["theta_norm"].shape == (501, 3)
     assert np.all(np.diff(ts["t"]) > 0)
     np.testing.assert_allclose(ts["z1"], ts["q"] - ts["q_d"], atol=1e-15)
@@ -45,7 +46,7 @@ def test_run_folder_contents(tmp_path, capsys):
     assert rows[0][:4] == ["t", "q_joint_1", "q_joint_2", "q_joint_3"] and len(rows) == 502
     np.testing.assert_allclose(float(rows[-1][-1]), ts["mu"][-1, 2], rtol=1e-9)
     # no weight history is stored: nothing of size n * l per sample
-    assert all(ts[k].size < 501 * 3 * 10 for k in ts.files)
+    assert all(ts[k].size < 501 * 3 * 10 for k in ts)
 
 
 def test_refuses_to_overwrite(tmp_path, capsys):

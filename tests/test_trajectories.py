@@ -201,8 +201,8 @@ def test_each_kind_runs_from_its_gains_file(tmp_path, name, extra):
     assert m["complete"] and m["within_bounds"]
     assert len(m["reference"]["peak_velocity"]) == len(m["joints"])
     assert all(v > 0 for v in m["reference"]["peak_acceleration"])
-    ts = np.load(out / "timeseries.npz")
-    assert np.abs(ts["z1"][0]).max() < 1e-3
+    with np.load(out / "timeseries.npz") as ts:  # closed here: an open file is a ResourceWarning
+        assert np.abs(ts["z1"][0]).max() < 1e-3
     if name == "panda_cartesian":
         e = m["ee_position_error"]
         assert e["frame"] == "panda_hand" and 0 <= e["rms"] <= e["max"] < 0.1
