@@ -309,11 +309,23 @@ def test_index_lists_every_page():
 
 
 def test_docs_stand_alone():
-    """The docs speak of the repository alone: no file outside it, no machine's paths."""
+    """The docs speak of the repository alone: every Markdown file they name exists in it, no
+    relative path points at a folder beside the repository (one a reader's clone would not have),
+    and no machine's paths."""
+    import re
+
+    in_repo = {p.name for p in ROOT.rglob("*.md") if ".venv" not in p.parts}
     problems = []
     for page in PAGES:
         for k, line in enumerate(page.read_text().splitlines(), start=1):
-            for word in ("PAPER.md", "../shared", str(ROOT), "/home/", "/tmp/"):
+            for name in re.findall(r"[\w.-]+\.md\b", line):
+                if name not in in_repo:
+                    problems.append(f"{page.relative_to(ROOT)}:{k}: names {name}, which the repository does not hold")
+            for rel in re.findall(r"(?:\.\./)+[\w.-]+", line):
+                beside = (ROOT / rel).resolve()
+                if beside.exists() and not beside.is_relative_to(ROOT):
+                    problems.append(f"{page.relative_to(ROOT)}:{k}: {rel} is a folder beside the repository")
+            for word in (str(ROOT), "/home/", "/tmp/"):
                 if word in line:
                     problems.append(f"{page.relative_to(ROOT)}:{k}: mentions {word!r}")
     assert not problems, "\n".join(problems)
