@@ -37,6 +37,25 @@ PAPER = {
 }
 
 
+def example_text(path: Path) -> str:
+    """A bundled gains file's text with its URDF path made absolute, so that a copy runs from
+    any folder."""
+    return path.read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(URDF / "rrp.urdf").as_posix()}"')
+
+
+def falling_slider(tmp_path: Path, duration: float = 5.0, extra: str = "", name: str = "falls.toml") -> Path:
+    """IV-A with budgets too small to hold the slider (m3 g cos q2 = 2.4 N against 1.6 N): it
+    falls through its lower limit, -1 m. ``extra``: lines appended to [simulation]."""
+    text = example_text(PAPER["A"])
+    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
+    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
+    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
+    text = text.replace("duration = 20.0", f"duration = {duration!r}" + extra)
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
 @pytest.fixture(scope="session")
 def rrp_urdf() -> Path:
     return URDF / "rrp.urdf"

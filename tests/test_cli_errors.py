@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, URDF, bad_input_lines
+from conftest import PAPER, URDF, bad_input_lines, example_text
 
 BASE = PAPER["B"].read_text()
 
@@ -129,11 +129,7 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     (two values out of range and an unknown key), then, once those are fixed, the build's (a
     start outside the limits on two joints, a reference beyond both limits and the velocity limit
     of one joint, and a K1 that leaves no budget)."""
-    text = (
-        PAPER["A"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
+    text = example_text(PAPER["A"])
     bad = (
         text.replace("K = [", "K = [-1.0, ", 1)
         .replace("[simulation]", "[simulation]\nspeed = 3", 1)

@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from conftest import PAPER
+from conftest import PAPER, example_text, falling_slider
 
 from armbound.cli import main
 from armbound.io import outdir
@@ -26,11 +26,7 @@ def _one_line_error(capsys) -> str:
 
 
 def _gains(tmp_path: Path, name_line: str = "") -> Path:
-    text = (
-        PAPER["B"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["B"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
+    text = example_text(PAPER["B"])
     if name_line:
         text = text.replace('name = "paper_state_feedback"', name_line)
     p = tmp_path / "g.toml"
@@ -242,17 +238,7 @@ def test_a_sweep_case_says_which_of_its_runs_stopped_early(tmp_path, monkeypatch
     from armbound.studies import compare
     from armbound.studies.sweep import run_case
 
-    text = (
-        PAPER["A"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
-    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
-    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
-    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
-    text = text.replace("duration = 20.0", "duration = 3.0")
-    falls = tmp_path / "falls.toml"
-    falls.write_text(text)
+    falls = falling_slider(tmp_path, duration=3.0)
     monkeypatch.setattr(compare, "variant", lambda setup, name, *a, **k: load(falls))
     row = run_case(str(PAPER["B"]), {}, duration=0.2, window=(0.1, 0.2), learning_gain=True)
     assert row["runs"]["nn"]["complete"] and not row["runs"]["off"]["complete"]
@@ -506,11 +492,7 @@ def test_an_example_robot_data_urdf_given_by_path_finds_its_package_meshes(tmp_p
 
 def _long_rrp(tmp_path: Path, name: str) -> Path:
     """The paper's IV-C file on the NumPy engine (no compilation; about 40 s for its 20 s)."""
-    text = (
-        PAPER["C"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
+    text = example_text(PAPER["C"])
     text = text.replace('engine = "fast"', 'engine = "scipy"').replace(
         'name = "paper_output_feedback"', f'name = "{name}"'
     )

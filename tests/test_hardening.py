@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines
+from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines, example_text, falling_slider
 
 from armbound.cli import main
 
@@ -138,26 +138,9 @@ def test_bad_input_has_no_traceback_from_the_console_script():
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
-def _falling_slider(tmp_path: Path, extra: str = "") -> Path:
-    """IV-A with budgets too small to hold the slider (m3 g cos q2 = 2.4 N against 1.6 N): it
-    falls through its lower limit, -1 m."""
-    text = (
-        PAPER["A"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["A"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
-    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
-    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
-    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
-    text = text.replace("duration = 20.0", "duration = 5.0" + extra)
-    p = tmp_path / "falls.toml"
-    p.write_text(text)
-    return p
-
-
 @pytest.mark.parametrize("engine", ["implicit", "fast", "scipy"])
 def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
-    path = _falling_slider(tmp_path, f'\nengine = "{engine}"')
+    path = falling_slider(tmp_path, 5.0, f'\nengine = "{engine}"')
     out = tmp_path / "out"
     assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 1
     err = capsys.readouterr().err
@@ -172,7 +155,7 @@ def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
 
 
 def test_velocity_cap(tmp_path, capsys):
-    path = _falling_slider(tmp_path, "\nvelocity_cap = 0.8")
+    path = falling_slider(tmp_path, 5.0, "\nvelocity_cap = 0.8")
     assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(tmp_path / "o")]) == 1
     assert (
         "|q'| = " in capsys.readouterr().err
@@ -185,11 +168,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
     """SIGINT, SIGTERM or SIGHUP during a long run: exit 128 + the signal's number, the run
     folder complete with metrics marked incomplete, the weights where the run stopped
     (network.npz), armbound's marker, no lock left and no half-written file."""
-    text = (
-        PAPER["C"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{PAPER["C"].parent.parent / "urdf" / "rrp.urdf"}"')
-    )
+    text = example_text(PAPER["C"])
     path = tmp_path / "long.toml"
     path.write_text(text.replace('engine = "fast"', 'engine = "scipy"'))  # about 40 s
     out = tmp_path / "out"

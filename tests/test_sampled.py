@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import PAPER
+from conftest import PAPER, example_text
 from scipy.integrate import solve_ivp
 
 from armbound.cli import main
@@ -157,11 +157,7 @@ def test_several_files_run_in_parallel(tmp_path, capsys):
 def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
     """A sampled file without output_dt records whole control periods, the number nearest 1 ms
     (at least one): a 500 Hz file no longer fails on the 1 ms default."""
-    text = (
-        PAPER["B"]
-        .read_text()
-        .replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(PAPER["B"].parent.parent / "urdf" / "rrp.urdf").as_posix()}"')
-    )
+    text = example_text(PAPER["B"])
     text = text.replace("output_dt = 0.001               # [s]\n", "")
     text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n')
     assert "output_dt" not in text
