@@ -137,6 +137,11 @@ def _vec(values, digits: int = 4) -> str:
 def gains_file(target: str, controller: str = "state_feedback", out: Path | None = None) -> str:
     """The text of a gains file for ``target`` that runs as is (module docstring). ``out``: where
     it will be written (a URDF path is written relative to it)."""
+    return _gains_file(target, controller, out)[0]
+
+
+def _gains_file(target: str, controller: str = "state_feedback", out: Path | None = None):
+    """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
     from .. import __version__
     from .build import build
     from .config import validate_scenario
@@ -250,15 +255,19 @@ def gains_file(target: str, controller: str = "state_feedback", out: Path | None
         effort = plant.effort_limit
         mu = np.where(np.isfinite(effort) & (effort > 0), effort - 1.0 - K1, 1.0 + K1)
     final = text(K, K1, mu, rule.limited_by)
-    setup_of(tomllib.loads(final))
-    return final
+    return final, setup_of(tomllib.loads(final))
 
 
 def inspect_text(target: str) -> str:
     """What ``armbound inspect`` prints: the joints, their limits and link masses, and the gains
     and bounds the file ``armbound init`` writes would give."""
     t = resolve_target(target)
-    plant = load_plant(t)
+    try:  # the robot as the file init writes sees it, and that file's gains
+        setup, why = _gains_file(target)[1], None
+        plant = setup.plant
+    except StarterError as exc:  # the robot alone, and why init refuses it
+        setup, why = None, exc
+        plant = load_plant(t)
     model = plant.model
     lines = [f"{t.label}: {t.urdf}" + (f" ({t.note})" if t.note else "")]
     lines.append(f"locked by default: {', '.join(t.lock) if t.lock else 'none'}")
@@ -276,16 +285,9 @@ def inspect_text(target: str) -> str:
         )
     total = sum(float(model.inertias[j].mass) for j in range(1, model.njoints))
     lines.append(f"moving mass: {total:.4g} kg")
-    try:
-        text = gains_file(target)
-    except StarterError as exc:
-        lines.append(f"armbound init: {exc}")
+    if setup is None:
+        lines.append(f"armbound init: {why}")
         return "\n".join(lines)
-    from .build import build
-    from .config import validate_scenario
-
-    where = Path.cwd() / f"{t.label}.toml"
-    setup = build(validate_scenario(tomllib.loads(text), where), where)
     g = setup.controller.gains
     lines += [
         "",

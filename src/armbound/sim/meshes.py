@@ -81,7 +81,6 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
         MeshError: the file does not exist under any root ("not found"), or it lies outside every
         root ("outside ..."). The message names the mesh.
     """
-    known = roots(urdf, package_dirs)
     if filename.startswith("package://"):
         rest = filename[len("package://") :]
         pkg, _, tail = rest.partition("/")
@@ -122,6 +121,7 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
     if not candidate.is_file():
         raise MeshError(f"mesh {filename!r} not found")
     real = candidate.resolve()
+    known = roots(urdf, package_dirs)
     if not _inside(real, known):
         raise MeshError(
             f"mesh {filename!r} is outside the URDF's folder and the known package roots "
