@@ -49,6 +49,21 @@ def test_bounds_are_58_to_60():
     np.testing.assert_array_equal(PAPER_GAINS.torque_upper, [12.0, 13.0, 13.0])
 
 
+def test_budgets_for_inverts_remark_1():
+    """The budgets init and a file without mu derive from the efforts give back those efforts as
+    the guaranteed bounds: Remark 1 inverted, then applied, for asymmetric bounds (to 1e-12)."""
+    from armbound.control.base import budgets_for, torque_bounds
+
+    k1 = np.array([10.0, 0.5, 120.0])
+    lower, upper = np.array([-13.0, -2.0, -400.0]), np.array([12.0, 3.0, 150.0])
+    mu_plus, mu_minus = budgets_for(k1, lower, upper)
+    np.testing.assert_allclose(mu_plus, [1.0, 1.5, 29.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(mu_minus, [-2.0, -0.5, -279.0], rtol=0, atol=1e-12)
+    lo, hi = torque_bounds(k1, mu_plus, mu_minus)
+    np.testing.assert_allclose(lo, lower, rtol=1e-12)
+    np.testing.assert_allclose(hi, upper, rtol=1e-12)
+
+
 def test_budget_term_range():
     """B tanh(psi / B) is inside [mu^-, mu^+] for psi of any magnitude, and continuous at 0."""
     psi = np.concatenate([-np.logspace(300, -300, 601), [0.0], np.logspace(-300, 300, 601)])

@@ -41,12 +41,12 @@ def test_phi_kernel_matches_numpy():
             z_dim=6,
         ),
     ):
-        args = net.kernel_args()
+        bundle = net.kernel_net(1)
         fac = np.empty(net._levels.shape) if net.grid_levels is not None else np.empty((1, 1))
-        phi, work = np.empty(net.n_nodes), np.empty(net.n_nodes + 1)
+        phi = np.empty(net.n_nodes)
         for _ in range(10):
             z = rng.normal(size=net.z_dim)
-            kern.rbf_phi(z, *args, phi, work, fac)
+            kern.rbf_phi(z, bundle, phi, fac)
             np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
 
 

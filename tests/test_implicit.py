@@ -182,49 +182,52 @@ def test_bounds_hold_and_outputs_agree_with_the_controller():
     assert np.abs(tr.mu).max() > 1.0
 
 
-def test_model_based_kernel_matches_numpy():
-    """The compiled eq. (23) (mb_torque) equals ModelBasedController.evaluate, sinusoid and
-    piecewise references, to 1e-12."""
+def _eq23(ref_q, ref_dq, ref_ddq, q, dq, M, C, G, g):
+    """Eq. (23) written out with NumPy, as the paper states it (the test's oracle): A and dA/dz by
+    their closed forms (|z1| here is between 1e-3 and 3, far from the series and from overflow)."""
+    z1 = q - ref_q
+    a = g.K * np.log(np.cosh(z1)) / np.tanh(z1)
+    da = g.K * (1.0 - np.log(np.cosh(z1)) * (1.0 - np.tanh(z1) ** 2) / np.tanh(z1) ** 2)
+    alpha = ref_dq - a
+    dalpha = -da * (dq - ref_dq) + ref_ddq
+    z2 = dq - alpha
+    f = G + C @ alpha + M @ dalpha
+    return -np.tanh(z1) - g.K1 * np.tanh(z2) + np.clip(f, g.mu_minus, g.mu_plus), z2
+
+
+def test_model_based_kernel_matches_eq_23():
+    """The compiled eq. (23) (mb_torque, the implicit engine's) and ModelBasedController.evaluate
+    both equal eq. (23) written out with NumPy, for the paper's sinusoid and for a quintic whose
+    coefficients are evaluated here with numpy.polyval, to 1e-10 N m (f's terms reach 1e2 N m
+    with K = 100, so the two orders of summation differ by some 1e-12)."""
     s = load(PAPER["A"])
     c, p = s.controller, s.plant
     rng = np.random.default_rng(2)
-    refs = [
-        c.reference,
-        Piecewise.hermite(np.array([0.0, 1.0, 2.5]), rng.normal(size=(3, 3)) * 0.3, np.zeros((3, 3)), np.zeros((3, 3))),
-    ]
-    for ref in refs:
-        cc = dataclasses.replace(c, reference=ref)
-        from armbound.control.reference import kernel_reference
+    quintic = Piecewise(np.array([0.0, 4.0]), rng.normal(size=(1, 3, 6)) * 0.05)
 
-        amp, om, ph, off, *rp = kernel_reference(ref, 10.0)
+    def sinusoid_sample(t):
+        qd = np.array([0.5 * np.sin(t), 0.6 * np.cos(t), 0.7 * np.sin(t)])
+        return qd, np.array([0.5 * np.cos(t), -0.6 * np.sin(t), 0.7 * np.cos(t)]), -qd
+
+    def quintic_sample(t):
+        cs = quintic.coeffs[0]
+        return tuple(np.array([np.polyval(np.polyder(cs[i], m), t) for i in range(3)]) for m in range(3))
+
+    for ref, sample in ((c.reference, sinusoid_sample), (quintic, quintic_sample)):
+        cc = dataclasses.replace(c, reference=ref)
+        law = cc.kernel_law(10.0)
         g = cc.gains
         for _ in range(20):
             t = rng.uniform(0, 3)
-            q, dq = rng.normal(size=3) * 0.4, rng.normal(size=3)
+            q, dq = sample(t)[0] + rng.uniform(1e-3, 1.0, size=3) * rng.choice([-1, 1], size=3), rng.normal(size=3)
+            M, C, G = p.mass_matrix(q), p.coriolis_matrix(q, dq), p.gravity(q)
+            want_tau, want_z2 = _eq23(*sample(t), q, dq, M, C, G, g)
             tau, z1, z2 = np.empty(3), np.empty(3), np.empty(3)
-            assert kern.mb_torque(
-                t,
-                q,
-                dq,
-                p.mass_matrix(q),
-                p.coriolis_matrix(q, dq),
-                p.gravity(q),
-                g.K,
-                g.K1,
-                g.mu_plus,
-                g.mu_minus,
-                amp,
-                om,
-                ph,
-                off,
-                *rp,
-                tau,
-                z1,
-                z2,
-            )
+            assert kern.mb_torque(t, q, dq, M, C, G, law, tau, z1, z2)
+            np.testing.assert_allclose(tau, want_tau, rtol=0, atol=1e-10)
+            np.testing.assert_allclose(z2, want_z2, rtol=1e-12, atol=1e-12)
             out = cc.evaluate(t, q, dq, np.zeros(0))
-            np.testing.assert_allclose(tau, out.tau, rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(z2, out.z2, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(out.tau, want_tau, rtol=0, atol=1e-10)
 
 
 def test_generic_stepper_jacobian_matches_central_differences():

@@ -68,28 +68,49 @@ def test_logcosh_closed_form():
     np.testing.assert_allclose(logcosh(-z), exp, rtol=1e-14)
 
 
-def test_compiled_errors_match_numpy():
-    """The compiled backstepping errors (used by the model-based controller) equal the NumPy
-    reference: z1, alpha = x_d' - A(z1), z2 and alpha' = -dA/dz1 (x2 - x_d') + x_d''."""
-    from armbound.control.numerics import a_derivative, a_function
-    from armbound.control.reference import paper_reference
+def test_compiled_errors_match_closed_forms():
+    """The compiled backstepping errors (eq. 16-18) against their closed forms in 50-digit
+    arithmetic: z1 = q - q_d, alpha = q_d' - k ln(cosh z1) / tanh z1, z2 = q' - alpha and
+    alpha' = -k dA/dz1 (q' - q_d') + q_d'', for the paper's reference written out
+    (0.5 sin t, 0.6 cos t, 0.7 sin t)."""
     from armbound.kernels.loop import backstep_errors
 
-    ref = paper_reference()
     k = np.array([100.0, 3.0, 0.5])
     rng = np.random.default_rng(12)
     for scale in (1e-7, 1e-3, 0.3, 50.0):
         for _ in range(20):
             t = rng.uniform(0, 20)
-            r = ref(t)
-            q = r.q + rng.normal(scale=scale, size=3)
+            qd = np.array([0.5 * np.sin(t), 0.6 * np.cos(t), 0.7 * np.sin(t)])
+            dqd = np.array([0.5 * np.cos(t), -0.6 * np.sin(t), 0.7 * np.cos(t)])
+            ddqd = -qd
+            q = qd + rng.normal(scale=scale, size=3)
             dq = rng.normal(size=3)
-            out = [np.empty(3) for _ in range(4)]
-            backstep_errors(t, q, dq, k, *ref.kernel_args(), *out)
-            z1 = q - r.q
-            alpha = r.dq - a_function(z1, k)
-            dalpha = -a_derivative(z1, k) * (dq - r.dq) + r.ddq
-            np.testing.assert_allclose(out[0], z1, rtol=1e-15, atol=1e-15)
-            np.testing.assert_allclose(out[2], alpha, rtol=1e-13, atol=1e-14)
-            np.testing.assert_allclose(out[1], dq - alpha, rtol=1e-13, atol=1e-13)
-            np.testing.assert_allclose(out[3], dalpha, rtol=1e-13, atol=1e-13)
+            z1, z2, alpha, dalpha = (np.empty(3) for _ in range(4))
+            backstep_errors(q, dq, qd, dqd, ddqd, k, z1, z2, alpha, dalpha)
+            e = q - qd
+            want_alpha = dqd - k * np.array([a_exact(x) for x in e])
+            want_dalpha = -k * np.array([da_exact(x) for x in e]) * (dq - dqd) + ddqd
+            np.testing.assert_allclose(z1, e, rtol=1e-15, atol=1e-15)
+            np.testing.assert_allclose(alpha, want_alpha, rtol=1e-13, atol=1e-14)
+            np.testing.assert_allclose(z2, dq - want_alpha, rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(dalpha, want_dalpha, rtol=1e-13, atol=1e-13)
+
+
+def test_an_edit_of_the_shared_equations_drops_the_kernels_cache(tmp_path):
+    """numba keys a kernel's cache on its own file only; the kernels inline equations.py, so an
+    edit there must drop the cache index (else the old compiled code would run): the index goes
+    when a shared file changes, and stays while none does."""
+    from armbound.kernels import _SHARED, _drop_stale_cache
+
+    for name in _SHARED:
+        (tmp_path / name).write_text(f"# {name}\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+    index = cache / "loop.ref_at-1.py311.nbi"
+    _drop_stale_cache(tmp_path)  # first sight: no stamp yet, so the index cannot be trusted
+    index.write_bytes(b"index")
+    _drop_stale_cache(tmp_path)
+    assert index.exists()
+    (tmp_path / "equations.py").write_text("# an edited equation\n")
+    _drop_stale_cache(tmp_path)
+    assert not index.exists()

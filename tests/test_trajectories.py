@@ -86,34 +86,40 @@ def test_spline_waypoints_are_c2_and_clamped():
     assert np.all(s.dq == 0.0) and np.all(s.ddq == 0.0)
 
 
-def test_kernels_evaluate_the_reference_as_python_does():
-    """backstep_errors (compiled) against the Python reference: inside, before the first
-    knot, after the last, and wrapped by the cycle."""
-    from armbound.kernels.loop import backstep_errors
+def test_the_reference_kernel_matches_scipy_and_closed_forms():
+    """The compiled reference (what every engine and the Python objects evaluate) against scipy's
+    own CubicSpline (value, first and second derivative): inside, before the first knot and after
+    the last (at rest there, clamped), and wrapped by the cycle (periodic); and the sinusoid
+    against a sin(w t + phase) + offset written out."""
+    from scipy.interpolate import CubicSpline
+
+    from armbound.control.reference import evaluate
+    from armbound.sim.trajectories import spline_through
 
     times = np.array([0.5, 1.0, 2.0])
     pts = RNG.normal(size=(3, 2))
     pts[-1] = pts[0]
-    from armbound.sim.trajectories import spline_through
-
-    for ref in (
-        spline_through(times, pts, repeat=True),
-        spline_through(times, pts, repeat=False),
-        Sinusoid(np.array([0.3, 0.2]), np.array([1.0, 2.0]), np.array([0.1, 0.0]), np.array([0.0, 1.0])),
-    ):
-        args = kernel_reference(ref, 10.0)
-        k = np.array([3.0, 5.0])
-        for t in [0.0, 0.3, 0.5, 0.77, 1.0, 1.5, 2.0, 2.6, 7.3]:
-            q, dq = RNG.normal(size=2), RNG.normal(size=2)
-            out = [np.empty(2) for _ in range(4)]
-            backstep_errors(t, q, dq, k, *args, *out)
-            s = ref(t)
-            np.testing.assert_allclose(out[0], q - s.q, atol=1e-12)
-            from armbound.control.numerics import a_derivative, a_function
-
-            alpha = s.dq - a_function(out[0], k)
-            np.testing.assert_allclose(out[2], alpha, atol=1e-12)
-            np.testing.assert_allclose(out[3], -a_derivative(out[0], k) * (dq - s.dq) + s.ddq, atol=1e-10)
+    ts = np.array([0.0, 0.3, 0.5, 0.77, 1.0, 1.5, 2.0, 2.6, 7.3])
+    for repeat in (True, False):
+        cs = CubicSpline(times, pts, bc_type="periodic" if repeat else "clamped", axis=0)
+        got = evaluate(kernel_reference(spline_through(times, pts, repeat), 10.0), ts)
+        for k, t in enumerate(ts):
+            if repeat:
+                tt = times[0] + (t - times[0]) % 1.5
+                want = [cs(tt), cs(tt, 1), cs(tt, 2)]
+            elif t <= times[0] or t >= times[-1]:
+                end = times[0] if t <= times[0] else times[-1]
+                want = [cs(end), np.zeros(2), np.zeros(2)]
+            else:
+                want = [cs(t), cs(t, 1), cs(t, 2)]
+            for m in range(3):
+                np.testing.assert_allclose(got[m][k], want[m], atol=1e-12, err_msg=f"repeat {repeat}, t {t}, order {m}")
+    a, w, ph, off = np.array([0.3, 0.2]), np.array([1.0, 2.0]), np.array([0.1, 0.0]), np.array([0.0, 1.0])
+    q, dq, ddq = evaluate(kernel_reference(Sinusoid(a, w, ph, off), 10.0), ts)
+    arg = np.outer(ts, w) + ph
+    np.testing.assert_allclose(q, a * np.sin(arg) + off, rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(dq, a * w * np.cos(arg), rtol=1e-15, atol=1e-15)
+    np.testing.assert_allclose(ddq, -a * w * w * np.sin(arg), rtol=1e-15, atol=1e-15)
 
 
 class _MinimumJerkPendulum:

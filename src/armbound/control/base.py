@@ -25,8 +25,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..errors import NonFiniteInput  # noqa: F401 - re-exported
-from .numerics import a_function
-from .reference import Reference
+from ..kernels import arrays as _eq
+from ..kernels import bundles
+from .reference import Reference, kernel_reference
 
 
 class BoundedGains(NamedTuple):
@@ -66,12 +67,28 @@ class BoundedGains(NamedTuple):
     @property
     def torque_upper(self) -> np.ndarray:
         """``mu_c^+ = 1 + k1 + mu^+`` [N m] or [N]."""
-        return (1.0 + self.K1) + self.mu_plus
+        return torque_bounds(self.K1, self.mu_plus, self.mu_minus)[1]
 
     @property
     def torque_lower(self) -> np.ndarray:
         """``mu_c^- = -(1 + k1 + |mu^-|)`` [N m] or [N]."""
-        return -((1.0 + self.K1) + np.abs(self.mu_minus))
+        return torque_bounds(self.K1, self.mu_plus, self.mu_minus)[0]
+
+
+def torque_bounds(k1, mu_plus, mu_minus) -> tuple[np.ndarray, np.ndarray]:
+    """Remark 1: the torque of eq. (23) and (30) lies in ``[mu_c^-, mu_c^+]`` whatever the state,
+    with ``mu_c^+ = 1 + k1 + mu^+`` and ``mu_c^- = -(1 + k1 + |mu^-|)`` [N m] or [N] (the tanh
+    terms are bounded by 1 and k1, the budget term by its budgets)."""
+    base = 1.0 + np.asarray(k1, dtype=float)
+    return -(base + np.abs(np.asarray(mu_minus, dtype=float))), base + np.asarray(mu_plus, dtype=float)
+
+
+def budgets_for(k1, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """Remark 1 inverted: the budgets ``(mu^+, mu^-)`` whose bounds (:func:`torque_bounds`) are
+    ``lower < 0 < upper`` [N m] or [N]: ``mu^+ = upper - 1 - k1``, ``mu^- = lower + 1 + k1``
+    (positive and negative only when each bound exceeds 1 + k1 in size)."""
+    base = 1.0 + np.asarray(k1, dtype=float)
+    return np.asarray(upper, dtype=float) - base, np.asarray(lower, dtype=float) + base
 
 
 def budget_term(psi: np.ndarray, mu_plus: np.ndarray, mu_minus: np.ndarray) -> np.ndarray:
@@ -79,14 +96,13 @@ def budget_term(psi: np.ndarray, mu_plus: np.ndarray, mu_minus: np.ndarray) -> n
 
     Lies in ``(mu_i^-, mu_i^+)`` for every finite ``psi`` and is continuous at 0.
     """
-    b = np.where(psi >= 0.0, mu_plus, mu_minus)
-    return b * np.tanh(psi / b)
+    return np.asarray(_eq.budget_term(psi, mu_plus, mu_minus))
 
 
 def bounded_torque(z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray) -> np.ndarray:
     """``-tanh(z1) - K1 tanh(z2) + term``, summed in the order the bounds are computed in, so
     that floating-point rounding (monotone) cannot push it past ``mu_c^+-``."""
-    return (-np.tanh(z1) - k1 * np.tanh(z2)) + term
+    return np.asarray(_eq.bounded_torque(z1, z2, k1, term))
 
 
 class ControlOutput(NamedTuple):
@@ -145,6 +161,13 @@ class Controller(ABC):
         """``xc(0)``."""
         return np.zeros(0)
 
+    def kernel_law(self, horizon: float = 600.0):
+        """The gains and the reference as the compiled kernels take them (a
+        :class:`armbound.kernels.bundles.Law`); a user's own reference (one without
+        ``kernel_args``) is tabulated over ``horizon`` [s]."""
+        g = self.gains
+        return bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, kernel_reference(self.reference, horizon))
+
     def check_inputs(self, t: float, q: np.ndarray, dq: np.ndarray | None) -> None:
         """Raise :class:`NonFiniteInput` unless ``t``, ``q`` and ``dq`` (if given) are finite: a
         controller never turns a NaN or infinite measurement into a torque."""
@@ -157,7 +180,7 @@ class Controller(ABC):
         self.check_inputs(t, q, dq)
         ref = self.reference(t)
         z1 = q - ref.q
-        alpha = ref.dq - a_function(z1, self.gains.K)
+        alpha = np.asarray(_eq.virtual_control(z1, ref.dq, self.gains.K))
         return z1, alpha, dq - alpha, ref
 
     @abstractmethod

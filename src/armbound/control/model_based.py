@@ -1,12 +1,12 @@
 """Model-based bounded control, paper eq. (23)-(25): the with-model reference.
 
 ``f = G(q) + C(q, q') alpha + M(q) alpha'`` with
-``alpha' = -diag(dA/dz1) (x2 - x_d') + x_d''`` (the errors by a compiled kernel, the same
-functions as :mod:`armbound.control.numerics`; the tests compare them). The paper writes the compensation as
-``B tanh(B^-1 psi)`` with ``psi_i = B_i arctanh(f_i / B_i)``, which equals ``f_i`` while
-``mu_i^- < f_i < mu_i^+`` and is undefined beyond; it is computed here as ``f`` clipped into
-``[mu_i^-, mu_i^+]``: identical where the paper's expression is defined, saturating where the model
-asks for more than the budget.
+``alpha' = -diag(dA/dz1) (x2 - x_d') + x_d''``, evaluated by the compiled kernel the implicit
+engine runs (:func:`armbound.kernels.loop.mb_torque_at`), with the reference sampled here. The
+paper writes the compensation as ``B tanh(B^-1 psi)`` with ``psi_i = B_i arctanh(f_i / B_i)``,
+which equals ``f_i`` while ``mu_i^- < f_i < mu_i^+`` and is undefined beyond; it is computed
+here as ``f`` clipped into ``[mu_i^-, mu_i^+]``: identical where the paper's expression is
+defined, saturating where the model asks for more than the budget.
 
 The model is given through :class:`RigidBodyDynamics`; this module does not know where it comes
 from (the Pinocchio plant implements it).
@@ -19,9 +19,9 @@ from typing import Protocol
 
 import numpy as np
 
-from ..kernels.loop import backstep_errors
-from .base import Controller, ControlOutput, NonFiniteInput, bounded_torque
-from .reference import kernel_reference
+from ..kernels import bundles
+from ..kernels.loop import backstep_errors, mb_torque_at
+from .base import Controller, ControlOutput, NonFiniteInput
 
 
 class RigidBodyDynamics(Protocol):
@@ -48,22 +48,19 @@ class ModelBasedController(Controller):
         super().__post_init__()
         if self.model is None:
             raise ValueError("the model-based controller needs a model (M, C, G)")
-        self._ref = (self.gains.K, *kernel_reference(self.reference, 600.0))
+        g = self.gains
+        # the reference is sampled in Python and passed in: the kernel's own is not read
+        self._law = bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, bundles.NO_REFERENCE(self.n))
 
     def compensation(self, t: float, q: np.ndarray, dq: np.ndarray):
-        """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N]."""
+        """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N],
+        formed here with NumPy from the compiled errors: what :meth:`evaluate` clips into the
+        budgets (the tests check one against the other)."""
         n = self.n
         z1, z2, alpha, dalpha = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        backstep_errors(
-            float(t),
-            np.ascontiguousarray(q, dtype=float),
-            np.ascontiguousarray(dq, dtype=float),
-            *self._ref,
-            z1,
-            z2,
-            alpha,
-            dalpha,
-        )
+        qd, dqd, ddqd = (np.ascontiguousarray(a, dtype=float) for a in self.reference(t))
+        q, dq = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float)
+        backstep_errors(q, dq, qd, dqd, ddqd, self.gains.K, z1, z2, alpha, dalpha)
         m = self.model
         assert m is not None  # __post_init__ refuses None
         f = m.gravity(q) + m.coriolis_matrix(q, dq) @ alpha + m.mass_matrix(q) @ dalpha
@@ -71,10 +68,16 @@ class ModelBasedController(Controller):
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
         self.check_inputs(t, q, dq)
-        z1, z2, f = self.compensation(t, q, dq)
-        term = np.clip(f, self.gains.mu_minus, self.gains.mu_plus)
-        tau = bounded_torque(z1, z2, self.gains.K1, term)
-        if not np.all(np.isfinite(tau)):
+        m = self.model
+        assert m is not None  # __post_init__ refuses None
+        n = self.n
+        q, dq = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float)
+        qd, dqd, ddqd = (np.ascontiguousarray(a, dtype=float) for a in self.reference(t))
+        tau, z1, z2 = np.empty(n), np.empty(n), np.empty(n)
+        M = np.ascontiguousarray(m.mass_matrix(q), dtype=float)
+        C = np.ascontiguousarray(m.coriolis_matrix(q, dq), dtype=float)
+        G = np.ascontiguousarray(m.gravity(q), dtype=float)
+        if not mb_torque_at(q, dq, qd, dqd, ddqd, M, C, G, self._law, tau, z1, z2):
             raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
         return ControlOutput(tau, _EMPTY, z1, z2)
 

@@ -20,9 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels import bundles
 from .base import Controller, ControlOutput, NonFiniteInput, bounded_torque, budget_term
 from .observer import HighGainObserver
 from .rbf import RBFNetwork
+from .reference import kernel_reference
 
 
 @dataclass
@@ -74,13 +76,20 @@ class StateFeedbackNN(Controller):
     def theta_norms(self, xc: np.ndarray) -> np.ndarray:
         return np.linalg.norm(self.theta(xc), axis=1)
 
+    def kernel_law(self, horizon: float = 600.0):
+        net = self.network
+        assert net is not None  # __post_init__ refuses None
+        g = self.gains
+        ref = kernel_reference(self.reference, horizon)
+        return bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, ref, net.gamma, net.varsigma, net.signal == "tanh")
+
     def _law(self, t, q, v, xc):
         """Torque and ``theta'`` for velocity (measured or estimated) ``v``."""
         z1, alpha, z2, ref = self.errors(t, q, v)
         net = self.network
         phi = net.phi(np.concatenate((q, v, z1, z2, ref.q, ref.dq))[: net.z_dim])
         theta = self.theta(xc)
-        psi = net.output(theta, phi)
+        psi = theta @ phi
         g = self.gains
         tau = bounded_torque(z1, z2, g.K1, budget_term(psi, g.mu_plus, g.mu_minus))
         if not np.all(np.isfinite(tau)):

@@ -16,6 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..kernels import arrays as _eq
+from ..kernels.loop import observer_rates
+
 
 @dataclass(frozen=True)
 class HighGainObserver:
@@ -41,9 +44,24 @@ class HighGainObserver:
 
     def estimate(self, pi2: np.ndarray) -> np.ndarray:
         """Velocity estimate ``x2_hat = pi2 / rho`` [rad/s] or [m/s]."""
-        return pi2 / self.rho
+        return np.asarray(_eq.observer_estimate(np.asarray(pi2, dtype=float), self.rho))
 
     def derivative(self, pi1: np.ndarray, pi2: np.ndarray, x1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(pi1', pi2')`` for the measured position ``x1``."""
-        inv = 1.0 / self.rho
-        return pi2 * inv, (x1 - pi1 - self.lambda1 * pi2) * inv
+        x1 = np.ascontiguousarray(x1, dtype=float)
+        n = x1.shape[0]
+        d1, d2 = np.empty(n), np.empty(n)
+        c = np.ascontiguousarray
+        observer_rates(c(pi1, dtype=float), c(pi2, dtype=float), x1, float(self.lambda1), self.rho_per_joint(n), d1, d2)
+        return d1, d2
+
+    def matrices(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, B)`` per joint of the linear dynamics ``pi' = A pi + B x1`` with ``pi = (pi1,
+        pi2)``, shapes ``(n, 2, 2)`` and ``(n, 2)``: :meth:`derivative` evaluated at unit inputs,
+        so the sampled controller's exact discretisation uses the same equation."""
+        e, o = np.ones(n), np.zeros(n)
+        a = np.empty((n, 2, 2))
+        a[:, :, 0] = np.stack(self.derivative(e, o, o), axis=1)
+        a[:, :, 1] = np.stack(self.derivative(o, e, o), axis=1)
+        b = np.stack(self.derivative(o, o, e), axis=1)
+        return a, b

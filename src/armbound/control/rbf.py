@@ -5,8 +5,9 @@
 
     theta_hat_i' = -gamma_i (phi(Z) z2_i + varsigma theta_hat_i)
 
-The weights of all joints are one array ``theta`` of shape ``(n, l)``. Everything is vectorised
-over the nodes; no Python loop runs per node.
+The weights of all joints are one array ``theta`` of shape ``(n, l)``. phi is evaluated by the
+compiled kernel the engines run (:func:`armbound.kernels.loop.rbf_phi`); :meth:`RBFNetwork.phi_direct`
+is its definition written out with NumPy, which the tests compare it with.
 """
 
 from __future__ import annotations
@@ -16,6 +17,10 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ..kernels import arrays as _eq
+from ..kernels import bundles
+from ..kernels.loop import rbf_phi
 
 
 @dataclass(frozen=True)
@@ -144,38 +149,42 @@ class RBFNetwork:
             raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
         return (z[self.inputs] - self.shift) / self.scale
 
-    def kernel_args(
-        self,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool]:
-        """The network as the compiled kernels take it (with a fresh input buffer)."""
+    def kernel_net(self, n: int):
+        """The network as the compiled kernels take it, with fresh buffers, for ``n`` joints'
+        Z = [q, v, z1, z2, q_d, q_d'] (a :class:`armbound.kernels.bundles.Net`)."""
         assert self.inputs is not None and self.shift is not None and self.scale is not None  # __post_init__ sets them
         grid = self.grid_levels is not None
-        return (
+        return bundles.net(
             self.inputs,
             self.shift,
             1.0 / self.scale,
-            np.empty(self.n_inputs),
-            np.ascontiguousarray(self._levels) if grid else np.zeros((1, 1)),
+            self._levels if grid else np.zeros((1, 1)),
             np.zeros((1, 1)) if grid else self.centres,
-            np.ascontiguousarray(self._inv_eta2),
+            self._inv_eta2,
             grid,
             bool(self.normalize),
+            n,
         )
 
     def phi(self, z: np.ndarray) -> np.ndarray:
         """Node activations ``phi(Z)``, shape ``(l,)``, each in ``(0, 1]``; ``z`` is the full Z."""
-        z = self.scaled(z)
-        if self.grid_levels is not None:
-            lv = self._levels
-            f = np.exp(-((z[:, None] - lv) ** 2) * self._inv_eta2[0])  # (d, m) factors
-            out = _kron_rows(f)
-        else:
-            d2 = np.sum((self.centres - z) ** 2, axis=1)
-            out = np.exp(-d2 * self._inv_eta2)
-        return out / max(out.sum(), 1e-300) if self.normalize else out
+        z = np.ascontiguousarray(z, dtype=float).reshape(-1)
+        if z.shape[0] != self.z_dim:
+            raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
+        net = self.__dict__.get("_net")
+        if net is None:  # made once, and left out of pickles (see __getstate__)
+            net = self.kernel_net(1)
+            object.__setattr__(self, "_net", net)
+        out = np.empty(self.n_nodes)
+        rbf_phi(z, net, out, np.empty(self._levels.shape if self.grid_levels is not None else (1, 1)))
+        return out
+
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_net"}
 
     def phi_direct(self, z: np.ndarray) -> np.ndarray:
-        """``phi(Z)`` by the direct sum over nodes (reference for the grid evaluation)."""
+        """``phi(Z)`` by its definition, the direct sum over nodes, in NumPy (the tests' check of
+        :meth:`phi`)."""
         z = self.scaled(z)
         d2 = np.sum((self.centres - z) ** 2, axis=1)
         out = np.exp(-d2 * self._inv_eta2)
@@ -189,15 +198,5 @@ class RBFNetwork:
     def theta_dot(self, theta: np.ndarray, phi: np.ndarray, z2: np.ndarray) -> np.ndarray:
         """Adaptation law (32): ``-gamma_i (phi e_i + varsigma theta_i)`` with ``e = z2`` (the
         paper) or ``tanh z2`` (``signal = "tanh"``), shape ``(n, l)``."""
-        g = self.gamma[:, None]
-        e = np.tanh(z2) if self.signal == "tanh" else z2
-        return -g * (np.multiply.outer(e, phi) + self.varsigma * theta)
-
-
-def _kron_rows(f: np.ndarray) -> np.ndarray:
-    """Kronecker product of the rows of ``f`` (``f[0] kron f[1] kron ...``), split in balanced
-    halves so that every outer product has long inner loops."""
-    if f.shape[0] == 1:
-        return f[0]
-    h = f.shape[0] // 2
-    return (_kron_rows(f[:h])[:, None] * _kron_rows(f[h:])).reshape(-1)
+        s = _eq.law_signal(np.asarray(z2, dtype=float), self.signal == "tanh")
+        return np.asarray(_eq.law_rate(theta, phi[None, :], s[:, None], self.gamma[:, None], self.varsigma))

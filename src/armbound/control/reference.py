@@ -7,6 +7,8 @@ from typing import NamedTuple, Protocol, TypeAlias
 
 import numpy as np
 
+from ..kernels.loop import reference_table
+
 
 class ReferenceSample(NamedTuple):
     """Reference at one time: position, velocity, acceleration (joint units: [rad] or [m])."""
@@ -25,10 +27,23 @@ class Reference(Protocol):
 
 
 #: The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots, coeffs,
-#: cycle)``; knots and coeffs are None for a sinusoid.
-KernelReference: TypeAlias = tuple[
-    np.ndarray, np.ndarray, np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None", float
-]
+#: cycle)``; knots and coeffs are empty for a sinusoid.
+KernelReference: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]
+
+
+def evaluate(args: KernelReference, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(q_d, q_d', q_d'')`` at the times ``t`` [s] (``(len(t), n)`` each) of the reference with
+    the kernels' arguments ``args``, by the compiled kernel the engines run."""
+    ts = np.ascontiguousarray(np.atleast_1d(np.asarray(t, dtype=float)))
+    n = args[0].shape[0]
+    q, dq, ddq = np.empty((ts.shape[0], n)), np.empty((ts.shape[0], n)), np.empty((ts.shape[0], n))
+    reference_table(ts, *args, q, dq, ddq)
+    return q, dq, ddq
+
+
+def _at(args: KernelReference, t: float) -> ReferenceSample:
+    q, dq, ddq = evaluate(args, t)
+    return ReferenceSample(q[0], dq[0], ddq[0])
 
 
 @dataclass(frozen=True)
@@ -62,10 +77,7 @@ class Sinusoid:
         return self.amplitude.shape[0]
 
     def __call__(self, t: float) -> ReferenceSample:
-        arg = self.omega * t + self.phase
-        s, c = np.sin(arg), np.cos(arg)
-        a, w = self.amplitude, self.omega
-        return ReferenceSample(a * s + self.offset, a * w * c, -a * w * w * s)
+        return _at(self.kernel_args(), t)
 
     def shifted(self, t0: float) -> Sinusoid:
         """The same reference started at ``t0`` [s]: ``shifted(t0)(t) = self(t0 + t)`` (exactly, up
@@ -74,8 +86,8 @@ class Sinusoid:
 
     def kernel_args(self) -> KernelReference:
         """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots,
-        coeffs, cycle)``, with no segments (None: the kernels then evaluate the sinusoid exactly)."""
-        return (self.amplitude, self.omega, self.phase, self.offset, None, None, 0.0)
+        coeffs, cycle)``, with no segments (empty: the kernels then evaluate the sinusoid exactly)."""
+        return (self.amplitude, self.omega, self.phase, self.offset, np.zeros(0), np.zeros((0, self.n, 6)), 0.0)
 
     def period(self, rtol: float = 1e-9, max_ratio: int = 64) -> float | None:
         """The common period [s] of the joints that move, ``None`` when their frequencies are not
@@ -155,21 +167,7 @@ class Piecewise:
         return Piecewise(self.knots - float(t0), self.coeffs, self.cycle)
 
     def __call__(self, t: float) -> ReferenceSample:
-        k, c = self.knots, self.coeffs
-        t0, t_end = k[0], k[-1]
-        tt = float(t)
-        if self.cycle is not None:
-            tt = t0 + (tt - t0) - self.cycle * np.floor((tt - t0) / self.cycle)
-        if tt <= t0 or tt >= t_end:
-            seg, u = (0, 0.0) if tt <= t0 else (len(k) - 2, t_end - k[-2])
-            q = _horner(c[seg], u)
-            return ReferenceSample(q, np.zeros(self.n), np.zeros(self.n))
-        seg = min(int(np.searchsorted(k, tt, side="right")) - 1, len(k) - 2)
-        u = tt - k[seg]
-        cs = c[seg]
-        d1 = cs[:, :-1] * np.arange(DEGREE, 0, -1)
-        d2 = d1[:, :-1] * np.arange(DEGREE - 1, 0, -1)
-        return ReferenceSample(_horner(cs, u), _horner(d1, u), _horner(d2, u))
+        return _at(self.kernel_args(), t)
 
     def kernel_args(self) -> KernelReference:
         """The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset,
@@ -205,14 +203,6 @@ class Piecewise:
         return cls(np.asarray(x, dtype=float), np.moveaxis(np.concatenate([pad, c]), 0, 2), cycle)
 
 
-def _horner(c: np.ndarray, u: float) -> np.ndarray:
-    """``sum_p c[:, p] u^(deg - p)`` per row."""
-    out = c[:, 0].copy()
-    for p in range(1, c.shape[1]):
-        out = out * u + c[:, p]
-    return out
-
-
 def tabulate(reference, duration: float, step: float = 1e-2) -> Piecewise:
     """A user's reference (anything with ``n`` and ``__call__(t) -> (q, dq, ddq)``) as the
     quintic Hermite through its samples every ``step`` [s] over ``[0, duration]``: C2, and within
@@ -234,12 +224,10 @@ def kernel_reference(reference, duration: float) -> KernelReference:
 
 def sample(reference, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(q_d, q_d', q_d'')`` of any reference at the times ``t`` [s], ``(len(t), n)`` each
-    (vectorised for a sinusoid)."""
+    (in one compiled call for a sinusoid or a piecewise reference)."""
     t = np.asarray(t, dtype=float)
-    if isinstance(reference, Sinusoid):
-        arg = np.outer(t, reference.omega) + reference.phase
-        a, w = reference.amplitude, reference.omega
-        return a * np.sin(arg) + reference.offset, a * w * np.cos(arg), -a * w * w * np.sin(arg)
+    if isinstance(reference, (Sinusoid, Piecewise)):
+        return evaluate(reference.kernel_args(), t)
     rows = [reference(float(tk)) for tk in t]
     q, dq, ddq = (np.array([np.asarray(r[j], dtype=float) for r in rows]).reshape(len(t), -1) for j in range(3))
     return q, dq, ddq

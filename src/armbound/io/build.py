@@ -14,6 +14,7 @@ from ..control import (
     OutputFeedbackNN,
     StateFeedbackNN,
 )
+from ..control.base import budgets_for
 from ..control.layouts import build_network, default_gamma
 from ..control.observer import HighGainObserver
 from ..control.reference import Sinusoid
@@ -287,10 +288,12 @@ def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration:
 
 def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
     """``mu_plus`` and ``mu_minus`` as given, or from the URDF effort limits so that the
-    guaranteed bounds 1 + k1 + |mu| equal them: mu^+ = effort - 1 - k1, mu^- = -(effort - 1 - k1)."""
+    guaranteed bounds of Remark 1 equal them (:func:`armbound.control.base.budgets_for`)."""
     if c.mu_plus is not None and c.mu_minus is not None:
         return c.mu_plus, c.mu_minus
-    derived = plant.effort_limit - 1.0 - k1
+    effort = np.asarray(plant.effort_limit, dtype=float)
+    with np.errstate(invalid="ignore"):  # a joint without an effort limit (inf) is reported below
+        derived, derived_minus = budgets_for(k1, -effort, effort)
     found = Collector()
     for i, name in enumerate(plant.joint_names):
         effort = plant.effort_limit[i]
@@ -324,7 +327,7 @@ def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
                 )
     found.raise_any()
     mu_plus = c.mu_plus if c.mu_plus is not None else derived
-    mu_minus = c.mu_minus if c.mu_minus is not None else -derived
+    mu_minus = c.mu_minus if c.mu_minus is not None else derived_minus
     return mu_plus, mu_minus
 
 

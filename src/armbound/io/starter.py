@@ -253,7 +253,9 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
     mu = None
     if no_effort:
         effort = plant.effort_limit
-        mu = np.where(np.isfinite(effort) & (effort > 0), effort - 1.0 - K1, 1.0 + K1)
+        from ..control.base import budgets_for
+
+        mu = np.where(np.isfinite(effort) & (effort > 0), budgets_for(K1, -effort, effort)[0], 1.0 + K1)
     final = text(K, K1, mu, rule.limited_by)
     return final, setup_of(tomllib.loads(final))
 

@@ -1,7 +1,7 @@
 """Constants the NumPy path (armbound.control) and the kernels share, so that neither copies a
 literal: this module imports nothing, so importing it loads no numba. numba freezes these values
-into the compiled kernels and keys its cache on the kernels' own source: after changing one,
-delete ``src/armbound/kernels/__pycache__/*.nbi`` (or touch loop.py) so the kernels recompile."""
+into the compiled kernels; a change here makes the kernels recompile (see
+:mod:`armbound.kernels`)."""
 
 #: Below this |z| the Taylor series of A(z) = log cosh(z) / z^2 and its derivative is used: its
 #: truncation error is below 1e-22 relative, where the closed form loses digits to cancellation.

@@ -31,10 +31,9 @@ import math
 
 import numpy as np
 from numba import njit
-from numba.core import types
-from numba.experimental import structref
 
-from .loop import _FM, _a_over_k, _bounded, _da_over_k, _dot, rbf_phi, ref_at, ref_segment
+from .equations import da_over_k, law_signal, nn_torque, observer_estimate, observer_rate, sech2
+from .loop import _FM, _dot, errors_and_z, rbf_phi, ref_at, ref_segment
 
 # RODAS4 (Hairer and Wanner, Solving ODEs II, rodas.f, METH = 1): stiffly accurate, L-stable,
 # order 4 with an embedded order-3 solution whose difference is the last stage increment.
@@ -58,90 +57,6 @@ M = np.array([*A[4, :4], 1.0, 1.0])  # y_{n+1} = y_n + sum M_k u_k; the error is
 D2 = np.array([10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823, 1.025137723295662, 0.0])
 D3 = np.array([-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386, -6.594389125716872, 0.0])
 STAGES = 6
-
-
-#: The fields of :class:`Work`, the one argument the kernels take (a numba StructRef: named
-#: fields, one pointer to pass). Sizes: n joints, m fast states, l nodes, d network inputs,
-#: nc active columns, nb = 6 + nc basis rows, L grid levels per input.
-WORK_FIELDS = (
-    # problem
-    "n",  # joints
-    "observer",  # output feedback: the velocity is pi2 / rho
-    "lam",  # observer lambda1
-    "rho",  # (n,) observer time scale [s]
-    "P",  # (9, n) rows K, K1, mu+, mu-, amplitude, omega, phase, offset, gamma
-    "RK",
-    "RC",
-    "RPER",  # piecewise reference (RK empty: the sinusoid of P's rows)
-    "varsigma",
-    "tanh_law",
-    "sel",
-    "shift",
-    "inv_scale",
-    "zs",
-    "levels",
-    "centres",
-    "inv_eta2",
-    "grid",
-    "normalize",  # network
-    "cols",  # (nc,) active columns of xi = [x, t] (m: time)
-    "fric",  # (n,) viscous friction [N m s/rad]
-    # state at t_n
-    "yf",  # (m,) fast state
-    "TH",  # (n, l) weights
-    "TN",  # (n,) ||theta_n,j||^2
-    # basis and products
-    "BV",  # (nb, l) stage activations, then dphi/dxi_c (rows left implicit on a grid)
-    "FS",  # (7, d, L) grid factors of the stage activations (row 6: the output point)
-    "GC",  # (nc, d, L) grid: F_0[k] * E_c[k], the factors of dphi/dxi_c
-    "MU",  # (nc,) grid, normalised: the mean subtracted from dphi/dxi_c
-    "EK",  # (d, L) grid: -2 / eta^2 (zs_k - level_k,i), the log-derivative of the factors
-    "TU",  # (nb, n) theta_n,j . BV[b]
-    "GB",  # (nb, nb) Gram matrix of BV
-    # controller at the start
-    "DT",  # (n, m + 2) dtau_j/dxi_c, then dtau_j/dpsi_j in column m + 1
-    "DSX",  # (n, m + 2) ds_j/dxi_c
-    "SJ",  # (n,) s_j
-    "ZX",  # (d, nc) d(network input)/dxi along the active columns
-    # the step
-    "JS",
-    "piv",  # (m, m) LU of the Schur matrix, pivots
-    "BJ",  # (m, n) df/dpsi_j
-    "FTX",  # (m,) df/dt of the fast part
-    "UX",
-    "W",
-    "WT",  # (6, m), (6, nb, n), (6, n): stage increments (fast; weights in coefficients)
-    "YS",
-    "AT",
-    "BT",
-    "S2",  # stage points: fast, weights' coefficients, law signal
-    "ynew",  # (m,) fast state at t_n + h
-    # scratch
-    "work",
-    "zz",
-    "z1",
-    "z2",
-    "v",
-    "tau",
-    "rhs",
-    "cb",
-    "phi_x",
-    "yx",
-    "ddq",
-)
-
-
-@structref.register
-class _WorkType(types.StructRef):
-    def preprocess_fields(self, fields):
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class Work(structref.StructRefProxy):
-    """The buffers and constants of one implicit NN stepper (fields: :data:`WORK_FIELDS`)."""
-
-
-structref.define_proxy(Work, _WorkType, list(WORK_FIELDS))
 
 
 @njit(cache=True, error_model="numpy")
@@ -192,22 +107,6 @@ def lu_solve(a, piv, b):
         b[i] = s / a[i, i]
 
 
-@njit(cache=True, inline="always")
-def _sech2(x):
-    """1 - tanh(x)^2 without cancellation for large |x|."""
-    e = math.exp(-2.0 * abs(x))
-    return 4.0 * e / ((1.0 + e) * (1.0 + e))
-
-
-@njit(cache=True, fastmath=_FM, error_model="numpy")
-def _fdot(a, b):
-    """Dot of two factor rows."""
-    s = 0.0
-    for i in range(a.shape[0]):
-        s += a[i] * b[i]
-    return s
-
-
 @njit(cache=True, fastmath=_FM, error_model="numpy")
 def _grid_products(w, F, out, nbasis):
     """Products of the grid activation with factors ``F`` (phi_F = kron F[k]) with the basis
@@ -219,18 +118,18 @@ def _grid_products(w, F, out, nbasis):
     for b in range(nbasis):
         p = 1.0
         for k in range(d):
-            p *= _fdot(w.FS[b, k], F[k])
+            p *= _dot(w.FS[b, k], F[k])
         out[b] = p
     # A_c . phi_F = sum_k (GC[c, k] . F[k]) prod_{k' != k} (F_0[k'] . F[k'])
     for k in range(d):
-        g[k] = _fdot(w.FS[0, k], F[k])
+        g[k] = _dot(w.FS[0, k], F[k])
     p0 = 1.0
     for k in range(d):
         p0 *= g[k]
     for c in range(nc):
         acc = 0.0
         for k in range(d):
-            term = _fdot(w.GC[c, k], F[k])
+            term = _dot(w.GC[c, k], F[k])
             for k2 in range(d):
                 if k2 != k:
                     term *= g[k2]
@@ -246,7 +145,7 @@ def _stage_products(w, i, nbasis):
     for j in range(w.n):
         w.TU[i, j] = _dot(w.TH[j], phi)
     nb = w.GB.shape[0]
-    if w.grid:
+    if w.net.grid:
         buf = np.empty(nb)
         _grid_products(w, w.FS[i], buf, i + 1)
         for b in range(i + 1):
@@ -268,50 +167,18 @@ def _stage_products(w, i, nbasis):
 
 
 @njit(cache=True, inline="always")
-def _ref_seg(w, t):
-    """The reference's segment at ``t`` (an empty RK: the sinusoid, no segments)."""
-    if w.RK.shape[0] == 0:
-        return 0, 0.0, False
-    return ref_segment(t, w.RK, w.RPER)
-
-
-@njit(cache=True, inline="always")
-def _ref(w, t, j, seg, u, hold):
-    """(q_d, q_d', q_d'') of joint ``j`` at ``t`` [s]."""
-    P = w.P
-    if w.RK.shape[0] == 0:
-        arg = P[5, j] * t + P[6, j]
-        s, c = math.sin(arg), math.cos(arg)
-        return P[4, j] * s + P[7, j], P[4, j] * P[5, j] * c, -P[4, j] * P[5, j] * P[5, j] * s
-    return ref_at(t, j, P[4], P[5], P[6], P[7], w.RK, w.RC, seg, u, hold)
-
-
-@njit(cache=True, inline="always")
 def _errors(w, t, yx):
     """The velocity used, z1, z2 (eq. 16-18) and Z = [q, v, z1, z2, q_d, q_d'] at fast state
-    ``yx`` and time ``t`` into w.v, w.z1, w.z2, w.zz."""
-    n, P = w.n, w.P
+    ``yx`` and time ``t`` into w.v, w.z1, w.z2, w.net.zz."""
+    n = w.n
     for j in range(n):
-        w.v[j] = yx[3 * n + j] / w.rho[j] if w.observer else yx[n + j]
-    seg, u, hold = _ref_seg(w, t)
-    for j in range(n):
-        qd, dqd, _ = _ref(w, t, j, seg, u, hold)
-        e1 = yx[j] - qd
-        w.z1[j] = e1
-        w.z2[j] = w.v[j] - (dqd - P[0, j] * _a_over_k(e1))
-        w.zz[j] = yx[j]
-        w.zz[n + j] = w.v[j]
-        w.zz[2 * n + j] = e1
-        w.zz[3 * n + j] = w.z2[j]
-        w.zz[4 * n + j] = qd
-        w.zz[5 * n + j] = dqd
+        w.v[j] = observer_estimate(yx[3 * n + j], w.rho[j]) if w.observer else yx[n + j]
+    errors_and_z(t, yx[:n], w.v, w.law, w.net.zz, w.z1, w.z2)
 
 
 @njit(cache=True, inline="always")
 def _phi(w, phi, F):
-    rbf_phi(
-        w.zz, w.sel, w.shift, w.inv_scale, w.zs, w.levels, w.centres, w.inv_eta2, w.grid, w.normalize, phi, w.work, F
-    )
+    rbf_phi(w.net.zz, w.net, phi, F)
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")
@@ -319,22 +186,22 @@ def ros_jacobian(w, t):
     """The controller's part of the Jacobian at ``(t, yf)`` (the step's start): BV[0] (phi
     there), the derivative rows BV[6 + c] = dphi/dxi_{cols[c]}, their products TU and Gram
     entries GB, the torque ``tau`` (for the plant's derivatives), DT, DSX, SJ and ZX."""
-    n, P, yf = w.n, w.P, w.yf
+    n, yf = w.n, w.yf
     m = yf.shape[0]
     nc = w.cols.shape[0]
     _errors(w, t, yf)
     _phi(w, w.BV[0], w.FS[0])
     _stage_products(w, 0, STAGES)
-    seg, u, hold = _ref_seg(w, t)
-    d = w.sel.shape[0]
-    z1, z2, zs = w.z1, w.z2, w.zs
+    seg, u, hold = ref_segment(w.law, t)
+    d = w.net.inputs.shape[0]
+    z1, z2, zs = w.z1, w.z2, w.net.zs
     # d(network input)/dxi along the active columns
     for k in range(d):
-        s = w.sel[k]
+        s = w.net.inputs[k]
         blk = s // n
         j = s - blk * n
-        qd, dqd, ddqd = _ref(w, t, j, seg, u, hold)
-        ka = P[0, j] * _da_over_k(z1[j])
+        qd, dqd, ddqd = ref_at(w.law, t, j, seg, u, hold)
+        ka = w.law.K[j] * da_over_k(z1[j])
         vcol = 3 * n + j if w.observer else n + j
         vsc = 1.0 / w.rho[j] if w.observer else 1.0
         for c in range(nc):
@@ -357,17 +224,17 @@ def ros_jacobian(w, t):
                 g = dqd if col == m else 0.0
             else:
                 g = ddqd if col == m else 0.0
-            w.ZX[k, c] = g * w.inv_scale[k]
+            w.ZX[k, c] = g * w.net.inv_scale[k]
     # dphi/dxi_c = phi (w_c - [normalize] phi . w_c), w_c,l = -2 / eta_l^2 sum_k (zs_k - c_lk) ZX[k, c]
     phi = w.BV[0]
-    if w.grid:
+    if w.net.grid:
         # w_c is the Kronecker sum of the rows EK[k] ZX[k, c]: the rows stay implicit, their
         # products come from the factors (GC, MU) and from the marginals of theta_j * phi
-        L = w.levels.shape[1]
-        inv = w.inv_eta2[0]
+        L = w.net.levels.shape[1]
+        inv = w.net.inv_eta2[0]
         for k in range(d):
             for ii in range(L):
-                w.EK[k, ii] = -2.0 * inv * (zs[k] - w.levels[k, ii])
+                w.EK[k, ii] = -2.0 * inv * (zs[k] - w.net.levels[k, ii])
         sums = np.empty(d)
         for k in range(d):
             sk = 0.0
@@ -386,10 +253,10 @@ def ros_jacobian(w, t):
                     w.GC[c, k, ii] = w.FS[0, k, ii] * w.EK[k, ii] * w.ZX[k, c]
                     se += w.GC[c, k, ii]
                 mean += se * tot_k
-            w.MU[c] = mean if w.normalize else 0.0
+            w.MU[c] = mean if w.net.normalize else 0.0
         marg = np.empty((d, L))
         for j in range(n):
-            _marginals(w.TH[j], phi, d, L, w.work, marg)
+            _marginals(w.TH[j], phi, d, L, w.net.work, marg)
             for c in range(nc):
                 acc = 0.0
                 for k in range(d):
@@ -401,8 +268,8 @@ def ros_jacobian(w, t):
     else:
         for c in range(nc):
             row = w.BV[STAGES + c]
-            _direct_row(row, zs, w.centres, w.inv_eta2, w.ZX[:, c])
-            _times(row, phi, _dot(phi, row) if w.normalize else 0.0)
+            _direct_row(row, zs, w.net.centres, w.net.inv_eta2, w.ZX[:, c])
+            _times(row, phi, _dot(phi, row) if w.net.normalize else 0.0)
         _row_dots(w.TH, w.BV, w.TU, STAGES, STAGES + nc)
     _derivative_gram(w)
     # torque and its partials
@@ -411,14 +278,14 @@ def ros_jacobian(w, t):
             w.DT[j, c] = 0.0
             w.DSX[j, c] = 0.0
     for j in range(n):
-        qd, dqd, ddqd = _ref(w, t, j, seg, u, hold)
+        qd, dqd, ddqd = ref_at(w.law, t, j, seg, u, hold)
         psi = w.TU[0, j]
-        w.tau[j] = _bounded(z1[j], z2[j], P[1, j], P[2, j], P[3, j], psi)
-        bnd = P[2, j] if psi >= 0.0 else P[3, j]
-        t_psi = _sech2(psi / bnd)
-        t_z1 = -_sech2(z1[j])
-        t_z2 = -P[1, j] * _sech2(z2[j])
-        ka = P[0, j] * _da_over_k(z1[j])
+        w.tau[j] = nn_torque(z1[j], z2[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        bnd = w.law.mu_plus[j] if psi >= 0.0 else w.law.mu_minus[j]
+        t_psi = sech2(psi / bnd)
+        t_z1 = -sech2(z1[j])
+        t_z2 = -w.law.K1[j] * sech2(z2[j])
+        ka = w.law.K[j] * da_over_k(z1[j])
         vcol = 3 * n + j if w.observer else n + j
         vsc = 1.0 / w.rho[j] if w.observer else 1.0
         # z1_j: q_j (1), t (-dqd); z2_j: q_j (ka), v_j (vsc), t (-(ddqd + ka dqd))
@@ -429,11 +296,8 @@ def ros_jacobian(w, t):
         for c in range(nc):
             w.DT[j, w.cols[c]] += t_psi * w.TU[STAGES + c, j]
         w.DT[j, m + 1] = t_psi
-        sj = z2[j]
-        sc = 1.0
-        if w.tanh_law:
-            sj = math.tanh(z2[j])
-            sc = _sech2(z2[j])
+        sj = law_signal(z2[j], w.law.tanh_law)
+        sc = sech2(z2[j]) if w.law.tanh_law else 1.0  # d(signal)/dz2
         w.SJ[j] = sj
         w.DSX[j, j] = sc * ka
         w.DSX[j, vcol] = sc * vsc
@@ -563,7 +427,7 @@ def _times(row, phi, shift):
 def _derivative_gram(w):
     """GB between phi_0 and the derivative rows, and among the derivative rows."""
     nc = w.cols.shape[0]
-    if not w.grid:
+    if not w.net.grid:
         for c in range(nc):
             b = STAGES + c
             w.GB[0, b] = _dot(w.BV[0], w.BV[b])
@@ -577,14 +441,14 @@ def _derivative_gram(w):
     F0 = w.FS[0]
     a = np.empty(d)
     for k in range(d):
-        a[k] = _fdot(F0[k], F0[k])
+        a[k] = _dot(F0[k], F0[k])
     p0 = 1.0
     for k in range(d):
         p0 *= a[k]
     ua = np.empty((nc, d))  # GC[c, k] . F0[k]
     for c in range(nc):
         for k in range(d):
-            ua[c, k] = _fdot(w.GC[c, k], F0[k])
+            ua[c, k] = _dot(w.GC[c, k], F0[k])
     ap = np.empty(nc)  # A_c . phi_0
     for c in range(nc):
         acc = 0.0
@@ -611,7 +475,7 @@ def _derivative_gram(w):
                 s3 = 0.0
                 s4 = 0.0
                 for k in range(d):
-                    s1 += _fdot(w.GC[c, k], w.GC[c2, k]) / a[k]
+                    s1 += _dot(w.GC[c, k], w.GC[c2, k]) / a[k]
                     s2 += ua[c, k] / a[k]
                     s3 += ua[c2, k] / a[k]
                     s4 += ua[c, k] * ua[c2, k] / (a[k] * a[k])
@@ -621,7 +485,7 @@ def _derivative_gram(w):
                 for k in range(d):
                     for k2 in range(d):
                         if k == k2:
-                            term = _fdot(w.GC[c, k], w.GC[c2, k])
+                            term = _dot(w.GC[c, k], w.GC[c2, k])
                         else:
                             term = ua[c, k] * ua[c2, k2]
                         for k3 in range(d):
@@ -639,7 +503,7 @@ def ros_prepare(w, t, h, ddq, dq_dq, dq_dv, minv):
     compute stage 1's point (its torque into ``w.tau``, for the plant). ``ddq``, ``dq_dq``,
     ``dq_dv``, ``minv``: Pinocchio's q'', ABA derivatives and M^-1 at the start. Returns False
     when the matrix is singular."""
-    n, P, JS = w.n, w.P, w.JS
+    n, JS = w.n, w.JS
     m = w.yf.shape[0]
     nc = w.cols.shape[0]
     hg = 1.0 / (h * GAMMA)
@@ -668,7 +532,7 @@ def ros_prepare(w, t, h, ddq, dq_dq, dq_dv, minv):
             JS[2 * n + j, 3 * n + j] = inv
             JS[3 * n + j, j] = inv
             JS[3 * n + j, 2 * n + j] = -inv
-            JS[3 * n + j, 3 * n + j] = -w.lam * inv
+            JS[3 * n + j, 3 * n + j] = -w.lambda1 * inv
     for j in range(n):
         for r in range(m):
             w.BJ[r, j] = 0.0
@@ -681,8 +545,8 @@ def ros_prepare(w, t, h, ddq, dq_dq, dq_dv, minv):
         JS[r, r] += hg
     p0 = w.GB[0, 0]
     for j in range(n):
-        gam = P[8, j]
-        dj = hg + gam * w.varsigma
+        gam = w.law.gamma[j]
+        dj = hg + gam * w.law.varsigma
         for c in range(m):
             coef = p0 * w.DSX[j, c]
             for cc in range(nc):
@@ -710,7 +574,7 @@ def ros_prepare(w, t, h, ddq, dq_dq, dq_dv, minv):
 def _stage_point(w, i, ti):
     """Stage ``i``'s point ``Y_i = y_n + sum_k A[i, k] u_k`` (fast part into YS[i], the weights'
     coefficients into AT[i], BT[i]), its activations and products, psi and the torque."""
-    n, P = w.n, w.P
+    n = w.n
     m = w.yf.shape[0]
     nb = w.BT.shape[1]
     ys = w.YS[i]
@@ -737,8 +601,8 @@ def _stage_point(w, i, ti):
         for b in range(nb):
             if w.BT[i, b, j] != 0.0:
                 psi += w.BT[i, b, j] * w.GB[b, i]
-        w.tau[j] = _bounded(w.z1[j], w.z2[j], P[1, j], P[2, j], P[3, j], psi)
-        w.S2[i, j] = math.tanh(w.z2[j]) if w.tanh_law else w.z2[j]
+        w.tau[j] = nn_torque(w.z1[j], w.z2[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        w.S2[i, j] = law_signal(w.z2[j], w.law.tanh_law)
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")
@@ -746,7 +610,7 @@ def _solve_stage(w, i, h, ddq):
     """Stage ``i``'s increment u_i from F(Y_i) (the plant's q'' there: ``ddq``): the right-hand
     side ``F + sum_k C[i, k] / h u_k + h DT[i] f_t``, the Schur solve for the fast part, and the
     weights' part in coefficients (WT: on theta_n, W: on the basis rows)."""
-    n, P, ys, rhs = w.n, w.P, w.YS[i], w.rhs
+    n, ys, rhs = w.n, w.YS[i], w.rhs
     m = ys.shape[0]
     nc = w.cols.shape[0]
     nb = w.BT.shape[1]
@@ -759,9 +623,7 @@ def _solve_stage(w, i, h, ddq):
         rhs[j] = ys[n + j]
         rhs[n + j] = ddq[j]
         if w.observer:
-            inv = 1.0 / w.rho[j]
-            rhs[2 * n + j] = ys[3 * n + j] * inv
-            rhs[3 * n + j] = (ys[j] - ys[2 * n + j] - w.lam * ys[3 * n + j]) * inv
+            rhs[2 * n + j], rhs[3 * n + j] = observer_rate(ys[2 * n + j], ys[3 * n + j], ys[j], w.lambda1, w.rho[j])
     for p in range(m):
         acc = 0.0
         for k in range(i):
@@ -770,13 +632,13 @@ def _solve_stage(w, i, h, ddq):
     hg = 1.0 / (h * GAMMA)
     W, WT = w.W, w.WT
     for j in range(n):
-        gam = P[8, j]
-        rt = -gam * w.varsigma * w.AT[i, j]
+        gam = w.law.gamma[j]
+        rt = -gam * w.law.varsigma * w.AT[i, j]
         for k in range(i):
             rt += C[i, k] * WT[k, j] / h
         WT[i, j] = rt
         for b in range(nb):
-            rb = -gam * w.varsigma * w.BT[i, b, j]
+            rb = -gam * w.law.varsigma * w.BT[i, b, j]
             for k in range(i):
                 rb += C[i, k] * W[k, b, j] / h
             W[i, b, j] = rb
@@ -789,7 +651,7 @@ def _solve_stage(w, i, h, ddq):
         for b in range(nb):
             if W[i, b, j] != 0.0:
                 pr += W[i, b, j] * w.GB[b, 0]
-        dj = hg + gam * w.varsigma
+        dj = hg + gam * w.law.varsigma
         for p in range(m):
             rhs[p] += w.BJ[p, j] * pr / dj
     lu_solve(w.JS, w.piv, rhs)
@@ -797,8 +659,8 @@ def _solve_stage(w, i, h, ddq):
     for p in range(m):
         ux[p] = rhs[p]
     for j in range(n):
-        gam = P[8, j]
-        inv = 1.0 / (hg + gam * w.varsigma)
+        gam = w.law.gamma[j]
+        inv = 1.0 / (hg + gam * w.law.varsigma)
         WT[i, j] *= inv
         for b in range(nb):
             W[i, b, j] *= inv
@@ -896,7 +758,7 @@ def ros_accept(w):
         cts[j] = _new_coefficients(w, j, M, cb)
         for b in range(nb):
             coef[j, b] = cb[b]
-    if not w.grid:
+    if not w.net.grid:
         for j in range(n):
             w.TN[j] = _combine_row(w.TH[j], w.BV, cts[j], coef[j], nb, w.phi_x, False)
         return
@@ -924,10 +786,11 @@ def ros_accept(w):
 
 
 @njit(cache=True, fastmath=_FM, error_model="numpy")
-def ros_record(w, k, t, s, Q, DQ, QD, DQD, Z1, Z2o, MUo, TNORM, DQH):
+def ros_record(w, k, t, s, cols):
     """Outputs at ``t = t_n + s h`` by the dense output of the step just computed (``s`` < 0: at
-    the step's start, ``t_n``), written into row ``k`` of the recorder's arrays."""
-    n, P = w.n, w.P
+    the step's start, ``t_n``), written into row ``k`` of the recorder's arrays ``cols``
+    (bundles.Columns)."""
+    n = w.n
     m = w.yf.shape[0]
     cb = w.cb
     nb = cb.shape[0]
@@ -945,30 +808,30 @@ def ros_record(w, k, t, s, Q, DQ, QD, DQD, Z1, Z2o, MUo, TNORM, DQH):
     phi = w.phi_x
     _phi(w, phi, w.FS[STAGES])
     prod = np.empty(nb)
-    if w.grid:
+    if w.net.grid:
         _grid_products(w, w.FS[STAGES], prod, STAGES)
     else:
         for b in range(nb):
             prod[b] = _dot(w.BV[b], phi)
-    seg, u, hold = _ref_seg(w, t)
+    seg, u, hold = ref_segment(w.law, t)
     for j in range(n):
         ct = _new_coefficients(w, j, om, cb)
         psi = ct * _dot(w.TH[j], phi)
         for b in range(nb):
             if cb[b] != 0.0:
                 psi += cb[b] * prod[b]
-        TNORM[k, j] = math.sqrt(_theta_sq(w, j, ct, cb))
-        w.tau[j] = _bounded(w.z1[j], w.z2[j], P[1, j], P[2, j], P[3, j], psi)
-        qd, dqd, _ = _ref(w, t, j, seg, u, hold)
-        Q[k, j] = yx[j]
-        DQ[k, j] = yx[n + j]
-        QD[k, j] = qd
-        DQD[k, j] = dqd
-        Z1[k, j] = w.z1[j]
-        Z2o[k, j] = w.z2[j]
-        MUo[k, j] = w.tau[j]
+        cols.theta_norm[k, j] = math.sqrt(_theta_sq(w, j, ct, cb))
+        w.tau[j] = nn_torque(w.z1[j], w.z2[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        qd, dqd, _ = ref_at(w.law, t, j, seg, u, hold)
+        cols.q[k, j] = yx[j]
+        cols.dq[k, j] = yx[n + j]
+        cols.q_d[k, j] = qd
+        cols.dq_d[k, j] = dqd
+        cols.z1[k, j] = w.z1[j]
+        cols.z2[k, j] = w.z2[j]
+        cols.mu[k, j] = w.tau[j]
         if w.observer:
-            DQH[k, j] = w.v[j]
+            cols.dq_hat[k, j] = w.v[j]
 
 
 # --- RODAS4 on a small dense system (the model-based closed loop) -------------------------

@@ -27,9 +27,9 @@ import numpy as np
 from scipy.integrate import RK45
 
 from ..control import Controller, OutputFeedbackNN, StateFeedbackNN
-from ..control.reference import kernel_reference
 from ..errors import StepFailure
 from ..kernels import loop as kern
+from ..kernels.bundles import DOPRI_FIELDS, Columns, Dopri
 
 _C = np.asarray(RK45.C, dtype=float)
 _A = np.zeros((7, 7))
@@ -63,81 +63,81 @@ def _aba_of(plant):
     return lambda q, v, tau: pin.aba(model, data, q, v, tau)
 
 
+def nn_arrays(controller: StateFeedbackNN, q0, dq0, horizon: float) -> dict:
+    """What both engines' NN steppers bundle first, by field name: n, observer, lambda1, rho, the
+    controller's law and network (bundles.Law, bundles.Net), the fast state yf = [q, q', (pi)] at
+    the start, the weights TH and their squared norms TN, and the per-joint buffers tau, z1, z2,
+    v, and phi_x."""
+    net = controller.network
+    assert net is not None  # StateFeedbackNN refuses None
+    n, ell = controller.n, net.n_nodes
+    obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
+    xc0 = controller.initial_state()
+    theta = np.ascontiguousarray(controller.theta(xc0).copy())
+    return dict(
+        n=n,
+        observer=obs is not None,
+        lambda1=float(obs.lambda1) if obs else 1.0,
+        rho=obs.rho_per_joint(n) if obs else np.ones(n),
+        law=controller.kernel_law(horizon),
+        net=net.kernel_net(n),
+        yf=np.concatenate((q0, dq0, xc0[n * ell :])).astype(float),
+        TH=theta,
+        TN=np.sum(theta**2, axis=1),
+        tau=np.zeros(n),
+        z1=np.zeros(n),
+        z2=np.zeros(n),
+        v=np.zeros(n),
+        phi_x=np.zeros(ell),
+    )
+
+
 class NNStepper:
     """Dormand-Prince stages for :class:`StateFeedbackNN` / :class:`OutputFeedbackNN`."""
 
     def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
-        net, g, ref = controller.network, controller.gains, controller.reference
+        net = controller.network
         assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
         self.observer = isinstance(controller, OutputFeedbackNN)
-        obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
-        self.lam = float(obs.lambda1) if obs else 1.0
-        self.rho = obs.rho_per_joint(n) if obs else np.ones(n)
-        grid = net.grid_levels is not None
-        self.netp = net.kernel_args()
-        amp, omega, phase, offset, rk, rc, rper = kernel_reference(ref, horizon)
-        self.refp = (rk, rc, rper)
-        self.P = np.ascontiguousarray(
-            np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma])
-        )
-        self.varsigma = float(net.varsigma)
-        self.tanh_law = net.signal == "tanh"
         xc0 = controller.initial_state()
         m = 4 * n if self.observer else 2 * n
         self.m = m
         self.size = 2 * n + xc0.shape[0]
-        self.yf = np.concatenate((q0, dq0, xc0[n * ell :]))  # fast states at t_n
-        self.yf_new, self.yf_tmp, self.yf_x = np.empty(m), np.empty(m), np.empty(m)
-        self.KF = np.zeros((7, m))
-        self.TH = np.ascontiguousarray(controller.theta(xc0).copy())
-        self.TN = np.sum(self.TH**2, axis=1)
-        self.PHI = np.zeros((7, ell))
-        fshape = net._levels.shape if grid else (1, 1)
-        self.FS, self.FX = np.zeros((7, *fshape)), np.zeros(fshape)
-        self.U, self.CC, self.Z2 = np.zeros((7, n)), np.ones((7, n)), np.zeros((7, n))
-        self.D = np.zeros((7, 7, n))
-        self.G = np.zeros((7, 7))
-        self.zz, self.work = np.empty(6 * n), np.empty(ell + 1)  # m^h + m^(d-h) <= l + 1
-        self.tau, self.z1, self.z2, self.v = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        self.norms, self.phi_x = np.empty(n), np.empty(ell)
-        self.cx, self.dx, self.wbuf = np.empty(n), np.empty((7, n)), np.empty(7)
-        self._fd = _aba_of(plant)
-        self._bind()
-
-    def _bind(self) -> None:
-        """Arguments of g_stage that never change (every buffer is fixed: accept copies)."""
-        n = self.n
-        self._args = (
-            self.n,
-            self.observer,
-            self.lam,
-            self.rho,
-            self.P,
-            *self.refp,
-            self.varsigma,
-            self.tanh_law,
-            *self.netp,
-            self.TH,
-            self.PHI,
-            self.FS,
-            self.work,
-            self.U,
-            self.G,
-            self.CC,
-            self.D,
-            self.Z2,
-            self.zz,
-            self.tau,
-            self.z1,
-            self.v,
+        fshape = net._levels.shape if net.grid_levels is not None else (1, 1)
+        # the stepper's arrays, by the names of bundles.DOPRI_FIELDS (kept here for Python's use)
+        a = nn_arrays(controller, q0, dq0, horizon)
+        a.update(
+            E=_E,
+            pmat=_P,
+            KF=np.zeros((7, m)),
+            PHI=np.zeros((7, ell)),
+            FS=np.zeros((7, *fshape)),
+            FX=np.zeros(fshape),
+            U=np.zeros((7, n)),
+            G=np.zeros((7, 7)),
+            CC=np.ones((7, n)),
+            D=np.zeros((7, 7, n)),
+            S=np.zeros((7, n)),
+            norms=np.empty(n),
+            cx=np.empty(n),
+            dx=np.empty((7, n)),
+            wbuf=np.empty(7),
+            dk=np.empty(7),
+            yf_x=np.empty(m),
         )
+        self.w = Dopri(*(a[k] for k in DOPRI_FIELDS))
+        self.a = a
+        self.yf, self.KF, self.TH, self.TN, self.tau = a["yf"], a["KF"], a["TH"], a["TN"], a["tau"]
+        self.yf_new, self.yf_tmp = np.empty(m), np.empty(m)
+        self._fd = _aba_of(plant)
         self._views = {id(b): (b[:n], b[n : 2 * n]) for b in (self.yf_tmp, self.yf_new)}
         self._ddq = [self.KF[s, n : 2 * n] for s in range(7)]
+        self._columns: tuple | None = None  # (recorder, its Columns bundle)
 
     def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
-        kern.g_stage(s, t, h, arow, self.yf, self.KF, out, *self._args)
+        kern.g_stage(s, t, h, arow, out, self.w)
         q, v = self._views[id(out)]
         self._ddq[s][:] = self._fd(q, v, self.tau)
 
@@ -145,13 +145,13 @@ class NNStepper:
         self.stage(0, t0, 0.0, np.zeros(7), self.yf_tmp)
 
     def step(self, t: float, h: float) -> None:
-        g, fd, args, yf, kf, tau, ddq = kern.g_stage, self._fd, self._args, self.yf, self.KF, self.tau, self._ddq
+        g, fd, w, tau, ddq = kern.g_stage, self._fd, self.w, self.tau, self._ddq
         tmp, new = self.yf_tmp, self.yf_new
         qt, vt = self._views[id(tmp)]
         for i in range(1, 6):
-            g(i, t + _C[i] * h, h, _A[i], yf, kf, tmp, *args)
+            g(i, t + _C[i] * h, h, _A[i], tmp, w)
             ddq[i][:] = fd(qt, vt, tau)
-        g(6, t + h, h, _A[6], yf, kf, new, *args)
+        g(6, t + h, h, _A[6], new, w)
         qn, vn = self._views[id(new)]
         ddq[6][:] = fd(qn, vn, tau)
 
@@ -161,10 +161,8 @@ class NNStepper:
         return self.yf, self.KF, self.yf_tmp
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
-        fast = kern.g_fast_error(h, _E, self.yf, self.yf_new, self.KF, rtol, atol)
-        slow = kern.g_theta_error(
-            h, _E, self.P, self.varsigma, self.CC, self.D, self.Z2, self.U, self.G, self.TN, self.ell, rtol, atol
-        )
+        fast = kern.g_fast_error(h, self.w, self.yf_new, rtol, atol)
+        slow = kern.g_theta_error(h, self.w, rtol, atol)
         return math.sqrt((fast + slow) / self.size)
 
     @property
@@ -173,73 +171,25 @@ class NNStepper:
         return self.yf_new
 
     def accept(self) -> None:
-        kern.g_accept(self.TH, self.PHI, self.FS, self.CC, self.D, self.TN, self.U, self.G, self.Z2)
-        self.yf[:] = self.yf_new  # buffers stay in place: g_stage's arguments are bound once
+        kern.g_accept(self.w)
+        self.yf[:] = self.yf_new  # buffers stay in place: the bundle holds them
         self.KF[0] = self.KF[6]
 
     def record(self, rec, t: float, x: float | None = None, h: float = 0.0) -> None:
         """Append the outputs at ``t`` to ``rec``: at the current state (``x`` None) or by dense
         output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
-        n = self.n
+        a = self.a
         if x is None:
-            self.cx[:] = 1.0
-            self.dx[:] = 0.0
+            a["cx"][:] = 1.0
+            a["dx"][:] = 0.0
             yf = self.yf
         else:
-            kern.g_dense(
-                x,
-                h,
-                _P,
-                n,
-                self.P,
-                self.varsigma,
-                self.CC,
-                self.D,
-                self.Z2,
-                self.U,
-                self.G,
-                self.TN,
-                self.TH,
-                self.PHI,
-                self.phi_x,
-                self.yf,
-                self.KF,
-                self.yf_x,
-                self.wbuf,
-                self.cx,
-                self.dx,
-            )
-            yf = self.yf_x
+            kern.g_dense(x, h, self.w)
+            yf = a["yf_x"]
+        if self._columns is None or self._columns[0] is not rec:
+            self._columns = (rec, Columns(*rec.columns()))
         k = rec.k
-        kern.g_record(
-            k,
-            t,
-            yf,
-            n,
-            self.observer,
-            self.rho,
-            self.P,
-            *self.refp,
-            *self.netp,
-            self.TH,
-            self.PHI,
-            self.FS,
-            self.FX,
-            self.cx,
-            self.dx,
-            self.G,
-            self.U,
-            self.TN,
-            self.zz,
-            self.phi_x,
-            self.work,
-            self.tau,
-            self.z1,
-            self.z2,
-            self.norms,
-            self.v,
-            *rec.columns(),
-        )
+        kern.g_record(k, t, yf, self.w, self._columns[1])
         rec.t[k] = t
         rec.k = k + 1
 

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from ..control import OutputFeedbackNN, StateFeedbackNN
-from ..control.reference import kernel_reference
 from ..kernels import rosenbrock as ros
-from .engine import StepFailure, accept_step, full_state
+from ..kernels.bundles import WORK_FIELDS, Columns, Work
+from .engine import StepFailure, accept_step, full_state, nn_arrays
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
 
@@ -51,18 +51,17 @@ class RosenbrockNN:
     def __init__(self, plant, controller: StateFeedbackNN, q0, dq0, horizon: float = 600.0):
         import pinocchio as pin
 
-        net, g, ref = controller.network, controller.gains, controller.reference
+        net = controller.network
         assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
         observer = isinstance(controller, OutputFeedbackNN)
         self.observer = observer
         obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
-        sel, shift, inv_scale, zs, levels, centres, inv_eta2, grid, normalize = net.kernel_args()
-        amp, omega, phase, offset, RK, RC, RPER = kernel_reference(ref, horizon)
-        P = np.ascontiguousarray(np.vstack([g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, net.gamma]))
-        if RK is None:  # the sinusoid: no segments
-            RK, RC, RPER = np.zeros(0), np.zeros((1, n, 6)), 0.0
+        self.obs = obs
+        sel = net.inputs
+        assert sel is not None  # RBFNetwork sets it
+        grid = net.grid_levels is not None
         cols = _active_columns(sel, n, observer)
         nc = cols.shape[0]
         nb = ros.STAGES + nc
@@ -71,34 +70,13 @@ class RosenbrockNN:
         xc0 = controller.initial_state()
         self.size = 2 * n + xc0.shape[0]
         d = sel.shape[0]
-        fshape = (d, levels.shape[1]) if grid else (1, 1)
+        fshape = net._levels.shape if grid else (1, 1)
         S = ros.STAGES
         fric = getattr(plant, "friction", None)
-        values: dict[str, Any] = dict(  # heterogeneous: the kernels' arguments by name
-            n=n,
-            observer=observer,
-            lam=float(obs.lambda1) if obs else 1.0,
-            rho=obs.rho_per_joint(n) if obs else np.ones(n),
-            P=P,
-            RK=RK,
-            RC=RC,
-            RPER=float(RPER),
-            varsigma=float(net.varsigma),
-            tanh_law=net.signal == "tanh",
-            sel=sel,
-            shift=shift,
-            inv_scale=inv_scale,
-            zs=zs,
-            levels=levels,
-            centres=centres,
-            inv_eta2=inv_eta2,
-            grid=grid,
-            normalize=normalize,
+        values: dict[str, Any] = nn_arrays(controller, q0, dq0, horizon)  # the kernels' arguments by name
+        values.update(
             cols=cols,
             fric=np.zeros(n) if fric is None else np.asarray(fric, float),
-            yf=np.concatenate((q0, dq0, xc0[n * ell :])).astype(float),
-            TH=np.ascontiguousarray(controller.theta(xc0).copy()),
-            TN=np.zeros(n),
             BV=np.zeros((nb, ell)),
             FS=np.zeros((S + 1, *fshape)),
             GC=np.zeros((max(nc, 1), *fshape)),
@@ -122,29 +100,22 @@ class RosenbrockNN:
             BT=np.zeros((S, nb, n)),
             S2=np.zeros((S, n)),
             ynew=np.zeros(m),
-            work=np.zeros(ell + 1),
-            zz=np.zeros(6 * n),
-            z1=np.zeros(n),
-            z2=np.zeros(n),
-            v=np.zeros(n),
-            tau=np.zeros(n),
             rhs=np.zeros(m),
             cb=np.zeros(nb),
-            phi_x=np.zeros(ell),
             yx=np.zeros(m),
             ddq=np.zeros(n),
         )
-        values["TN"][:] = np.sum(values["TH"] ** 2, axis=1)
-        self.work = ros.Work(*(values[k] for k in ros.WORK_FIELDS))
+        self.work = Work(*(values[k] for k in WORK_FIELDS))
         self.v = values  # the same arrays, for Python-side access
         self.yf, self.ynew, self.tau, self.TH, self.fric = (values[k] for k in ("yf", "ynew", "tau", "TH", "fric"))
         self.YS, self.ddq = values["YS"], values["ddq"]
-        self.rho, self.lam = values["rho"], values["lam"]
+        self.rho, self.lam = values["rho"], values["lambda1"]
         model, data = plant.model, plant.data
         self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
         self._derivatives = lambda q, v, tau: pin.computeABADerivatives(model, data, q, v, tau)
         self._data = data
         self.ddq0 = np.zeros(n)
+        self._columns: tuple | None = None  # (recorder, its Columns bundle)
         self.njev = 0
         self.nfev = 0
 
@@ -167,7 +138,7 @@ class RosenbrockNN:
         kernels keep these rows implicit; this forms them)."""
         v = self.v
         nc = v["cols"].shape[0]
-        if not v["grid"]:
+        if self.controller.network.grid_levels is None:  # type: ignore[union-attr]  # StateFeedbackNN refuses None
             return v["BV"][ros.STAGES : ros.STAGES + nc].copy()
         rows = np.empty((nc, self.ell))
         for c in range(nc):
@@ -184,18 +155,21 @@ class RosenbrockNN:
         self.jacobian(t)
         v, n, m, ell = self.v, self.n, self.m, self.ell
         cols, DT, DSX, SJ = v["cols"], v["DT"], v["DSX"], v["SJ"]
-        gam, vs = v["P"][8], v["varsigma"]
+        net = self.controller.network
+        assert net is not None  # StateFeedbackNN refuses None
+        gam, vs = net.gamma, net.varsigma
         Jxx = np.zeros((m, m))
         Jxx[:n, n : 2 * n] = np.eye(n)
         Jxx[n : 2 * n, :n] = self.dq_dq
         Jxx[n : 2 * n, n : 2 * n] = self.dq_dv - self.minv * self.fric[None, :]
         Jxx[n : 2 * n, :] += self.minv @ DT[:, :m]
-        if self.observer:
-            inv = np.diag(1.0 / self.rho)
-            Jxx[2 * n : 3 * n, 3 * n :] = inv
-            Jxx[3 * n :, :n] = inv
-            Jxx[3 * n :, 2 * n : 3 * n] = -inv
-            Jxx[3 * n :, 3 * n :] = -self.lam * inv
+        if self.observer:  # pi' = A pi + B q, per joint, from the observer's own equation
+            assert self.obs is not None
+            a, b = self.obs.matrices(n)
+            for r in range(2):
+                Jxx[(2 + r) * n + np.arange(n), np.arange(n)] = b[:, r]
+                for c in range(2):
+                    Jxx[(2 + r) * n + np.arange(n), (2 + c) * n + np.arange(n)] = a[:, r, c]
         phi = v["BV"][0]
         rows = self.derivative_rows()
         phix = np.zeros((ell, m + 1))
@@ -248,7 +222,8 @@ class RosenbrockNN:
         out = np.concatenate((y[n : 2 * n], self.ddq0))
         if self.observer:
             p1, p2 = y[2 * n : 3 * n], y[3 * n :]
-            out = np.concatenate((out, p2 / self.rho, (y[:n] - p1 - self.lam * p2) / self.rho))
+            assert self.obs is not None
+            out = np.concatenate((out, *self.obs.derivative(p1, p2, y[:n])))
         return out
 
     def accept(self) -> None:
@@ -258,13 +233,9 @@ class RosenbrockNN:
         """Append the outputs at ``t`` to ``rec``: at the step's start (``x`` None) or by dense
         output at ``t = t_n + x h`` of the step just computed (before :meth:`accept`)."""
         k = rec.k
-        ros.ros_record(
-            self.work,
-            k,
-            t,
-            -1.0 if x is None else float(x),
-            *rec.columns(),
-        )
+        if self._columns is None or self._columns[0] is not rec:
+            self._columns = (rec, Columns(*rec.columns()))
+        ros.ros_record(self.work, k, t, -1.0 if x is None else float(x), self._columns[1])
         rec.t[k] = t
         rec.k = k + 1
 
@@ -283,9 +254,7 @@ class ModelBasedLoop:
 
         self.n = plant.n
         self.model = controller.model
-        g = controller.gains
-        amp, omega, phase, offset, *refp = kernel_reference(controller.reference, 600.0)
-        self._args = (g.K, g.K1, g.mu_plus, g.mu_minus, amp, omega, phase, offset, *refp)
+        self._args = (controller.kernel_law(600.0),)  # a user's own reference is tabulated over 600 s
         self._torque = kern.mb_torque
         self._fd = plant.forward_dynamics
         self.tau, self.z1, self.z2 = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)

@@ -13,7 +13,6 @@ import numpy as np
 from scipy.linalg import expm
 
 from ..control import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
-from ..control.reference import kernel_reference
 from ..kernels import loop as kern
 
 
@@ -40,29 +39,28 @@ class SampledController:
         self._nn = isinstance(controller, StateFeedbackNN)
         self._obs = isinstance(controller, OutputFeedbackNN)
         if isinstance(controller, StateFeedbackNN):
-            net, g, ref = controller.network, controller.gains, controller.reference
+            net = controller.network
             assert net is not None  # StateFeedbackNN refuses None
             ell = net.n_nodes
             self._ell = ell
-            self._netp = net.kernel_args()
+            self._net = net.kernel_net(n)
             # a user's own reference is tabulated over ``horizon`` [s] for the kernel
-            self._gains = (g.K, g.K1, g.mu_plus, g.mu_minus, *kernel_reference(ref, horizon))
-            self._law = (net.gamma, float(net.varsigma), net.signal == "tanh")
-            self._zz, self._phi, self._work = np.empty(6 * n), np.empty(ell), np.empty(ell + 1)
+            self._law = controller.kernel_law(horizon)
             self._theta = self.xc[: n * ell]  # views into xc, updated in place
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
         if isinstance(controller, OutputFeedbackNN):
             o = controller.observer
             assert o is not None  # OutputFeedbackNN refuses None
             rho = o.rho_per_joint(n)
-            # per joint, the exact ZOH discretisation of rho pi' = [[0, 1], [-1, -lambda1]] pi + [0, 1] q
+            # per joint, the exact ZOH discretisation of the observer's pi' = A pi + B q
             self._ad, self._bd = np.empty((n, 2, 2)), np.empty((n, 2))
-            for i, r in enumerate(rho):
-                a = np.array([[0.0, 1.0 / r], [-1.0 / r, -o.lambda1 / r]])
-                ad = expm(a * self.dt)
+            A, B = o.matrices(n)
+            for i in range(n):
+                ad = expm(A[i] * self.dt)
                 self._ad[i] = ad
-                self._bd[i] = np.linalg.solve(a, (ad - np.eye(2)) @ np.array([0.0, 1.0 / r]))
-            self._inv_rho = 1.0 / rho
+                self._bd[i] = np.linalg.solve(A[i], (ad - np.eye(2)) @ B[i])
+            self._rho = rho
+            self._v = np.empty(n)
 
     def velocity_estimate(self) -> np.ndarray | None:
         return self.controller.velocity_estimate(self.xc)
@@ -91,24 +89,12 @@ class SampledController:
             return out.tau.copy()
         pi = self._pi  # None without an observer
         if pi is not None:
-            v = pi[1] * self._inv_rho
+            v = self._v
+            kern.observer_estimates(np.ascontiguousarray(pi[1]), self._rho, v)
         else:
-            v = dq
+            v = np.ascontiguousarray(dq)
         ok = kern.nn_step(
-            t,
-            q,
-            v,
-            self._theta,
-            *self._gains,
-            *self._netp,
-            *self._law,
-            self.dt,
-            self._zz,
-            self._phi,
-            self._work,
-            self.tau,
-            self.z1,
-            self.z2,
+            float(t), np.ascontiguousarray(q), v, self._theta, self._law, self._net, self.dt, self.tau, self.z1, self.z2
         )
         if not ok:
             raise NonFiniteInput(f"{c.kind} step: non-finite input at t = {t!r}: q = {q}, dq = {dq}")
