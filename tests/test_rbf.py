@@ -65,3 +65,16 @@ def test_adaptation_law():
             want = -gamma[i] * (phi[j] * z2[i] + varsigma * theta[i, j])
             scale = gamma[i] * (abs(phi[j] * z2[i]) + varsigma * abs(theta[i, j]))
             assert dtheta[i, j] == pytest.approx(want, rel=0, abs=1e-15 * scale), (i, j)
+
+
+def test_a_network_pickles_after_evaluating_phi():
+    """phi keeps its compiled kernel's buffers with the network; a network that has evaluated phi
+    still pickles (parallel runs send networks to worker processes) and gives the same phi."""
+    import pickle
+
+    rng = np.random.default_rng(9)
+    net = RBFNetwork.grid([np.linspace(-1, 1, 4)] * 4, 0.5, np.ones(1), 0.0)
+    z = rng.normal(size=4)
+    np.testing.assert_allclose(net.phi(z), net.phi_direct(z), rtol=1e-13, atol=1e-300)
+    twin = pickle.loads(pickle.dumps(net))
+    np.testing.assert_array_equal(twin.phi(z), net.phi(z))

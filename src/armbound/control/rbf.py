@@ -171,8 +171,10 @@ class RBFNetwork:
         z = np.ascontiguousarray(z, dtype=float).reshape(-1)
         if z.shape[0] != self.z_dim:
             raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
+        # the kernel's buffers, made once and left out of pickles (__getstate__); the kernel holds
+        # the GIL, so calls from several threads do not interleave in them
         net = self.__dict__.get("_net")
-        if net is None:  # made once, and left out of pickles (see __getstate__)
+        if net is None:
             net = self.kernel_net(1)
             object.__setattr__(self, "_net", net)
         out = np.empty(self.n_nodes)

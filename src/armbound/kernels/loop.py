@@ -115,15 +115,21 @@ def errors_and_z(t, q, v, law, zz, z1, z2):
         _joint_errors(i, n, q[i], v[i], qd, dqd, law.K[i], zz, z1, z2)
 
 
+@njit(cache=True, inline="always")
+def _joint_backstep(i, qi, dqi, qd, dqd, ddqd, k, z1, z2, alpha, dalpha):
+    """Joint ``i``'s z1, alpha, z2 and alpha' (eq. 16-18) into the buffers."""
+    e1 = qi - qd
+    z1[i] = e1
+    alpha[i] = virtual_control(e1, dqd, k)
+    z2[i] = dqi - alpha[i]
+    dalpha[i] = virtual_control_rate(e1, dqi, dqd, ddqd, k)
+
+
 @njit(cache=True)
 def backstep_errors(q, dq, qd, dqd, ddqd, K, z1, z2, alpha, dalpha):
     """z1, z2, alpha and alpha' (eq. 16-18) for a reference sample ``(qd, dqd, ddqd)``."""
     for i in range(q.shape[0]):
-        e1 = q[i] - qd[i]
-        z1[i] = e1
-        alpha[i] = virtual_control(e1, dqd[i], K[i])
-        z2[i] = dq[i] - alpha[i]
-        dalpha[i] = virtual_control_rate(e1, dq[i], dqd[i], ddqd[i], K[i])
+        _joint_backstep(i, q[i], dq[i], qd[i], dqd[i], ddqd[i], K[i], z1, z2, alpha, dalpha)
 
 
 # --- the network's activations -----------------------------------------------------------------
@@ -261,15 +267,12 @@ def observer_estimates(pi2, rho, out):
 # --- the model-based controller, eq. (23) ------------------------------------------------------
 
 
-@njit(cache=True, fastmath=_FM)
-def mb_torque_at(q, dq, qd, dqd, ddqd, Mq, Cq, Gq, law, tau, z1, z2):
-    """Eq. (23) for a reference sample, with the model's M(q), C(q, q') and G(q): the term
-    ``f = G + C alpha + M alpha'`` through :func:`model_term`, plus ``-tanh z1 - K1 tanh z2``,
-    into ``tau``; z1, z2 into their buffers. Returns False when the torque is not finite."""
-    n = q.shape[0]
-    alpha = np.empty(n)
-    dalpha = np.empty(n)
-    backstep_errors(q, dq, qd, dqd, ddqd, law.K, z1, z2, alpha, dalpha)
+@njit(cache=True, fastmath=_FM, inline="always")
+def _model_torque(alpha, dalpha, Mq, Cq, Gq, law, tau, z1, z2):
+    """Eq. (23) from alpha and alpha': the term ``f = G + C alpha + M alpha'`` through
+    :func:`model_term`, plus ``-tanh z1 - K1 tanh z2``, into ``tau``. Returns False when the
+    torque is not finite."""
+    n = alpha.shape[0]
     ok = True
     for i in range(n):
         f = Gq[i]
@@ -278,6 +281,16 @@ def mb_torque_at(q, dq, qd, dqd, ddqd, Mq, Cq, Gq, law, tau, z1, z2):
         tau[i] = bounded_torque(z1[i], z2[i], law.K1[i], model_term(f, law.mu_plus[i], law.mu_minus[i]))
         ok = ok and math.isfinite(tau[i])
     return ok
+
+
+@njit(cache=True, fastmath=_FM)
+def mb_torque_at(q, dq, qd, dqd, ddqd, Mq, Cq, Gq, law, tau, z1, z2):
+    """Eq. (23) for a reference sample, with the model's M(q), C(q, q') and G(q), into ``tau``;
+    z1, z2 into their buffers. Returns False when the torque is not finite."""
+    n = q.shape[0]
+    alpha, dalpha = np.empty(n), np.empty(n)
+    backstep_errors(q, dq, qd, dqd, ddqd, law.K, z1, z2, alpha, dalpha)
+    return _model_torque(alpha, dalpha, Mq, Cq, Gq, law, tau, z1, z2)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -290,11 +303,12 @@ def mb_torque(t, q, dq, Mq, Cq, Gq, law, tau, z1, z2):
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(dq[i])):
             return False
-    qd, dqd, ddqd = np.empty(n), np.empty(n), np.empty(n)
+    alpha, dalpha = np.empty(n), np.empty(n)
     seg, u, hold = ref_segment(law, t)
     for i in range(n):
-        qd[i], dqd[i], ddqd[i] = ref_at(law, t, i, seg, u, hold)
-    return mb_torque_at(q, dq, qd, dqd, ddqd, Mq, Cq, Gq, law, tau, z1, z2)
+        qd, dqd, ddqd = ref_at(law, t, i, seg, u, hold)
+        _joint_backstep(i, q[i], dq[i], qd, dqd, ddqd, law.K[i], z1, z2, alpha, dalpha)
+    return _model_torque(alpha, dalpha, Mq, Cq, Gq, law, tau, z1, z2)
 
 
 @njit(cache=True, fastmath=_FM)

@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .equations import da_over_k, law_signal, nn_torque, observer_estimate, observer_rate, sech2
+from .equations import da_over_k, law_rate, law_signal, nn_torque, observer_estimate, observer_rate, sech2
 from .loop import _FM, _dot, errors_and_z, rbf_phi, ref_at, ref_segment
 
 # RODAS4 (Hairer and Wanner, Solving ODEs II, rodas.f, METH = 1): stiffly accurate, L-stable,
@@ -632,17 +632,18 @@ def _solve_stage(w, i, h, ddq):
     hg = 1.0 / (h * GAMMA)
     W, WT = w.W, w.WT
     for j in range(n):
-        gam = w.law.gamma[j]
-        rt = -gam * w.law.varsigma * w.AT[i, j]
+        gam, vs = w.law.gamma[j], w.law.varsigma
+        # eq. (32) at the stage point theta_i = AT theta_n + sum_b BT[b] BV[b] (phi_i = BV[i]), in
+        # coefficients, plus the method's sum_k C[i, k] / h u_k
+        rt = law_rate(w.AT[i, j], 0.0, 0.0, gam, vs)
         for k in range(i):
             rt += C[i, k] * WT[k, j] / h
         WT[i, j] = rt
         for b in range(nb):
-            rb = -gam * w.law.varsigma * w.BT[i, b, j]
+            rb = law_rate(w.BT[i, b, j], 1.0 if b == i else 0.0, w.S2[i, j], gam, vs)
             for k in range(i):
                 rb += C[i, k] * W[k, b, j] / h
             W[i, b, j] = rb
-        W[i, i, j] += -gam * w.S2[i, j]
         if hd != 0.0:
             W[i, 0, j] += hd * (-gam * w.DSX[j, m])
             if tcol >= 0:
