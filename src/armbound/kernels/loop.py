@@ -561,22 +561,30 @@ def g_output(t, yf, w):
         w.tau[i] = nn_torque(w.z1[i], w.z2[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
 
 
-@njit(cache=True, fastmath=_FM)
-def g_record(k, t, yf, w, cols):
-    """g_output at ``yf`` and the reference at ``t`` [s], written into row ``k`` of the
-    recorder's arrays ``cols`` (bundles.Columns; ``dq_hat`` is written only with an observer)."""
-    g_output(t, yf, w)
-    n, law = w.n, w.law
+@njit(cache=True, fastmath=_FM, inline="always")
+def record_row(cols, k, t, law, observer, yx, z1, z2, tau, v, norms):
+    """Row ``k`` of a recorder's arrays ``cols`` (bundles.Columns) at ``t`` [s]: the fast state
+    ``yx = [q, q', ...]``, the law's reference there, z1, z2, the torque, the weight norms and,
+    with an observer, the velocity estimate ``v``. Both engines record through it."""
+    n = z1.shape[0]
     seg, u, hold = ref_segment(law, t)
     for i in range(n):
         qd, dqd, _ = ref_at(law, t, i, seg, u, hold)
-        cols.q[k, i] = yf[i]
-        cols.dq[k, i] = yf[n + i]
+        cols.q[k, i] = yx[i]
+        cols.dq[k, i] = yx[n + i]
         cols.q_d[k, i] = qd
         cols.dq_d[k, i] = dqd
-        cols.z1[k, i] = w.z1[i]
-        cols.z2[k, i] = w.z2[i]
-        cols.mu[k, i] = w.tau[i]
-        cols.theta_norm[k, i] = w.norms[i]
-        if w.observer:
-            cols.dq_hat[k, i] = w.v[i]
+        cols.z1[k, i] = z1[i]
+        cols.z2[k, i] = z2[i]
+        cols.mu[k, i] = tau[i]
+        cols.theta_norm[k, i] = norms[i]
+        if observer:
+            cols.dq_hat[k, i] = v[i]
+
+
+@njit(cache=True, fastmath=_FM)
+def g_record(k, t, yf, w, cols):
+    """g_output at ``yf``, written with the reference at ``t`` [s] into row ``k`` of the
+    recorder's arrays ``cols`` (:func:`record_row`)."""
+    g_output(t, yf, w)
+    record_row(cols, k, t, w.law, w.observer, yf, w.z1, w.z2, w.tau, w.v, w.norms)

@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 from .equations import da_over_k, law_rate, law_signal, nn_torque, observer_estimate, observer_rate, sech2
-from .loop import _FM, _dot, errors_and_z, rbf_phi, ref_at, ref_segment
+from .loop import _FM, _dot, errors_and_z, rbf_phi, record_row, ref_at, ref_segment
 
 # RODAS4 (Hairer and Wanner, Solving ODEs II, rodas.f, METH = 1): stiffly accurate, L-stable,
 # order 4 with an embedded order-3 solution whose difference is the last stage increment.
@@ -814,25 +814,16 @@ def ros_record(w, k, t, s, cols):
     else:
         for b in range(nb):
             prod[b] = _dot(w.BV[b], phi)
-    seg, u, hold = ref_segment(w.law, t)
+    norms = np.empty(n)
     for j in range(n):
         ct = _new_coefficients(w, j, om, cb)
         psi = ct * _dot(w.TH[j], phi)
         for b in range(nb):
             if cb[b] != 0.0:
                 psi += cb[b] * prod[b]
-        cols.theta_norm[k, j] = math.sqrt(_theta_sq(w, j, ct, cb))
+        norms[j] = math.sqrt(_theta_sq(w, j, ct, cb))
         w.tau[j] = nn_torque(w.z1[j], w.z2[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
-        qd, dqd, _ = ref_at(w.law, t, j, seg, u, hold)
-        cols.q[k, j] = yx[j]
-        cols.dq[k, j] = yx[n + j]
-        cols.q_d[k, j] = qd
-        cols.dq_d[k, j] = dqd
-        cols.z1[k, j] = w.z1[j]
-        cols.z2[k, j] = w.z2[j]
-        cols.mu[k, j] = w.tau[j]
-        if w.observer:
-            cols.dq_hat[k, j] = w.v[j]
+    record_row(cols, k, t, w.law, w.observer, yx, w.z1, w.z2, w.tau, w.v, norms)
 
 
 # --- RODAS4 on a small dense system (the model-based closed loop) -------------------------
