@@ -46,3 +46,26 @@ def test_observer_recovers_derivative():
     closed = np.abs(h) * np.sin(w * t + np.angle(h))
     np.testing.assert_allclose(est, closed, atol=1e-7)
     np.testing.assert_allclose(est, np.cos(w * t), atol=2 * obs.rho * w)
+
+
+def test_observer_equation_written_out():
+    """HighGainObserver.derivative and estimate (the compiled eq. 41-42 every engine uses) against
+    the equation written out: rho pi1' = pi2, rho pi2' = -lambda1 pi2 - pi1 + x1, x2_hat = pi2 /
+    rho, with one rho per joint (to 1e-15 relative)."""
+    from armbound.control.observer import HighGainObserver
+
+    rng = np.random.default_rng(3)
+    rho = np.array([7e-4, 2e-3, 0.05])
+    obs = HighGainObserver(1.3, rho)
+    for _ in range(20):
+        pi1, pi2, x1 = rng.normal(size=(3, 3)) * np.array([[1.0], [1e-3], [2.0]])
+        d1, d2 = obs.derivative(pi1, pi2, x1)
+        np.testing.assert_allclose(d1, pi2 / rho, rtol=1e-15)
+        np.testing.assert_allclose(d2, (-1.3 * pi2 - pi1 + x1) / rho, rtol=1e-14, atol=1e-300)
+        np.testing.assert_allclose(obs.estimate(pi2), pi2 / rho, rtol=1e-15)
+    a, b = obs.matrices(3)
+    np.testing.assert_allclose(a[:, 0, 1] * rho, 1.0, rtol=1e-15)
+    np.testing.assert_allclose(a[:, 1, 0] * rho, -1.0, rtol=1e-15)
+    np.testing.assert_allclose(a[:, 1, 1] * rho, -1.3, rtol=1e-15)
+    np.testing.assert_array_equal(a[:, 0, 0], 0.0)
+    np.testing.assert_allclose(b * rho[:, None], [[0.0, 1.0]] * 3, rtol=1e-15)
