@@ -144,10 +144,15 @@ class RBFNetwork:
     # -- evaluation -------------------------------------------------------------------------
     def scaled(self, z: np.ndarray) -> np.ndarray:
         """The network's inputs ``(Z[inputs] - shift) / scale`` from the full ``Z``."""
-        z = np.asarray(z, dtype=float).reshape(-1)
+        z = self._full_z(z)
+        return (z[self.inputs] - self.shift) / self.scale
+
+    def _full_z(self, z: np.ndarray) -> np.ndarray:
+        """``z`` as a contiguous float vector, checked to be a full Z of ``z_dim`` entries."""
+        z = np.ascontiguousarray(z, dtype=float).reshape(-1)
         if z.shape[0] != self.z_dim:
             raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
-        return (z[self.inputs] - self.shift) / self.scale
+        return z
 
     def kernel_net(self, n: int):
         """The network as the compiled kernels take it, with fresh buffers, for ``n`` joints'
@@ -168,9 +173,7 @@ class RBFNetwork:
 
     def phi(self, z: np.ndarray) -> np.ndarray:
         """Node activations ``phi(Z)``, shape ``(l,)``, each in ``(0, 1]``; ``z`` is the full Z."""
-        z = np.ascontiguousarray(z, dtype=float).reshape(-1)
-        if z.shape[0] != self.z_dim:
-            raise ValueError(f"Z has {z.shape[0]} entries, the network expects {self.z_dim}")
+        z = self._full_z(z)
         # the kernel's buffers, made once and left out of pickles (__getstate__); the kernel holds
         # the GIL, so calls from several threads do not interleave in them
         net = self.__dict__.get("_net")

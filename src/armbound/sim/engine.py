@@ -303,12 +303,7 @@ def dopri5(
         h = h0
     rejected = False
     while t < t_end:
-        h = min(h, max_step)
-        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
-        if last:
-            h = t_end - t  # land on t_end exactly
-        elif h < 10 * np.spacing(t):
-            raise StepFailure(f"step size underflow at t = {t:.6g} s")
+        h, last = clip_step(t, h, t_end, max_step)
         stepper.step(t, h)
         stats.nfev += 6
         err = stepper.error_norm(h, rtol, atol)
@@ -333,6 +328,19 @@ def dopri5(
             rejected = True
             stats.rejected += 1
     return h
+
+
+def clip_step(t: float, h: float, t_end: float, max_step: float) -> tuple[float, bool]:
+    """The step [s] to try from ``t``: ``h`` at most ``max_step``, and the rest of the way to
+    ``t_end`` exactly when that is reached (then ``last`` is True). Raises :class:`StepFailure`
+    when the step has underflowed."""
+    h = min(h, max_step)
+    last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
+    if last:
+        return t_end - t, True
+    if h < 10 * np.spacing(t):
+        raise StepFailure(f"step size underflow at t = {t:.6g} s")
+    return h, False
 
 
 def accept_step(stepper, rec, t_out: np.ndarray, j: int, t: float, h: float, t_new: float, stats) -> int:

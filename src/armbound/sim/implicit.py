@@ -29,7 +29,7 @@ import numpy as np
 from ..control import OutputFeedbackNN, StateFeedbackNN
 from ..kernels import rosenbrock as ros
 from ..kernels.bundles import WORK_FIELDS, Columns, Work
-from .engine import StepFailure, accept_step, full_state, nn_arrays
+from .engine import StepFailure, accept_step, clip_step, full_state, nn_arrays
 
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 6.0  # rodas.f: fac1 = 5, fac2 = 1/6
 
@@ -454,12 +454,7 @@ def rodas(
     h_acc: float | None = None  # the last accepted step and its error, for the predictive control
     err_acc = 1.0
     while t < t_end:
-        h = min(h, max_step)
-        last = t + h >= t_end - 1e-12 * max(1.0, abs(t_end))
-        if last:
-            h = t_end - t
-        elif h < 10 * np.spacing(t):
-            raise StepFailure(f"step size underflow at t = {t:.6g} s")
+        h, last = clip_step(t, h, t_end, max_step)
         err = stepper.attempt(t, h)
         if not math.isfinite(err):
             bad = np.flatnonzero(~np.isfinite(stepper.new_state))

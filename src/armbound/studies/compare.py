@@ -70,6 +70,10 @@ CONTINUATIONS = ("frozen", "zero")
 _ALONG = 4000  # samples of the reference for the approximation
 
 
+#: The per-joint metrics compare.json and compare.csv report for each variant, in their order.
+JOINT_METRICS = ("rms_z1", "max_abs_z1", "torque_min", "torque_max", "bound_lower", "bound_upper", "effort_limit")
+
+
 def geometric_mean_ratio(num, den) -> float | None:
     """exp(mean(log(num / den))); ``inf`` or ``0`` where a denominator or numerator is 0;
     ``None`` when an entry is missing (a run that stopped before the window)."""
@@ -217,23 +221,7 @@ def summarize(metrics: dict[str, dict], approx: dict | None = None, joint_names=
             "message": m["message"],
             "window_s": m["window_s"],
             "wall_time_s": m["wall_time_s"],
-            "joints": [
-                {
-                    key: j[key]
-                    for key in (
-                        "name",
-                        "unit",
-                        "rms_z1",
-                        "max_abs_z1",
-                        "torque_min",
-                        "torque_max",
-                        "bound_lower",
-                        "bound_upper",
-                        "effort_limit",
-                    )
-                }
-                for j in m["joints"]
-            ],
+            "joints": [{key: j[key] for key in ("name", "unit", *JOINT_METRICS)} for j in m["joints"]],
         }
     out["stopped_early"] = {k: m["message"] for k, m in metrics.items() if not m["complete"]}
     ratio = geometric_mean_ratio
@@ -336,13 +324,7 @@ def csv_rows(summary: dict) -> list[list]:
             "joint",
             "window_start_s",
             "window_end_s",
-            "rms_z1",
-            "max_abs_z1",
-            "torque_min",
-            "torque_max",
-            "bound_lower",
-            "bound_upper",
-            "effort_limit",
+            *JOINT_METRICS,
             "complete",
         ]
     ]
@@ -353,13 +335,7 @@ def csv_rows(summary: dict) -> list[list]:
                     k,
                     j["name"],
                     *v["window_s"],
-                    j["rms_z1"],
-                    j["max_abs_z1"],
-                    j["torque_min"],
-                    j["torque_max"],
-                    j["bound_lower"],
-                    j["bound_upper"],
-                    j["effort_limit"],
+                    *(j[key] for key in JOINT_METRICS),
                     v["complete"],
                 ]
             )
