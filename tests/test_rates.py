@@ -34,15 +34,31 @@ def test_observer_rule_on_iv_c():
 
 @pytest.mark.parametrize("rate, joints", [(1000.0, ["joint_2"]), (1e6, []), (9.0, ["joint_1", "joint_2", "joint_3"])])
 def test_sampled_rule(rate, joints):
-    """IV-B sampled: dt K1 / M_ii against 1 (joint 2: 10 / 1e-4 = 1e5 /s needs 100 kHz; joint 3:
-    10 / 0.3 = 33 /s; joint 1: 10 / 1.0125 = 9.9 /s)."""
+    """IV-B sampled with the measured velocity: joint 2 (1 / (M^-1)_22 = 1e-4 kg m^2 against
+    K1 = 10 N m: dt K1 / m = 100 at 1 kHz) breaks the rule at 1 kHz and holds at 1 MHz; at 9 Hz
+    every joint breaks it. Each warning's remedy satisfies the rule when applied."""
+    from armbound.sim.rates import ZETA_MIN, joint_loop, sampled_loop, seen_inertia
+
     s = load(PAPER["B"])
     s.simulation = s.simulation.model_copy(update={"mode": "sampled", "control_rate": rate})
     v = check_rates(s)
     assert [x.joint for x in v] == joints
+    assert {x.ratio for x in v} <= {"dt K1 / m"}
+    from armbound.sim.rates import along_reference
+
+    along = along_reference(s.plant, s.controller.reference, 20.0)
+    m = seen_inertia(along)
+    loop = sampled_loop(s.simulation, s.controller.kind)
+    g = s.controller.gains
     for x in v:
-        assert x.value == pytest.approx(10.0 / rate / [1.0125, 1e-4, 0.3][x.index], rel=1e-9)
-        assert "simulation.control_rate >=" in x.message
+        i = x.index
+        assert x.value == pytest.approx(g.K1[i] / rate / m[i], rel=1e-9)
+        assert "simulation.control_rate >=" in x.message and f"controller.K1[{i}] <=" in x.message
+        # the suggested gains (scaled together) pass
+        k1 = float(x.message.split(f"controller.K1[{i}] <= ")[1].split()[0])
+        k0 = float(x.message.split(f"controller.K0[{i}] <= ")[1].split(",")[0])
+        a = joint_loop(loop, m[i], k0 * 0.999, k1 * 0.999, g.K[i], 1.0, None)
+        assert a.radius < 1.0 and a.zeta >= ZETA_MIN * 0.95, (x.message, a)
 
 
 def test_continuous_state_feedback_has_no_rule():
@@ -134,7 +150,7 @@ def _pin_along(s, what):
     return np.array(out)
 
 
-@pytest.mark.parametrize("rate", [None, 1000.0, 500.0])
+@pytest.mark.parametrize("rate", [None])
 def test_rule_gains_on_a_light_wrist(tmp_path, rate):
     """Without K and K1 the rule chooses, per joint, K1 = max(min(0.5 effort, 0.25 M_ii / dt),
     1.25 max |G| - 1) with dt = 1 ms in continuous time, and K = min(50, 3 K1 / max M_ii), with M

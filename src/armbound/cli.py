@@ -60,8 +60,22 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--controller",
         default="state_feedback",
         choices=["state_feedback", "output_feedback", "model_based"],
-        help="the controller (default state_feedback)",
+        help="the controller (default state_feedback; output_feedback with --velocity observer)",
     )
+    init.add_argument(
+        "--mode",
+        default="continuous",
+        choices=["continuous", "sampled"],
+        help="sampled: a real loop at --control-rate, with encoder noise and quantisation written in, and gains "
+        "that satisfy the rate rule (docs/method.md)",
+    )
+    init.add_argument("--control-rate", type=float, default=1000.0, metavar="HZ", help="sampled: the rate [Hz]")
+    init.add_argument(
+        "--velocity",
+        choices=["difference", "observer"],
+        help="sampled: the velocity from filtered differences (default) or the observer (output feedback)",
+    )
+    init.add_argument("--delay", type=int, default=0, metavar="N", help="sampled: measurement delay [samples]")
     run = sub.add_parser(
         "run",
         help="simulate one or more gains files",
@@ -206,7 +220,7 @@ def _init(args) -> int:
         raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
         raise InputError(f"-o {out}: no such folder {out.parent}")
-    text = gains_file(args.target, args.controller, out)
+    text = gains_file(args.target, args.controller, out, args.mode, args.control_rate, args.velocity, args.delay)
     try:
         _atomic_write(out, text.encode())
     except OSError as exc:
@@ -842,7 +856,7 @@ def summary_table(metrics: dict) -> str:
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix
     lines += [
-        f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
+        f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in  {'hf':>5}",
         f"{'':<{w}} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
     ]
     for j in metrics["joints"]:
@@ -851,8 +865,21 @@ def summary_table(metrics: dict) -> str:
         rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
         bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
         unit = j["unit"]
+        f = j.get("hf_torque_fraction")
+        hf = "-" if f is None else f"{100.0 * f:.1f}%"
         lines.append(
-            f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}  ({unit})"
+            f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes ' if j['within_bounds'] else 'NO  '}"
+            f"{hf:>6}  ({unit})"
+        )
+    from .io.results import HF_WARN
+
+    chatter = [j for j in metrics["joints"] if (j.get("hf_torque_fraction") or 0.0) > HF_WARN]
+    if chatter:
+        lines.append(
+            "warning: the torque chatters on "
+            + ", ".join(f"{j['name']} ({100.0 * j['hf_torque_fraction']:.0f}%)" for j in chatter)
+            + f": its high-frequency part (hf: the torque minus its {1e3 * 0.021:g} ms moving average, RMS, as a "
+            f'share of the half-range) exceeds {100.0 * HF_WARN:g}%; docs/method.md, "The rate rule"'
         )
     return "\n".join(lines)
 

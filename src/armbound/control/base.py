@@ -6,10 +6,12 @@ Errors and virtual control::
 
 Torque (23), for any ``psi``::
 
-    mu = -tanh(z1) - K1 tanh(z2) + B tanh(B^-1 psi),   B_i = mu_i^+ if psi_i >= 0 else mu_i^-
+    mu = -K0 tanh(z1) - K1 tanh(z2) + B tanh(B^-1 psi),   B_i = mu_i^+ if psi_i >= 0 else mu_i^-
 
-so that ``mu_ci^- = -(1 + k1i + |mu_i^-|) <= mu_i <= 1 + k1i + mu_i^+ = mu_ci^+`` whatever the
-state, the reference or the estimate: the bounds follow from the gains alone (Remark 1).
+so that ``mu_ci^- = -(k0i + k1i + |mu_i^-|) <= mu_i <= k0i + k1i + mu_i^+ = mu_ci^+`` whatever the
+state, the reference or the estimate: the bounds follow from the gains alone (Remark 1). The
+paper's coefficient of ``tanh(z1)`` is 1 (``K0 = 1``, the default); a per-joint ``K0 < 1`` lets a
+very light joint run in a sampled loop (docs/method.md, "The rate rule").
 
 A controller's internal state (network weights, observer) is a flat vector ``xc`` that the
 simulator integrates together with the plant; :meth:`Controller.evaluate` is a pure function of
@@ -38,17 +40,20 @@ class BoundedGains(NamedTuple):
         K1: ``k1_i > 0`` of the ``tanh(z2)`` term [N m] or [N].
         mu_plus: ``mu_i^+ > 0``, budget of the compensation term [N m] or [N].
         mu_minus: ``mu_i^- < 0``, budget of the compensation term [N m] or [N].
+        K0: ``k0_i > 0`` of the ``tanh(z1)`` term [N m] or [N] (the paper's 1).
     """
 
     K: np.ndarray
     K1: np.ndarray
     mu_plus: np.ndarray
     mu_minus: np.ndarray
+    K0: np.ndarray
 
     @classmethod
-    def make(cls, K, K1, mu_plus, mu_minus) -> BoundedGains:
-        g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus)))
-        n = g.K.shape[0]
+    def make(cls, K, K1, mu_plus, mu_minus, K0=None) -> BoundedGains:
+        n = np.asarray(K).reshape(-1).shape[0]
+        k0 = np.ones(n) if K0 is None else K0
+        g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus, k0)))
         for name, v in zip(cls._fields, g):
             if v.shape[0] != n:
                 raise ValueError(f"{name} has {v.shape[0]} entries, K has {n}")
@@ -58,6 +63,8 @@ class BoundedGains(NamedTuple):
             raise ValueError(f"K must be > 0, got {g.K.tolist()}")
         if np.any(g.K1 <= 0):
             raise ValueError(f"K1 must be > 0, got {g.K1.tolist()}")
+        if np.any(g.K0 <= 0):
+            raise ValueError(f"K0 must be > 0, got {g.K0.tolist()}")
         if np.any(g.mu_plus <= 0):
             raise ValueError(f"mu_plus must be > 0, got {g.mu_plus.tolist()}")
         if np.any(g.mu_minus >= 0):
@@ -66,28 +73,28 @@ class BoundedGains(NamedTuple):
 
     @property
     def torque_upper(self) -> np.ndarray:
-        """``mu_c^+ = 1 + k1 + mu^+`` [N m] or [N]."""
-        return torque_bounds(self.K1, self.mu_plus, self.mu_minus)[1]
+        """``mu_c^+ = k0 + k1 + mu^+`` [N m] or [N]."""
+        return torque_bounds(self.K1, self.mu_plus, self.mu_minus, self.K0)[1]
 
     @property
     def torque_lower(self) -> np.ndarray:
-        """``mu_c^- = -(1 + k1 + |mu^-|)`` [N m] or [N]."""
-        return torque_bounds(self.K1, self.mu_plus, self.mu_minus)[0]
+        """``mu_c^- = -(k0 + k1 + |mu^-|)`` [N m] or [N]."""
+        return torque_bounds(self.K1, self.mu_plus, self.mu_minus, self.K0)[0]
 
 
-def torque_bounds(k1, mu_plus, mu_minus) -> tuple[np.ndarray, np.ndarray]:
+def torque_bounds(k1, mu_plus, mu_minus, k0=1.0) -> tuple[np.ndarray, np.ndarray]:
     """Remark 1: the torque of eq. (23) and (30) lies in ``[mu_c^-, mu_c^+]`` whatever the state,
-    with ``mu_c^+ = 1 + k1 + mu^+`` and ``mu_c^- = -(1 + k1 + |mu^-|)`` [N m] or [N] (the tanh
-    terms are bounded by 1 and k1, the budget term by its budgets)."""
-    base = 1.0 + np.asarray(k1, dtype=float)
+    with ``mu_c^+ = k0 + k1 + mu^+`` and ``mu_c^- = -(k0 + k1 + |mu^-|)`` [N m] or [N] (the tanh
+    terms are bounded by k0 and k1, the budget term by its budgets; the paper's k0 = 1)."""
+    base = np.asarray(k0, dtype=float) + np.asarray(k1, dtype=float)
     return -(base + np.abs(np.asarray(mu_minus, dtype=float))), base + np.asarray(mu_plus, dtype=float)
 
 
-def budgets_for(k1, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+def budgets_for(k1, lower, upper, k0=1.0) -> tuple[np.ndarray, np.ndarray]:
     """Remark 1 inverted: the budgets ``(mu^+, mu^-)`` whose bounds (:func:`torque_bounds`) are
-    ``lower < 0 < upper`` [N m] or [N]: ``mu^+ = upper - 1 - k1``, ``mu^- = lower + 1 + k1``
-    (positive and negative only when each bound exceeds 1 + k1 in size)."""
-    base = 1.0 + np.asarray(k1, dtype=float)
+    ``lower < 0 < upper`` [N m] or [N]: ``mu^+ = upper - k0 - k1``, ``mu^- = lower + k0 + k1``
+    (positive and negative only when each bound exceeds k0 + k1 in size)."""
+    base = np.asarray(k0, dtype=float) + np.asarray(k1, dtype=float)
     return np.asarray(upper, dtype=float) - base, np.asarray(lower, dtype=float) + base
 
 
@@ -99,10 +106,10 @@ def budget_term(psi: np.ndarray, mu_plus: np.ndarray, mu_minus: np.ndarray) -> n
     return np.asarray(_eq.budget_term(psi, mu_plus, mu_minus))
 
 
-def bounded_torque(z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray) -> np.ndarray:
-    """``-tanh(z1) - K1 tanh(z2) + term``, summed in the order the bounds are computed in, so
+def bounded_torque(z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray, k0=1.0) -> np.ndarray:
+    """``-K0 tanh(z1) - K1 tanh(z2) + term``, summed in the order the bounds are computed in, so
     that floating-point rounding (monotone) cannot push it past ``mu_c^+-``."""
-    return np.asarray(_eq.bounded_torque(z1, z2, k1, term))
+    return np.asarray(_eq.bounded_torque(z1, z2, k0, k1, term))
 
 
 class ControlOutput(NamedTuple):
@@ -166,7 +173,7 @@ class Controller(ABC):
         :class:`armbound.kernels.bundles.Law`); a user's own reference (one without
         ``kernel_args``) is tabulated over ``horizon`` [s]."""
         g = self.gains
-        return bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, kernel_reference(self.reference, horizon))
+        return bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, kernel_reference(self.reference, horizon), K0=g.K0)
 
     def check_inputs(self, t: float, q: np.ndarray, dq: np.ndarray | None) -> None:
         """Raise :class:`NonFiniteInput` unless ``t``, ``q`` and ``dq`` (if given) are finite: a

@@ -116,22 +116,28 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     o = scenario.observer if c.kind == "output_feedback" else None
     rule = None
     if reference is not None and (c.K is None or c.K1 is None):
-        from ..sim.rates import rule_gains
+        from ..sim.rates import rule_gains, sampled_loop
 
+        sampled = sim.mode == "sampled"
         rule = rule_gains(
             plant,
             reference,
             sim.duration,
-            sim.control_rate if sim.mode == "sampled" else None,
+            sim.control_rate if sampled else None,
             None if o is None else o.lambda1,
             None if o is None else o.rho,
+            sampled_loop(sim, c.kind) if sampled and c.K1 is None and c.K0 is None else None,
         )
     K = rule.K if c.K is None and rule is not None else (None if c.K is None else np.asarray(c.K, dtype=float))
     K1 = rule.K1 if c.K1 is None and rule is not None else (None if c.K1 is None else np.asarray(c.K1, dtype=float))
+    rule_k0 = rule is not None and c.K1 is None and c.K0 is None and rule.K0 is not None
+    K0 = np.ones(n) if c.K0 is None else np.asarray(c.K0, dtype=float)
+    if rule_k0 and rule is not None and rule.K0 is not None:
+        K0 = rule.K0
     mu_plus = mu_minus = None
     if K1 is not None:
         with found:
-            mu_plus, mu_minus = _budgets(c, plant, path, K1)
+            mu_plus, mu_minus = _budgets(c, plant, path, K1, K0)
     reference_peaks = None
     if reference is not None:
         with found:
@@ -146,7 +152,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
-    gains = BoundedGains.make(K, K1, mu_plus, mu_minus)
+    gains = BoundedGains.make(K, K1, mu_plus, mu_minus, K0)
     if scenario.initial.dq is not None:
         dq0 = np.asarray(scenario.initial.dq, dtype=float)
     else:
@@ -186,7 +192,11 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
                 gains, reference, network=network, theta0=theta0, observer=HighGainObserver(o.lambda1, rho), pi0=pi0
             )
     layout = scenario.network.layout if scenario.network is not None else None
-    chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
+    chosen = (
+        []
+        if rule is None
+        else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else []) + (["K0"] if rule_k0 else [])
+    )
     return Setup(
         scenario.name or path.stem,
         path,
@@ -286,14 +296,14 @@ def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration:
     return replace(network, gamma=gamma), stored.theta
 
 
-def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
+def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray, k0: np.ndarray):
     """``mu_plus`` and ``mu_minus`` as given, or from the URDF effort limits so that the
     guaranteed bounds of Remark 1 equal them (:func:`armbound.control.base.budgets_for`)."""
     if c.mu_plus is not None and c.mu_minus is not None:
         return c.mu_plus, c.mu_minus
     effort = np.asarray(plant.effort_limit, dtype=float)
     with np.errstate(invalid="ignore"):  # a joint without an effort limit (inf) is reported below
-        derived, derived_minus = budgets_for(k1, -effort, effort)
+        derived, derived_minus = budgets_for(k1, -effort, effort, k0)
     found = Collector()
     for i, name in enumerate(plant.joint_names):
         effort = plant.effort_limit[i]
@@ -321,7 +331,7 @@ def _budgets(c, plant: PinocchioPlant, path: Path, k1: np.ndarray):
                     ConfigError(
                         path,
                         f"controller.K1[{i}]",
-                        f"leaves no budget within joint {name!r}'s effort limit {effort:g}: needs 1 + K1 < effort",
+                        f"leaves no budget within joint {name!r}'s effort limit {effort:g}: needs K0 + K1 < effort",
                         float(k1[i]),
                     )
                 )

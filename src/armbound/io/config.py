@@ -105,10 +105,14 @@ class ControllerSection(_Section):
     K1: list[Pos] | None = None
     """[N m] or [N]; absent: chosen per joint by the gain rule (armbound.sim.rates) from the URDF's
     inertia, gravity and effort along the reference, the control rate and the observer."""
+    K0: list[Pos] | None = None
+    """[N m] or [N] the coefficient of tanh(z1) (the paper's 1); absent: 1, or in sampled mode with
+    K1 also absent, chosen with K1 by the rate rule (below 1 only for a joint too light for the
+    rate). The bounds are +-(K0 + K1 + |mu|)."""
     mu_plus: list[Pos] | None = None
-    """Budget of the psi term; absent: effort - 1 - K1 from the URDF effort limits."""
+    """Budget of the psi term; absent: effort - K0 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
-    """Budget of the psi term; absent: -(effort - 1 - K1)."""
+    """Budget of the psi term; absent: -(effort - K0 - K1)."""
 
 
 InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
@@ -573,6 +577,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         "reference.offset": s.reference.offset,
         "controller.K": s.controller.K,
         "controller.K1": s.controller.K1,
+        "controller.K0": s.controller.K0,
         "controller.mu_plus": s.controller.mu_plus,
         "controller.mu_minus": s.controller.mu_minus,
     }

@@ -41,6 +41,36 @@ def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | No
 
 #: A torque beyond this fraction of its bound counts in ``near_bound_fraction``.
 NEAR_BOUND = 0.9
+#: ``hf_torque_fraction``: the torque minus its moving average over HF_WINDOW_S [s], after
+#: HF_SETTLE_S [s]; above HF_WARN of the half-range a run warns that it chatters.
+HF_WINDOW_S, HF_SETTLE_S, HF_WARN = 0.021, 5.0, 0.05
+
+
+def high_frequency_fraction(
+    t: np.ndarray, mu: np.ndarray, lower: np.ndarray, upper: np.ndarray, settle: float = HF_SETTLE_S
+) -> np.ndarray:
+    """Per joint, the RMS of the torque's high-frequency part, ``mu`` minus its centred moving
+    average over :data:`HF_WINDOW_S` [s], over ``t >= settle`` [s] (the whole run when it is
+    shorter), as a fraction of the joint's half-range ``(mu_c^+ - mu_c^-) / 2``: chatter in the
+    loop, whatever the torque's level. NaN without enough samples or an infinite bound."""
+    n = mu.shape[1] if mu.ndim == 2 else 0
+    out = np.full(n, np.nan)
+    if len(t) < 3:
+        return out
+    dt = float(np.median(np.diff(t)))
+    width = max(3, int(round(HF_WINDOW_S / dt)) | 1)  # odd: centred
+    if len(t) < 2 * width:
+        return out
+    start = settle if t[-1] - settle > 2 * width * dt else t[0]
+    kernel = np.full(width, 1.0 / width)
+    half = 0.5 * (np.asarray(upper, float) - np.asarray(lower, float))
+    for i in range(n):
+        avg = np.convolve(mu[:, i], kernel, mode="same")
+        keep = (t >= start) & (np.arange(len(t)) >= width // 2) & (np.arange(len(t)) < len(t) - width // 2)
+        if np.any(keep) and np.isfinite(half[i]) and half[i] > 0:
+            hf = mu[keep, i] - avg[keep]
+            out[i] = float(np.sqrt(np.mean(hf * hf)) / half[i])
+    return out
 
 
 def compute_metrics(
@@ -58,6 +88,7 @@ def compute_metrics(
     z1 = tr.z1[m]
     joints = []
     any_sample = len(tr.t) > 0
+    hf = high_frequency_fraction(tr.t, tr.mu, result.torque_lower, result.torque_upper)
     for i, name in enumerate(plant.joint_names):
         mu = tr.mu[:, i] if any_sample else np.full(1, np.nan)
         joints.append(
@@ -86,6 +117,7 @@ def compute_metrics(
                     if has_window
                     else None
                 ),
+                "hf_torque_fraction": None if np.isnan(hf[i]) else float(hf[i]),
                 "final_theta_norm": float(tr.theta_norm[-1, i]) if tr.theta_norm.shape[1] and any_sample else None,
             }
         )
@@ -108,6 +140,7 @@ def compute_metrics(
     gains = {
         "K": c.gains.K.tolist(),
         "K1": c.gains.K1.tolist(),
+        "K0": c.gains.K0.tolist(),
         "mu_plus": c.gains.mu_plus.tolist(),
         "mu_minus": c.gains.mu_minus.tolist(),
         "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),

@@ -134,13 +134,40 @@ def _vec(values, digits: int = 4) -> str:
     return "[" + ", ".join(_num(v, digits) for v in values) + "]"
 
 
-def gains_file(target: str, controller: str = "state_feedback", out: Path | None = None) -> str:
+#: What ``init --mode sampled`` writes for the measurements: noise [rad] and a 2^17-count
+#: encoder's resolution [rad] (2 pi / 2^17), to be set to the robot's own.
+SAMPLED_NOISE_Q, SAMPLED_QUANTUM = 1e-4, 4.79e-5
+
+
+def gains_file(
+    target: str,
+    controller: str = "state_feedback",
+    out: Path | None = None,
+    mode: str = "continuous",
+    control_rate: float = 1000.0,
+    velocity: str | None = None,
+    delay: int = 0,
+    duration: float | None = None,
+) -> str:
     """The text of a gains file for ``target`` that runs as is (module docstring). ``out``: where
-    it will be written (a URDF path is written relative to it)."""
-    return _gains_file(target, controller, out)[0]
+    it will be written (a URDF path is written relative to it). ``mode = "sampled"``: a loop at
+    ``control_rate`` [Hz] with the velocity from ``velocity`` (``"difference"``, or
+    ``"observer"`` for output feedback) and ``delay`` samples of delay, with gains that satisfy
+    the rate rule; refused, naming the joint and the lowest rate that would work, where no gain
+    can."""
+    return _gains_file(target, controller, out, mode, control_rate, velocity, delay, duration)[0]
 
 
-def _gains_file(target: str, controller: str = "state_feedback", out: Path | None = None):
+def _gains_file(
+    target: str,
+    controller: str = "state_feedback",
+    out: Path | None = None,
+    mode: str = "continuous",
+    control_rate: float = 1000.0,
+    velocity: str | None = None,
+    delay: int = 0,
+    duration: float | None = None,
+):
     """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
     from .. import __version__
     from .build import build
@@ -148,6 +175,27 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
 
     if controller not in CONTROLLERS:
         raise StarterError(f"--controller {controller}: must be one of {', '.join(CONTROLLERS)}")
+    sampled = mode == "sampled"
+    if mode not in ("continuous", "sampled"):
+        raise StarterError(f"--mode {mode}: must be continuous or sampled")
+    if not sampled and (velocity is not None or delay):
+        raise StarterError("--velocity and --delay need --mode sampled")
+    if sampled:
+        if not (np.isfinite(control_rate) and 0 < control_rate <= 1e5):
+            raise StarterError(f"--control-rate {control_rate:g}: must be in (0, 1e5] Hz")
+        if not (0 <= delay <= 1000):
+            raise StarterError(f"--delay {delay}: must be 0 to 1000 samples")
+        if velocity is None:
+            velocity = "observer" if controller == "output_feedback" else "difference"
+        if velocity == "observer" and controller == "state_feedback":
+            controller = "output_feedback"  # the observer is output feedback's
+        if velocity not in ("difference", "observer"):
+            raise StarterError(f"--velocity {velocity}: must be difference or observer")
+        if velocity == "observer" and controller != "output_feedback":
+            raise StarterError(f"--velocity observer: needs --controller output_feedback, not {controller}")
+        if velocity == "difference" and controller == "output_feedback":
+            raise StarterError("--velocity difference: output_feedback estimates the velocity with its observer")
+    run_s = DURATION if duration is None else float(duration)
     t = resolve_target(target)
     plant = load_plant(t)
     offset, amp, q0 = _reference(plant)
@@ -165,7 +213,7 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
     locked = "[" + ", ".join(f'"{j}"' for j in t.lock) + "]"
     sections = {"robot": robot, "locked": locked}
 
-    def text(K=None, K1=None, mu=None, limited=None) -> str:
+    def text(K=None, K1=None, mu=None, limited=None, K0=None, rho=None) -> str:
         lines = [
             f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
             "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
@@ -194,7 +242,19 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
             "[controller]",
             f'kind = "{controller}"',
         ]
-        if K is not None:
+        if K is not None and sampled:
+            lines += [
+                f'# From the rate rule (docs/method.md, "The rate rule") for a {control_rate:g} Hz loop with '
+                f"{delay} sample(s) of delay",
+                f"# and {velocity} velocity: the gain rule's K1 (for this rate), K_i = min(50, 3 K1_i / max M_ii) and",
+                "# K0_i = min(1, K1_i K_i / 2), scaled down together until the linearised sampled loop is damped",
+                "# and its noise-driven torque small, on the inertia the loop meets.",
+                "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
+                f"K = {_vec(K)}   # [1/s]",
+                f"K1 = {_vec(K1)}   # [N m] or [N]",
+                f"K0 = {_vec(K0)}   # [N m] or [N]: the coefficient of tanh(z1), the paper's 1",
+            ]
+        elif K is not None:
             lines += [
                 '# From the gain rule (docs/method.md, "The gain rule"): K1_i = max(min(0.5 effort_i, 250 M_ii),',
                 "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference.",
@@ -220,14 +280,29 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
                 'design = "learning"',
             ]
         if controller == "output_feedback":
-            lines += ["", "[observer]", "lambda1 = 2.0   # rho is left out: chosen by the gain rule"]
+            if rho is not None:
+                lines += ["", "[observer]", "lambda1 = 2.0", f"rho = {_vec(rho)}   # [s]: chosen by the rate rule"]
+            else:
+                lines += ["", "[observer]", "lambda1 = 2.0   # rho is left out: chosen by the gain rule"]
         lines += [
             "",
             "[simulation]",
-            f"duration = {DURATION:g}   # [s]; let the network learn for 120 s before judging it",
-            "output_dt = 0.01   # [s]",
-            "",
+            f"duration = {run_s:g}   # [s]; let the network learn for 120 s before judging it",
         ]
+        if sampled:
+            lines += [
+                f"output_dt = {1.0 / control_rate:.6g}   # [s]: every sample (the chatter metric needs them)",
+                'mode = "sampled"',
+                f"control_rate = {control_rate:g}   # [Hz]",
+                f'velocity = "{velocity}"',
+                f"delay_samples = {delay}   # the measurement reaches the controller this many periods late",
+                "# The measurements: set both to your robot's (the rate rule sizes the gains for them).",
+                f"noise_q = {SAMPLED_NOISE_Q:g}   # [rad] or [m] RMS encoder noise",
+                f"quantization_q = {SAMPLED_QUANTUM:g}   # [rad] or [m] encoder resolution (2 pi / 2^17)",
+                "",
+            ]
+        else:
+            lines += ["output_dt = 0.01   # [s]", ""]
         return "\n".join(lines)
 
     where = out.resolve()
@@ -244,19 +319,30 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
     if no_effort:
         raw["controller"]["mu_plus"], raw["controller"]["mu_minus"] = [1.0] * n, [-1.0] * n
     setup = setup_of(raw)
-    K, K1 = np.asarray(setup.controller.gains.K, float), np.asarray(setup.controller.gains.K1, float)
-    from ..sim.rates import rule_gains
+    g = setup.controller.gains
+    K, K1, K0 = np.asarray(g.K, float), np.asarray(g.K1, float), np.asarray(g.K0, float)
+    from ..sim.rates import rule_gains, sampled_loop
 
-    rule = rule_gains(
-        setup.plant, setup.controller.reference, DURATION, None, 2.0 if controller == "output_feedback" else None, None
-    )
+    lam = 2.0 if controller == "output_feedback" else None
+    loop = sampled_loop(setup.simulation, controller) if sampled else None
+    rate = control_rate if sampled else None
+    rule = rule_gains(setup.plant, setup.controller.reference, run_s, rate, lam, None, loop)
+    if rule.too_light:
+        worst = ", ".join(f"{j!r} (it would hold at {r:.4g} Hz)" for j, r in rule.too_light.items())
+        raise StarterError(
+            f"{target}: at {control_rate:g} Hz no gain satisfies the rate rule and holds the arm against gravity "
+            f"on joint {worst}: the joint is too light for that rate; give --control-rate "
+            f"{max(rule.too_light.values()):.4g} or more"
+        )
     mu = None
     if no_effort:
         effort = plant.effort_limit
         from ..control.base import budgets_for
 
-        mu = np.where(np.isfinite(effort) & (effort > 0), budgets_for(K1, -effort, effort)[0], 1.0 + K1)
-    final = text(K, K1, mu, rule.limited_by)
+        mu = np.where(np.isfinite(effort) & (effort > 0), budgets_for(K1, -effort, effort, K0)[0], K0 + K1)
+    obs = getattr(setup.controller, "observer", None)
+    rho = obs.rho_per_joint(n) if (sampled and obs is not None) else None
+    final = text(K, K1, mu, rule.limited_by, K0, rho)
     return final, setup_of(tomllib.loads(final))
 
 

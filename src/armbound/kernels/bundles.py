@@ -26,6 +26,7 @@ class _Fields(types.StructRef):
 LAW_FIELDS = (
     "K",  # (n,) virtual-control gains k_i [1/s]
     "K1",  # (n,) gains of the tanh(z2) term [N m] or [N]
+    "K0",  # (n,) gains of the tanh(z1) term [N m] or [N] (the paper's 1)
     "mu_plus",  # (n,) budgets mu_i^+ > 0 [N m] or [N]
     "mu_minus",  # (n,) budgets mu_i^- < 0 [N m] or [N]
     "gamma",  # (n,) adaptation gains gamma_i of eq. (32)
@@ -100,6 +101,7 @@ def law(
     gamma=None,
     varsigma: float = 0.0,
     tanh_law: bool = False,
+    K0=None,
 ):
     """A :class:`Law` from per-joint arrays and the reference's kernel arguments ``(amplitude,
     omega, phase, offset, knots, coeffs, cycle)`` (knots and coeffs None or empty: the sinusoid)."""
@@ -111,6 +113,7 @@ def law(
     return Law(
         K,
         _vec(K1, n),
+        np.ones(n) if K0 is None else _vec(K0, n),
         _vec(mu_plus, n),
         _vec(mu_minus, n),
         np.zeros(n) if gamma is None else _vec(gamma, n),

@@ -94,6 +94,8 @@ class AlongReference:
     m_max: np.ndarray
     m_eff: np.ndarray
     g_max: np.ndarray
+    minv: np.ndarray | None = None
+    """``M^-1(q_d(t))`` at each sample, ``(samples, n, n)`` (for :func:`seen_inertia`)."""
 
 
 def along_reference(plant, reference, duration: float, samples: int = 400) -> AlongReference:
@@ -102,9 +104,18 @@ def along_reference(plant, reference, duration: float, samples: int = 400) -> Al
     qs = [reference(float(tk)).q for tk in _span(reference, duration, samples)]
     ms = np.array([plant.mass_matrix(q) for q in qs])
     diag = np.diagonal(ms, axis1=1, axis2=2)
-    eff = 1.0 / np.diagonal(np.linalg.inv(ms), axis1=1, axis2=2)
+    minv = np.linalg.inv(ms)
+    eff = 1.0 / np.diagonal(minv, axis1=1, axis2=2)
     g = np.abs(np.array([plant.gravity(q) for q in qs]))
-    return AlongReference(diag.min(axis=0), diag.max(axis=0), eff.min(axis=0), g.max(axis=0))
+    return AlongReference(diag.min(axis=0), diag.max(axis=0), eff.min(axis=0), g.max(axis=0), minv)
+
+
+def seen_inertia(along: AlongReference) -> np.ndarray:
+    """The inertia [kg m^2] or [kg] each joint's sampled loop meets, the lightest along the
+    reference: ``min_t 1 / (M^-1)_ii``, the joint's inertia while the others move freely under
+    their own loops (what a torque step on it alone accelerates). It is lighter than M_ii where
+    the joint's motion drags the others: 4 to 80 times on wrists whose axes line up."""
+    return along.m_eff
 
 
 def lightest_inertia(plant, reference, duration: float, samples: int = 400, effective: bool = False) -> np.ndarray:
@@ -136,21 +147,37 @@ class RuleGains:
     K: np.ndarray
     K1: np.ndarray
     limited_by: list[str]
+    K0: np.ndarray | None = None
+    """[N m] or [N] per joint: 1 (the paper's) except where a sampled loop needs less."""
+    too_light: dict[str, float] | None = None
+    """sampled mode: the joints whose rule gains cannot hold gravity at this rate, with the lowest
+    control rate [Hz] at which they could."""
 
 
 def rule_gains(
-    plant, reference, duration: float, control_rate: float | None = None, lambda1: float | None = None, rho=None
+    plant,
+    reference,
+    duration: float,
+    control_rate: float | None = None,
+    lambda1: float | None = None,
+    rho=None,
+    loop: SampledLoop | None = None,
 ) -> RuleGains:
-    """``K`` and ``K1`` per joint by the rule (module docstring).
+    """``K`` and ``K1`` per joint by the rule (module docstring); with ``loop`` (sampled mode),
+    ``K0``, ``K1`` and ``K`` scaled down together until the sampled loop passes the rate rule with
+    margin (:func:`sampled_gains`).
 
     Args:
         plant: the robot (its M, G and effort limits are read along the reference).
         reference: the joint reference; duration: the run's length [s].
         control_rate: [Hz] in sampled mode; None: continuous time (chosen for 1 kHz).
         lambda1, rho: the observer's, where ``rho`` [s] is given (one value or one per joint).
+        loop: the sampled loop's measurements (:func:`sampled_loop`).
     """
     n = plant.n
     along = along_reference(plant, reference, duration)
+    if loop is not None:
+        return sampled_gains(plant, along, loop, lambda1, rho)
     m, m_max, g = along.m_min, along.m_max, along.g_max
     rate = CONTINUOUS_RATE if control_rate is None else float(control_rate)
     w = np.full(n, CHOSEN_DT_RATIO * rate)
@@ -180,93 +207,272 @@ def check_rates(setup) -> list[RateViolation]:
     c, plant, sim = setup.controller, setup.plant, setup.simulation
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
-    k1 = c.gains.K1
+    k1, k0 = c.gains.K1, c.gains.K0
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
     along = along_reference(plant, c.reference, sim.duration)
     if getattr(c, "network", None) is not None:
         g = along.g_max
         for i, name in enumerate(plant.joint_names):
-            if 1.0 + k1[i] < g[i]:
+            if k0[i] + k1[i] < g[i]:
                 out.append(
                     RateViolation(
                         name,
                         i,
-                        "(1 + K1) / max |G|",
-                        (1.0 + k1[i]) / g[i],
+                        "(K0 + K1) / max |G|",
+                        (k0[i] + k1[i]) / g[i],
                         1.0,
                         (
-                            f"joint {name!r}: 1 + K1 = {1.0 + k1[i]:.3g} {force[i]} cannot hold it against gravity "
+                            f"joint {name!r}: K0 + K1 = {k0[i] + k1[i]:.3g} {force[i]} cannot hold it against gravity "
                             f"({g[i]:.3g} {force[i]} along the reference) until the network has learned it, so the "
-                            f"arm sags off the reference at first; controller.K1[{i}] >= {g[i] - 1.0:.3g} would "
+                            f"arm sags off the reference at first; controller.K1[{i}] >= {g[i] - k0[i]:.3g} would "
                             f"satisfy it"
                         ),
                     )
                 )
-    if not sampled and observer is None:
+    if sampled:
+        return out + check_sampled(setup, along)
+    if observer is None:
         return out
-    m, m_eff = along.m_min, along.m_eff
+    m_eff = along.m_eff
     for i, name in enumerate(plant.joint_names):
-        rate = k1[i] / m[i]  # [1/s]
-        where = f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest M_ii = {m[i]:.3g} along the reference)"
-        if sampled:
-            dt = 1.0 / sim.control_rate
-            v = dt * rate
-            if v > SAMPLED_LIMIT:
-                out.append(
-                    RateViolation(
-                        name,
-                        i,
-                        "dt K1 / M_ii",
-                        v,
-                        SAMPLED_LIMIT,
-                        (
-                            f"{where}: dt K1 / M_ii = {v:.3g} > {SAMPLED_LIMIT:g} at {sim.control_rate:g} Hz, so its "
-                            f"sampled z2 loop overshoots (it chatters between its bounds above 2); "
-                            f"controller.K1[{i}] <= {SAMPLED_LIMIT * m[i] / dt:.3g} or simulation.control_rate >= "
-                            f"{rate / SAMPLED_LIMIT:.4g} Hz would satisfy it"
-                        ),
-                    )
+        lam = float(observer.lambda1)
+        rho = float(observer.rho_per_joint(len(k1))[i])
+        rate = k1[i] / m_eff[i]  # the joint with the others free
+        where = (
+            f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} along the reference)"
+        )
+        v = rho * rate / lam
+        if v > OBSERVER_LIMIT:
+            out.append(
+                RateViolation(
+                    name,
+                    i,
+                    "rho K1 / M_ii",
+                    rho * rate,
+                    OBSERVER_LIMIT * lam,
+                    (
+                        f"{where}: rho K1 / M_ii = {rho * rate:.3g} > lambda1 / 2 = {OBSERVER_LIMIT * lam:.3g}, so "
+                        f"the observer lags its z2 loop (unstable above lambda1, then it chatters between its "
+                        f"bounds); observer.rho <= {OBSERVER_LIMIT * lam / rate:.3g} s or controller.K1[{i}] <= "
+                        f"{OBSERVER_LIMIT * lam * m_eff[i] / rho:.3g} would satisfy it"
+                    ),
                 )
-        if observer is not None:
-            lam = float(observer.lambda1)
-            rho = float(observer.rho_per_joint(len(k1))[i])
-            rate = k1[i] / m_eff[i]  # the joint with the others free
-            where = (
-                f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} "
-                f"along the reference)"
             )
-            v = rho * rate / lam
-            if sampled and rho < 1.0 / sim.control_rate:
-                dt = 1.0 / sim.control_rate
-                out.append(
-                    RateViolation(
-                        name,
-                        i,
-                        "rho / dt",
-                        rho / dt,
-                        1.0,
-                        (
-                            f"joint {name!r}: observer rho = {rho:.3g} s is shorter than the control period "
-                            f"{dt:.3g} s, so between samples its estimate of q' decays towards 0; "
-                            f"observer.rho >= {dt:.3g} s would satisfy it"
-                        ),
-                    )
-                )
-            if v > OBSERVER_LIMIT:
-                out.append(
-                    RateViolation(
-                        name,
-                        i,
-                        "rho K1 / M_ii",
-                        rho * rate,
-                        OBSERVER_LIMIT * lam,
-                        (
-                            f"{where}: rho K1 / M_ii = {rho * rate:.3g} > lambda1 / 2 = {OBSERVER_LIMIT * lam:.3g}, so "
-                            f"the observer lags its z2 loop (unstable above lambda1, then it chatters between its "
-                            f"bounds); observer.rho <= {OBSERVER_LIMIT * lam / rate:.3g} s or controller.K1[{i}] <= "
-                            f"{OBSERVER_LIMIT * lam * m_eff[i] / rho:.3g} would satisfy it"
-                        ),
-                    )
-                )
+    return out
+
+
+# --- the sampled loop's rule (docs/method.md, "The rate rule") ------------------------------------
+
+#: The rule: the linearised sampled loop (:mod:`armbound.sim.discrete_loop`) must be stable, its
+#: poles faster than FAST_POLE [rad/s] (what sampling, delay and the velocity filter add; the
+#: arm's motion stays below it) damped at least ZETA_MIN, and the torque that the measurement noise
+#: drives above 1 / HF_WINDOW at most HF_LIMIT of the joint's half-range (mu_c^+ - mu_c^-) / 2.
+ZETA_MIN, FAST_POLE, HF_LIMIT = 0.15, 60.0, 0.05
+#: :func:`sampled_gains` designs for twice the rule's margins (ZETA_MIN and HF_LIMIT / 2) and
+#: scales the gains by SCALE_STEP at a time.
+DESIGN_ZETA, DESIGN_HF, SCALE_STEP = 0.3, 0.025, 0.85
+
+
+@dataclass(frozen=True)
+class SampledLoop:
+    """What a sampled run's loop is made of, beside the gains.
+
+    Attributes:
+        dt: the control period [s]; delay: measurement delay [samples].
+        velocity: ``"measured"``, ``"difference"`` or ``"observer"``; tau: the difference
+            filter's time constant [s].
+        noise: RMS [rad] or [m] of the measurement noise, quantisation included (``q^2 / 12``).
+    """
+
+    dt: float
+    delay: int
+    velocity: str
+    tau: float
+    noise: float
+
+    @property
+    def rate(self) -> float:
+        return 1.0 / self.dt
+
+    def at_rate(self, rate: float) -> SampledLoop:
+        """The same loop at another control rate [Hz], the filter scaled with it."""
+        k = self.rate / rate
+        return SampledLoop(1.0 / rate, self.delay, self.velocity, self.tau * k, self.noise)
+
+    def words(self) -> str:
+        v = {"measured": "the measured velocity", "difference": "filtered differences", "observer": "the observer"}
+        d = f", {self.delay} sample{'s' if self.delay != 1 else ''} of delay" if self.delay else ""
+        return f"at {self.rate:g} Hz{d}, with {v[self.velocity]}"
+
+
+def sampled_loop(sim, kind: str) -> SampledLoop:
+    """The :class:`SampledLoop` of a ``[simulation]`` section in sampled mode, for a controller
+    ``kind``."""
+    dt = 1.0 / float(sim.control_rate)
+    velocity = sim.velocity or ("observer" if kind == "output_feedback" else "measured")
+    tau = float(sim.velocity_filter) if sim.velocity_filter is not None else 2.0 * dt
+    noise = float(np.hypot(float(sim.noise_q), float(sim.quantization_q) / np.sqrt(12.0)))
+    return SampledLoop(dt, int(sim.delay_samples), velocity, tau, noise)
+
+
+def _rho_for(lambda1: float, m_eff: float, k1: float, dt: float) -> float:
+    """The default observer rho [s] (:func:`armbound.io.build.default_rho`) for one joint."""
+    return float(np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m_eff / k1, dt, max(dt, 1e-2)))
+
+
+def joint_loop(loop: SampledLoop, m: float, k0: float, k1: float, k: float, lambda1: float, rho: float | None):
+    """:func:`armbound.sim.discrete_loop.analyse` of one joint in ``loop``."""
+    from .discrete_loop import analyse
+
+    return analyse(
+        m,
+        loop.dt,
+        k0,
+        k1,
+        k,
+        loop.delay,
+        loop.velocity,
+        loop.tau,
+        lambda1,
+        rho,
+        noise=loop.noise,
+        fast=FAST_POLE,
+    )
+
+
+def _passes(a, half_range: float, zeta: float, hf: float) -> bool:
+    return a.radius < 1.0 and a.zeta >= zeta and a.hf_torque <= hf * half_range
+
+
+def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: float | None, rho=None) -> RuleGains:
+    """The rule's gains for a sampled loop: per joint, the continuous rule's K1 (for this rate)
+    and ``K = min(K_MAX, K_RATIO K1 / max M_ii)``, ``K0 = min(1, K1 K / 2)`` (the tanh(z1) term at
+    most doubles the loop's stiffness, the paper's 1 on any joint heavy enough), all scaled down
+    together by SCALE_STEP until the loop passes the rule with twice its margins on the inertia
+    the loop sees (:func:`seen_inertia`). A joint whose gains then cannot hold its gravity
+    (``K0 + K1 >= HOLD_MARGIN max |G|``) is listed in ``too_light`` with the lowest rate that
+    would hold it."""
+    n = plant.n
+    effort = np.asarray(plant.effort_limit, dtype=float)
+    has_effort = np.isfinite(effort) & (effort > 0)
+    share = np.where(has_effort, EFFORT_SHARE * effort, np.inf)
+    g = along.g_max
+
+    lam = 2.0 if lambda1 is None else float(lambda1)
+    half = np.where(has_effort, effort, np.inf)
+
+    hold = HOLD_MARGIN * g
+
+    def joint(lp: SampledLoop, i: int, m_seen: float) -> tuple[float, float, float, bool]:
+        """(K0, K1, K) of joint i designed for ``lp``, and whether the loop scaled them down."""
+        k1_start = min(share[i], CHOSEN_DT_RATIO / lp.dt * along.m_min[i])
+        ki = min(K_MAX, K_RATIO * k1_start / along.m_max[i])  # the z1 loop's rate stays
+        scale = 1.0
+        while True:
+            k1i = k1_start * scale
+            # the tanh(z1) term: at most doubling the loop's stiffness, but holding gravity where
+            # the damping term K1 is too small to
+            k0i = max(min(1.0, 0.5 * k1i * ki), hold[i] - k1i)
+            r = None
+            if lp.velocity == "observer":
+                r = _rho_for(lam, along.m_eff[i], k1i, lp.dt) if rho is None else _entry(rho, i)
+            hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0i + k1i)
+            if _passes(joint_loop(lp, m_seen, k0i, k1i, ki, lam, r), hi, DESIGN_ZETA, DESIGN_HF):
+                return k0i, k1i, ki, scale < 1.0
+            if scale < 1e-6:
+                return k0i, k1i, ki, True
+            scale *= SCALE_STEP
+
+    w = CHOSEN_DT_RATIO / loop.dt
+    limited = ["rate" if w * along.m_min[i] < share[i] else "effort" for i in range(n)]
+    k0, k1, k = np.ones(n), np.zeros(n), np.zeros(n)
+    m_seen = seen_inertia(along)
+    for i in range(n):
+        k0[i], k1[i], k[i], scaled = joint(loop, i, m_seen[i])
+        if scaled:
+            limited[i] = "sampled loop"
+    too_light: dict[str, float] = {}
+    for i, name in enumerate(plant.joint_names):
+        hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0[i] + k1[i])
+        r = None
+        if loop.velocity == "observer":
+            r = _rho_for(lam, along.m_eff[i], k1[i], loop.dt) if rho is None else _entry(rho, i)
+        if not _passes(joint_loop(loop, m_seen[i], k0[i], k1[i], k[i], lam, r), hi, DESIGN_ZETA, DESIGN_HF):
+            # even the gains that only just hold gravity break the rule: a faster loop is needed
+            rate = loop.rate
+            while rate < 1e5:
+                rate *= 1.25
+                lp = loop.at_rate(rate)
+                d0, d1, dk, _ = joint(lp, i, m_seen[i])
+                r2 = None if r is None else (_rho_for(lam, along.m_eff[i], d1, lp.dt) if rho is None else r)
+                if _passes(joint_loop(lp, m_seen[i], d0, d1, dk, lam, r2), hi, DESIGN_ZETA, DESIGN_HF):
+                    break
+            too_light[name] = rate
+            limited[i] = "too light"
+    return RuleGains(k, k1, limited, k0, too_light)
+
+
+def _entry(v, i: int) -> float:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    return float(a[i] if a.size > 1 else a[0])
+
+
+def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
+    """The joints of a sampled run whose linearised loop breaks the rule (module section
+    "the sampled loop's rule"), each with the values that would satisfy it."""
+    c, plant, sim = setup.controller, setup.plant, setup.simulation
+    loop = sampled_loop(sim, c.kind)
+    g = c.gains
+    observer = getattr(c, "observer", None)
+    lam = float(observer.lambda1) if observer is not None else 1.0
+    rhos = observer.rho_per_joint(c.n) if observer is not None else None
+    m_seen = seen_inertia(along)
+    lower, upper = c.torque_lower, c.torque_upper
+    force = ["N" if u == "m" else "N m" for u in plant.joint_units]
+    unit = ["kg" if u == "m" else "kg m^2" for u in plant.joint_units]
+    out = []
+    for i, name in enumerate(plant.joint_names):
+        half = 0.5 * (upper[i] - lower[i])
+        rho_i = None if rhos is None else float(rhos[i])
+        k0, k1, k = float(g.K0[i]), float(g.K1[i]), float(g.K[i])
+        a = joint_loop(loop, m_seen[i], k0, k1, k, lam, rho_i)
+        if _passes(a, half, ZETA_MIN, HF_LIMIT):
+            continue
+        if a.radius >= 1.0:
+            what = f"is unstable (pole radius {a.radius:.3g})"
+        elif a.zeta < ZETA_MIN:
+            what = f"rings (damping {a.zeta:.2g} < {ZETA_MIN:g})"
+        else:
+            what = f"chatters (noise-driven high-frequency torque {a.hf_torque / half:.1%} of its half-range)"
+        # what would satisfy it: the gains scaled down together, or a faster loop
+        scale = 1.0
+        while scale > 1e-8:
+            scale *= SCALE_STEP
+            b = joint_loop(loop, m_seen[i], min(k0, k0 * scale), k1 * scale, k, lam, rho_i)
+            if _passes(b, half, ZETA_MIN, HF_LIMIT):
+                break
+        rate = loop.rate
+        while rate < 1e6:
+            rate *= 1.25
+            lp = loop.at_rate(rate)
+            r2 = None if rho_i is None else rho_i
+            if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r2), half, ZETA_MIN, HF_LIMIT):
+                break
+        ratio = loop.dt * k1 / m_seen[i]
+        out.append(
+            RateViolation(
+                name,
+                i,
+                "dt K1 / m",
+                ratio,
+                float(ratio * scale),
+                (
+                    f"joint {name!r}: its sampled loop {loop.words()} {what}, on the inertia it meets, "
+                    f"{m_seen[i]:.3g} {unit[i]} (dt K1 / m = {ratio:.3g}, K0 = {k0:g}, K1 = {k1:g} {force[i]}); "
+                    f"controller.K1[{i}] <= {k1 * scale:.3g} with controller.K0[{i}] <= {min(k0, k0 * scale):.3g}, "
+                    f"or simulation.control_rate >= {rate:.4g} Hz would satisfy it"
+                ),
+            )
+        )
     return out
