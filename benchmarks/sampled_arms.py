@@ -42,7 +42,27 @@ SETTINGS = [
 ]
 
 
-def run_one(arm: str, rate: float, velocity: str, delay: int, duration: float = DURATION) -> dict:
+def sampled_text(text: str, rate: float, velocity: str, delay: int, duration: float) -> str:
+    """A continuous gains file made a sampled one (the edit a user makes): the measurements of the
+    module docstring at ``rate`` [Hz], every sample recorded."""
+    sim = (
+        f'output_dt = {1.0 / rate:.6g}\nmode = "sampled"\ncontrol_rate = {rate:g}\nvelocity = "{velocity}"\n'
+        f"noise_q = {NOISE_Q:g}\nquantization_q = {QUANTUM:g}\ndelay_samples = {delay}\n"
+    )
+    out = []
+    for line in text.splitlines():
+        if line.startswith("output_dt"):
+            out.append(sim)
+        elif line.startswith("duration"):
+            out.append(f"duration = {duration:g}")
+        else:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def run_one(
+    arm: str, rate: float, velocity: str, delay: int, duration: float = DURATION, gains: str = "sampled"
+) -> dict:
     import contextlib
     import io
 
@@ -50,12 +70,15 @@ def run_one(arm: str, rate: float, velocity: str, delay: int, duration: float = 
     from armbound.io.starter import StarterError, gains_file
     from armbound.sim.rates import check_rates
 
-    row = {"arm": arm, "rate": rate, "velocity": velocity, "delay": delay}
+    row = {"arm": arm, "rate": rate, "velocity": velocity, "delay": delay, "gains": gains}
     controller = "output_feedback" if velocity == "observer" else "state_feedback"
     try:
-        text = gains_file(
-            arm, controller, mode="sampled", control_rate=rate, velocity=velocity, delay=delay, duration=duration
-        )
+        if gains == "sampled":
+            text = gains_file(
+                arm, controller, mode="sampled", control_rate=rate, velocity=velocity, delay=delay, duration=duration
+            )
+        else:
+            text = sampled_text(gains_file(arm, controller), rate, velocity, delay, duration)
     except StarterError as exc:
         row.update(refused=True, error=str(exc).splitlines()[0])
         return row
@@ -108,10 +131,17 @@ def main() -> None:
     p.add_argument("--delays", nargs="*", type=int, default=[0, 1])
     p.add_argument("--duration", type=float, default=DURATION)
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument(
+        "--gains",
+        choices=["sampled", "continuous"],
+        default="sampled",
+        help="sampled: init --mode sampled's gains (the targets); continuous: init's default file made "
+        "sampled by hand, as a user edits it (the rule's predictions)",
+    )
     p.add_argument("--out", type=Path, default=HERE / "results_sampled_arms.json")
     a = p.parse_args()
     names = a.arms or arms()
-    jobs = [(n, r, v, d, a.duration) for n in names for r in a.rates for v in a.velocity for d in a.delays]
+    jobs = [(n, r, v, d, a.duration, a.gains) for n in names for r in a.rates for v in a.velocity for d in a.delays]
     rows = []
     with ProcessPoolExecutor(max_workers=a.workers) as pool:
         for row in pool.map(_safe, jobs):
@@ -123,7 +153,7 @@ def main() -> None:
 
 
 def _print(r: dict) -> None:
-    head = f"{r['arm']:24s} {r['rate']:6.0f} Hz {r['velocity']:10s} d{r['delay']}"
+    head = f"{r['arm']:24s} {r['rate']:6.0f} Hz {r['velocity']:10s} d{r['delay']} {r.get('gains', ''):10s}"
     if "crash" in r:
         print(f"{head}  CRASH {r['crash']}")
     elif r["refused"]:

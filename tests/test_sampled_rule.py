@@ -128,3 +128,19 @@ def test_k0_bounds_and_torque():
     np.testing.assert_allclose(lo, g.mu_minus, rtol=1e-12)
     with pytest.raises(ValueError, match="K0 must be > 0"):
         BoundedGains.make([1.0], [1.0], [1.0], [-1.0], [0.0])
+
+
+@pytest.mark.parametrize(
+    "velocity, delay, limit",
+    [("measured", 0, 2.0), ("measured", 1, 1.0), ("difference", 0, 2.0), ("difference", 1, 0.718)],
+)
+def test_the_z2_loop_limit_on_dt_k1_over_m(velocity, delay, limit):
+    """The z2 loop alone (K0, K -> 0) is stable up to dt K1 / m = 2 without delay (z = 1 - dt K1 /
+    m), 1 with one sample of delay (z^2 - z + dt K1 / m: |z| = 1 at 1), and 0.718 behind the
+    default difference filter (tau = 2 dt) with that delay; the bisection finds each to 1e-3."""
+    lo, hi = 0.01, 5.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        stable = analyse(1.0, 1e-3, 1e-9, mid * 1e3, 1e-9, delay, velocity).radius < 1.0
+        lo, hi = (mid, hi) if stable else (lo, mid)
+    assert lo == pytest.approx(limit, abs=1e-3)

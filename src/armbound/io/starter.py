@@ -328,11 +328,15 @@ def _gains_file(
     rate = control_rate if sampled else None
     rule = rule_gains(setup.plant, setup.controller.reference, run_s, rate, lam, None, loop)
     if rule.too_light:
-        worst = ", ".join(f"{j!r} (it would hold at {r:.4g} Hz)" for j, r in rule.too_light.items())
+        worst = ", ".join(
+            f"{j!r} (" + (f"it would hold at {r:.4g} Hz" if np.isfinite(r) else "at no rate up to 100 kHz") + ")"
+            for j, r in rule.too_light.items()
+        )
+        lowest = max(rule.too_light.values())
         raise StarterError(
             f"{target}: at {control_rate:g} Hz no gain satisfies the rate rule and holds the arm against gravity "
-            f"on joint {worst}: the joint is too light for that rate; give --control-rate "
-            f"{max(rule.too_light.values()):.4g} or more"
+            f"on joint {worst}: the joint is too light for that rate"
+            + (f"; give --control-rate {lowest:.4g} or more" if np.isfinite(lowest) else "")
         )
     mu = None
     if no_effort:

@@ -211,7 +211,7 @@ def check_rates(setup) -> list[RateViolation]:
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
     along = along_reference(plant, c.reference, sim.duration)
-    if getattr(c, "network", None) is not None:
+    if getattr(c, "network", None) is not None and not sampled:
         g = along.g_max
         for i, name in enumerate(plant.joint_names):
             if k0[i] + k1[i] < g[i]:
@@ -345,70 +345,96 @@ def _passes(a, half_range: float, zeta: float, hf: float) -> bool:
     return a.radius < 1.0 and a.zeta >= zeta and a.hf_torque <= hf * half_range
 
 
+def sag(k0: float, k1: float, k: float, g: float) -> float:
+    """The static error [rad] or [m] at which the feedback alone holds a load ``g`` [N m] or [N]:
+    the root of ``K0 tanh(e) + K1 tanh(A(e)) = g`` (z2 = A(e) at rest; ``A = K ln cosh e / tanh e``),
+    inf when ``K0 + K1 <= g`` (the feedback cannot hold it at all). Until the network has learned
+    gravity, the arm sags this far off its reference."""
+    from ..kernels.arrays import a_over_k
+
+    if g <= 0.0:
+        return 0.0
+    if k0 + k1 <= g:
+        return float("inf")
+    lo, hi = 0.0, 1.0
+    while k0 * np.tanh(hi) + k1 * np.tanh(k * a_over_k(hi)) < g:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if k0 * np.tanh(mid) + k1 * np.tanh(k * a_over_k(mid)) < g:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+#: The largest sag [rad] or [m] (:func:`sag`) a sampled learning loop may have against the
+#: gravity along its reference: the continuous gain rule's K1 >= 1.25 max |G| - 1 leaves 0.03-0.06.
+SAG_LIMIT = 0.1
+
+
 def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: float | None, rho=None) -> RuleGains:
-    """The rule's gains for a sampled loop: per joint, the continuous rule's K1 (for this rate)
-    and ``K = min(K_MAX, K_RATIO K1 / max M_ii)``, ``K0 = min(1, K1 K / 2)`` (the tanh(z1) term at
-    most doubles the loop's stiffness, the paper's 1 on any joint heavy enough), all scaled down
-    together by SCALE_STEP until the loop passes the rule with twice its margins on the inertia
-    the loop sees (:func:`seen_inertia`). A joint whose gains then cannot hold its gravity
-    (``K0 + K1 >= HOLD_MARGIN max |G|``) is listed in ``too_light`` with the lowest rate that
-    would hold it."""
+    """The rule's gains for a sampled loop: per joint, the continuous rule's K1 for this rate
+    (``max(min(0.5 effort, 0.25 M_ii / dt), 1.25 max |G| - 1)``) and its
+    ``K = min(K_MAX, K_RATIO K1 / max M_ii)``; then K1 scaled down by SCALE_STEP at a time, with
+    ``K0 = min(1, K1 K / 2)`` (the tanh(z1) term never more than doubles the loop's stiffness:
+    the paper's 1 on any joint heavy enough), until the linearised loop passes the rule with
+    twice its margins on the inertia the loop meets (:func:`seen_inertia`). A joint whose gains
+    then let the arm sag more than SAG_LIMIT under its gravity (:func:`sag`) is too light for the
+    rate: it is listed in ``too_light`` with the lowest rate at which it is not."""
     n = plant.n
     effort = np.asarray(plant.effort_limit, dtype=float)
     has_effort = np.isfinite(effort) & (effort > 0)
     share = np.where(has_effort, EFFORT_SHARE * effort, np.inf)
     g = along.g_max
-
     lam = 2.0 if lambda1 is None else float(lambda1)
     half = np.where(has_effort, effort, np.inf)
+    m_seen = seen_inertia(along)
 
-    hold = HOLD_MARGIN * g
+    def rho_of(i: int, k1i: float, lp: SampledLoop) -> float | None:
+        if lp.velocity != "observer":
+            return None
+        return _rho_for(lam, along.m_eff[i], k1i, lp.dt) if rho is None else _entry(rho, i)
 
-    def joint(lp: SampledLoop, i: int, m_seen: float) -> tuple[float, float, float, bool]:
-        """(K0, K1, K) of joint i designed for ``lp``, and whether the loop scaled them down."""
-        k1_start = min(share[i], CHOSEN_DT_RATIO / lp.dt * along.m_min[i])
+    def joint(lp: SampledLoop, i: int) -> tuple[float, float, float, bool, bool]:
+        """(K0, K1, K) of joint i designed for ``lp``; whether they were scaled down; whether the
+        loop passes at all."""
+        k1_start = max(min(share[i], CHOSEN_DT_RATIO / lp.dt * along.m_min[i]), HOLD_MARGIN * g[i] - 1.0, 1e-9)
         ki = min(K_MAX, K_RATIO * k1_start / along.m_max[i])  # the z1 loop's rate stays
         scale = 1.0
         while True:
             k1i = k1_start * scale
-            # the tanh(z1) term: at most doubling the loop's stiffness, but holding gravity where
-            # the damping term K1 is too small to
-            k0i = max(min(1.0, 0.5 * k1i * ki), hold[i] - k1i)
-            r = None
-            if lp.velocity == "observer":
-                r = _rho_for(lam, along.m_eff[i], k1i, lp.dt) if rho is None else _entry(rho, i)
+            k0i = min(1.0, 0.5 * k1i * ki)
             hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0i + k1i)
-            if _passes(joint_loop(lp, m_seen, k0i, k1i, ki, lam, r), hi, DESIGN_ZETA, DESIGN_HF):
-                return k0i, k1i, ki, scale < 1.0
+            a = joint_loop(lp, m_seen[i], k0i, k1i, ki, lam, rho_of(i, k1i, lp))
+            if _passes(a, hi, DESIGN_ZETA, DESIGN_HF):
+                return k0i, k1i, ki, scale < 1.0, True
             if scale < 1e-6:
-                return k0i, k1i, ki, True
+                return k0i, k1i, ki, True, False
             scale *= SCALE_STEP
 
     w = CHOSEN_DT_RATIO / loop.dt
-    limited = ["rate" if w * along.m_min[i] < share[i] else "effort" for i in range(n)]
+    limited = [
+        "gravity"
+        if HOLD_MARGIN * g[i] - 1.0 > min(share[i], w * along.m_min[i])
+        else ("rate" if w * along.m_min[i] < share[i] else "effort")
+        for i in range(n)
+    ]
     k0, k1, k = np.ones(n), np.zeros(n), np.zeros(n)
-    m_seen = seen_inertia(along)
-    for i in range(n):
-        k0[i], k1[i], k[i], scaled = joint(loop, i, m_seen[i])
-        if scaled:
-            limited[i] = "sampled loop"
     too_light: dict[str, float] = {}
     for i, name in enumerate(plant.joint_names):
-        hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0[i] + k1[i])
-        r = None
-        if loop.velocity == "observer":
-            r = _rho_for(lam, along.m_eff[i], k1[i], loop.dt) if rho is None else _entry(rho, i)
-        if not _passes(joint_loop(loop, m_seen[i], k0[i], k1[i], k[i], lam, r), hi, DESIGN_ZETA, DESIGN_HF):
-            # even the gains that only just hold gravity break the rule: a faster loop is needed
+        k0[i], k1[i], k[i], scaled, ok = joint(loop, i)
+        if scaled:
+            limited[i] = "sampled loop"
+        if not ok or sag(k0[i], k1[i], k[i], g[i]) > SAG_LIMIT:
             rate = loop.rate
             while rate < 1e5:
                 rate *= 1.25
                 lp = loop.at_rate(rate)
-                d0, d1, dk, _ = joint(lp, i, m_seen[i])
-                r2 = None if r is None else (_rho_for(lam, along.m_eff[i], d1, lp.dt) if rho is None else r)
-                if _passes(joint_loop(lp, m_seen[i], d0, d1, dk, lam, r2), hi, DESIGN_ZETA, DESIGN_HF):
+                d0, d1, dk, _, ok2 = joint(lp, i)
+                if ok2 and sag(d0, d1, dk, g[i]) <= SAG_LIMIT:
                     break
-            too_light[name] = rate
+            too_light[name] = rate if rate < 1e5 else float("inf")
             limited[i] = "too light"
     return RuleGains(k, k1, limited, k0, too_light)
 
@@ -432,10 +458,37 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     unit = ["kg" if u == "m" else "kg m^2" for u in plant.joint_units]
     out = []
+    learns = getattr(c, "network", None) is not None
     for i, name in enumerate(plant.joint_names):
         half = 0.5 * (upper[i] - lower[i])
         rho_i = None if rhos is None else float(rhos[i])
         k0, k1, k = float(g.K0[i]), float(g.K1[i]), float(g.K[i])
+        e = sag(k0, k1, k, float(along.g_max[i])) if learns else 0.0
+        if e > SAG_LIMIT:
+            lo, hi = k1, max(2.0 * k1, 1.0)
+            while sag(k0, hi, k, float(along.g_max[i])) > SAG_LIMIT:
+                hi *= 2.0
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if sag(k0, mid, k, float(along.g_max[i])) > SAG_LIMIT else (lo, mid)
+            sagged = (
+                "cannot hold it at all" if not np.isfinite(e) else f"holds it only {e:.3g} {plant.joint_units[i]} off"
+            )
+            out.append(
+                RateViolation(
+                    name,
+                    i,
+                    "sag",
+                    e,
+                    SAG_LIMIT,
+                    (
+                        f"joint {name!r}: its feedback (K0 = {k0:.3g}, K1 = {k1:.3g} {force[i]}, K = {k:.3g} /s) "
+                        f"{sagged} the reference against the gravity along it ({along.g_max[i]:.3g} {force[i]}) "
+                        f"until the network has learned it (more than {SAG_LIMIT:g}); controller.K1[{i}] >= "
+                        f"{hi:.3g}, if the sampled loop allows it, would satisfy it"
+                    ),
+                )
+            )
         a = joint_loop(loop, m_seen[i], k0, k1, k, lam, rho_i)
         if _passes(a, half, ZETA_MIN, HF_LIMIT):
             continue
