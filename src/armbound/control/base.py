@@ -6,12 +6,13 @@ Errors and virtual control::
 
 Torque (23), for any ``psi``::
 
-    mu = -K0 tanh(z1) - K1 tanh(z2) + B tanh(B^-1 psi),   B_i = mu_i^+ if psi_i >= 0 else mu_i^-
+    mu = -K0 tanh(z1 / s0) - K1 tanh(z2) + B tanh(B^-1 psi),   B_i = mu_i^+ if psi_i >= 0 else mu_i^-
 
 so that ``mu_ci^- = -(k0i + k1i + |mu_i^-|) <= mu_i <= k0i + k1i + mu_i^+ = mu_ci^+`` whatever the
 state, the reference or the estimate: the bounds follow from the gains alone (Remark 1). The
-paper's coefficient of ``tanh(z1)`` is 1 (``K0 = 1``, the default); a per-joint ``K0 < 1`` lets a
-very light joint run in a sampled loop (docs/method.md, "The rate rule").
+paper's term is ``tanh(z1)`` (``K0 = 1``, ``s0 = z1_scale = 1`` [rad], the defaults); per joint,
+``K0`` and ``z1_scale`` let a sampled loop hold a joint with a rate-limited K1 (docs/method.md,
+"The rate rule").
 
 A controller's internal state (network weights, observer) is a flat vector ``xc`` that the
 simulator integrates together with the plant; :meth:`Controller.evaluate` is a pure function of
@@ -40,7 +41,8 @@ class BoundedGains(NamedTuple):
         K1: ``k1_i > 0`` of the ``tanh(z2)`` term [N m] or [N].
         mu_plus: ``mu_i^+ > 0``, budget of the compensation term [N m] or [N].
         mu_minus: ``mu_i^- < 0``, budget of the compensation term [N m] or [N].
-        K0: ``k0_i > 0`` of the ``tanh(z1)`` term [N m] or [N] (the paper's 1).
+        K0: ``k0_i > 0`` of the ``tanh(z1 / s0)`` term [N m] or [N] (the paper's 1).
+        z1_scale: ``s0_i > 0``, that term's scale [rad] or [m] (the paper's 1).
     """
 
     K: np.ndarray
@@ -48,12 +50,14 @@ class BoundedGains(NamedTuple):
     mu_plus: np.ndarray
     mu_minus: np.ndarray
     K0: np.ndarray
+    z1_scale: np.ndarray
 
     @classmethod
-    def make(cls, K, K1, mu_plus, mu_minus, K0=None) -> BoundedGains:
+    def make(cls, K, K1, mu_plus, mu_minus, K0=None, z1_scale=None) -> BoundedGains:
         n = np.asarray(K).reshape(-1).shape[0]
         k0 = np.ones(n) if K0 is None else K0
-        g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus, k0)))
+        s0 = np.ones(n) if z1_scale is None else z1_scale
+        g = cls(*(np.asarray(v, dtype=float).reshape(-1) for v in (K, K1, mu_plus, mu_minus, k0, s0)))
         for name, v in zip(cls._fields, g):
             if v.shape[0] != n:
                 raise ValueError(f"{name} has {v.shape[0]} entries, K has {n}")
@@ -65,6 +69,8 @@ class BoundedGains(NamedTuple):
             raise ValueError(f"K1 must be > 0, got {g.K1.tolist()}")
         if np.any(g.K0 <= 0):
             raise ValueError(f"K0 must be > 0, got {g.K0.tolist()}")
+        if np.any(g.z1_scale <= 0):
+            raise ValueError(f"z1_scale must be > 0, got {g.z1_scale.tolist()}")
         if np.any(g.mu_plus <= 0):
             raise ValueError(f"mu_plus must be > 0, got {g.mu_plus.tolist()}")
         if np.any(g.mu_minus >= 0):
@@ -106,10 +112,12 @@ def budget_term(psi: np.ndarray, mu_plus: np.ndarray, mu_minus: np.ndarray) -> n
     return np.asarray(_eq.budget_term(psi, mu_plus, mu_minus))
 
 
-def bounded_torque(z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray, k0=1.0) -> np.ndarray:
-    """``-K0 tanh(z1) - K1 tanh(z2) + term``, summed in the order the bounds are computed in, so
-    that floating-point rounding (monotone) cannot push it past ``mu_c^+-``."""
-    return np.asarray(_eq.bounded_torque(z1, z2, k0, k1, term))
+def bounded_torque(
+    z1: np.ndarray, z2: np.ndarray, k1: np.ndarray, term: np.ndarray, k0=1.0, z1_scale=1.0
+) -> np.ndarray:
+    """``-K0 tanh(z1 / z1_scale) - K1 tanh(z2) + term``, summed in the order the bounds are
+    computed in, so that floating-point rounding (monotone) cannot push it past ``mu_c^+-``."""
+    return np.asarray(_eq.bounded_torque(z1, z2, k0, z1_scale, k1, term))
 
 
 class ControlOutput(NamedTuple):
@@ -173,7 +181,9 @@ class Controller(ABC):
         :class:`armbound.kernels.bundles.Law`); a user's own reference (one without
         ``kernel_args``) is tabulated over ``horizon`` [s]."""
         g = self.gains
-        return bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, kernel_reference(self.reference, horizon), K0=g.K0)
+        return bundles.law(
+            g.K, g.K1, g.mu_plus, g.mu_minus, kernel_reference(self.reference, horizon), K0=g.K0, z1_scale=g.z1_scale
+        )
 
     def check_inputs(self, t: float, q: np.ndarray, dq: np.ndarray | None) -> None:
         """Raise :class:`NonFiniteInput` unless ``t``, ``q`` and ``dq`` (if given) are finite: a

@@ -50,7 +50,9 @@ class ModelBasedController(Controller):
             raise ValueError("the model-based controller needs a model (M, C, G)")
         g = self.gains
         # the reference is sampled in Python and passed in: the kernel's own is not read
-        self._law = bundles.law(g.K, g.K1, g.mu_plus, g.mu_minus, bundles.NO_REFERENCE(self.n), K0=g.K0)
+        self._law = bundles.law(
+            g.K, g.K1, g.mu_plus, g.mu_minus, bundles.NO_REFERENCE(self.n), K0=g.K0, z1_scale=g.z1_scale
+        )
 
     def compensation(self, t: float, q: np.ndarray, dq: np.ndarray):
         """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N],

@@ -3,7 +3,7 @@
 State feedback, eq. (30)-(33)::
 
     Z = [x1, x2, z1, z2],  psi_hat_i = theta_hat_i^T phi(Z)
-    mu = -K0 tanh(z1) - K1 tanh(z2) + B tanh(B^-1 psi_hat)
+    mu = -K0 tanh(z1 / s0) - K1 tanh(z2) + B tanh(B^-1 psi_hat)
     theta_hat_i' = -gamma_i (phi(Z) z2_i + varsigma theta_hat_i)
 
 Output feedback, eq. (41)-(46): the same with ``x2`` replaced by the high-gain observer's
@@ -82,7 +82,16 @@ class StateFeedbackNN(Controller):
         g = self.gains
         ref = kernel_reference(self.reference, horizon)
         return bundles.law(
-            g.K, g.K1, g.mu_plus, g.mu_minus, ref, net.gamma, net.varsigma, net.signal == "tanh", K0=g.K0
+            g.K,
+            g.K1,
+            g.mu_plus,
+            g.mu_minus,
+            ref,
+            net.gamma,
+            net.varsigma,
+            net.signal == "tanh",
+            K0=g.K0,
+            z1_scale=g.z1_scale,
         )
 
     def _law(self, t, q, v, xc):
@@ -93,7 +102,7 @@ class StateFeedbackNN(Controller):
         theta = self.theta(xc)
         psi = theta @ phi
         g = self.gains
-        tau = bounded_torque(z1, z2, g.K1, budget_term(psi, g.mu_plus, g.mu_minus), g.K0)
+        tau = bounded_torque(z1, z2, g.K1, budget_term(psi, g.mu_plus, g.mu_minus), g.K0, g.z1_scale)
         if not np.all(np.isfinite(tau)):
             raise NonFiniteInput(f"{self.kind} controller: non-finite torque at t = {t!r}")
         return tau, net.theta_dot(theta, phi, z2).reshape(-1), z1, z2

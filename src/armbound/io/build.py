@@ -126,14 +126,16 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
             sim.control_rate if sampled else None,
             None if o is None else o.lambda1,
             None if o is None else o.rho,
-            sampled_loop(sim, c.kind) if sampled and c.K1 is None and c.K0 is None else None,
+            sampled_loop(sim, c.kind) if sampled and c.K1 is None and c.K0 is None and c.z1_scale is None else None,
         )
     K = rule.K if c.K is None and rule is not None else (None if c.K is None else np.asarray(c.K, dtype=float))
     K1 = rule.K1 if c.K1 is None and rule is not None else (None if c.K1 is None else np.asarray(c.K1, dtype=float))
-    rule_k0 = rule is not None and c.K1 is None and c.K0 is None and rule.K0 is not None
+    rule_k0 = rule is not None and c.K1 is None and c.K0 is None and c.z1_scale is None and rule.K0 is not None
     K0 = np.ones(n) if c.K0 is None else np.asarray(c.K0, dtype=float)
+    S0 = np.ones(n) if c.z1_scale is None else np.asarray(c.z1_scale, dtype=float)
     if rule_k0 and rule is not None and rule.K0 is not None:
         K0 = rule.K0
+        S0 = rule.z1_scale if rule.z1_scale is not None else S0
     mu_plus = mu_minus = None
     if K1 is not None:
         with found:
@@ -152,7 +154,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
-    gains = BoundedGains.make(K, K1, mu_plus, mu_minus, K0)
+    gains = BoundedGains.make(K, K1, mu_plus, mu_minus, K0, S0)
     if scenario.initial.dq is not None:
         dq0 = np.asarray(scenario.initial.dq, dtype=float)
     else:
@@ -188,6 +190,8 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
                 if o.rho is None
                 else np.asarray(o.rho, dtype=float)
             )
+            if o.rho is None and rule_k0 and rule is not None and rule.rho is not None:
+                rho = np.where(np.isfinite(rule.rho), rule.rho, rho)  # the sampled design's
             controller = OutputFeedbackNN(
                 gains, reference, network=network, theta0=theta0, observer=HighGainObserver(o.lambda1, rho), pi0=pi0
             )
@@ -195,7 +199,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     chosen = (
         []
         if rule is None
-        else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else []) + (["K0"] if rule_k0 else [])
+        else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else []) + (["K0", "z1_scale"] if rule_k0 else [])
     )
     return Setup(
         scenario.name or path.stem,

@@ -106,9 +106,12 @@ class ControllerSection(_Section):
     """[N m] or [N]; absent: chosen per joint by the gain rule (armbound.sim.rates) from the URDF's
     inertia, gravity and effort along the reference, the control rate and the observer."""
     K0: list[Pos] | None = None
-    """[N m] or [N] the coefficient of tanh(z1) (the paper's 1); absent: 1, or in sampled mode with
-    K1 also absent, chosen with K1 by the rate rule (below 1 only for a joint too light for the
-    rate). The bounds are +-(K0 + K1 + |mu|)."""
+    """[N m] or [N] the coefficient of tanh(z1 / z1_scale) (the paper's 1); absent: 1, or in
+    sampled mode with K1 also absent, chosen with K1 by the rate rule. The bounds are
+    +-(K0 + K1 + |mu|)."""
+    z1_scale: list[Pos] | None = None
+    """[rad] or [m] the scale of that term, tanh(z1 / z1_scale) (the paper's 1): below 1 it holds
+    gravity with a small error where the rate keeps K1 small. Absent: 1, or chosen with K0."""
     mu_plus: list[Pos] | None = None
     """Budget of the psi term; absent: effort - K0 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
@@ -578,6 +581,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         "controller.K": s.controller.K,
         "controller.K1": s.controller.K1,
         "controller.K0": s.controller.K0,
+        "controller.z1_scale": s.controller.z1_scale,
         "controller.mu_plus": s.controller.mu_plus,
         "controller.mu_minus": s.controller.mu_minus,
     }

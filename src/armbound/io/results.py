@@ -141,6 +141,7 @@ def compute_metrics(
         "K": c.gains.K.tolist(),
         "K1": c.gains.K1.tolist(),
         "K0": c.gains.K0.tolist(),
+        "z1_scale": c.gains.z1_scale.tolist(),
         "mu_plus": c.gains.mu_plus.tolist(),
         "mu_minus": c.gains.mu_minus.tolist(),
         "rho": None if obs is None else obs.rho_per_joint(c.n).tolist(),

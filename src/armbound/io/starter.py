@@ -213,7 +213,7 @@ def _gains_file(
     locked = "[" + ", ".join(f'"{j}"' for j in t.lock) + "]"
     sections = {"robot": robot, "locked": locked}
 
-    def text(K=None, K1=None, mu=None, limited=None, K0=None, rho=None) -> str:
+    def text(K=None, K1=None, mu=None, limited=None, K0=None, rho=None, S0=None) -> str:
         lines = [
             f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
             "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
@@ -248,11 +248,13 @@ def _gains_file(
                 f"{delay} sample(s) of delay",
                 f"# and {velocity} velocity: the gain rule's K1 (for this rate), K_i = min(50, 3 K1_i / max M_ii) and",
                 "# K0_i = min(1, K1_i K_i / 2), scaled down together until the linearised sampled loop is damped",
-                "# and its noise-driven torque small, on the inertia the loop meets.",
+                "# and its noise-driven torque small, on the inertia the loop meets; where K1 is then too small",
+                "# to hold gravity, K0 = 1.25 max|G_i| - K1_i with the smallest z1_scale the loop allows.",
                 "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
                 f"K = {_vec(K)}   # [1/s]",
                 f"K1 = {_vec(K1)}   # [N m] or [N]",
-                f"K0 = {_vec(K0)}   # [N m] or [N]: the coefficient of tanh(z1), the paper's 1",
+                f"K0 = {_vec(K0)}   # [N m] or [N]: the coefficient of tanh(z1 / z1_scale), the paper's 1",
+                f"z1_scale = {_vec(S0)}   # [rad] or [m], the paper's 1",
             ]
         elif K is not None:
             lines += [
@@ -320,7 +322,7 @@ def _gains_file(
         raw["controller"]["mu_plus"], raw["controller"]["mu_minus"] = [1.0] * n, [-1.0] * n
     setup = setup_of(raw)
     g = setup.controller.gains
-    K, K1, K0 = np.asarray(g.K, float), np.asarray(g.K1, float), np.asarray(g.K0, float)
+    K, K1, K0, S0 = (np.asarray(v, float) for v in (g.K, g.K1, g.K0, g.z1_scale))
     from ..sim.rates import rule_gains, sampled_loop
 
     lam = 2.0 if controller == "output_feedback" else None
@@ -346,7 +348,7 @@ def _gains_file(
         mu = np.where(np.isfinite(effort) & (effort > 0), budgets_for(K1, -effort, effort, K0)[0], K0 + K1)
     obs = getattr(setup.controller, "observer", None)
     rho = obs.rho_per_joint(n) if (sampled and obs is not None) else None
-    final = text(K, K1, mu, rule.limited_by, K0, rho)
+    final = text(K, K1, mu, rule.limited_by, K0, rho, S0)
     return final, setup_of(tomllib.loads(final))
 
 

@@ -39,11 +39,11 @@ def budget_term(psi, mu_plus, mu_minus):
     return eq.budget_term(psi, mu_plus, mu_minus)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64)"], cache=True)
-def bounded_torque(z1, z2, k0, k1, term):
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def bounded_torque(z1, z2, k0, s0, k1, term):
     """``-tanh z1 - k1 tanh z2 + term`` elementwise
     (:func:`armbound.kernels.equations.bounded_torque`)."""
-    return eq.bounded_torque(z1, z2, k0, k1, term)
+    return eq.bounded_torque(z1, z2, k0, s0, k1, term)
 
 
 @vectorize(["float64(float64, boolean)"], cache=True)

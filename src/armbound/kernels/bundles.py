@@ -27,6 +27,7 @@ LAW_FIELDS = (
     "K",  # (n,) virtual-control gains k_i [1/s]
     "K1",  # (n,) gains of the tanh(z2) term [N m] or [N]
     "K0",  # (n,) gains of the tanh(z1) term [N m] or [N] (the paper's 1)
+    "Z1S",  # (n,) the tanh(z1) term's scale [rad] or [m]: tanh(z1 / Z1S) (the paper's 1)
     "mu_plus",  # (n,) budgets mu_i^+ > 0 [N m] or [N]
     "mu_minus",  # (n,) budgets mu_i^- < 0 [N m] or [N]
     "gamma",  # (n,) adaptation gains gamma_i of eq. (32)
@@ -102,6 +103,7 @@ def law(
     varsigma: float = 0.0,
     tanh_law: bool = False,
     K0=None,
+    z1_scale=None,
 ):
     """A :class:`Law` from per-joint arrays and the reference's kernel arguments ``(amplitude,
     omega, phase, offset, knots, coeffs, cycle)`` (knots and coeffs None or empty: the sinusoid)."""
@@ -114,6 +116,7 @@ def law(
         K,
         _vec(K1, n),
         np.ones(n) if K0 is None else _vec(K0, n),
+        np.ones(n) if z1_scale is None else _vec(z1_scale, n),
         _vec(mu_plus, n),
         _vec(mu_minus, n),
         np.zeros(n) if gamma is None else _vec(gamma, n),

@@ -97,16 +97,17 @@ def model_term(f, mu_plus, mu_minus):
 
 
 @njit(cache=True, inline="always")
-def bounded_torque(z1, z2, k0, k1, term):
-    """``-k0 tanh z1 - k1 tanh z2 + term`` (the paper's k0 = 1), summed in the order the bounds of
-    Remark 1 are, so that rounding (monotone) cannot push it past ``mu_c^+-`` [N m] or [N]."""
-    return (-k0 * math.tanh(z1) - k1 * math.tanh(z2)) + term
+def bounded_torque(z1, z2, k0, s0, k1, term):
+    """``-k0 tanh(z1 / s0) - k1 tanh z2 + term`` (the paper's k0 = s0 = 1), summed in the order the
+    bounds of Remark 1 are, so that rounding (monotone) cannot push it past ``mu_c^+-`` [N m] or
+    [N]."""
+    return (-k0 * math.tanh(z1 / s0) - k1 * math.tanh(z2)) + term
 
 
 @njit(cache=True, inline="always")
-def nn_torque(z1, z2, k0, k1, mu_plus, mu_minus, psi):
+def nn_torque(z1, z2, k0, s0, k1, mu_plus, mu_minus, psi):
     """Eq. (30) (and (43) with the estimated z2): the bounded torque with the network's ``psi``."""
-    return bounded_torque(z1, z2, k0, k1, budget_term(psi, mu_plus, mu_minus))
+    return bounded_torque(z1, z2, k0, s0, k1, budget_term(psi, mu_plus, mu_minus))
 
 
 # --- the adaptation law, eq. (32) --------------------------------------------------------------

@@ -215,7 +215,7 @@ def _nn_torque(theta, law, net, tau, z1, z2):
     ell = phi.shape[0]
     for i in range(tau.shape[0]):
         psi = _dot(theta[i * ell : (i + 1) * ell], phi)
-        tau[i] = nn_torque(z1[i], z2[i], law.K0[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        tau[i] = nn_torque(z1[i], z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
 
 
 @njit(cache=True, fastmath=_FM)
@@ -278,7 +278,9 @@ def _model_torque(alpha, dalpha, Mq, Cq, Gq, law, tau, z1, z2):
         f = Gq[i]
         for j in range(n):
             f += Cq[i, j] * alpha[j] + Mq[i, j] * dalpha[j]
-        tau[i] = bounded_torque(z1[i], z2[i], law.K0[i], law.K1[i], model_term(f, law.mu_plus[i], law.mu_minus[i]))
+        tau[i] = bounded_torque(
+            z1[i], z2[i], law.K0[i], law.Z1S[i], law.K1[i], model_term(f, law.mu_plus[i], law.mu_minus[i])
+        )
         ok = ok and math.isfinite(tau[i])
     return ok
 
@@ -427,7 +429,7 @@ def g_stage(s, t, h, arow, yf, w):
             D[s, k, i] = dk[k]
             if dk[k] != 0.0:
                 psi += dk[k] * G[k, s]
-        tau[i] = nn_torque(z1[i], S[s, i], law.K0[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        tau[i] = nn_torque(z1[i], S[s, i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
         S[s, i] = law_signal(S[s, i], law.tanh_law)
     kf = KF[s]
     for i in range(n):
@@ -558,7 +560,7 @@ def g_output(t, yf, w):
                 for l2 in range(7):
                     sq += dx[k, i] * dx[l2, i] * G[k, l2]
         w.norms[i] = math.sqrt(max(sq, 0.0))
-        w.tau[i] = nn_torque(w.z1[i], w.z2[i], law.K0[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        w.tau[i] = nn_torque(w.z1[i], w.z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
 
 
 @njit(cache=True, fastmath=_FM, inline="always")

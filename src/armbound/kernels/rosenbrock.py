@@ -280,10 +280,12 @@ def ros_jacobian(w, t):
     for j in range(n):
         qd, dqd, ddqd = ref_at(w.law, t, j, seg, u, hold)
         psi = w.TU[0, j]
-        w.tau[j] = nn_torque(z1[j], z2[j], w.law.K0[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        w.tau[j] = nn_torque(
+            z1[j], z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+        )
         bnd = w.law.mu_plus[j] if psi >= 0.0 else w.law.mu_minus[j]
         t_psi = sech2(psi / bnd)
-        t_z1 = -w.law.K0[j] * sech2(z1[j])
+        t_z1 = -w.law.K0[j] / w.law.Z1S[j] * sech2(z1[j] / w.law.Z1S[j])
         t_z2 = -w.law.K1[j] * sech2(z2[j])
         ka = w.law.K[j] * da_over_k(z1[j])
         vcol = 3 * n + j if w.observer else n + j
@@ -601,7 +603,9 @@ def _stage_point(w, i, ti):
         for b in range(nb):
             if w.BT[i, b, j] != 0.0:
                 psi += w.BT[i, b, j] * w.GB[b, i]
-        w.tau[j] = nn_torque(w.z1[j], w.z2[j], w.law.K0[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        w.tau[j] = nn_torque(
+            w.z1[j], w.z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+        )
         w.S2[i, j] = law_signal(w.z2[j], w.law.tanh_law)
 
 
@@ -822,7 +826,9 @@ def ros_record(w, k, t, s, cols):
             if cb[b] != 0.0:
                 psi += cb[b] * prod[b]
         norms[j] = math.sqrt(_theta_sq(w, j, ct, cb))
-        w.tau[j] = nn_torque(w.z1[j], w.z2[j], w.law.K0[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi)
+        w.tau[j] = nn_torque(
+            w.z1[j], w.z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+        )
     record_row(cols, k, t, w.law, w.observer, yx, w.z1, w.z2, w.tau, w.v, norms)
 
 

@@ -3,7 +3,7 @@
 Near the reference (z1, z2 small, ``A(z1) = k z1 / 2 + O(z1^3)``, ``tanh x = x + O(x^3)``) the
 bounded law (23)/(30)/(43) acting on the tracking error ``e = q - q_d`` is a PD law::
 
-    mu = -K0 tanh(z1) - K1 tanh(z2) + (psi term)  ~  -(K0 + K1 k / 2) e - K1 v
+    mu = -K0 tanh(z1 / s0) - K1 tanh(z2) + (psi term)  ~  -(K0 / s0 + K1 k / 2) e - K1 v
 
 where ``v`` is the controller's estimate of ``e'`` (the measured velocity minus ``q_d'``). The
 compensation term changes slowly (it is learned, or it is the model's torque) and drops out of
@@ -13,7 +13,7 @@ with zero-order hold, measurements ``y_k = e(k dt) + n_k`` (``n`` the encoder no
 quantisation) that reach the controller ``d`` periods late, and a velocity estimate ``V(z)``::
 
     P(z) = dt^2 (z + 1) / (2 m (z - 1)^2)            the ZOH plant, torque to e
-    C(z) = z^-d (Kp + K1 V(z)),  Kp = K0 + K1 k / 2   the law, from y to -mu
+    C(z) = z^-d (Kp + K1 V(z)),  Kp = K0 / s0 + K1 k / 2   the law, from y to -mu
     V(z) = a (1 - z^-1) / (dt (1 - (1 - a) z^-1))    "difference": backward difference, filtered,
                                                       a = dt / (tau + dt)
     V(z) = [0 1/rho] (z I - Ad)^-1 Bd                "observer": eq. (41)-(42), discretised exactly
@@ -96,6 +96,7 @@ def loop_polynomials(
     tau: float | None = None,
     lambda1: float = 1.0,
     rho: float | None = None,
+    z1_scale: float = 1.0,
 ):
     """The closed loop of the module docstring as polynomials in ``z^-1``.
 
@@ -103,7 +104,7 @@ def loop_polynomials(
     poles: ``np.roots`` of it read as a polynomial in ``z``) and the numerator of the torque's
     response to measurement noise over the same denominator.
     """
-    kp = k0 + 0.5 * k1 * k
+    kp = k0 / z1_scale + 0.5 * k1 * k
     # the ZOH plant from the torque to e, in z^-1: dt^2 (z^-1 + z^-2) / (2 m (1 - z^-1)^2)
     p_num = np.array([0.0, 1.0, 1.0]) * dt * dt / (2.0 * m)
     p_den = np.array([1.0, -2.0, 1.0])
@@ -141,12 +142,13 @@ def analyse(
     noise: float = 0.0,
     window: float = HF_WINDOW,
     fast: float = 0.0,
+    z1_scale: float = 1.0,
 ) -> LoopAnalysis:
     """Poles and noise-driven high-frequency torque of one joint's sampled loop (module
     docstring). ``m`` [kg m^2] or [kg], ``dt`` [s], gains as in the gains file (``k`` is K),
     ``noise`` the RMS [rad] or [m] of the white measurement noise (noise and quantisation); the
     damping ratio is the smallest among the poles faster than ``fast`` [rad/s]."""
-    char, noise_num = loop_polynomials(m, dt, k0, k1, k, delay, velocity, tau, lambda1, rho)
+    char, noise_num = loop_polynomials(m, dt, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale)
     char = np.trim_zeros(char, "b")
     poles = np.roots(char)  # a polynomial in z^-1 read forwards is one in z
     radius = float(np.max(np.abs(poles))) if poles.size else 0.0

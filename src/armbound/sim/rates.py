@@ -152,6 +152,11 @@ class RuleGains:
     too_light: dict[str, float] | None = None
     """sampled mode: the joints whose rule gains cannot hold gravity at this rate, with the lowest
     control rate [Hz] at which they could."""
+    z1_scale: np.ndarray | None = None
+    """[rad] or [m] per joint: 1 (the paper's) except where the tanh(z1) term holds gravity."""
+    rho: np.ndarray | None = None
+    """[s] per joint, sampled output feedback: the observer's rho the design chose (NaN for a
+    joint too light for the rate: the gain rule's then)."""
 
 
 def rule_gains(
@@ -321,8 +326,10 @@ def _rho_for(lambda1: float, m_eff: float, k1: float, dt: float) -> float:
     return float(np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m_eff / k1, dt, max(dt, 1e-2)))
 
 
-def joint_loop(loop: SampledLoop, m: float, k0: float, k1: float, k: float, lambda1: float, rho: float | None):
-    """:func:`armbound.sim.discrete_loop.analyse` of one joint in ``loop``."""
+def joint_loop(
+    loop: SampledLoop, m: float, k0: float, k1: float, k: float, lambda1: float, rho: float | None, s0: float = 1.0
+):
+    """:func:`armbound.sim.discrete_loop.analyse` of one joint in ``loop`` (``s0``: z1_scale)."""
     from .discrete_loop import analyse
 
     return analyse(
@@ -338,6 +345,7 @@ def joint_loop(loop: SampledLoop, m: float, k0: float, k1: float, k: float, lamb
         rho,
         noise=loop.noise,
         fast=FAST_POLE,
+        z1_scale=s0,
     )
 
 
@@ -345,9 +353,10 @@ def _passes(a, half_range: float, zeta: float, hf: float) -> bool:
     return a.radius < 1.0 and a.zeta >= zeta and a.hf_torque <= hf * half_range
 
 
-def sag(k0: float, k1: float, k: float, g: float) -> float:
+def sag(k0: float, k1: float, k: float, g: float, s0: float = 1.0) -> float:
     """The static error [rad] or [m] at which the feedback alone holds a load ``g`` [N m] or [N]:
-    the root of ``K0 tanh(e) + K1 tanh(A(e)) = g`` (z2 = A(e) at rest; ``A = K ln cosh e / tanh e``),
+    the root of ``K0 tanh(e / s0) + K1 tanh(A(e)) = g`` (z2 = A(e) at rest; ``A = K ln cosh e /
+    tanh e``; ``s0`` the z1_scale),
     inf when ``K0 + K1 <= g`` (the feedback cannot hold it at all). Until the network has learned
     gravity, the arm sags this far off its reference."""
     from ..kernels.arrays import a_over_k
@@ -357,11 +366,11 @@ def sag(k0: float, k1: float, k: float, g: float) -> float:
     if k0 + k1 <= g:
         return float("inf")
     lo, hi = 0.0, 1.0
-    while k0 * np.tanh(hi) + k1 * np.tanh(k * a_over_k(hi)) < g:
+    while k0 * np.tanh(hi / s0) + k1 * np.tanh(k * a_over_k(hi)) < g:
         hi *= 2.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if k0 * np.tanh(mid) + k1 * np.tanh(k * a_over_k(mid)) < g:
+        if k0 * np.tanh(mid / s0) + k1 * np.tanh(k * a_over_k(mid)) < g:
             lo = mid
         else:
             hi = mid
@@ -371,6 +380,12 @@ def sag(k0: float, k1: float, k: float, g: float) -> float:
 #: The largest sag [rad] or [m] (:func:`sag`) a sampled learning loop may have against the
 #: gravity along its reference: the continuous gain rule's K1 >= 1.25 max |G| - 1 leaves 0.03-0.06.
 SAG_LIMIT = 0.1
+#: :func:`sampled_gains` designs for half of it; the tanh(z1) term's scale stays above S0_MIN
+#: [rad] or [m], and K0 + K1 within K_SHARE of the effort (the rest is the network's budget).
+DESIGN_SAG, S0_MIN, K_SHARE = 0.05, 0.005, 0.75
+#: :func:`sampled_gains`: the sampled observer's rho is tried at the control period and this many
+#: steps of 25 % above it.
+RHO_STEPS = 12
 
 
 def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: float | None, rho=None) -> RuleGains:
@@ -391,27 +406,64 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
     half = np.where(has_effort, effort, np.inf)
     m_seen = seen_inertia(along)
 
-    def rho_of(i: int, k1i: float, lp: SampledLoop) -> float | None:
+    def fits(lp: SampledLoop, i: int, k0: float, k1: float, k: float, s0: float = 1.0):
+        """The observer's rho [s] (None without one) with which joint i passes the rule with the
+        design's margins, or False. Without a given rho, the best damped of the gain rule's
+        rho and RHO_STEPS steps of 25 % up from the control period."""
+        hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0 + k1)
         if lp.velocity != "observer":
-            return None
-        return _rho_for(lam, along.m_eff[i], k1i, lp.dt) if rho is None else _entry(rho, i)
+            return (
+                None
+                if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, None, s0), hi, DESIGN_ZETA, DESIGN_HF)
+                else False
+            )
+        if rho is not None:
+            r = _entry(rho, i)
+            return r if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r, s0), hi, DESIGN_ZETA, DESIGN_HF) else False
+        best: float | bool = False
+        best_zeta = -1.0
+        for r in [_rho_for(lam, along.m_eff[i], k1, lp.dt), *(lp.dt * 1.25**j for j in range(RHO_STEPS))]:
+            a = joint_loop(lp, m_seen[i], k0, k1, k, lam, r, s0)
+            if _passes(a, hi, DESIGN_ZETA, DESIGN_HF) and a.zeta > best_zeta:
+                best, best_zeta = r, a.zeta
+        return best
 
-    def joint(lp: SampledLoop, i: int) -> tuple[float, float, float, bool, bool]:
-        """(K0, K1, K) of joint i designed for ``lp``; whether they were scaled down; whether the
-        loop passes at all."""
+    def joint(lp: SampledLoop, i: int) -> tuple[float, float, float, float, float | None, bool, bool]:
+        """(K0, z1_scale, K1, K, rho) of joint i designed for ``lp``; whether K1 was scaled down;
+        whether the design passes the rule and holds gravity within DESIGN_SAG."""
         k1_start = max(min(share[i], CHOSEN_DT_RATIO / lp.dt * along.m_min[i]), HOLD_MARGIN * g[i] - 1.0, 1e-9)
         ki = min(K_MAX, K_RATIO * k1_start / along.m_max[i])  # the z1 loop's rate stays
         scale = 1.0
         while True:
             k1i = k1_start * scale
             k0i = min(1.0, 0.5 * k1i * ki)
-            hi = half[i] if np.isfinite(half[i]) else 2.0 * (k0i + k1i)
-            a = joint_loop(lp, m_seen[i], k0i, k1i, ki, lam, rho_of(i, k1i, lp))
-            if _passes(a, hi, DESIGN_ZETA, DESIGN_HF):
-                return k0i, k1i, ki, scale < 1.0, True
+            r = fits(lp, i, k0i, k1i, ki)
+            if r is not False:
+                break
             if scale < 1e-6:
-                return k0i, k1i, ki, True, False
+                return k0i, 1.0, k1i, ki, None, True, False
             scale *= SCALE_STEP
+        if sag(k0i, k1i, ki, g[i]) <= SAG_LIMIT:
+            return k0i, 1.0, k1i, ki, r, scale < 1.0, True
+        # K1 is too small to hold gravity: the tanh(z1 / s0) term holds it, with a scale as small
+        # as the loop allows (its stiffness K0 / s0 is what the loop meets), down to DESIGN_SAG
+        cap = K_SHARE * effort[i] - k1i if has_effort[i] else np.inf
+        k0h = min(max(k0i, HOLD_MARGIN * g[i] - k1i), cap)
+        if not k0h > 0.0:
+            return k0i, 1.0, k1i, ki, r, True, False
+        found: tuple | None = None
+        s0 = 1.0
+        while s0 >= S0_MIN:
+            r2 = fits(lp, i, k0h, k1i, ki, s0)
+            if r2 is False:
+                break
+            e = sag(k0h, k1i, ki, g[i], s0)
+            if e <= SAG_LIMIT:
+                found = (k0h, s0, k1i, ki, r2, True, True)
+            if e <= DESIGN_SAG:
+                break
+            s0 *= SCALE_STEP
+        return found if found is not None else (k0i, 1.0, k1i, ki, r, True, False)
 
     w = CHOSEN_DT_RATIO / loop.dt
     limited = [
@@ -420,23 +472,24 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
         else ("rate" if w * along.m_min[i] < share[i] else "effort")
         for i in range(n)
     ]
-    k0, k1, k = np.ones(n), np.zeros(n), np.zeros(n)
+    k0, s0, k1, k = np.ones(n), np.ones(n), np.zeros(n), np.zeros(n)
+    rhos = np.full(n, np.nan)
     too_light: dict[str, float] = {}
     for i, name in enumerate(plant.joint_names):
-        k0[i], k1[i], k[i], scaled, ok = joint(loop, i)
+        k0[i], s0[i], k1[i], k[i], r, scaled, ok = joint(loop, i)
+        if r is not None:
+            rhos[i] = r
         if scaled:
             limited[i] = "sampled loop"
-        if not ok or sag(k0[i], k1[i], k[i], g[i]) > SAG_LIMIT:
+        if not ok:
             rate = loop.rate
             while rate < 1e5:
                 rate *= 1.25
-                lp = loop.at_rate(rate)
-                d0, d1, dk, _, ok2 = joint(lp, i)
-                if ok2 and sag(d0, d1, dk, g[i]) <= SAG_LIMIT:
+                if joint(loop.at_rate(rate), i)[-1]:
                     break
             too_light[name] = rate if rate < 1e5 else float("inf")
             limited[i] = "too light"
-    return RuleGains(k, k1, limited, k0, too_light)
+    return RuleGains(k, k1, limited, k0, too_light, s0, None if loop.velocity != "observer" else rhos)
 
 
 def _entry(v, i: int) -> float:
@@ -462,15 +515,15 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         half = 0.5 * (upper[i] - lower[i])
         rho_i = None if rhos is None else float(rhos[i])
-        k0, k1, k = float(g.K0[i]), float(g.K1[i]), float(g.K[i])
-        e = sag(k0, k1, k, float(along.g_max[i])) if learns else 0.0
+        k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i]), float(g.K[i]), float(g.z1_scale[i])
+        e = sag(k0, k1, k, float(along.g_max[i]), s0) if learns else 0.0
         if e > SAG_LIMIT:
             lo, hi = k1, max(2.0 * k1, 1.0)
-            while sag(k0, hi, k, float(along.g_max[i])) > SAG_LIMIT:
+            while sag(k0, hi, k, float(along.g_max[i]), s0) > SAG_LIMIT:
                 hi *= 2.0
             for _ in range(50):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if sag(k0, mid, k, float(along.g_max[i])) > SAG_LIMIT else (lo, mid)
+                lo, hi = (mid, hi) if sag(k0, mid, k, float(along.g_max[i]), s0) > SAG_LIMIT else (lo, mid)
             sagged = (
                 "cannot hold it at all" if not np.isfinite(e) else f"holds it only {e:.3g} {plant.joint_units[i]} off"
             )
@@ -489,7 +542,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
                     ),
                 )
             )
-        a = joint_loop(loop, m_seen[i], k0, k1, k, lam, rho_i)
+        a = joint_loop(loop, m_seen[i], k0, k1, k, lam, rho_i, s0)
         if _passes(a, half, ZETA_MIN, HF_LIMIT):
             continue
         if a.radius >= 1.0:
@@ -502,7 +555,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
         scale = 1.0
         while scale > 1e-8:
             scale *= SCALE_STEP
-            b = joint_loop(loop, m_seen[i], min(k0, k0 * scale), k1 * scale, k, lam, rho_i)
+            b = joint_loop(loop, m_seen[i], min(k0, k0 * scale), k1 * scale, k, lam, rho_i, s0)
             if _passes(b, half, ZETA_MIN, HF_LIMIT):
                 break
         rate = loop.rate
@@ -510,7 +563,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
             rate *= 1.25
             lp = loop.at_rate(rate)
             r2 = None if rho_i is None else rho_i
-            if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r2), half, ZETA_MIN, HF_LIMIT):
+            if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r2, s0), half, ZETA_MIN, HF_LIMIT):
                 break
         ratio = loop.dt * k1 / m_seen[i]
         out.append(
