@@ -50,12 +50,15 @@ def _small_networks(n: int):
 
 
 def _loops():
-    """(loop, q0, dq0, t): IV-B and IV-C with each small network, weights far from zero, mid-run."""
+    """(loop, q0, dq0, t): IV-B and IV-C with each small network, weights far from zero, mid-run;
+    IV-C with per-joint K0 and z1_scale other than the paper's 1."""
     rng = np.random.default_rng(3)
     for key in ("B", "C"):
         for net in _small_networks(3):
             s = load(PAPER[key])
             c = s.controller
+            if key == "C":
+                c.gains = c.gains._replace(K0=np.array([0.5, 1.0, 2.0]), z1_scale=np.array([0.3, 1.0, 0.05]))
             theta0 = rng.normal(scale=2.0, size=(3, net.n_nodes))
             if key == "B":
                 ctrl = StateFeedbackNN(c.gains, c.reference, network=net, theta0=theta0)

@@ -113,21 +113,24 @@ def test_high_frequency_fraction_closed_form():
 
 
 def test_k0_bounds_and_torque():
-    """With K0 the bounds are +-(K0 + K1 + |mu|) and the torque is -K0 tanh z1 - K1 tanh z2 + term
-    written out (Remark 1 with the paper's 1 replaced by K0)."""
+    """With K0 and z1_scale s0 the bounds are +-(K0 + K1 + |mu|) and the torque is
+    -K0 tanh(z1 / s0) - K1 tanh z2 + term written out (Remark 1 with the paper's 1 replaced by
+    K0)."""
     from armbound.control.base import BoundedGains, bounded_torque, budgets_for
 
-    g = BoundedGains.make([10.0, 10.0], [2.0, 3.0], [4.0, 5.0], [-6.0, -7.0], [0.25, 1.0])
+    g = BoundedGains.make([10.0, 10.0], [2.0, 3.0], [4.0, 5.0], [-6.0, -7.0], [0.25, 1.0], [0.05, 1.0])
     np.testing.assert_allclose(g.torque_upper, [0.25 + 2 + 4, 1 + 3 + 5], rtol=1e-15)
     np.testing.assert_allclose(g.torque_lower, [-(0.25 + 2 + 6), -(1 + 3 + 7)], rtol=1e-15)
     z1, z2, term = np.array([0.3, -2.0]), np.array([-0.1, 5.0]), np.array([1.5, -0.5])
-    expected = -np.array([0.25, 1.0]) * np.tanh(z1) - np.array([2.0, 3.0]) * np.tanh(z2) + term
-    np.testing.assert_allclose(bounded_torque(z1, z2, g.K1, term, g.K0), expected, rtol=1e-14)
+    expected = -np.array([0.25, 1.0]) * np.tanh(z1 / np.array([0.05, 1.0])) - np.array([2.0, 3.0]) * np.tanh(z2) + term
+    np.testing.assert_allclose(bounded_torque(z1, z2, g.K1, term, g.K0, g.z1_scale), expected, rtol=1e-14)
     up, lo = budgets_for(g.K1, g.torque_lower, g.torque_upper, g.K0)
     np.testing.assert_allclose(up, g.mu_plus, rtol=1e-12)
     np.testing.assert_allclose(lo, g.mu_minus, rtol=1e-12)
     with pytest.raises(ValueError, match="K0 must be > 0"):
         BoundedGains.make([1.0], [1.0], [1.0], [-1.0], [0.0])
+    with pytest.raises(ValueError, match="z1_scale must be > 0"):
+        BoundedGains.make([1.0], [1.0], [1.0], [-1.0], [1.0], [0.0])
 
 
 @pytest.mark.parametrize(

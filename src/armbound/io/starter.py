@@ -330,11 +330,14 @@ def _gains_file(
     rate = control_rate if sampled else None
     rule = rule_gains(setup.plant, setup.controller.reference, run_s, rate, lam, None, loop)
     if rule.too_light:
-        worst = ", ".join(
-            f"{j!r} (" + (f"it would hold at {r:.4g} Hz" if np.isfinite(r) else "at no rate up to 100 kHz") + ")"
-            for j, r in rule.too_light.items()
-        )
-        lowest = max(rule.too_light.values())
+
+        def why(r: float) -> str:
+            if np.isnan(r):
+                return "the coupled loop keeps its K1 too small; try a faster rate"
+            return f"it would hold at {r:.4g} Hz" if np.isfinite(r) else "at no rate up to 100 kHz"
+
+        worst = ", ".join(f"{j!r} ({why(r)})" for j, r in rule.too_light.items())
+        lowest = max((r for r in rule.too_light.values() if not np.isnan(r)), default=float("inf"))
         raise StarterError(
             f"{target}: at {control_rate:g} Hz no gain satisfies the rate rule and holds the arm against gravity "
             f"on joint {worst}: the joint is too light for that rate"

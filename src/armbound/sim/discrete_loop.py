@@ -31,6 +31,7 @@ approximation beyond the linearisation.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,8 @@ from scipy import signal
 #: The moving-average window [s] that separates high-frequency torque from the rest (21 ms: a
 #: loop's chatter against the motion of an arm, whose references stay below about 10 Hz).
 HF_WINDOW = 0.021
+#: :func:`analyse_coupled` integrates the noise over this many frequencies in (0, pi] [rad/sample].
+FREQUENCIES = 2048
 
 
 @dataclass(frozen=True)
@@ -172,3 +175,143 @@ def analyse(
         h_hf = h - avg
         hf = float(noise * np.sqrt(np.sum(h_hf * h_hf)))
     return LoopAnalysis(radius, zeta, hf)
+
+
+# --- the coupled loop: every joint at once ----------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CoupledAnalysis:
+    """What :func:`analyse_coupled` finds for the joints of one arm at one pose.
+
+    Attributes:
+        radius: the largest pole magnitude of the coupled loop (stable below 1).
+        zeta: the smallest damping ratio among its poles faster than ``fast``.
+        hf_torque: per joint, the RMS [N m] or [N] of the torque's high-frequency part that the
+            noise on every joint drives (inf when unstable).
+        unstable: per joint, its share of the motion of the mode that is worst: the least stable
+            one when the loop is unstable, else the least damped fast one (sums to 1).
+    """
+
+    radius: float
+    zeta: float
+    hf_torque: np.ndarray
+    unstable: np.ndarray
+
+
+def _controller_ss(dt, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale):
+    """One joint's law as a state-space block ``xc+ = A xc + B w, -mu = C xc + D w`` with
+    ``w = [y, e']`` (the measured error and, for ``velocity = "measured"``, the true rate)."""
+    kp = k0 / z1_scale + 0.5 * k1 * k
+    if velocity == "measured":
+        num_y = _delay(np.array([kp]), delay)
+        num_v = _delay(np.array([k1]), delay)
+        den = np.array([1.0])
+    else:
+        v_num, v_den = _velocity_filter(velocity, dt, tau if tau is not None else 2.0 * dt, lambda1, rho or dt)
+        num_y = _delay(_polyadd(kp * v_den, k1 * v_num), delay)
+        num_v = np.zeros(1)
+        den = v_den
+    size = max(len(num_y), len(num_v), len(den))
+    # polynomials in z^-1 of one length are the same ratios as polynomials in z
+    ny, nv, dd = (np.pad(p, (0, size - len(p))) for p in (num_y, num_v, den))
+    if size == 1:
+        return np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((1, 0)), np.array([[ny[0] / dd[0], nv[0] / dd[0]]])
+    with warnings.catch_warnings():  # a strictly proper law's leading zero is no ill-conditioning
+        warnings.simplefilter("ignore", signal.BadCoefficients)
+        A, B, C, D = signal.tf2ss(np.vstack((ny, nv)), dd)
+    # tf2ss: one input, two outputs; we need two inputs, one output: the transpose (dual) block
+    return A.T, C.T, B.T, D.T
+
+
+def coupled_law(n: int, dt: float, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale=None):
+    """Every joint's law as one block ``(Ac, Bc, Cc, Dc)`` (:func:`analyse_coupled`'s ``law``);
+    it does not depend on the pose."""
+    vec = [
+        np.broadcast_to(np.asarray(v, float), (n,)) for v in (k0, k1, k, np.ones(n) if z1_scale is None else z1_scale)
+    ]
+    rhos = np.broadcast_to(np.asarray(dt if rho is None else rho, float), (n,))
+    blocks = [
+        _controller_ss(dt, vec[0][i], vec[1][i], vec[2][i], delay, velocity, tau, lambda1, rhos[i], vec[3][i])
+        for i in range(n)
+    ]
+    sizes = [b[0].shape[0] for b in blocks]
+    nc = sum(sizes)
+    Ac, Bc, Cc, Dc = np.zeros((nc, nc)), np.zeros((nc, 2 * n)), np.zeros((n, nc)), np.zeros((n, 2 * n))
+    o = 0
+    for i, (A, B, C, D) in enumerate(blocks):
+        s = sizes[i]
+        Ac[o : o + s, o : o + s] = A
+        Bc[o : o + s, [i, n + i]] = B
+        Cc[i, o : o + s] = C
+        Dc[i, [i, n + i]] = D
+        o += s
+    return Ac, Bc, Cc, Dc
+
+
+def analyse_coupled(
+    minv: np.ndarray,
+    dt: float,
+    k0,
+    k1,
+    k,
+    delay: int = 0,
+    velocity: str = "difference",
+    tau: float | None = None,
+    lambda1: float = 1.0,
+    rho=None,
+    noise: float = 0.0,
+    window: float = HF_WINDOW,
+    fast: float = 0.0,
+    z1_scale=None,
+    law=None,
+) -> CoupledAnalysis:
+    """The sampled loop of every joint at once, on the plant ``M e'' = mu`` with ``minv`` =
+    M^-1 at one pose (the module docstring's loop per joint, coupled through M). Gains are per
+    joint; ``rho`` one value or one per joint; ``noise`` the RMS on each joint's measurement,
+    independent between joints."""
+    n = minv.shape[0]
+    if law is None:
+        law = coupled_law(n, dt, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale)
+    Ac, Bc, Cc, Dc = law
+    eye, zero = np.eye(n), np.zeros((n, n))
+    Phi = np.block([[eye, dt * eye], [zero, eye]])
+    Gam = np.vstack((0.5 * dt * dt * minv, dt * minv))
+    # w = [e + noise, e'] = S x + [I; 0] noise;  mu = -(Cc xc + Dc w)
+    S = np.eye(2 * n)
+    Wn = np.vstack((eye, zero))
+    H = np.hstack((-Dc @ S, -Cc))  # mu from z = [x, xc]
+    J = -Dc @ Wn
+    F = np.block([[Phi + Gam @ H[:, : 2 * n], Gam @ H[:, 2 * n :]], [Bc @ S, Ac]])
+    G = np.vstack((Gam @ J, Bc @ Wn))
+    poles, modes = np.linalg.eig(F)
+    radius = float(np.max(np.abs(poles)))
+    worst = modes[:n, int(np.argmax(np.abs(poles)))]  # the least stable mode's joint motion
+    share = np.abs(worst) ** 2
+    share = share / share.sum() if share.sum() > 0 else np.full(n, 1.0 / n)
+    if not np.isfinite(radius) or radius >= 1.0:
+        return CoupledAnalysis(radius, 0.0, np.full(n, np.inf), share)
+    live = np.flatnonzero(np.abs(poles) > 1e-12)
+    sp = np.log(poles[live].astype(complex)) / dt
+    mag = np.abs(sp)
+    keep = mag > fast
+    zeta = 1.0
+    if np.any(keep):
+        damping = np.where(keep, -sp.real / np.where(mag > 0, mag, 1.0), np.inf)
+        least = int(np.argmin(damping))
+        zeta = float(damping[least])
+        worst = modes[:n, live[least]]  # the least damped fast mode's joint motion
+        share = np.abs(worst) ** 2
+        share = share / share.sum() if share.sum() > 0 else np.full(n, 1.0 / n)
+    hf = np.zeros(n)
+    if noise > 0.0:
+        # the torque's response to white noise, integrated over frequency: |1 - MA(w)|^2 of the
+        # centred moving average times |T(w)|^2 summed over the noise inputs (Parseval)
+        steps = max(3, int(round(window / dt)) | 1)
+        w = np.linspace(0.0, np.pi, FREQUENCIES + 1)[1:]
+        ma = np.sin(0.5 * steps * w) / (steps * np.sin(0.5 * w))
+        zinv = np.exp(1j * w)[:, None, None] * np.eye(F.shape[0]) - F
+        T = H @ np.linalg.solve(zinv, np.broadcast_to(G, (w.size, *G.shape))) + J
+        power = np.sum(np.abs(T) ** 2, axis=2) * ((1.0 - ma) ** 2)[:, None]  # [frequency, joint]
+        hf = noise * np.sqrt(np.mean(power, axis=0))
+    return CoupledAnalysis(radius, zeta, hf, share)

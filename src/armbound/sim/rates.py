@@ -151,7 +151,8 @@ class RuleGains:
     """[N m] or [N] per joint: 1 (the paper's) except where a sampled loop needs less."""
     too_light: dict[str, float] | None = None
     """sampled mode: the joints whose rule gains cannot hold gravity at this rate, with the lowest
-    control rate [Hz] at which they could."""
+    control rate [Hz] at which they could on their own (inf: none up to 100 kHz; NaN: they could
+    on their own, not in the coupled loop)."""
     z1_scale: np.ndarray | None = None
     """[rad] or [m] per joint: 1 (the paper's) except where the tanh(z1) term holds gravity."""
     rho: np.ndarray | None = None
@@ -422,7 +423,8 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
             return r if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r, s0), hi, DESIGN_ZETA, DESIGN_HF) else False
         best: float | bool = False
         best_zeta = -1.0
-        for r in [_rho_for(lam, along.m_eff[i], k1, lp.dt), *(lp.dt * 1.25**j for j in range(RHO_STEPS))]:
+        steps = (lp.dt * 1.25**j for j in range(RHO_STEPS))
+        for r in [_rho_for(lam, along.m_eff[i], k1, lp.dt), *(x for x in steps if x <= max(lp.dt, 1e-2))]:
             a = joint_loop(lp, m_seen[i], k0, k1, k, lam, r, s0)
             if _passes(a, hi, DESIGN_ZETA, DESIGN_HF) and a.zeta > best_zeta:
                 best, best_zeta = r, a.zeta
@@ -488,6 +490,24 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
                 if joint(loop.at_rate(rate), i)[-1]:
                     break
             too_light[name] = rate if rate < 1e5 else float("inf")
+            limited[i] = "too light"
+    # the joints together: a joint that takes part in a coupled mode that breaks the rule, or
+    # whose torque the others' noise drives too far, has its K1 scaled down (and the K0 that
+    # follows it), until the coupled loop passes with the design's margins
+    rho_all = np.where(np.isfinite(rhos), rhos, loop.dt) if loop.velocity == "observer" else None
+    span = np.where(np.isfinite(half), half, 2.0 * (k0 + k1))
+    for _ in range(COUPLED_ROUNDS):
+        v = coupled_verdict(along, loop, k0, s0, k1, k, lam, rho_all, span, 2.0 * COUPLED_ZETA, DESIGN_HF)
+        if v.passes():
+            break
+        for j in np.flatnonzero(v.blame).tolist():
+            k1[j] *= SCALE_STEP
+            if s0[j] == 1.0:
+                k0[j] = min(1.0, 0.5 * k1[j] * k[j])
+            limited[j] = "coupled loop"
+    for i, name in enumerate(plant.joint_names):
+        if name not in too_light and sag(k0[i], k1[i], k[i], g[i], s0[i]) > SAG_LIMIT:
+            too_light[name] = float("nan")  # what the coupled loop allows cannot hold it
             limited[i] = "too light"
     return RuleGains(k, k1, limited, k0, too_light, s0, None if loop.velocity != "observer" else rhos)
 
@@ -581,4 +601,115 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
                 ),
             )
         )
+    # every joint at once: the modes M couples, and the noise one joint's loop drives into another
+    warned = {v.index for v in out if v.ratio != "sag"}
+    v = coupled_verdict(
+        along, loop, g.K0, g.z1_scale, g.K1, g.K, lam, rhos, 0.5 * (upper - lower), COUPLED_ZETA, HF_LIMIT
+    )
+    for i, name in enumerate(plant.joint_names):
+        if not v.blame[i] or i in warned:
+            continue
+        if v.radius >= 1.0:
+            what = f"is unstable (pole radius {v.radius:.3g})"
+        elif v.zeta < COUPLED_ZETA:
+            what = f"rings (damping {v.zeta:.2g} < {COUPLED_ZETA:g})"
+        else:
+            what = f"chatters (noise-driven high-frequency torque {v.hf[i]:.1%} of its half-range)"
+        out.append(
+            RateViolation(
+                name,
+                i,
+                "coupled loop",
+                float(v.hf[i]),
+                HF_LIMIT,
+                (
+                    f"joint {name!r}: the sampled loop of every joint together {loop.words()}, coupled through the "
+                    f"inertia, {what} on this joint; a smaller controller.K1[{i}] (and the K1 of the joints it "
+                    f"moves with), or a faster simulation.control_rate, would satisfy it; armbound init --mode "
+                    f"sampled chooses gains that do"
+                ),
+            )
+        )
     return out
+
+
+#: :func:`coupled_verdict` checks the coupled loop at this many poses along the reference (evenly
+#: spread, and each joint's lightest).
+COUPLED_POSES = 5
+#: :func:`sampled_gains` scales the blamed joints' K1 at most this many times.
+COUPLED_ROUNDS = 30
+#: The coupled loop's damping limit (its modes mix joints; measured runs hold down to about 0.1).
+COUPLED_ZETA = 0.05
+
+
+@dataclass(frozen=True)
+class CoupledVerdict:
+    """The coupled loop (:func:`armbound.sim.discrete_loop.analyse_coupled`) at its worst pose.
+
+    Attributes:
+        radius, zeta: the largest pole magnitude and the smallest damping ratio of fast poles.
+        hf: per joint, the largest noise-driven high-frequency torque as a share of its half-range.
+        blame: per joint, whether it takes part (share >= PARTICIPATION) in a mode that breaks
+            the rule, or its own torque's noise does.
+    """
+
+    radius: float
+    zeta: float
+    hf: np.ndarray
+    blame: np.ndarray
+
+    def passes(self) -> bool:
+        return not bool(np.any(self.blame))
+
+
+#: A joint takes part in a mode whose motion puts at least this share on it.
+PARTICIPATION = 0.2
+
+
+def _poses(along: AlongReference) -> list[int]:
+    assert along.minv is not None
+    count = along.minv.shape[0]
+    picks = set(np.linspace(0, count - 1, COUPLED_POSES).astype(int).tolist())
+    eff = 1.0 / np.diagonal(along.minv, axis1=1, axis2=2)
+    picks.update(int(j) for j in np.argmin(eff, axis=0))
+    return sorted(picks)
+
+
+def coupled_verdict(
+    along: AlongReference, loop: SampledLoop, k0, s0, k1, k, lam: float, rho, half, zeta_min: float, hf_limit: float
+) -> CoupledVerdict:
+    """Every joint's loop at once, coupled through M^-1, at :func:`_poses`: unstable or lightly
+    damped modes blame the joints that move in them, and a joint whose torque's noise exceeds
+    ``hf_limit`` of its ``half`` range is blamed too."""
+    from .discrete_loop import analyse_coupled, coupled_law
+
+    assert along.minv is not None
+    n = along.minv.shape[1]
+    blame = np.zeros(n, dtype=bool)
+    hf = np.zeros(n)
+    radius, zeta = 0.0, 1.0
+    law = coupled_law(n, loop.dt, k0, k1, k, loop.delay, loop.velocity, loop.tau, lam, rho, s0)
+    for j in _poses(along):
+        c = analyse_coupled(
+            along.minv[j],
+            loop.dt,
+            k0,
+            k1,
+            k,
+            loop.delay,
+            loop.velocity,
+            loop.tau,
+            lam,
+            rho,
+            loop.noise,
+            fast=FAST_POLE,
+            z1_scale=s0,
+            law=law,
+        )
+        radius, zeta = max(radius, c.radius), min(zeta, c.zeta)
+        frac = c.hf_torque / half
+        hf = np.maximum(hf, frac)
+        if c.radius >= 1.0 or c.zeta < zeta_min:
+            blame |= c.unstable >= PARTICIPATION
+        blame |= frac > hf_limit
+    return CoupledVerdict(radius, zeta, hf, blame)
