@@ -22,7 +22,7 @@ from ..errors import Collector, ConfigError
 from ..sim.plant import PinocchioPlant
 from ..sim.robots import robot_urdf
 from ..sim.trajectories import check_limits
-from .config import Scenario, SimulationSection, check_lengths, load_scenario
+from .config import Scenario, SimulationSection, check_lengths
 
 
 @dataclass
@@ -52,6 +52,11 @@ class Setup:
     reference_peaks: dict | None = None
     """``peak_velocity`` and ``peak_acceleration`` of the reference per joint, from the
     pre-run limit check."""
+    source_bytes: bytes | None = None
+    """the gains file as read (what the run folder's gains.toml holds)."""
+    inputs: list = field(default_factory=list)
+    """every file the run read, as read (:class:`armbound.io.inputs.InputRecord`): the gains
+    file, the URDF and its meshes, a trajectory file, a network file."""
 
 
 def setup_from_parts(
@@ -77,9 +82,13 @@ def _arr(v, n, default=0.0):
     return np.full(n, default) if v is None else np.asarray(v, dtype=float)
 
 
-def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup:
+def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_bytes: bytes | None = None) -> Setup:
     """Construct the run described by ``scenario`` (read from ``path``). ``meshes_required=False``:
-    the robot will not be drawn, so a missing mesh is a warning."""
+    the robot will not be drawn, so a missing mesh is a warning. ``source_bytes``: the gains
+    file as read, recorded and copied into the run folder."""
+    from .inputs import record
+
+    records = [] if source_bytes is None else [record("gains", path, source_bytes)]
     rob = scenario.robot
     if rob.name is not None:
         try:
@@ -104,13 +113,14 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
             locked_joints=rob.locked_joints,
             meshes_required=meshes_required,
         )
+    records += plant.inputs
     n = plant.n
     # the checks that need no run, all at once (one line each): lengths first, as the others need them
     check_lengths(scenario, n, path)
     found = Collector()
     reference = None
     with found:
-        reference = make_reference(scenario, plant, path)
+        reference = make_reference(scenario, plant, path, records)
     c = scenario.controller
     sim = scenario.simulation
     o = scenario.observer if c.kind == "output_feedback" else None
@@ -143,6 +153,8 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         assert q0 is not None
         with found:
             _check_limits(plant, q0, path)
+    with found:
+        _check_magnitudes(scenario, {"K": K, "K1": K1, "mu_plus": mu_plus, "mu_minus": mu_minus}, path)
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
@@ -158,7 +170,9 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         net = scenario.network
         assert net is not None  # required for a network controller (config._check_sections)
         if net.load is not None:
-            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration, gains.K1)
+            network, theta0 = _stored_network(
+                net, plant, path, reference, scenario.simulation.duration, gains.K1, records
+            )
         else:
             try:
                 network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
@@ -198,10 +212,12 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         layout,
         chosen,
         reference_peaks,
+        source_bytes,
+        records,
     )
 
 
-def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
+def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path, records: list | None = None):
     """The joint reference of ``[reference]``: a sinusoid, or a :class:`Piecewise` from
     waypoints, a trajectory file or a Cartesian path (inverse kinematics on ``plant``)."""
     from ..sim import trajectories as tj
@@ -209,13 +225,17 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
     r, n = scenario.reference, plant.n
     if r.kind == "sinusoid":
         return Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float), _arr(r.phase, n), _arr(r.offset, n))
-    if r.kind == "waypoints":
-        return tj.waypoints(r, n, path)
-    if r.kind == "file":
-        return tj.file_reference(r, list(plant.joint_names), path)
-    mid = np.where(np.isfinite(plant.lower) & np.isfinite(plant.upper), 0.5 * (plant.lower + plant.upper), 0.0)
-    seed = np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None else mid
-    return tj.cartesian_reference(r, plant, seed, path)
+    try:
+        if r.kind == "waypoints":
+            return tj.waypoints(r, n, path)
+        if r.kind == "file":
+            return tj.file_reference(r, list(plant.joint_names), path, records)
+        mid = np.where(np.isfinite(plant.lower) & np.isfinite(plant.upper), 0.5 * (plant.lower + plant.upper), 0.0)
+        seed = np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None else mid
+        return tj.cartesian_reference(r, plant, seed, path)
+    except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError) as exc:
+        # what the checks above did not foresee: still one line, naming the section
+        raise ConfigError(path, "reference", f"cannot be built: {' '.join(str(exc).split())[:200]}") from None
 
 
 def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:
@@ -229,6 +249,69 @@ def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: floa
     m = lightest_inertia(plant, reference, duration, effective=True)
     lo = max(1e-5, dt)
     return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
+
+
+#: The largest gain or torque budget armbound takes [1/s], [N m] or [N]: a bound mu_c of 1e9 N m
+#: is far beyond any actuator, and larger ones overflow the integration (a torque of 1e300 makes
+#: q'' infinite within a step).
+MAX_GAIN = 1e9
+#: The largest initial weight |network.theta0| (the property tests check the bounds for weights
+#: up to 1e12).
+MAX_THETA0 = 1e12
+#: The finest encoder resolution simulation.quantization_q [rad] or [m] (q / quantization_q must
+#: stay a finite count), and the largest noise_q [rad] or [m].
+MIN_QUANTUM, MAX_NOISE = 1e-12, 1e3
+
+
+def _check_magnitudes(scenario: Scenario, values: dict, path: Path) -> None:
+    """Gains, budgets and the bounds they give (Remark 1) finite and within :data:`MAX_GAIN`;
+    theta0, quantization_q and noise_q within theirs (one error per key, naming it)."""
+    found = Collector()
+    beyond = []  # (key, value, chosen) of each gain beyond the cap: one line for all of them
+    for name, v in values.items():
+        if v is None:
+            continue
+        arr = np.asarray(v, dtype=float).reshape(-1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = np.flatnonzero(~(np.isfinite(arr) & (np.abs(arr) <= MAX_GAIN)))
+        if bad.size:
+            i = int(bad[0])
+            chosen = getattr(scenario.controller, name, None) is None
+            beyond.append((f"controller.{name}" if chosen else f"controller.{name}[{i}]", float(arr[i]), chosen))
+    if beyond:
+        key, value, chosen = beyond[0]
+        also = "; ".join(f"{k} = {x:g}" for k, x, _ in beyond[1:])
+        found.add(
+            ConfigError(
+                path,
+                key,
+                f"is beyond armbound's cap of {MAX_GAIN:g} for gains and torque budgets (the torque "
+                "bound 1 + K1 + |mu| must stay a torque double precision can integrate)"
+                + (" (chosen by the gain rule or from the effort limits)" if chosen else "")
+                + (f"; so is {also}" if also else ""),
+                value,
+            )
+        )
+    net = scenario.network
+    if net is not None and scenario.controller.kind != "model_based" and not abs(net.theta0) <= MAX_THETA0:
+        found.add(
+            ConfigError(path, "network.theta0", f"must be within +-{MAX_THETA0:g} (the initial weight)", net.theta0)
+        )
+    sim = scenario.simulation
+    if 0.0 < sim.quantization_q < MIN_QUANTUM:
+        found.add(
+            ConfigError(
+                path,
+                "simulation.quantization_q",
+                f"must be 0 (none) or at least {MIN_QUANTUM:g} rad or m: q / quantization_q must stay a finite count",
+                sim.quantization_q,
+            )
+        )
+    if not sim.quantization_q <= 1e3:
+        found.add(ConfigError(path, "simulation.quantization_q", "must be at most 1000 rad or m", sim.quantization_q))
+    if not sim.noise_q <= MAX_NOISE:
+        found.add(ConfigError(path, "simulation.noise_q", f"must be at most {MAX_NOISE:g} rad or m", sim.noise_q))
+    found.raise_any()
 
 
 def _check_widths(network, net, path: Path) -> None:
@@ -249,18 +332,33 @@ def _check_widths(network, net, path: Path) -> None:
         )
 
 
-def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1):
+def _stored_network(net, plant: PinocchioPlant, path: Path, reference, duration: float, K1, records=None):
     """The network and weights of ``[network] load``, with this file's gamma and varsigma (or
     their defaults, gamma from the rule along this file's reference)."""
     from dataclasses import replace
 
     from ..control.netfile import NetworkFileError, read_network
+    from .inputs import read_input, record, why
 
     where = path.parent / net.load
     try:
-        stored = read_network(where)
+        data = read_input(where, "network") if where.exists() else None
+    except OSError as exc:
+        raise ConfigError(path, "network.load", f"{where}: {why(exc)}", net.load) from None
+    try:
+        stored = read_network(where, data)
     except NetworkFileError as exc:
         raise ConfigError(path, "network.load", f"{where}: {exc}", net.load) from None
+    assert data is not None  # read_network refuses a missing file
+    if records is not None:
+        records.append(record("network", where, data))
+    if stored.network.n_nodes > net.max_nodes:
+        raise ConfigError(
+            path,
+            "network.load",
+            f"{where} has {stored.network.n_nodes} nodes, above network.max_nodes = {net.max_nodes}",
+            net.load,
+        )
     if stored.joint_names != list(plant.joint_names):
         raise ConfigError(
             path,
@@ -361,5 +459,8 @@ def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
 
 def load(path: str | Path, meshes_required: bool = True) -> Setup:
     """Read, validate and build a gains file (``meshes_required``: see :func:`build`)."""
-    scenario, resolved = load_scenario(path)
-    return build(scenario, resolved, meshes_required)
+    from .config import read_toml_bytes, validate_scenario
+
+    path = Path(path)
+    raw, data = read_toml_bytes(path, "a TOML gains file")
+    return build(validate_scenario(raw, path), path, meshes_required, data)

@@ -288,13 +288,24 @@ def load_scenario(path: str | Path) -> tuple[Scenario, Path]:
 
 def read_toml(path: str | Path, what: str = "a TOML file") -> dict:
     """The TOML table of a file; errors name the file (no such file, a directory, syntax)."""
+    return read_toml_bytes(path, what)[0]
+
+
+def read_toml_bytes(path: str | Path, what: str = "a TOML file", role: str = "gains") -> tuple[dict, bytes]:
+    """The TOML table of a file and the bytes it was read from (read once: a regular file within
+    :data:`armbound.io.inputs.CAPS`; a UTF-8 byte order mark is skipped)."""
+    from .inputs import InputFileError, read_input
+
     path = Path(path)
     if not path.exists():
         raise ConfigError(path, None, "no such file")
     if path.is_dir():
         raise ConfigError(path, None, f"is a directory, expected {what}")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        data = read_input(path, role)
+        return tomllib.loads(data.decode("utf-8-sig")), data
+    except InputFileError as exc:
+        raise ConfigError(path, None, f"{exc}, expected {what}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(path, None, f"cannot read: {exc.__class__.__name__}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:

@@ -137,6 +137,7 @@ def compute_metrics(
             if plant.urdf_path
             else None
         ),
+        "inputs": [r.as_dict() for r in getattr(setup, "inputs", [])],
         "gains": gains,
         "reference": reference,
         **({"ee_position_error": ee} if ee is not None else {}),
@@ -274,8 +275,8 @@ def write_run(
         )
         written.append(folder / "network.npz")
 
-    if setup.source is not None:
-        _atomic_write(folder / "gains.toml", Path(setup.source).read_bytes())
+    if setup.source_bytes is not None:  # the gains file as it was read, whatever became of it since
+        _atomic_write(folder / "gains.toml", setup.source_bytes)
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:

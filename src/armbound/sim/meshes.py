@@ -37,6 +37,11 @@ from ..errors import MeshError
 DECODED_TYPES = ("dae", "obj", "stl", "ply", "glb")
 
 
+#: A ROS package name (REP 144, and the names found in practice: letters, digits, ``_``, ``-``, ``.``),
+#: never empty, ``.`` or ``..``.
+_PACKAGE_NAME = re.compile(r"(?!\.\.?$)[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+
 def _package_root(urdf: Path) -> Path | None:
     """The nearest folder at or above the URDF's that holds a ``package.xml``."""
     here = urdf.parent.resolve()
@@ -81,15 +86,23 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
         MeshError: the file does not exist under any root ("not found"), or it lies outside every
         root ("outside ..."). The message names the mesh.
     """
+    if not isinstance(filename, str) or not filename or any(ord(c) < 32 for c in filename):
+        raise MeshError(f"mesh {filename!r}: not a file name")
     if filename.startswith("package://"):
         rest = filename[len("package://") :]
         pkg, _, tail = rest.partition("/")
+        if not _PACKAGE_NAME.fullmatch(pkg):  # "package:///abs": an empty name would match "/"
+            raise MeshError(
+                f"mesh {filename!r}: {pkg!r} is not a package name (package://NAME/PATH, NAME a ROS package's name)"
+            )
+        if not tail or Path(tail).is_absolute():
+            raise MeshError(f"mesh {filename!r}: no path inside package {pkg!r}")
         candidates: list[tuple[Path, Path]] = []  # (file, the root it must stay in)
         own = _package_root(urdf)
         if own is not None and pkg in (own.name, _package_name(own)):
             candidates.append((own / tail, own))
         here = urdf.parent.resolve()
-        named = next((f for f in [here, *here.parents] if f.name == pkg), None)
+        named = next((f for f in [here, *here.parents] if f.name and f.name == pkg), None)
         if named is not None:  # a description folder copied without its package.xml
             candidates.append((named / tail, named))
         for base in [Path(d).resolve() for d in [*package_dirs, *_ros_package_path()]]:
@@ -115,6 +128,11 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
         raise MeshError(
             f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; "
             "set ROS_PACKAGE_PATH to the folder that holds it)"
+        )
+    scheme = re.match(r"([A-Za-z][A-Za-z0-9+.-]*)://", filename)
+    if scheme is not None and scheme.group(1).lower() != "file":
+        raise MeshError(
+            f"mesh {filename!r}: a {scheme.group(1)}:// name; only package://, file:// and file names are read"
         )
     name = filename[len("file://") :] if filename.startswith("file://") else filename
     candidate = Path(name) if Path(name).is_absolute() else urdf.parent / name
@@ -150,19 +168,42 @@ class DecodedMesh:
     color: np.ndarray | None
 
 
-def decode(path: Path) -> DecodedMesh:
-    """Read the mesh file at ``path`` (already resolved by :func:`resolve`).
+#: Meshes decoded in this process, by (path, SHA-256 of the bytes): the pre-run check decodes
+#: each mesh once, and the replay reuses it.
+_DECODED: dict[tuple[Path, str], DecodedMesh] = {}
+
+
+def decode(path: Path, data: bytes | None = None) -> DecodedMesh:
+    """Read the mesh file at ``path`` (already resolved by :func:`resolve`); ``data``: its bytes,
+    when already read.
 
     The file is handed to trimesh as bytes, so that nothing it references (textures, material
     libraries) is opened. Raises :class:`MeshError` for a type trimesh cannot read or a damaged file.
     """
-    import trimesh
+    import hashlib
+
+    from ..io.inputs import read_input, why
 
     kind = path.suffix.lower().lstrip(".")
     if kind not in DECODED_TYPES:
         raise MeshError(f"{path}: cannot draw a .{kind} mesh (known: {', '.join(DECODED_TYPES)})")
+    if data is None:
+        try:
+            data = read_input(path, "mesh")
+        except OSError as exc:
+            raise MeshError(f"{path}: {why(exc)}") from None
+    key = (path, hashlib.sha256(data).hexdigest())
+    if key not in _DECODED:
+        if len(_DECODED) > 256:
+            _DECODED.clear()
+        _DECODED[key] = _decode(path, kind, data)
+    return _DECODED[key]
+
+
+def _decode(path: Path, kind: str, data: bytes) -> DecodedMesh:
+    import trimesh
+
     try:
-        data = path.read_bytes()
         mesh = trimesh.load(io.BytesIO(data), file_type=kind, force="mesh")
     except Exception as exc:  # noqa: BLE001 - trimesh and its readers raise many kinds
         raise MeshError(

@@ -165,6 +165,8 @@ class PinocchioPlant:
         self.velocity_limit = np.array(model.velocityLimit, dtype=float)
         self._lower = np.tril_indices(model.nv, -1)
         self.warnings: list[str] = []  # from the URDF checks, for the user
+        #: The files the model was read from (URDF, meshes), as read (armbound.io.inputs).
+        self.inputs: list = []
         #: Continuous joints (one angle [rad] that counts turns, no position limit), per joint.
         self.continuous = np.zeros(model.nv, dtype=bool)
         self.joint_units = [_unit(model.joints[i].shortname()) for i in range(1, model.njoints)]
@@ -197,21 +199,27 @@ class PinocchioPlant:
                 return ConfigError(where, None, reason)
             return ConfigError(where, key, reason, value)
 
+        from ..io.inputs import InputFileError, read_input, record
+
         if not path.exists():
             raise fail(f"no such file ({path})")
         if not path.is_file():
             raise fail(f"is not a file ({path})")
         try:
-            root = ET.parse(path).getroot()
+            data = read_input(path, "urdf")  # read once: parsed, checked and hashed from these bytes
+            root = ET.fromstring(data)
         except ET.ParseError as exc:
             raise fail(f"malformed XML: {exc}") from None
+        except InputFileError as exc:
+            raise fail(f"{path.name}: {exc}") from None
         except OSError as exc:
             raise fail(f"cannot read: {exc}") from None
         if root.tag != "robot":
             raise fail(f"{path.name}: not a URDF: its root element is <{root.tag}>, not <robot>")
         from .urdf_checks import check_urdf
 
-        errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints), meshes_required)
+        records = [record("urdf", path, data)]
+        errors, warnings = check_urdf(path, package_dirs, tuple(locked_joints), meshes_required, data, records)
         if errors:
             raise fail(f"{path.name}: {errors[0]}" + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""))
         followers = mimic_followers(root, locked_joints)
@@ -265,6 +273,7 @@ class PinocchioPlant:
         plant.package_dirs = [str(Path(d).resolve()) for d in package_dirs]
         plant.locked_joints = [*locked_joints, *followers]
         plant.continuous = np.array([name in continuous for name in plant.joint_names], dtype=bool)
+        plant.inputs = records
         return plant
 
     @property
@@ -298,6 +307,7 @@ class PinocchioPlant:
         plant.urdf_path, plant.package_dirs, plant.locked_joints = self.urdf_path, self.package_dirs, self.locked_joints
         plant.continuous = self.continuous.copy()
         plant.warnings = list(getattr(self, "warnings", []))
+        plant.inputs = list(getattr(self, "inputs", []))
         if friction is not None:
             b = np.broadcast_to(np.asarray(friction, dtype=float), (plant.n,)).copy()
             plant.friction = b if np.any(b) else None

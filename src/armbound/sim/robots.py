@@ -228,3 +228,16 @@ def robot_urdf(name: str) -> tuple[Path, Path]:
         raise ValueError(f"{name!r}: {info.problem}")
     assert info.urdf is not None and info.package_dir is not None  # describe() sets both when there is no problem
     return info.urdf, info.package_dir
+
+
+def package_dirs_of(urdf: Path) -> list[Path]:
+    """The package folders armbound gives ``urdf`` when it is one of example-robot-data's (the
+    folder that holds its packages), else none: what a run folder's ``package_dirs`` may say."""
+    try:
+        from example_robot_data import getModelPath
+
+        robots = Path(getModelPath("")).resolve()
+    except Exception:  # noqa: BLE001 - example-robot-data not installed, or without its robots
+        return []
+    real = Path(urdf).resolve()
+    return [(robots / ".." / "..").resolve()] if real.is_relative_to(robots) else []

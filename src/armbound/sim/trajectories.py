@@ -17,6 +17,7 @@ check of any reference against the robot's limits before a run.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +31,64 @@ from ..errors import Collector, ConfigError
 IK_STEP = 0.02
 #: Tolerances of the pre-run limit check: position [rad] or [m], velocity (relative).
 LIMIT_TOL, VELOCITY_RTOL = 1e-6, 1e-6
+
+
+#: The shortest segment or dwell of a reference [s], the longest span of its times [s] (100
+#: times the longest run), and the most inverse-kinematics samples of a Cartesian path.
+MIN_SEGMENT, MAX_SPAN, MAX_IK_SAMPLES = 1e-6, 1e7, 200_000
+
+
+def check_timing(r, path: Path, ik_step: float | None = None) -> None:
+    """The segments and dwells of a waypoint or Cartesian reference, checked before anything is
+    built from them: each segment and each non-zero dwell at least :data:`MIN_SEGMENT`, the whole
+    span within :data:`MAX_SPAN`, and (``ik_step`` [s]) at most :data:`MAX_IK_SAMPLES` samples."""
+    t = _times(r)
+    h = np.diff(t)
+    seg_key = (lambda j: f"reference.durations[{j}]") if r.times is None else (lambda j: f"reference.times[{j + 1}]")
+    seg_val = (lambda j: r.durations[j]) if r.times is None else (lambda j: r.times[j + 1])
+    found = Collector()
+    short = np.flatnonzero(~(h >= MIN_SEGMENT))
+    if short.size:
+        j = int(short[0])
+        found.add(
+            ConfigError(
+                path,
+                seg_key(j),
+                f"makes segment {j} last {h[j]:.3g} s; the shortest armbound takes is {MIN_SEGMENT:g} s",
+                seg_val(j),
+            )
+        )
+    dwell = _dwell(r, len(t))
+    bad = np.flatnonzero((dwell > 0) & ~(dwell >= MIN_SEGMENT))
+    if bad.size:
+        j = int(bad[0])
+        key = f"reference.dwell[{j}]" if isinstance(r.dwell, list) else "reference.dwell"
+        found.add(ConfigError(path, key, f"must be 0 or at least {MIN_SEGMENT:g} s", float(dwell[j])))
+    span = float(abs(t[0]) + (t[-1] - t[0]) + dwell.sum())
+    if not span <= MAX_SPAN:
+        if not dwell.sum() <= MAX_SPAN / 2:
+            key, value = "reference.dwell", r.dwell
+        else:
+            key, value = ("reference.durations", r.durations) if r.times is None else ("reference.times", r.times)
+        found.add(
+            ConfigError(
+                path, key, f"makes the reference span {span:.3g} s; armbound takes at most {MAX_SPAN:g} s", value
+            )
+        )
+    elif ik_step is not None and not short.size:
+        samples = int(np.sum(np.ceil(h / ik_step)) + np.sum(np.ceil(dwell / ik_step)) + 1)
+        if samples > MAX_IK_SAMPLES:
+            key, value = ("reference.durations", r.durations) if r.times is None else ("reference.times", r.times)
+            found.add(
+                ConfigError(
+                    path,
+                    key,
+                    f"makes the Cartesian path {span:.3g} s long, {samples} inverse-kinematics samples "
+                    f"(one every {ik_step:g} s); armbound solves at most {MAX_IK_SAMPLES}",
+                    value,
+                )
+            )
+    found.raise_any()
 
 
 def _times(r) -> np.ndarray:
@@ -74,6 +133,7 @@ def waypoints(r, n: int, path: Path) -> Piecewise:
         raise ConfigError(
             path, "reference.points[0]", f"has {points.shape[1]} entries, the robot has {n} joints", r.points[0]
         )
+    check_timing(r, path)
     t = _times(r)
     if r.interpolation == "spline":
         return spline_through(t, points, r.repeat)
@@ -90,20 +150,39 @@ class Table:
     ddq: np.ndarray | None
 
 
-def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
+#: The most rows a trajectory file may have (a day at 1 kHz).
+MAX_ROWS = 100_000_000
+
+
+def read_trajectory(where: Path, joint_names: list[str], path: Path, records: list | None = None) -> Table:
     """Read a CSV or NPZ trajectory; every problem is a :class:`ConfigError` on
-    ``reference.path`` that names the file and what is wrong."""
+    ``reference.path`` that names the file and what is wrong. ``records`` gets the file's
+    :class:`armbound.io.inputs.InputRecord`."""
+    from ..control.netfile import read_npz
+    from ..io.inputs import read_input, record, why
+
     key = "reference.path"
     shown = str(where)
-    if not where.is_file():
+    if not where.exists():
         raise ConfigError(path, key, f"{where}: no such file", shown)
+    if where.suffix.lower() not in (".npz", ".csv"):
+        raise ConfigError(path, key, f"{where}: must be a .csv or .npz file", shown)
+    try:
+        raw = read_input(where, "reference")
+    except OSError as exc:
+        raise ConfigError(path, key, f"{where}: {why(exc)}", shown) from None
+    if records is not None:
+        records.append(record("reference", where, raw))
     n = len(joint_names)
     if where.suffix.lower() == ".npz":
+
+        class _Bad(Exception):
+            pass
+
         try:
-            with np.load(where, allow_pickle=False) as z:
-                data = {k: np.asarray(z[k]) for k in z.files}
-        except Exception as exc:  # noqa: BLE001 - any unreadable archive
-            raise ConfigError(path, key, f"{where}: not a readable NPZ ({exc.__class__.__name__})", shown) from None
+            data = read_npz(raw, {"t": "fiu", "q": "fiu", "dq": "fiu", "ddq": "fiu", "joint_names": "U"}, error=_Bad)
+        except _Bad as exc:
+            raise ConfigError(path, key, f"{where}: not a readable NPZ: {exc}", shown) from None
         for need in ("t", "q"):
             if need not in data:
                 raise ConfigError(
@@ -116,6 +195,10 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
                 f"{where}: its joint_names {[str(x) for x in data['joint_names']]} are not the robot's {joint_names}",
                 shown,
             )
+        if "joint_names" in data and data["joint_names"].ndim != 1:
+            raise ConfigError(path, key, f"{where}: joint_names must be one name per joint", shown)
+        if data["t"].ndim != 1:
+            raise ConfigError(path, key, f"{where}: t has shape {data['t'].shape}, expected one time per row", shown)
         t = data["t"].astype(float).reshape(-1)
         cols = {}
         for name in ("q", "dq", "ddq"):
@@ -132,11 +215,15 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
                 cols[name] = a
         table = Table(t, cols["q"], cols.get("dq"), cols.get("ddq"))
     elif where.suffix.lower() == ".csv":
-        try:
-            with open(where, newline="", encoding="utf-8") as f:
-                rows = [row for row in csv.reader(f) if row and not row[0].lstrip().startswith("#")]
-        except (OSError, UnicodeDecodeError) as exc:
+        try:  # a byte order mark (as spreadsheets write) is skipped
+            text = raw.decode("utf-8-sig")
+            rows = [
+                row for row in csv.reader(io.StringIO(text, newline="")) if row and not row[0].lstrip().startswith("#")
+            ]
+        except (UnicodeDecodeError, csv.Error) as exc:
             raise ConfigError(path, key, f"{where}: cannot read ({exc.__class__.__name__})", shown) from None
+        if len(rows) > MAX_ROWS:
+            raise ConfigError(path, key, f"{where}: {len(rows)} rows, above the {MAX_ROWS} armbound reads", shown)
         if not rows:
             raise ConfigError(path, key, f"{where}: is empty", shown)
         header = [h.strip() for h in rows[0]]
@@ -220,14 +307,26 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path) -> Table:
         )
     if table.t[0] < 0:
         raise ConfigError(path, key, f"{where}: t starts at {table.t[0]:g} s, below 0", shown)
+    if d.min() < 1e-9:
+        bad = int(np.argmin(d)) + 1
+        raise ConfigError(
+            path,
+            key,
+            f"{where}: rows {bad} and {bad + 1} are {d.min():.3g} s apart; the closest armbound takes is 1e-09 s",
+            shown,
+        )
+    if table.t[-1] > MAX_SPAN:
+        raise ConfigError(
+            path, key, f"{where}: t reaches {table.t[-1]:.3g} s; armbound takes at most {MAX_SPAN:g} s", shown
+        )
     if (table.dq is None) != (table.ddq is None):
         raise ConfigError(path, key, f"{where}: give both velocity and acceleration columns, or neither", shown)
     return table
 
 
-def file_reference(r, joint_names: list[str], path: Path) -> Piecewise:
+def file_reference(r, joint_names: list[str], path: Path, records: list | None = None) -> Piecewise:
     where = path.parent / r.path
-    tb = read_trajectory(where, joint_names, path)
+    tb = read_trajectory(where, joint_names, path, records)
     if r.repeat and not np.allclose(tb.q[0], tb.q[-1], rtol=0.0, atol=1e-9):
         raise ConfigError(
             path, "reference.repeat", f"{where}: with repeat = true the last row must equal the first", True
@@ -266,6 +365,7 @@ def _smooth(u):
 def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPath:
     from . import ik
 
+    check_timing(r, path, IK_STEP)
     frame_id = ik.frame_id(plant, r.frame, path)
     pos = np.asarray(r.positions, dtype=float)
     rots = None

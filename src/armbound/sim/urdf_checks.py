@@ -26,18 +26,30 @@ _MOVABLE = ("revolute", "prismatic", "continuous")
 
 
 def check_urdf(
-    path: Path, package_dirs: Sequence[Path] = (), locked: tuple[str, ...] = (), meshes_required: bool = True
+    path: Path,
+    package_dirs: Sequence[Path] = (),
+    locked: tuple[str, ...] = (),
+    meshes_required: bool = True,
+    data: bytes | None = None,
+    records: list | None = None,
 ) -> tuple[list[str], list[str]]:
     """``(errors, warnings)`` for the URDF at ``path``, each a short sentence. Joints in
     ``locked`` are fixed by the caller and not checked. ``meshes_required=False`` (nothing will
-    draw the robot) makes a missing mesh a warning; a mesh outside the known roots stays an error."""
+    draw the robot) makes a missing mesh a warning; a mesh outside the known roots stays an error.
+
+    ``data``: the URDF's bytes, already read (else the file is read). ``records``: a list that
+    gets an :class:`armbound.io.inputs.InputRecord` per mesh file read; with ``meshes_required``
+    each mesh is also decoded now, so that a damaged mesh is an error before the run."""
+    import io
+
     import yourdfpy
 
-    from .meshes import MeshError, resolve
+    from ..io.inputs import read_input, record, why
+    from .meshes import DECODED_TYPES, MeshError, decode, resolve
 
     try:
         urdf = yourdfpy.URDF.load(
-            str(path),
+            io.BytesIO(data) if data is not None else str(path),
             build_scene_graph=False,
             load_meshes=False,
             build_collision_scene_graph=False,
@@ -79,6 +91,7 @@ def check_urdf(
     if not movable_children and not errors:
         errors.append("it has no revolute, prismatic or continuous joint to control")
     moved = _moved_links(robot, movable_children)
+    seen: set[Path] = set()
     for link in robot.links:
         inertial = link.inertial
         mass = inertial.mass if inertial is not None and inertial.mass is not None else 0.0
@@ -109,7 +122,17 @@ def check_urdf(
             if mesh is None or not mesh.filename:
                 continue
             try:
-                resolve(mesh.filename, path, package_dirs)
+                real = resolve(mesh.filename, path, package_dirs)
+                if real not in seen:
+                    seen.add(real)
+                    try:
+                        blob = read_input(real, "mesh")
+                    except OSError as exc:
+                        raise MeshError(f"mesh {mesh.filename!r}: {why(exc)}") from None
+                    if records is not None:
+                        records.append(record("mesh", real, blob))
+                    if meshes_required and real.suffix.lower().lstrip(".") in DECODED_TYPES:
+                        decode(real, blob)
             except MeshError as exc:
                 missing = " not found" in str(exc)
                 (warnings if missing and not meshes_required else errors).append(

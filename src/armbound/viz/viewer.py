@@ -61,50 +61,75 @@ class Motion:
 
     @classmethod
     def from_folder(cls, folder: str | Path) -> Motion:
-        """Read ``timeseries.npz`` and ``metrics.json`` of a run folder."""
+        """Read ``timeseries.npz`` and ``metrics.json`` of a run folder, checked as a gains file is:
+        each file a regular file within its size cap, each key of the type and shape a run writes,
+        the time series finite and increasing, the URDF's hash the one the run recorded, and only
+        the package folders armbound itself gives that URDF (:func:`_robot_of`)."""
+        from ..control.netfile import read_npz
+        from ..io.inputs import read_input, why
+
         folder = Path(folder)
         if not folder.is_dir():
             raise ViewerError(f"{folder}: not a run folder (no such directory)")
         for f in ("timeseries.npz", "metrics.json"):
-            if not (folder / f).is_file():
+            if not (folder / f).exists():
                 raise ViewerError(f"{folder}: not a run folder (no {f})")
+        mpath = folder / "metrics.json"
         try:
-            metrics = json.loads((folder / "metrics.json").read_text())
-        except (OSError, UnicodeDecodeError, ValueError) as exc:
-            raise ViewerError(f"{folder / 'metrics.json'}: cannot read it as JSON ({_why(exc)})") from None
+            metrics = json.loads(read_input(mpath, "metrics").decode("utf-8"))
+        except OSError as exc:
+            raise ViewerError(f"{mpath}: {why(exc)}") from None
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise ViewerError(f"{mpath}: cannot read it as JSON ({_why(exc)})") from None
         if not isinstance(metrics, dict):
-            raise ViewerError(f"{folder / 'metrics.json'}: not a run's metrics (a JSON {type(metrics).__name__})")
-        robot = metrics.get("robot_model")
-        if not robot:
-            raise ViewerError(
-                f"{folder / 'metrics.json'}: robot_model: missing; the run's robot was not "
-                "loaded from a URDF, so there is nothing to draw"
-            )
-        if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
-            raise ViewerError(f"{folder / 'metrics.json'}: robot_model = {robot!r}: not a robot description")
+            raise ViewerError(f"{mpath}: not a run's metrics (a JSON {type(metrics).__name__})")
+        robot = _robot_of(metrics, mpath)
+        name = metrics.get("scenario", folder.name)
+        if not isinstance(name, str) or len(name) > 200:
+            raise ViewerError(f"{mpath}: scenario = {_short(name)}: not a scenario's name")
+        tpath = folder / "timeseries.npz"
         keys = ("t", "q", "q_d", "mu", "torque_lower", "torque_upper")
+
+        class _Bad(Exception):
+            pass
+
         try:
-            with open(folder / "timeseries.npz", "rb") as fh, np.load(fh, allow_pickle=False) as d:
-                arrays = {k: np.asarray(d[k], dtype=float) for k in keys}
-        except KeyError as exc:
-            raise ViewerError(
-                f"{folder / 'timeseries.npz'}: {exc.args[0].split()[0] if exc.args else ''} "
-                "missing: not a run's time series"
-            ) from None
-        except Exception as exc:  # noqa: BLE001 - a damaged file: zip, header or data errors
-            raise ViewerError(f"{folder / 'timeseries.npz'}: cannot read it ({_why(exc)})") from None
+            raw = read_input(tpath, "timeseries")
+            found = read_npz(raw, {k: "fiu" for k in keys}, max_bytes=2**30, error=_Bad)
+        except OSError as exc:
+            raise ViewerError(f"{tpath}: {why(exc)}") from None
+        except _Bad as exc:
+            raise ViewerError(f"{tpath}: cannot read it ({exc})") from None
+        missing = [k for k in keys if k not in found]
+        if missing:
+            raise ViewerError(f"{tpath}: {missing[0]} missing: not a run's time series")
+        arrays = {k: np.asarray(found[k], dtype=float) for k in keys}
         t = arrays["t"]
         if t.ndim != 1 or len(t) == 0:
-            raise ViewerError(f"{folder / 'timeseries.npz'}: t: the run has no samples")
+            raise ViewerError(f"{tpath}: t: the run has no samples")
         n = arrays["torque_lower"].shape[0] if arrays["torque_lower"].ndim == 1 else -1
+        if not 1 <= n <= 64:
+            raise ViewerError(
+                f"{tpath}: torque_lower: shape {arrays['torque_lower'].shape}, expected one bound per joint"
+            )
         for k in ("q", "q_d", "mu"):
             if arrays[k].shape != (len(t), n):
                 raise ViewerError(
-                    f"{folder / 'timeseries.npz'}: {k}: shape {arrays[k].shape}, expected "
-                    f"({len(t)}, {n}): not a run's time series"
+                    f"{tpath}: {k}: shape {arrays[k].shape}, expected ({len(t)}, {n}): not a run's time series"
                 )
-        if arrays["torque_upper"].shape != (n,) or not np.all(np.isfinite(t)):
-            raise ViewerError(f"{folder / 'timeseries.npz'}: damaged (bounds or times)")
+        if arrays["torque_upper"].shape != (n,):
+            raise ViewerError(f"{tpath}: torque_upper: shape {arrays['torque_upper'].shape}, expected ({n},)")
+        for k in keys:
+            if not np.all(np.isfinite(arrays[k])):
+                raise ViewerError(f"{tpath}: {k}: not finite: not a run's time series")
+        if len(t) > 1 and np.any(np.diff(t) < 0):
+            raise ViewerError(f"{tpath}: t: does not increase: not a run's time series")
+        frames = (t[-1] - t[0]) * FPS
+        if frames > MAX_FRAMES:
+            raise ViewerError(
+                f"{tpath}: t spans {t[-1] - t[0]:.3g} s, {frames:.3g} frames at {FPS:g} fps; "
+                f"the replay holds at most {MAX_FRAMES}"
+            )
         return cls(
             arrays["t"],
             arrays["q"],
@@ -113,8 +138,62 @@ class Motion:
             arrays["torque_lower"],
             arrays["torque_upper"],
             robot,
-            metrics.get("scenario", folder.name),
+            name,
         )
+
+
+#: The most animation frames a replay holds (a day at 30 fps is 2.6e6).
+MAX_FRAMES = 3_000_000
+
+
+def _short(value, limit: int = 80) -> str:
+    text = " ".join(repr(value).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _robot_of(metrics: dict, mpath: Path) -> dict:
+    """The robot a run folder's ``metrics.json`` names, checked: ``robot_model.urdf`` an absolute
+    path to the URDF whose SHA-256 the run recorded (``inputs``, when the run recorded it),
+    ``locked_joints`` a list of names; ``package_dirs`` is not trusted: only the package folder
+    armbound gives an example-robot-data URDF is kept."""
+    import hashlib
+
+    from ..io.inputs import read_input, why
+    from ..sim.robots import package_dirs_of
+
+    robot = metrics.get("robot_model")
+    if not robot:
+        raise ViewerError(
+            f"{mpath}: robot_model: missing; the run's robot was not loaded from a URDF, so there is nothing to draw"
+        )
+    if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
+        raise ViewerError(f"{mpath}: robot_model = {_short(robot)}: not a robot description")
+    text = robot["urdf"]
+    if not text or len(text) > 4096 or any(ord(c) < 32 for c in text) or not Path(text).is_absolute():
+        raise ViewerError(f"{mpath}: robot_model.urdf = {_short(text)}: not the absolute path of a URDF")
+    locked = robot.get("locked_joints", [])
+    if not (isinstance(locked, list) and len(locked) <= 256 and all(isinstance(j, str) and j for j in locked)):
+        raise ViewerError(f"{mpath}: robot_model.locked_joints = {_short(locked)}: not a list of joint names")
+    dirs = robot.get("package_dirs", [])
+    if not (isinstance(dirs, list) and all(isinstance(d, str) for d in dirs)):
+        raise ViewerError(f"{mpath}: robot_model.package_dirs = {_short(dirs)}: not a list of folders")
+    urdf = Path(text)
+    inputs = metrics.get("inputs")
+    if inputs is not None:
+        if not (isinstance(inputs, list) and all(isinstance(r, dict) for r in inputs)):
+            raise ViewerError(f"{mpath}: inputs = {_short(inputs)}: not a list of the run's input files")
+        expected = next((r.get("sha256") for r in inputs if r.get("role") == "urdf" and r.get("path") == text), None)
+        if expected is not None:
+            try:
+                data = read_input(urdf, "urdf")
+            except OSError as exc:
+                raise ViewerError(f"{urdf}: the run's URDF: {why(exc)}") from None
+            if hashlib.sha256(data).hexdigest() != expected:
+                raise ViewerError(
+                    f"{urdf}: the run's URDF has changed since the run (its SHA-256 is not the one in {mpath.name})"
+                )
+    trusted = [str(d) for d in package_dirs_of(urdf)]
+    return {"urdf": text, "package_dirs": [d for d in dirs if d in trusted], "locked_joints": list(locked)}
 
 
 def _import_meshcat():
@@ -150,16 +229,21 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
     files written in, so that it reads exactly the files that were checked."""
     import xml.etree.ElementTree as ET
 
+    from ..io.inputs import read_input, why
     from ..sim.meshes import MeshError, resolve
 
     urdf = Path(robot["urdf"])
-    if not urdf.is_file():
+    if not urdf.exists():
         raise ViewerError(f"{urdf}: the run's URDF is gone (no such file)")
     package_dirs = [str(d) for d in robot.get("package_dirs", []) if isinstance(d, str)]
     try:
-        root = ET.parse(urdf).getroot()
-    except (ET.ParseError, OSError) as exc:
+        root = ET.fromstring(read_input(urdf, "urdf"))
+    except OSError as exc:
+        raise ViewerError(f"{urdf}: the run's URDF: {why(exc)}") from None
+    except ET.ParseError as exc:
         raise ViewerError(f"{urdf}: cannot read the URDF ({_why(exc)})") from None
+    if root.tag != "robot":
+        raise ViewerError(f"{urdf}: not a URDF (its root element is <{_short(root.tag, 40)}>)")
     try:
         for mesh in root.iter("mesh"):
             filename = mesh.get("filename")
@@ -178,6 +262,9 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
         raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
     locked = list(robot.get("locked_joints", []))
     if locked:
+        unknown = [name for name in locked if not model.existJointName(name)]
+        if unknown:
+            raise ViewerError(f"{urdf}: has no joint {_short(unknown[0], 60)} (locked_joints of the run)")
         ids = [model.getJointId(name) for name in locked]
         q_ref = np.clip(pin.neutral(model), model.lowerPositionLimit, model.upperPositionLimit)
         model, visual = pin.buildReducedModel(model, visual, ids, q_ref)
