@@ -83,8 +83,15 @@ def test_overwrite_replaces_armbounds_own_folder(tmp_path, capsys):
     (out / "stale.txt").write_text("from before")
     assert main(args) == 2  # not empty, no --overwrite
     assert "not empty" in _one_line_error(capsys)
+    before = (out / "metrics.json").stat().st_mtime_ns
     assert main([*args, "--overwrite"]) == 0
-    assert not (out / "stale.txt").exists() and (out / "metrics.json").exists() and (out / outdir.MARKER).exists()
+    # armbound's own files are replaced; a file it did not write stays
+    assert (out / "stale.txt").read_text() == "from before"
+    assert (out / "metrics.json").stat().st_mtime_ns != before and (out / outdir.MARKER).exists()
+    marker = json.loads((out / outdir.MARKER).read_text())
+    assert "stale.txt" not in marker["files"] and {"metrics.json", "timeseries.npz", "gains.toml"} <= set(
+        marker["files"]
+    )
 
 
 def test_folder_that_cannot_be_created(tmp_path, capsys):

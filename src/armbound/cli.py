@@ -414,17 +414,33 @@ def _run_parallel(files, setups, folders, args) -> int:
     workers = min(len(files), os.cpu_count() or 1)
     print(f"running {len(files)} scenarios on {workers} processes", flush=True)
     results = [None] * len(files)
+    failed: dict[int, ArmboundError] = {}
     interrupted = False
     pool, stop = _pool(workers)
     with pool:
         futures = {
-            pool.submit(_worker, str(f), str(d), args.duration, _figures(args), None, None, not args.no_motion): k
-            for k, (f, d) in enumerate(zip(files, folders))
+            pool.submit(
+                _worker,
+                str(f),
+                str(d),
+                args.duration,
+                _figures(args),
+                None,
+                None,
+                not args.no_motion,
+                None,
+                s.source_bytes,
+                {r.path: r.sha256 for r in s.inputs},
+            ): k
+            for k, (f, d, s) in enumerate(zip(files, folders, setups))
         }
         bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
         try:
             for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
+                try:
+                    results[futures[fut]] = fut.result()
+                except ArmboundError as exc:  # this run could not start (an input changed): the others go on
+                    failed[futures[fut]] = exc
                 bar.update(1)
         except KeyboardInterrupt:
             interrupted = True  # the workers save their partial results and return
@@ -437,14 +453,18 @@ def _run_parallel(files, setups, folders, args) -> int:
         finally:
             bar.close()
     status = _interrupt_status() if interrupted else EXIT_OK
-    for setup, folder, res in zip(setups, folders, results):
+    for k, (setup, folder, res) in enumerate(zip(setups, folders, results)):
+        if k in failed:
+            _fail(str(failed[k]))
+            status = max(status, EXIT_USAGE)
+            continue
         if res is None:
             print(f"{setup.name}: no result", file=sys.stderr)
             status = max(status, EXIT_INCOMPLETE)
             continue
         metrics, code = res[:2]
         print(summary_table(metrics))
-        print(f"run folder: {folder}\n")
+        print(f"run folder: {metrics.get('saved_in', folder)}\n")
         if code != EXIT_OK:
             print(f"armbound: {setup.name}: {metrics['message']}; partial results saved", file=sys.stderr)
         status = max(status, code)
@@ -457,7 +477,7 @@ def _simulate_and_save(
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, or the figures' file format (True: png)."""
     from .io import outdir
-    from .io.results import compute_metrics, write_run
+    from .io.results import compute_metrics, write_metrics, write_run
     from .sim.simulation import simulate
 
     outdir.lock(folder)
@@ -471,33 +491,32 @@ def _simulate_and_save(
         finally:
             _IN_RUN[0] = False
         metrics = compute_metrics(setup, result, window=window)
+        fmt = figures if isinstance(figures, str) else "png"
+        written: list[Path] = []
         try:
-            write_run(
-                folder,
-                setup,
-                result,
-                metrics,
-                figures=bool(figures),
-                motion=motion,
-                figure_format=figures if isinstance(figures, str) else "png",
-            )
+            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM while saving: say so in metrics.json
+            names = ", ".join(p.name for p in written) or "nothing else"
+            metrics["complete"] = False
+            metrics["message"] = f"interrupted while saving the run folder (written: {names})"
+            try:
+                written.append(write_metrics(folder, metrics))
+            finally:
+                outdir.own(folder, written)
+            raise
         except OSError as exc:  # the folder was writable before the run; keep what was computed
+            outdir.own(folder, written)
             spare = outdir.fallback_folder(setup.name)
-            write_run(
-                spare,
-                setup,
-                result,
-                metrics,
-                figures=bool(figures),
-                motion=motion,
-                figure_format=figures if isinstance(figures, str) else "png",
-            )
+            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt)
             print(
                 f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
                 f"saved it in {spare}",
                 file=sys.stderr,
             )
             metrics["saved_in"] = str(spare)
+            outdir.own(spare, written)
+        else:
+            outdir.own(folder, written)
     finally:
         outdir.unlock(folder)
     return result, metrics
@@ -512,13 +531,20 @@ def _worker(
     window=None,
     motion: bool | None = None,
     start=None,
+    source: bytes | None = None,
+    expected: dict | None = None,
 ):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
-    continuation variant starts."""
+    continuation variant starts. ``source``: the gains file as the parent read it;
+    ``expected``: the SHA-256 of each input the parent read, by path (a file changed since is
+    an error)."""
     from .io.build import load
 
-    setup = load(path, meshes_required=bool(figures if motion is None else motion))
+    setup = load(path, meshes_required=bool(figures if motion is None else motion), data=source)
+    for r in setup.inputs:
+        if expected is not None and expected.get(r.path, r.sha256) != r.sha256:
+            raise InputError(f"{r.path}: changed since the run started (its SHA-256 is not the one first read)")
     if variant is not None:
         from .studies import compare
 
@@ -562,7 +588,17 @@ def _compare(args) -> int:
     nn = isinstance(setup.controller, StateFeedbackNN)
     names = list(compare.VARIANTS) if nn else ["off", "model_based"]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
-    _check_out(out, args.overwrite, "compare")
+    _check_out(out, args.overwrite, "compare", _inputs([setup]))
+    from .io import outdir
+
+    # the whole comparison is held (a lock left by a process that has ended is stale), and every
+    # variant's folder is armbound's from the start
+    held = out
+    outdir.lock(held)
+    variants = [*names, *(compare.CONTINUATIONS if nn else ())]
+    for v in variants:
+        outdir.prepare(out / v, "run", False)
+    outdir.own(out, variants, "compare")
     span = window[1] - window[0]  # the continuations last as long as the window
     workers = min(len(names), os.cpu_count() or 1)
     print(
@@ -578,9 +614,19 @@ def _compare(args) -> int:
     with pool:
         # motion.html for the first variant only (nn, or off for a model-based file): a long
         # replay of a mesh robot is tens of MB
+        read = (setup.source_bytes, {r.path: r.sha256 for r in setup.inputs})
         futures = {
             v: pool.submit(
-                _worker, str(args.file), str(out / v), duration, figs, v, window, bool(figs) and v == names[0]
+                _worker,
+                str(args.file),
+                str(out / v),
+                duration,
+                figs,
+                v,
+                window,
+                bool(figs) and v == names[0],
+                None,
+                *read,
             )
             for v in names
         }
@@ -591,7 +637,7 @@ def _compare(args) -> int:
                     start = (results["nn"][4], duration)
                     for v in compare.CONTINUATIONS:
                         futures[v] = pool.submit(
-                            _worker, str(args.file), str(out / v), span, figs, v, (0.0, span), False, start
+                            _worker, str(args.file), str(out / v), span, figs, v, (0.0, span), False, start, *read
                         )
             for v, f in futures.items():
                 results[v] = f.result()
@@ -643,9 +689,8 @@ def _compare(args) -> int:
     try:
         for fname, data in files.items():
             _atomic_write(out / fname, data)
+        outdir.own(out, files)
     except OSError as exc:  # keep the comparison: the variants' folders may be gone with it
-        from .io import outdir
-
         spare = outdir.fallback_folder(f"{setup.name}-compare")
         for fname, data in files.items():
             _atomic_write(spare / fname, data)
@@ -658,6 +703,7 @@ def _compare(args) -> int:
     print(compare.table(summary))
     print("walls: " + ", ".join(f"{v} {m['wall_time_s']:.1f} s" for v, m in metrics.items()))
     print(f"compare folder: {out}")
+    outdir.unlock(held)
     if interrupted:
         print(f"armbound: interrupted; the variants that returned are in {out}", file=sys.stderr)
         return _interrupt_status()
@@ -763,10 +809,11 @@ def _status(result) -> int:
 def _folders(args, setups) -> list[Path]:
     from .io.results import default_run_folder
 
+    inputs = _inputs(setups)
     if args.out is None:
         folders = [default_run_folder(s.name) for s in setups]
         for f in folders:
-            _check_out(f, False)
+            _check_out(f, False, inputs=inputs)
         return folders
     if len(setups) == 1:
         folders = [args.out]
@@ -775,7 +822,7 @@ def _folders(args, setups) -> list[Path]:
         if len({f for f in folders}) != len(folders):
             raise InputError("two gains files have the same name: give each its own --out")
     for f in folders:
-        _check_out(f, args.overwrite)
+        _check_out(f, args.overwrite, inputs=inputs)
     return folders
 
 
@@ -784,12 +831,20 @@ def _check_duration(duration: float | None) -> None:
         raise InputError(f"--duration = {duration!r}: must be in (0, 1e5] s")
 
 
-def _check_out(folder: Path, overwrite: bool, kind: str = "run") -> None:
+def _check_out(folder: Path, overwrite: bool, kind: str = "run", inputs=()) -> None:
     """An output folder must be new or empty, or (with ``overwrite``) one armbound wrote and no
-    other run holds; it is created and checked writable now (:func:`armbound.io.outdir.prepare`)."""
+    other run holds; it is created and checked writable now (:func:`armbound.io.outdir.prepare`).
+    ``inputs``: the files the run reads, never removed."""
     from .io import outdir
 
-    outdir.prepare(folder, kind, overwrite)
+    outdir.prepare(folder, kind, overwrite, inputs=inputs)
+
+
+def _inputs(setups) -> list[Path]:
+    """Every file the runs of ``setups`` read (gains files, URDFs, meshes, references, networks)."""
+    return [Path(r.path) for s in setups for r in getattr(s, "inputs", [])] + [
+        Path(s.source) for s in setups if s.source is not None
+    ]
 
 
 def _run_one(setup, folder: Path, args) -> int:
@@ -818,6 +873,7 @@ def _run_one(setup, folder: Path, args) -> int:
     finally:
         bar.close()
     print(summary_table(metrics))
+    folder = Path(metrics.get("saved_in", folder))  # where it was saved, after a full disk
     print(f"run folder: {folder}")
     code = _status(result)
     if args.view and result.message != "interrupted":

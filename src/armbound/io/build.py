@@ -457,10 +457,17 @@ def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
     found.raise_any()
 
 
-def load(path: str | Path, meshes_required: bool = True) -> Setup:
-    """Read, validate and build a gains file (``meshes_required``: see :func:`build`)."""
+def load(path: str | Path, meshes_required: bool = True, data: bytes | None = None) -> Setup:
+    """Read, validate and build a gains file (``meshes_required``: see :func:`build`);
+    ``data``: the file's bytes as read before (a worker process builds the run from what its
+    parent read, not from the file as it is now)."""
+    import tomllib
+
     from .config import read_toml_bytes, validate_scenario
 
     path = Path(path)
-    raw, data = read_toml_bytes(path, "a TOML gains file")
+    if data is None:
+        raw, data = read_toml_bytes(path, "a TOML gains file")
+    else:
+        raw = tomllib.loads(data.decode("utf-8-sig"))
     return build(validate_scenario(raw, path), path, meshes_required, data)

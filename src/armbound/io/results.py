@@ -229,8 +229,10 @@ def write_run(
     figures: bool = True,
     motion: bool = True,
     figure_format: str = "png",
+    written: list[Path] | None = None,
 ) -> list[Path]:
-    """Write the run folder; returns the files written. Each file is written atomically.
+    """Write the run folder; returns the files written (also appended to ``written`` as they
+    are). Each file is written atomically, and ``metrics.json`` last.
 
     ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
     (png, svg, pdf; another is :class:`ValueError` before anything is written).
@@ -240,7 +242,7 @@ def write_run(
     plots.check_format(figure_format)
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
-    written = []
+    written = [] if written is None else written  # the caller's list: it sees what an interrupt left
 
     arrays = {k: getattr(tr, k) for k in ("t", "q", "dq", "q_d", "dq_d", "z1", "z2", "mu", "theta_norm")}
     if tr.dq_hat is not None:
@@ -259,9 +261,6 @@ def write_run(
     w.writerows([[f"{x:.10g}" for x in row] for row in table])
     _atomic_write(folder / "timeseries.csv", text.getvalue().encode())
     written.append(folder / "timeseries.csv")
-
-    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
-    written.append(folder / "metrics.json")
 
     weights = final_weights(setup, result)
     if weights is not None:
@@ -319,4 +318,20 @@ def write_run(
                 written.append(folder / "motion.html")
         except viewer.ViewerError as exc:
             print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
+    # last: a folder whose metrics.json says the run is saved holds every other file
+    write_metrics(folder, metrics)
+    written.append(folder / "metrics.json")
     return written
+
+
+def write_metrics(folder: Path, metrics: dict[str, Any]) -> Path:
+    """Write ``metrics.json`` (atomically); returns its path."""
+    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2, default=_plain) + "\n").encode())
+    return folder / "metrics.json"
+
+
+def _plain(value):
+    """JSON for the NumPy scalars a metric may hold."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON")
