@@ -166,6 +166,23 @@ def test_perturbations_the_controller_does_not_see():
         ("[random]\nsamples = 0\n", "random.samples = 0"),
         ('[random]\nsamples = 4\n"plant.payload" = { uniform = [2.0, 1.0] }\n', "random.plant.payload.uniform"),
         ("speed = 3\n", "speed = 3: unknown key"),
+        ("grid = 3\n", "grid = 3: must be a table of dotted keys"),
+        (
+            "[grid]\n"
+            + "".join(f'"controller.K1[{i}]" = [{", ".join(["1.0"] * 1000)}]\n' for i in range(2))
+            + f'"plant.payload" = [{", ".join(["0.0"] * 1000)}]\n',
+            "grid: makes 1e+09 cases",
+        ),
+        (
+            '[random]\nsamples = 100000\n"plant.payload" = { uniform = [0.0, 1.0] }\n'
+            '[grid]\n"plant.friction" = [0.0, 1.0]\n',
+            "makes 2e+05 cases",
+        ),
+        (
+            '[grid]\n"simulation.duration" = [0.1, 0.2]\n',
+            "duration = 0.4: is set, and the cases vary simulation.duration",
+        ),
+        ('window = [0.0, 5.0]\n[grid]\n"controller.K1[0]" = [5.0]\n', "window = [0.0, 5.0]: ends after the run"),
     ],
 )
 def test_bad_sweep_files(tmp_path, capsys, body, message):
@@ -216,3 +233,81 @@ def test_sweep_without_dask_says_how_to_install_it(tmp_path, capsys, monkeypatch
         "armbound: error: armbound sweep runs on Dask, which is not installed: pip install 'armbound[sweep]'"
     ]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_torn_last_line_is_repaired_not_glued(tmp_path):
+    """A kill in the middle of an append leaves a line without its end: the next run drops it
+    (that case runs again) and appends whole lines after it."""
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0, 15.0, 25.0]\n', duration=0.05)
+    sweep = load_sweep(path)
+    out = tmp_path / "out"
+    run_sweep(sweep, out, workers=1, progress=False, figures=False)
+    log = out / "cases.jsonl"
+    lines = log.read_bytes().splitlines(keepends=True)
+    assert len(lines) == 3
+    log.write_bytes(b"".join(lines[:2]) + lines[2][: len(lines[2]) // 2])  # the third cut in two
+    rows = run_sweep(load_sweep(path), out, workers=1, progress=False, figures=False)
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    again = log.read_text().splitlines()
+    assert len(again) == 3 and all(json.loads(x)["id"] in {c.id for c in sweep.cases} for x in again)
+
+
+@pytest.mark.parametrize("damage", [b"\x00\xff", b"[1, 2]", b'{"fingerprint": 3}'])
+def test_a_damaged_sweep_json_is_one_line(tmp_path, capsys, damage):
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0]\n', duration=0.05)
+    out = tmp_path / "out"
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress", "--no-figures", "--workers", "1"]) == 0
+    capsys.readouterr()
+    (out / "sweep.json").write_bytes(damage)
+    assert main(["sweep", str(path), "-o", str(out), "--no-progress", "--no-figures", "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "sweep.json: damaged" in err and "Traceback" not in err, err
+
+
+def test_damaged_rows_of_cases_jsonl_are_run_again(tmp_path):
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0, 15.0]\n', duration=0.05)
+    sweep = load_sweep(path)
+    out = tmp_path / "out"
+    out.mkdir()
+    bad = [
+        "[]",
+        json.dumps({"id": sweep.cases[0].id}),
+        json.dumps({"id": sweep.cases[1].id, "params": {}, "status": "ok", "joints": [{"name": 3}]}),
+    ]
+    (out / "cases.jsonl").write_text("\n".join(bad) + "\n")
+    assert read_log(out) == {}
+
+
+def test_editing_the_base_urdf_changes_the_fingerprint(tmp_path, capsys):
+    import shutil
+
+    from conftest import URDF
+
+    shutil.copy(URDF / "double_pendulum.urdf", tmp_path / "dp.urdf")
+    base = tmp_path / "dp.toml"
+    base.write_text(PENDULUM.read_text().replace("../urdf/double_pendulum.urdf", "dp.urdf"))
+    path = tmp_path / "study.toml"
+    path.write_text(f'base = "{base}"\nduration = 0.05\n[grid]\n"controller.K1[0]" = [5.0]\n')
+    before = load_sweep(path).fingerprint()
+    assert load_sweep(path).fingerprint() == before
+    urdf = tmp_path / "dp.urdf"
+    urdf.write_text(urdf.read_text().replace("<robot", "<!-- edited -->\n<robot", 1))
+    assert load_sweep(path).fingerprint() != before
+
+
+def test_two_sweeps_into_one_folder_at_once_are_refused(tmp_path, capsys):
+    from armbound.io import outdir
+
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0]\n', duration=0.05)
+    out = tmp_path / "out"
+    outdir.prepare(out, "sweep", False)
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        outdir.lock(out)  # as the first sweep holds it: a live process's id and start time
+        (out / outdir.LOCK).write_text(f"{holder.pid} {outdir._start_time(holder.pid)}\n")
+        for extra in ([], ["--overwrite"]):
+            assert main(["sweep", str(path), "-o", str(out), "--no-progress", *extra]) == 2
+            assert "in use by another armbound process" in capsys.readouterr().err
+    finally:
+        holder.kill()
+        holder.wait()

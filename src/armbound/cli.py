@@ -731,7 +731,8 @@ def _sweep(args) -> int:
         parse_scheduler(scheduler)
     sweep = load_sweep(args.file)
     out = args.out if args.out is not None else Path("runs") / f"{sweep.name}-sweep"
-    outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite)
+    outdir.prepare(out, "sweep", args.overwrite, resume=not args.overwrite, inputs=[sweep.path, sweep.base])
+    outdir.lock(out)  # a second sweep into this folder is refused while this one runs
     from .studies.sweep import SweepInterrupted
 
     try:
@@ -751,6 +752,8 @@ def _sweep(args) -> int:
             file=sys.stderr,
         )
         return _interrupt_status()
+    finally:
+        outdir.unlock(out)
     counts = {s: sum(r["status"] == s for r in rows) for s in ("ok", "incomplete", "error")}
     print(
         f"{len(rows)} cases: {counts['ok']} completed, {counts['incomplete']} stopped early, {counts['error']} failed"

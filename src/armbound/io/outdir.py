@@ -66,11 +66,14 @@ KNOWN_FOLDERS = frozenset({"nn", "off", "twin", "model_based", "frozen", "zero"}
 
 def check_name(name: str) -> str | None:
     """Why ``name`` cannot name a folder (``None``: it can). A name is one path component: no
-    separator, not "." or "..", not absolute, no control character, at most 200 characters."""
+    separator, not "." or "..", not absolute, no control character, at most 200 characters and
+    200 bytes in UTF-8 (with armbound's date suffix it stays within a file system's 255)."""
     if not isinstance(name, str) or not name.strip():
         return "must be a non-empty string"
     if len(name) > 200:
         return f"is {len(name)} characters long; at most 200"
+    if len(name.encode("utf-8", errors="replace")) > 200:  # a file system's name holds 255 bytes
+        return f"is {len(name.encode('utf-8', errors='replace'))} bytes long in UTF-8; at most 200"
     if "/" in name or "\\" in name:
         return "must be a name, not a path: no '/' or '\\'"
     if name in (".", "..") or name.startswith(".."):

@@ -59,6 +59,14 @@ def check_urdf(
         return [f"yourdfpy cannot read it: {type(exc).__name__}: {exc}"], []
     robot = urdf.robot
     errors, warnings = [], []
+    for kind, items in (("joint", robot.joints), ("link", robot.links)):
+        for item in items:
+            name = item.name or ""
+            if any(ord(c) < 32 or ord(c) == 127 for c in name) or len(name) > 200:
+                errors.append(
+                    f"{kind} {name[:60]!r} has a name armbound cannot write in one line "
+                    "(a control character, or more than 200 characters)"
+                )
     movable_children = set()
     for j in robot.joints:
         if j.name in locked:

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigError, ConfigErrors, InputError, SweepInterrupted
-from ..io.config import read_toml, validate_scenario
+from ..io.config import read_toml, read_toml_bytes, validate_scenario
 
 #: Plant perturbations (not gains-file keys): name -> (check, what it must be).
 PLANT_KEYS = {
@@ -95,27 +95,42 @@ class Sweep:
     learning_gain: bool
     cases: list[Case] = field(default_factory=list)
     swept: list[str] = field(default_factory=list)
+    base_raw: dict = field(default_factory=dict)
+    """the base gains file's table, as read once (every case is built from it)."""
+    base_bytes: bytes = b""
+    """the base gains file as read."""
 
-    def fingerprint(self) -> str:
-        """What makes two sweeps the same: base file, settings and cases."""
+    def inputs(self) -> list[dict]:
+        """Every file the sweep's runs read (the base gains file, its URDF and meshes, a
+        trajectory or network file), each with its SHA-256, from a build of the first case."""
+        from ..io.inputs import record
+
+        found = [record("gains", self.base, self.base_bytes).as_dict()]
+        try:
+            setup = build_case(self.base, self.cases[0].params if self.cases else {}, self.duration, self.base_raw)
+        except Exception:  # noqa: BLE001 - a case that cannot be built is recorded as it runs
+            return found
+        return found + [r.as_dict() for r in setup.inputs]
+
+    def fingerprint(self, inputs: list[dict] | None = None) -> str:
+        """What makes two sweeps the same: the base file's path, the hash of every input
+        (``inputs``, default :meth:`inputs`: editing the base's URDF makes another sweep), the
+        settings and the cases."""
+        hashes = [(r["role"], r["path"], r["sha256"]) for r in (self.inputs() if inputs is None else inputs)]
         text = json.dumps(
-            [
-                str(self.base),
-                self.base.read_text(),
-                self.duration,
-                self.window,
-                self.learning_gain,
-                [c.id for c in self.cases],
-            ]
+            [str(self.base), hashes, self.duration, self.window, self.learning_gain, [c.id for c in self.cases]]
         )
-        return hashlib.sha1(text.encode()).hexdigest()[:16]
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file; every case is validated against the gains-file schema
     before anything runs. Errors name the sweep file, the key and the value."""
     path = Path(path)
-    raw = read_toml(path)
+    raw = read_toml(path, "a TOML sweep file")
+    if not isinstance(raw.get("grid", {}), dict) or not isinstance(raw.get("zip", {}), dict):
+        key = "grid" if not isinstance(raw.get("grid", {}), dict) else "zip"
+        raise ConfigError(path, key, "must be a table of dotted keys", raw[key])
     for key in raw:
         if key not in _TOP:
             raise ConfigError(path, key, f"unknown key; known: {', '.join(sorted(_TOP))}", raw[key])
@@ -124,7 +139,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(raw["base"], str):
         raise ConfigError(path, "base", "must be a path (a string), relative to this file", raw["base"])
     base = (path.parent / raw["base"]).resolve()
-    base_raw = read_toml(base)
+    base_raw, base_bytes = read_toml_bytes(base, "a TOML gains file")
     duration = raw.get("duration")
     if duration is not None and not (_num(duration) and 0 < duration <= 1e5):
         raise ConfigError(path, "duration", "must be in (0, 1e5] s", duration)
@@ -141,6 +156,7 @@ def load_sweep(path: str | Path) -> Sweep:
     lg = raw.get("learning_gain", False)
     if not isinstance(lg, bool):
         raise ConfigError(path, "learning_gain", "must be true or false", lg)
+    _check_count(path, raw)
     parts = [_grid(path, raw.get("grid", {})), _zip(path, raw.get("zip", {})), _random(path, raw.get("random"))]
     cases, swept = [], []
     for part in parts:
@@ -158,12 +174,63 @@ def load_sweep(path: str | Path) -> Sweep:
     why = check_name(name)
     if why is not None:
         raise ConfigError(path, "name", why, name)
+    if duration is not None and "simulation.duration" in swept:
+        raise ConfigError(
+            path,
+            "duration",
+            "is set, and the cases vary simulation.duration: every case would run for this duration; give one of them",
+            duration,
+        )
     sweep = Sweep(path, base, name, duration, window, lg, cases, swept)
+    sweep.base_raw, sweep.base_bytes = base_raw, base_bytes
     for case in cases:
         _validate_case(sweep, base_raw, case)
+        if window is not None:
+            raw_case, _ = _apply(base_raw, case.params)
+            sim = raw_case.get("simulation", {})
+            length = duration if duration is not None else (sim.get("duration") if isinstance(sim, dict) else None)
+            if length is not None and _num(length) and window[1] > length:
+                raise ConfigError(
+                    path,
+                    "window",
+                    f"ends after the run: T1 = {window[1]:g} s > duration = {length:g} s"
+                    + (f" (in the case {case.params})" if case.params else ""),
+                    list(window),
+                )
     if len({c.id for c in cases}) != len(cases):
         raise ConfigError(path, None, "two cases have the same parameters")
     return sweep
+
+
+#: The most cases a sweep may have (counted before any is made).
+MAX_CASES = 100_000
+
+
+def _check_count(path: Path, raw: dict) -> None:
+    """The number of cases, from the lengths of the lists alone, within :data:`MAX_CASES`."""
+    count, parts = 1, []
+    grid = raw.get("grid", {})
+    if isinstance(grid, dict):
+        for k, v in grid.items():
+            if isinstance(v, list) and v:
+                count *= len(v)
+                parts.append(f"grid.{k}: {len(v)}")
+    zipped = raw.get("zip", {})
+    if isinstance(zipped, dict) and zipped:
+        lengths = [len(v) for v in zipped.values() if isinstance(v, list) and v]
+        if lengths:
+            count *= max(lengths)
+            parts.append(f"zip: {max(lengths)}")
+    rnd = raw.get("random")
+    if isinstance(rnd, dict) and isinstance(rnd.get("samples"), int) and rnd["samples"] > 0:
+        count *= rnd["samples"]
+        parts.append(f"random.samples: {rnd['samples']}")
+    if count > MAX_CASES:
+        raise ConfigError(
+            path,
+            "grid" if grid else ("zip" if zipped else "random.samples"),
+            f"makes {count:.4g} cases ({' x '.join(parts)}); a sweep runs at most {MAX_CASES}",
+        )
 
 
 def _section(path: Path, name: str, table) -> dict:
@@ -304,14 +371,15 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
         raise (errors[0] if len(errors) == 1 else ConfigErrors(errors)) from None
 
 
-def build_case(base: str | Path, params: dict, duration: float | None = None):
+def build_case(base: str | Path, params: dict, duration: float | None = None, base_raw: dict | None = None):
     """The :class:`~armbound.io.build.Setup` of one case: the base gains file with the case's keys,
     and the plant perturbed behind the controller's back (a model-based controller keeps the
-    nominal model)."""
+    nominal model). ``base_raw``: the base file's table as the sweep read it (else the file is
+    read now)."""
     from ..io.build import build
 
     base = Path(base)
-    raw, plant_args = _apply(read_toml(base), params)
+    raw, plant_args = _apply(read_toml(base) if base_raw is None else base_raw, params)
     if duration is not None:
         raw.setdefault("simulation", {})["duration"] = duration
     setup = build(validate_scenario(raw, base), base, meshes_required=False)  # a sweep draws no robot
@@ -320,9 +388,17 @@ def build_case(base: str | Path, params: dict, duration: float | None = None):
     return setup
 
 
-def run_case(base: str, params: dict, duration: float | None = None, window=None, learning_gain: bool = False) -> dict:
+def run_case(
+    base: str,
+    params: dict,
+    duration: float | None = None,
+    window=None,
+    learning_gain: bool = False,
+    base_raw: dict | None = None,
+) -> dict:
     """Run one case and return its row: parameters, status, error and metrics. Never raises for
-    a failing case: the error is in the row (a Dask task that returns)."""
+    a failing case: the error is in the row (a Dask task that returns). ``base_raw``: the base
+    file's table as the sweep read it."""
     from ..io.results import compute_metrics
     from ..sim.simulation import simulate
     from .compare import learning_gain as gain
@@ -331,7 +407,7 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
     start = time.perf_counter()
     row: dict[str, Any] = {"id": Case(params).id, "params": params}
     try:
-        setup = build_case(base, params, duration)
+        setup = build_case(base, params, duration, base_raw)
         result = simulate(setup)
         metrics = compute_metrics(setup, result, window=window)
         row["status"] = "ok" if result.complete else "incomplete"
@@ -376,26 +452,83 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
 # -- the study ----------------------------------------------------------------------------------
 
 
+#: The largest cases.jsonl armbound reads [bytes].
+MAX_LOG_BYTES = 1 << 30
+
+
 def read_log(folder: Path) -> dict[str, dict]:
-    """The rows recorded in ``folder/cases.jsonl`` by id (a truncated last line is ignored)."""
-    rows = {}
+    """The rows recorded in ``folder/cases.jsonl`` by id. A line that is not a case's row (cut
+    short by a kill, or damaged) is skipped: that case runs again."""
+    from ..io.inputs import read_input, why
+
+    rows: dict[str, dict] = {}
     log = folder / "cases.jsonl"
-    if log.is_file():
-        for line in log.read_text().splitlines():
-            try:
-                row = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut short by a kill
+    if not log.exists():
+        return rows
+    try:
+        data = read_input(log, "log", MAX_LOG_BYTES)
+    except OSError as exc:
+        raise InputError(f"{log}: {why(exc)}; give another folder, or --overwrite to start afresh") from None
+    for line in data.decode("utf-8", errors="replace").splitlines():
+        try:
+            row = json.loads(line)
+        except (json.JSONDecodeError, RecursionError):
+            continue  # a line cut short by a kill
+        if (
+            isinstance(row, dict)
+            and isinstance(row.get("id"), str)
+            and isinstance(row.get("params"), dict)
+            and row.get("status") in ("ok", "incomplete", "error")
+            and (row.get("joints") is None or _joints_ok(row["joints"]))
+        ):
             rows[row["id"]] = row
     return rows
 
 
+def _joints_ok(joints) -> bool:
+    keys = ("rms_z1", "max_abs_z1", "peak_abs_torque", "bound_lower", "bound_upper", "effort_limit")
+    return isinstance(joints, list) and all(
+        isinstance(j, dict)
+        and isinstance(j.get("name"), str)
+        and all(j.get(k) is None or _num(j.get(k)) for k in keys)
+        and all(_num(j.get(k)) for k in ("peak_abs_torque", "bound_lower", "bound_upper", "effort_limit"))
+        for j in joints
+    )
+
+
+def repair_log(folder: Path) -> None:
+    """Cut a torn last line of ``folder/cases.jsonl`` (a kill in the middle of an append), so
+    that the next append starts a line of its own instead of being glued to it."""
+    log = folder / "cases.jsonl"
+    try:
+        with open(log, "rb+") as f:
+            size = f.seek(0, os.SEEK_END)
+            if size == 0:
+                return
+            f.seek(size - 1)
+            if f.read(1) == b"\n":
+                return
+            block = min(size, 1 << 20)
+            f.seek(size - block)
+            tail = f.read(block)
+            cut = tail.rfind(b"\n")
+            f.truncate(size - block + cut + 1 if cut >= 0 else (0 if block == size else size))
+    except FileNotFoundError:
+        return
+
+
 def _append(folder: Path, row: dict) -> None:
-    """Append one row to cases.jsonl and push it to disk before going on."""
-    with open(folder / "cases.jsonl", "a", encoding="utf-8") as f:
-        f.write(json.dumps(row, default=float) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
+    """Append one row to cases.jsonl in one write (O_APPEND: the line is whole or absent, and
+    never interleaved with another) and push it to disk before going on."""
+    line = (json.dumps(row, default=float) + "\n").encode()
+    fd = os.open(folder / "cases.jsonl", os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    try:
+        done = os.write(fd, line)
+        while done < len(line):  # a short write (a full disk raises instead)
+            done += os.write(fd, line[done:])
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 #: Seconds to connect to a Dask scheduler and finish its handshake (``--scheduler-timeout``).
@@ -496,26 +629,48 @@ def run_sweep(
     from dask.distributed import as_completed
     from tqdm import tqdm
 
+    from ..io import outdir
+    from ..io.inputs import read_input, why
+
     folder.mkdir(parents=True, exist_ok=True)
     stamp = folder / "sweep.json"
-    fp = sweep.fingerprint()
-    if stamp.is_file():
-        old = json.loads(stamp.read_text())
+    inputs = sweep.inputs()
+    fp = sweep.fingerprint(inputs)
+    if stamp.exists():
+        try:
+            old = json.loads(read_input(stamp, "metrics").decode("utf-8"))
+        except OSError as exc:
+            raise InputError(f"{stamp}: {why(exc)}; give another folder, or --overwrite to start afresh") from None
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            old = None
+        if not isinstance(old, dict) or not isinstance(old.get("fingerprint"), str):
+            raise InputError(
+                f"{stamp}: damaged (not a sweep's record); give another folder, or --overwrite to start afresh"
+            )
         if old.get("fingerprint") != fp:
             raise InputError(
-                f"-o {folder}: holds another sweep ({old.get('sweep_file')}); "
-                "give another folder, or --overwrite to start this one afresh"
+                f"-o {folder}: holds another sweep ({str(old.get('sweep_file'))[:200]}), or its base file, URDF "
+                "or another input has changed since; give another folder, or --overwrite to start this one afresh"
             )
     else:
         _write(
             stamp,
             json.dumps(
-                {"sweep_file": str(sweep.path), "base": str(sweep.base), "fingerprint": fp, "cases": len(sweep.cases)},
+                {
+                    "sweep_file": str(sweep.path),
+                    "base": str(sweep.base),
+                    "fingerprint": fp,
+                    "cases": len(sweep.cases),
+                    "inputs": inputs,
+                },
                 indent=2,
             )
             + "\n",
         )
+        outdir.own(folder, ["sweep.json"], "sweep")
     done = read_log(folder)
+    repair_log(folder)
+    outdir.own(folder, ["cases.jsonl"], "sweep")
     pending = [c for c in sweep.cases if c.id not in done]
     interrupted: BaseException | None = None
     unlogged: OSError | None = None
@@ -536,6 +691,7 @@ def run_sweep(
                     sweep.duration,
                     sweep.window,
                     sweep.learning_gain,
+                    sweep.base_raw or None,
                     key=f"armbound-case-{c.id}",
                     pure=False,
                 ): c
@@ -653,7 +809,10 @@ def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = Tr
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
     w.writerows([["" if v is None else (f"{v:.10g}" if isinstance(v, float) else v) for v in line] for line in table])
+    from ..io import outdir
+
     _write(folder / "sweep.csv", buf.getvalue())
+    outdir.own(folder, ["sweep.csv"], "sweep")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -664,19 +823,21 @@ def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = Tr
         sink = pa.BufferOutputStream()
         pq.write_table(pa.table(cols), sink)
         _write(folder / "sweep.parquet", sink.getvalue().to_pybytes())
+        outdir.own(folder, ["sweep.parquet"], "sweep")
     if figures and rows:
         from ..viz.plots import close, encode, sweep_figures
 
         units = None  # the joints' units label the error and per-joint gains; a swept robot has none
         if not any(k.startswith("robot.") for k in sweep.swept):
             try:
-                units = build_case(sweep.base, {}, sweep.duration).plant.joint_units
+                units = build_case(sweep.base, {}, sweep.duration, sweep.base_raw or None).plant.joint_units
             except Exception:  # noqa: BLE001 - the labels then say "rad or m"
                 units = None
         figs = sweep_figures(sweep.swept, header, table, units)
         try:
             for stem, fig in figs.items():
                 _write(folder / f"{stem}.{figure_format}", encode(fig, figure_format))
+                outdir.own(folder, [f"{stem}.{figure_format}"], "sweep")
         finally:
             for fig in figs.values():
                 close(fig)

@@ -570,6 +570,22 @@ def serve(
             app.listen = bound_listen
             return app
 
+        def setup_zmq(self, url):
+            """meshcat's command socket; an IPv6 host in brackets, with IPv6 on (meshcat
+            writes ``tcp://::1:6000``, which zmq cannot parse)."""
+            import zmq
+            from zmq.eventloop.zmqstream import ZMQStream
+
+            if ":" not in self.host:
+                return super().setup_zmq(url)
+            url = f"tcp://[{self.host}]:{url.rsplit(':', 1)[1]}"
+            sock = self.context.socket(zmq.REP)
+            sock.setsockopt(zmq.IPV6, 1)
+            sock.bind(url)
+            stream = ZMQStream(sock)
+            stream.on_recv(self.handle_zmq)
+            return sock, stream, url
+
     check_host(host)  # before meshcat, which would try and report its ports one by one
     if port is not None:
         _check_port(host, port)  # before meshcat, whose server leaks its socket on failure
@@ -577,6 +593,10 @@ def serve(
         bridge = _Bridge(host=host, port=port)
     except OSError as exc:
         raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
+    except Exception as exc:  # noqa: BLE001 - meshcat raises a plain Exception when no port is free
+        raise ViewerError(f"cannot listen on {host}: {_why(exc)}") from None
+    if ":" in host:  # an IPv6 address in a URL goes in brackets
+        bridge.web_url = f"http://[{host}]:{bridge.fileserver_port}/static/"
     if not is_loopback(host):
         print(
             f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
