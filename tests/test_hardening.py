@@ -104,6 +104,27 @@ CORPUS = {
         "reference.amplitude = [0.1, 0.1]",
         "is not a key of reference.kind = 'waypoints'",
     ],
+    # files outside their roots, damaged inputs, values whose consequences cannot run
+    "urdf_mesh_package_absolute.toml": ["mesh 'package:///etc/passwd'", "'' is not a package name"],
+    "urdf_mesh_url.toml": ["mesh 'https://example.com/arm.stl'", "only package://, file:// and file names"],
+    "urdf_mesh_damaged.toml": ["mesh_damaged.stl: the mesh has no triangles"],
+    "urdf_joint_name_newline.toml": ["joint 'j\\n1' has a name armbound cannot write in one line"],
+    "gains_overflow.toml": ["controller.K1[0] = 1e+308", "cap of 1e+09", "so is controller.mu_plus[0] = 1e+308"],
+    "gains_above_cap.toml": ["controller.K1[0] = 1e+300", "cap of 1e+09"],
+    "network_theta0_huge.toml": ["network.theta0 = 1e+308", "must be within +-1e+12"],
+    "quantization_subnormal.toml": ["simulation.quantization_q = 5e-324", "at least 1e-12"],
+    "noise_huge.toml": ["simulation.noise_q = 1e+300", "at most 1000"],
+    "reference_segment_tiny.toml": ["reference.durations[0] = 1e-300", "the shortest armbound takes is 1e-06 s"],
+    "reference_dwell_huge.toml": ["reference.dwell = [1e+300, 0.0]", "at most 1e+07 s"],
+    "reference_cartesian_too_long.toml": ["reference.durations = [1000000.0]", "armbound solves at most 200000"],
+    "reference_file_text_t.toml": ["trajectory_text_t.npz: not a readable NPZ: t: an array of dtype <U1"],
+    "reference_file_structured_t.toml": ["trajectory_structured_t.npz: not a readable NPZ: t: an array of dtype"],
+    "reference_file_rows_too_close.toml": ["rows 1 and 2 are 1e-12 s apart"],
+    "network_load_nan_centre.toml": ["network.load = 'network_nan_centre.npz'", "centres: not finite"],
+    "network_load_bool_as_text.toml": ["normalize: an array of dtype <U5, expected a bool"],
+    "network_load_float_inputs.toml": ["inputs: an array of dtype float64, expected integers"],
+    "network_load_above_max_nodes.toml": ["has 300 nodes, above network.max_nodes = 100"],
+    "name_too_long_in_bytes.toml": ["is 300 bytes long in UTF-8; at most 200"],
 }
 
 

@@ -379,3 +379,33 @@ def test_stale_locks_do_not_block_overwrite(tmp_path, capsys, content):
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_view_listens_on_an_ipv6_loopback(tmp_path):
+    """``--host ::1``: the page's URL puts the address in brackets, and meshcat's command socket
+    binds it (meshcat alone writes tcp://::1:PORT, which zmq refuses)."""
+    import socket
+
+    try:
+        with socket.socket(socket.AF_INET6) as s:
+            s.bind(("::1", 0))
+    except OSError:
+        pytest.skip("this machine has no IPv6 loopback")
+    out, _ = _run_folder(tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "armbound", "view", str(out), "--host", "::1"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()  # the server prints its URL once it listens
+        assert line.startswith("viewer: open http://[::1]:"), (line, proc.stderr.read() if proc.poll() else "")
+    finally:
+        proc.terminate()
+        try:
+            proc.communicate(timeout=30)  # and close the pipes
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
