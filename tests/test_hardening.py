@@ -132,6 +132,11 @@ def test_every_corpus_file_is_checked():
     assert sorted(p.name for p in BAD.glob("*.toml")) == sorted(CORPUS)
 
 
+def test_the_errors_page_gives_the_corpus_count():
+    text = (Path(__file__).parents[1] / "docs" / "errors.md").read_text()
+    assert f"a corpus of {len(CORPUS)} such gains files" in " ".join(text.split())
+
+
 @pytest.mark.parametrize("name", sorted(CORPUS))
 def test_bad_input(name, tmp_path, capsys):
     path = BAD / name
