@@ -205,7 +205,7 @@ def trajectory_files(draw) -> tuple[str, bytes]:
     q = np.array([[draw(st.sampled_from(_POINTS)) for _ in range(2)] for _ in range(rows)]).reshape(rows, 2)
     if draw(st.booleans()):
         header = draw(st.sampled_from(["t,joint_1,joint_2", "\ufefft,joint_1,joint_2", "t,joint_1", "t,joint_1,x"]))
-        body = "\n".join(",".join(f"{x!r}" for x in (ti, *qi)) for ti, qi in zip(t, q))
+        body = "\n".join(",".join(repr(float(x)) for x in (ti, *qi)) for ti, qi in zip(t, q))
         if draw(st.booleans()):
             body += draw(st.sampled_from(["\n1,a,b", "\n1,2", "\n\x00", ""]))
         return "csv", (header + "\n" + body + "\n").encode()

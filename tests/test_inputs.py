@@ -409,3 +409,27 @@ def test_view_listens_on_an_ipv6_loopback(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.communicate()
+
+
+def test_a_bom_csv_trajectory_reads_and_every_input_is_hashed(tmp_path):
+    """A CSV with a UTF-8 byte order mark (as spreadsheets save one) reads as without it; a run
+    from a trajectory file and a stored network lists both, hashed, in metrics.json."""
+    bad = Path(__file__).parent / "data" / "bad"
+    shutil.copy(bad / "double_pendulum_network.npz", tmp_path / "net.npz")
+    t = np.linspace(0.0, 1.0, 11)
+    rows = "\n".join(f"{x:.17g},{0.1 * np.sin(x):.17g},{0.1 * np.cos(x):.17g}" for x in t)
+    (tmp_path / "ref.csv").write_bytes(b"\xef\xbb\xbf" + f"t,joint_1,joint_2\n{rows}\n".encode())
+    g = tmp_path / "g.toml"
+    g.write_text(
+        f'[robot]\nurdf = "{URDF / "double_pendulum.urdf"}"\n[reference]\nkind = "file"\npath = "ref.csv"\n'
+        '[controller]\nkind = "state_feedback"\nK = [5.0, 5.0]\nK1 = [5.0, 5.0]\n[network]\nload = "net.npz"\n'
+        "[simulation]\nduration = 0.01\n"
+    )
+    out = tmp_path / "out"
+    assert main(["run", str(g), *_RUN, "-o", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    roles = {r["role"]: r for r in m["inputs"]}
+    assert {"gains", "urdf", "reference", "network"} <= set(roles)
+    for role in ("reference", "network"):
+        r = roles[role]
+        assert r["sha256"] == hashlib.sha256(Path(r["path"]).read_bytes()).hexdigest()
