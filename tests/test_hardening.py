@@ -125,6 +125,7 @@ CORPUS = {
     "network_load_float_inputs.toml": ["inputs: an array of dtype float64, expected integers"],
     "network_load_above_max_nodes.toml": ["has 300 nodes, above network.max_nodes = 100"],
     "name_too_long_in_bytes.toml": ["is 300 bytes long in UTF-8; at most 200"],
+    "reference_too_fast.toml": ["reference:", "q_d'' of joint 'joint_1' reaches", "at most 1e+09 rad/s^2"],
 }
 
 

@@ -489,5 +489,30 @@ def check_limits(plant, reference, duration: float, path: Path) -> dict:
                     f"t = {t[k_v]:.4g} s, beyond its velocity limit {vmax:.6g} {unit}/s",
                 )
             )
+    with np.errstate(invalid="ignore", over="ignore"):
+        for i, name in enumerate(names):
+            unit = "m" if plant.joint_units[i] == "m" else "rad"
+            for label, per, a, cap in (
+                ("q_d'", "/s", dq[:, i], MAX_REF_VELOCITY),
+                ("q_d''", "/s^2", ddq[:, i], MAX_REF_ACCELERATION),
+            ):
+                bad = np.flatnonzero(~(np.abs(a) <= cap))
+                if bad.size:
+                    k = int(bad[0])
+                    found.add(
+                        ConfigError(
+                            path,
+                            "reference",
+                            f"{label} of joint {name!r} reaches {a[k]:.3g} {unit}{per} "
+                            f"at t = {t[k]:.4g} s; armbound takes a reference of at most {cap:g} {unit}{per} "
+                            "whatever the URDF's limits",
+                        )
+                    )
+                    break
     found.raise_any()
     return {"peak_velocity": np.abs(dq).max(axis=0).tolist(), "peak_acceleration": np.abs(ddq).max(axis=0).tolist()}
+
+
+#: The fastest reference armbound takes, whatever the URDF's limits: |q_d'| [rad/s] or [m/s]
+#: and |q_d''| [rad/s^2] or [m/s^2].
+MAX_REF_VELOCITY, MAX_REF_ACCELERATION = 1e6, 1e9
