@@ -171,6 +171,7 @@ def compute_metrics(
             if plant.urdf_path
             else None
         ),
+        "inputs": [r.as_dict() for r in getattr(setup, "inputs", [])],
         "gains": gains,
         "reference": reference,
         **({"ee_position_error": ee} if ee is not None else {}),
@@ -262,8 +263,10 @@ def write_run(
     figures: bool = True,
     motion: bool = True,
     figure_format: str = "png",
+    written: list[Path] | None = None,
 ) -> list[Path]:
-    """Write the run folder; returns the files written. Each file is written atomically.
+    """Write the run folder; returns the files written (also appended to ``written`` as they
+    are). Each file is written atomically, and ``metrics.json`` last.
 
     ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
     (png, svg, pdf; another is :class:`ValueError` before anything is written).
@@ -273,7 +276,7 @@ def write_run(
     plots.check_format(figure_format)
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
-    written = []
+    written = [] if written is None else written  # the caller's list: it sees what an interrupt left
 
     arrays = {k: getattr(tr, k) for k in ("t", "q", "dq", "q_d", "dq_d", "z1", "z2", "mu", "theta_norm")}
     if tr.dq_hat is not None:
@@ -293,9 +296,6 @@ def write_run(
     _atomic_write(folder / "timeseries.csv", text.getvalue().encode())
     written.append(folder / "timeseries.csv")
 
-    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2) + "\n").encode())
-    written.append(folder / "metrics.json")
-
     weights = final_weights(setup, result)
     if weights is not None:
         from ..control.netfile import network_bytes
@@ -308,8 +308,8 @@ def write_run(
         )
         written.append(folder / "network.npz")
 
-    if setup.source is not None:
-        _atomic_write(folder / "gains.toml", Path(setup.source).read_bytes())
+    if setup.source_bytes is not None:  # the gains file as it was read, whatever became of it since
+        _atomic_write(folder / "gains.toml", setup.source_bytes)
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:
@@ -352,4 +352,20 @@ def write_run(
                 written.append(folder / "motion.html")
         except viewer.ViewerError as exc:
             print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
+    # last: a folder whose metrics.json says the run is saved holds every other file
+    write_metrics(folder, metrics)
+    written.append(folder / "metrics.json")
     return written
+
+
+def write_metrics(folder: Path, metrics: dict[str, Any]) -> Path:
+    """Write ``metrics.json`` (atomically); returns its path."""
+    _atomic_write(folder / "metrics.json", (json.dumps(metrics, indent=2, default=_plain) + "\n").encode())
+    return folder / "metrics.json"
+
+
+def _plain(value):
+    """JSON for the NumPy scalars a metric may hold."""
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON")
