@@ -162,7 +162,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
         with found:
             _check_limits(plant, q0, path)
     with found:
-        _check_magnitudes(scenario, {"K": K, "K1": K1, "mu_plus": mu_plus, "mu_minus": mu_minus}, path)
+        _check_magnitudes(scenario, {"K": K, "K1": K1, "K0": K0, "mu_plus": mu_plus, "mu_minus": mu_minus}, path)
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
@@ -275,6 +275,8 @@ MAX_THETA0 = 1e12
 #: The finest encoder resolution simulation.quantization_q [rad] or [m] (q / quantization_q must
 #: stay a finite count), and the largest noise_q [rad] or [m].
 MIN_QUANTUM, MAX_NOISE = 1e-12, 1e3
+#: The smallest controller.z1_scale [rad] or [m].
+MIN_Z1_SCALE = 1e-6
 
 
 def _check_magnitudes(scenario: Scenario, values: dict, path: Path) -> None:
@@ -300,12 +302,25 @@ def _check_magnitudes(scenario: Scenario, values: dict, path: Path) -> None:
                 path,
                 key,
                 f"is beyond armbound's cap of {MAX_GAIN:g} for gains and torque budgets (the torque "
-                "bound 1 + K1 + |mu| must stay a torque double precision can integrate)"
+                "bound K0 + K1 + |mu| must stay a torque double precision can integrate)"
                 + (" (chosen by the gain rule or from the effort limits)" if chosen else "")
                 + (f"; so is {also}" if also else ""),
                 value,
             )
         )
+    scales = scenario.controller.z1_scale
+    if scales is not None:
+        small = [i for i, x in enumerate(scales) if not x >= MIN_Z1_SCALE]
+        if small:
+            found.add(
+                ConfigError(
+                    path,
+                    f"controller.z1_scale[{small[0]}]",
+                    f"must be at least {MIN_Z1_SCALE:g} rad or m (K0 / z1_scale is a stiffness double precision "
+                    "must hold)",
+                    scales[small[0]],
+                )
+            )
     net = scenario.network
     if net is not None and scenario.controller.kind != "model_based" and not abs(net.theta0) <= MAX_THETA0:
         found.add(
