@@ -147,3 +147,47 @@ def test_the_z2_loop_limit_on_dt_k1_over_m(velocity, delay, limit):
         stable = analyse(1.0, 1e-3, 1e-9, mid * 1e3, 1e-9, delay, velocity).radius < 1.0
         lo, hi = (mid, hi) if stable else (lo, mid)
     assert lo == pytest.approx(limit, abs=1e-3)
+
+
+def _simulate(text: str, tmp_path, name: str, duration: float):
+    from armbound import load
+    from armbound.sim.simulation import simulate
+
+    f = tmp_path / f"{name}.toml"
+    f.write_text(text)
+    s = load(f)
+    return s, simulate(s, duration)
+
+
+def test_a_light_arm_at_1khz_with_delay(tmp_path):
+    """The SO-101 (a 0.5 kg arm: shoulder_lift meets 1.2e-3 kg m^2) at 1 kHz with filtered encoder
+    differences, noise, quantisation and one sample of delay. init's continuous file made sampled
+    by hand leaves its envelope within 1 s, and the rule warns first; init --mode sampled refuses
+    1 kHz, naming the joint and a faster rate; at that rate its file holds for 1 s inside the
+    bounds, with high-frequency torque under 5 % of each half-range and no warning."""
+    import re
+
+    from armbound.errors import StarterError
+    from armbound.io.starter import gains_file
+    from armbound.sim.rates import check_rates
+
+    sim = (
+        'output_dt = 0.001\nmode = "sampled"\ncontrol_rate = 1000\nvelocity = "difference"\n'
+        "noise_q = 1e-4\nquantization_q = 4.79e-5\ndelay_samples = 1\n"
+    )
+    before = gains_file("so101", out=tmp_path / "a.toml").replace("output_dt = 0.01   # [s]", sim)
+    s, r = _simulate(before, tmp_path, "a", 1.0)
+    assert check_rates(s), "the rule stayed silent"
+    assert not r.complete, "the continuous gains held at 1 kHz with delay"
+    with pytest.raises(StarterError, match=r"too light for that rate; give --control-rate (\d+)") as err:
+        gains_file("so101", mode="sampled", control_rate=1000, velocity="difference", delay=1)
+    rate = float(re.search(r"--control-rate ([\d.e+]+)", str(err.value)).group(1))
+    assert 1000 < rate <= 2000
+    after = gains_file("so101", out=tmp_path / "b.toml", mode="sampled", control_rate=rate, delay=1, duration=1.0)
+    s, r = _simulate(after, tmp_path, "b", 1.0)
+    assert check_rates(s) == []
+    assert r.complete, r.message
+    tr = r.trajectory
+    assert np.all(tr.mu >= r.torque_lower) and np.all(tr.mu <= r.torque_upper)
+    hf = high_frequency_fraction(tr.t, tr.mu, r.torque_lower, r.torque_upper, settle=0.3)
+    assert np.all(hf < 0.05), hf
