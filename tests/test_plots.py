@@ -238,7 +238,7 @@ def _rows(swept: list[str], values: list[tuple], failed: int | None = None) -> l
 
 
 def test_sweep_figures_label_keys_with_names_and_units():
-    swept = ["controller.K1[0:3]", "plant.payload"]
+    swept = ["controller.K1[0:3]", "plant.payload.mass"]
     header, table = table_rows(
         _sweep(swept), _rows(swept, [(a, b) for a in (20.0, 40.0) for b in (0.0, 1.0)], failed=3)
     )
@@ -263,7 +263,7 @@ def test_parameter_labels():
     assert label("controller.K1[0:3]", ["rad", "rad", "m", "rad"]).endswith("joints 1–3 [N m or N]")
     assert label("controller.K1[2]", ["rad", "rad", "m"]).endswith("joint 3 [N]")
     assert label("controller.mu_plus") == r"$\mu^+$ [N m]"
-    assert label("plant.friction", ["m"]) == "viscous friction [N s/m]"
+    assert label("plant.friction.viscous", ["m"]) == "viscous friction [N s/m]"
     assert label("reference.omega") == r"reference frequency $\omega$ [rad/s]"
     assert label("observer.rho") == r"observer $\rho$ [s]" and label("simulation.control_rate") == "control rate [Hz]"
     assert label("network.gamma") == r"adaptation gain $\gamma$ [-]"
@@ -271,7 +271,7 @@ def test_parameter_labels():
 
 
 def test_write_table_svg(tmp_path):
-    swept = ["controller.K1[0]", "plant.payload"]
+    swept = ["controller.K1[0]", "plant.payload.mass"]
     rows = _rows(swept, [(a, b) for a in (5.0, 15.0) for b in (0.0, 0.5)])
     write_table(_sweep(swept), rows, tmp_path, figure_format="svg")
     for stem in ("sweep", "sweep_heatmap"):

@@ -32,9 +32,9 @@ def _sweep_file(tmp_path: Path, body: str, duration: float = 0.4) -> Path:
 def test_sweep_on_a_dask_cluster_matches_the_cases_run_one_by_one(tmp_path):
     """Four cases on a local cluster of two worker processes over loopback give the same
     metrics, to the last bit, as run_case called in this process."""
-    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0, 15.0]\n"plant.payload" = [0.0, 0.5]\n')
+    path = _sweep_file(tmp_path, '[grid]\n"controller.K1[0]" = [5.0, 15.0]\n"plant.payload.mass" = [0.0, 0.5]\n')
     sweep = load_sweep(path)
-    assert len(sweep.cases) == 4 and sweep.swept == ["controller.K1[0]", "plant.payload"]
+    assert len(sweep.cases) == 4 and sweep.swept == ["controller.K1[0]", "plant.payload.mass"]
     rows = run_sweep(sweep, tmp_path / "out", workers=2, progress=False, figures=True)
     assert [r["status"] for r in rows] == ["ok"] * 4
     for case, row in zip(sweep.cases, rows):
@@ -43,7 +43,7 @@ def test_sweep_on_a_dask_cluster_matches_the_cases_run_one_by_one(tmp_path):
         assert [j["rms_z1"] for j in row["joints"]] == [j["rms_z1"] for j in alone["joints"]]
         assert [j["peak_abs_torque"] for j in row["joints"]] == [j["peak_abs_torque"] for j in alone["joints"]]
     table = (tmp_path / "out" / "sweep.csv").read_text().splitlines()
-    assert table[0].startswith("id,controller.K1[0],plant.payload,status,error,wall_s,worst_rms_z1")
+    assert table[0].startswith("id,controller.K1[0],plant.payload.mass,status,error,wall_s,worst_rms_z1")
     assert len(table) == 5
     assert (tmp_path / "out" / "sweep.png").is_file() and (tmp_path / "out" / "sweep_heatmap.png").is_file()
     pq = pytest.importorskip("pyarrow.parquet")
@@ -57,7 +57,7 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
 
     from dask.distributed import LocalCluster
 
-    path = _sweep_file(tmp_path, '[zip]\n"plant.friction" = [0.0, 0.5]\n')
+    path = _sweep_file(tmp_path, '[zip]\n"plant.friction.viscous" = [0.0, 0.5]\n')
     sweep = load_sweep(path)
     with LocalCluster(
         n_workers=1,
@@ -159,12 +159,18 @@ def test_perturbations_the_controller_does_not_see():
     [
         ('[grid]\n"controller.Kx" = [1.0]\n', "controller.Kx"),
         ('[grid]\n"controller.K1" = [-1.0]\n', "controller.K1 = -1.0"),
-        ('[grid]\n"plant.payload" = [-2.0]\n', "plant.payload = -2.0: must be a mass >= 0 [kg]"),
-        ('[grid]\n"plant.gravity" = [1.0]\n', "plant.gravity = 1.0: unknown plant perturbation"),
+        (
+            '[grid]\n"plant.payload.mass" = [-2.0]\n',
+            "plant.payload.mass = -2.0: Input should be greater than or equal to 0",
+        ),
+        ('[grid]\n"plant.gravity" = [1.0]\n', "plant.gravity = 1.0: unknown key"),
         ('[grid]\n"controller.K1[7]" = [1.0]\n', "controller.K1[7]: is not a key of the base gains file, or its index"),
-        ('[zip]\n"controller.K1[0]" = [1.0, 2.0]\n"plant.payload" = [1.0]\n', "zip: lists must have one length"),
+        ('[zip]\n"controller.K1[0]" = [1.0, 2.0]\n"plant.payload.mass" = [1.0]\n', "zip: lists must have one length"),
         ("[random]\nsamples = 0\n", "random.samples = 0"),
-        ('[random]\nsamples = 4\n"plant.payload" = { uniform = [2.0, 1.0] }\n', "random.plant.payload.uniform"),
+        (
+            '[random]\nsamples = 4\n"plant.payload.mass" = { uniform = [2.0, 1.0] }\n',
+            "random.plant.payload.mass.uniform",
+        ),
         ("speed = 3\n", "speed = 3: unknown key"),
     ],
 )

@@ -52,6 +52,14 @@ class Setup:
     reference_peaks: dict | None = None
     """``peak_velocity`` and ``peak_acceleration`` of the reference per joint, from the
     pre-run limit check."""
+    nominal_plant: PinocchioPlant | None = None
+    """The URDF's model, when ``plant`` (what the simulation integrates) differs from it (a
+    gains file's ``[plant]``): what the controllers and the rules were given."""
+
+    @property
+    def nominal(self) -> PinocchioPlant:
+        """The model the controllers know: the URDF's (``plant`` itself without a mismatch)."""
+        return self.nominal_plant if self.nominal_plant is not None else self.plant
 
 
 def setup_from_parts(
@@ -143,6 +151,12 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         assert q0 is not None
         with found:
             _check_limits(plant, q0, path)
+    simulated = None
+    if scenario.plant is not None:
+        from ..sim.mismatch import simulated_plant
+
+        with found:
+            simulated = simulated_plant(plant, scenario.plant, path)
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
@@ -190,7 +204,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     return Setup(
         scenario.name or path.stem,
         path,
-        plant,
+        simulated if simulated is not None else plant,
         controller,
         q0,
         dq0,
@@ -198,6 +212,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         layout,
         chosen,
         reference_peaks,
+        plant if simulated is not None else None,
     )
 
 

@@ -252,6 +252,56 @@ class SimulationSection(_Section):
     velocity limit (none where the URDF gives none)"""
 
 
+PerJoint = NonNeg | list[NonNeg]
+
+
+class PayloadSection(_Section):
+    mass: NonNeg
+    """[kg]"""
+    frame: str | None = None
+    """The URDF frame (a link or a joint) the payload is fixed to; absent: the last frame of the
+    chain (the end effector or the flange)."""
+    offset: Annotated[Vec, Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
+    """[m] its centre of mass [x, y, z] in the frame."""
+    inertia: Annotated[Vec, Field(min_length=6, max_length=6)] | None = None
+    """[kg m^2] its rotational inertia about its centre of mass in the frame's axes, [ixx, ixy,
+    ixz, iyy, iyz, izz] (the URDF's order); absent: a point mass."""
+
+
+class FrictionSection(_Section):
+    viscous: PerJoint | None = None
+    """b [N m s/rad] or [N s/m], one value for every joint or one per joint: the joint feels
+    -b q'."""
+    coulomb: PerJoint | None = None
+    """c [N m] or [N], one value or one per joint: the joint feels -c tanh(q' / smoothing), a
+    smoothed -c sign(q')."""
+    smoothing: Pos = 0.05
+    """v_s [rad/s] or [m/s]: the velocity over which the Coulomb term turns (76 % of c at
+    q' = v_s, 96 % at 2 v_s)."""
+
+
+class PlantSection(_Section):
+    payload: PayloadSection | None = None
+    """A rigid body fixed to a frame of the robot."""
+    mass_scale: Pos | dict[str, Pos] = 1.0
+    """Factor on the links' masses and inertias: one number for every link, or a table of link
+    names (the links left out keep 1)."""
+    inertia_scale: Pos | dict[str, Pos] = 1.0
+    """Further factor on the links' rotational inertias about their centres of mass (the masses
+    stay): one number, or per link by name."""
+    friction: FrictionSection | None = None
+    """Joint friction, viscous and Coulomb."""
+    damping: PerJoint | None = None
+    """[N m s/rad] or [N s/m], one value or one per joint: more viscous damping, added to
+    friction.viscous (the URDF's <dynamics damping>, which Pinocchio's model leaves out)."""
+    armature: PerJoint | None = None
+    """[kg m^2] or [kg], one value or one per joint: rotor inertia reflected through the gear,
+    added to M's diagonal."""
+    torque_scale: Annotated[float, Field(gt=0, le=10)] | list[Annotated[float, Field(gt=0, le=10)]] | None = None
+    """One value or one per joint: the actuator's gain error; the joint receives torque_scale x
+    the commanded torque."""
+
+
 class Scenario(_Section):
     """A validated gains file."""
 
@@ -264,6 +314,8 @@ class Scenario(_Section):
     network: NetworkSection | None = None
     observer: ObserverSection | None = None
     simulation: SimulationSection
+    plant: PlantSection | None = None
+    """The simulated robot's differences from its URDF, which no controller sees."""
 
 
 def _key(loc: tuple[Any, ...]) -> str:
@@ -583,6 +635,17 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
             vectors["observer.rho"] = s.observer.rho
         vectors["observer.pi1"] = s.observer.pi1
         vectors["observer.pi2"] = s.observer.pi2
+    p = s.plant
+    if p is not None:
+        fr = p.friction
+        for key, v in (
+            ("plant.damping", p.damping),
+            ("plant.armature", p.armature),
+            ("plant.torque_scale", p.torque_scale),
+            ("plant.friction.viscous", None if fr is None else fr.viscous),
+            ("plant.friction.coulomb", None if fr is None else fr.coulomb),
+        ):
+            vectors[key] = v if isinstance(v, list) else None
     wrong = [
         ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
         for key, v in vectors.items()

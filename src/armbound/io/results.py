@@ -138,6 +138,7 @@ def compute_metrics(
             else None
         ),
         "gains": gains,
+        "plant": {"as_urdf": not plant.mismatch, **plant.mismatch},
         "reference": reference,
         **({"ee_position_error": ee} if ee is not None else {}),
         "network": network,

@@ -104,6 +104,13 @@ SECTION_NOTES = {
     "[method.md](method.md#sampled-data-mode). Before the run armbound also budgets "
     "what the values imply: at most 2 GiB of output samples and at most 1e8 steps "
     "forced by `max_step` or control periods ([errors.md](errors.md)).",
+    "plant": "Optional. How the simulated robot differs from its URDF: a payload, scaled link "
+    "masses and inertias, joint friction, damping, armature and actuator gains. The URDF stays "
+    "the nominal model: the controllers (the model-based ones included), the gain and rate "
+    "rules and `armbound init` see it alone. Every engine integrates the same plant and the "
+    "implicit engine's Jacobian includes the friction's slope; metrics.json records the plant "
+    "that ran under `plant`. [Sweeps](sweeps.md) vary these keys like any other "
+    "(`plant.payload.mass`).",
 }
 
 #: Sentences added to a key's description: rules checked across keys, and what a docstring
@@ -161,6 +168,10 @@ KEY_NOTES = {
     "simulation.seed": "The same seed gives the same run.",
     "simulation.noise_q": "The noise is Gaussian.",
     "simulation.velocity_cap": "It catches a blow-up; it is not a safety limit.",
+    "plant.payload.frame": "A frame fixed to the base is an error.",
+    "plant.friction.smoothing": "The smoothing keeps the dynamics differentiable: the implicit engine's "
+    "Jacobian gets the slope c / v_s at rest, and a smaller v_s makes the run stiffer.",
+    "plant.mass_scale": "A link name the URDF does not have is an error.",
 }
 
 
@@ -229,7 +240,7 @@ def _bounds(items: list) -> str:
     if lengths != [None, None]:
         a, b = lengths
         text += (
-            f", {a} to {b} entries"
+            (f", {a} entries" if a == b else f", {a} to {b} entries")
             if a is not None and b is not None
             else (f", at least {a} entries" if a is not None else f", at most {b} entries")
         )
@@ -280,8 +291,11 @@ def _type(tp: Any, per_joint: bool = False) -> str:
         if typing.get_origin(item) is Literal:
             return "list of " + inner
         return "list of " + _plural(inner)
+    if origin is dict:
+        _, item = typing.get_args(tp)
+        return "table of " + _plural(_type(item)) + " by link name"
     if isinstance(tp, type) and issubclass(tp, BaseModel):
-        return "section"
+        return "table (keys below)"
     return _NAMES.get(tp, getattr(tp, "__name__", str(tp)))
 
 
@@ -392,6 +406,10 @@ def _check_notes() -> None:
             keys |= {k for k, f in config.Scenario.model_fields.items() if _section_model(f.annotation) is None}
         else:
             keys |= {f"{name}.{k}" for k in model.model_fields}
+            for k, f in model.model_fields.items():
+                sub = _section_model(f.annotation)
+                if sub is not None:
+                    keys |= {f"{name}.{k}.{kk}" for kk in sub.model_fields}
     for key in KEY_NOTES:
         if key not in keys:
             raise KeyError(f"KEY_NOTES names {key!r}, which is not a key of the schema")
@@ -413,6 +431,9 @@ def _table(section: str, fields: dict, docs: dict[str, str], per_joint: set[str]
         text = _join(field.description or "", docs.get(key, ""), KEY_NOTES.get(dotted, ""))
         kind = _type(field.annotation, per_joint=dotted in per_joint) + _bounds(_constraints(field.metadata))
         lines.append(f"| `{dotted}` | {_cell(kind)} | {_cell(_default(field))} | {_cell(text)} |")
+        sub = _section_model(field.annotation)
+        if sub is not None:  # a table inside the section: its keys, dotted
+            lines.extend(_table(dotted, dict(sub.model_fields), _docstrings(sub), per_joint).splitlines()[2:])
     return "\n".join(lines)
 
 

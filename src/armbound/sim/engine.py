@@ -54,10 +54,11 @@ class Sample(NamedTuple):
 
 def _aba_of(plant):
     """Pinocchio's ABA bound to the plant's model and data (one call less per stage); the
-    plant's own method when it has joint friction."""
+    plant's own method when the joints feel more than the commanded torque (friction, an
+    actuator gain)."""
     import pinocchio as pin
 
-    if getattr(plant, "friction", None) is not None:
+    if getattr(plant, "has_joint_terms", getattr(plant, "friction", None) is not None):
         return plant.forward_dynamics
     model, data = plant.model, plant.data
     return lambda q, v, tau: pin.aba(model, data, q, v, tau)

@@ -72,11 +72,10 @@ class RosenbrockNN:
         d = sel.shape[0]
         fshape = net._levels.shape if grid else (1, 1)
         S = ros.STAGES
-        fric = getattr(plant, "friction", None)
         values: dict[str, Any] = nn_arrays(controller, q0, dq0, horizon)  # the kernels' arguments by name
         values.update(
             cols=cols,
-            fric=np.zeros(n) if fric is None else np.asarray(fric, float),
+            fric=np.zeros(n),  # the joint terms' slope is in dq_dv (jacobian), not here
             BV=np.zeros((nb, ell)),
             FS=np.zeros((S + 1, *fshape)),
             GC=np.zeros((max(nc, 1), *fshape)),
@@ -111,7 +110,12 @@ class RosenbrockNN:
         self.YS, self.ddq = values["YS"], values["ddq"]
         self.rho, self.lam = values["rho"], values["lambda1"]
         model, data = plant.model, plant.data
-        self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
+        self._plant = plant
+        self._joint_terms = bool(getattr(plant, "has_joint_terms", False))
+        if self._joint_terms:
+            self._aba = plant.forward_dynamics
+        else:
+            self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
         self._derivatives = lambda q, v, tau: pin.computeABADerivatives(model, data, q, v, tau)
         self._data = data
         self.ddq0 = np.zeros(n)
@@ -127,9 +131,15 @@ class RosenbrockNN:
         n = self.n
         ros.ros_jacobian(self.work, t)
         q, v = self.yf[:n], self.yf[n : 2 * n]
-        tau = self.tau - self.fric * v if self.fric.any() else self.tau
+        p = self._plant
+        tau = p.joint_torque(v, self.tau) if self._joint_terms else self.tau
         self.dq_dq, self.dq_dv, self.minv = self._derivatives(q, v, tau)
         self.ddq0[:] = self._data.ddq
+        if self._joint_terms:
+            # q'' = ABA(q, v, s tau - f(v)): d/dv gains -M^-1 diag(f'(v)), d/dtau is M^-1 diag(s)
+            minv = np.array(self.minv)
+            self.dq_dv = self.dq_dv - minv * p.joint_damping(v)[None, :]
+            self.minv = minv * p.torque_scale[None, :] if p.torque_scale is not None else minv
         self.njev += 1
         self.nfev += 1
 
@@ -198,12 +208,10 @@ class RosenbrockNN:
         n, w = self.n, self.work
         if not ros.ros_prepare(w, t, h, self.ddq0, self.dq_dq, self.dq_dv, self.minv):
             return math.inf
-        aba, fric, tau, YS, ddq = self._aba, self.fric, self.tau, self.YS, self.ddq
-        has_fric = fric.any()
+        aba, tau, YS, ddq = self._aba, self.tau, self.YS, self.ddq
         stage = ros.ros_stage
         for i in range(1, ros.STAGES):
-            v = YS[i, n : 2 * n]
-            ddq[:] = aba(YS[i, :n], v, tau - fric * v if has_fric else tau)
+            ddq[:] = aba(YS[i, :n], YS[i, n : 2 * n], tau)
             stage(w, i, t, h, ddq)
         self.nfev += ros.STAGES - 1
         return ros.ros_error(w, self._rtol, self._atol)

@@ -158,6 +158,20 @@ class PinocchioPlant:
         self.locked_joints: list[str] = []
         #: Viscous joint friction b [N m s/rad] / [N s/m]: the joints feel -b q' (``None``: none).
         self.friction: np.ndarray | None = None
+        #: Coulomb friction c [N m] / [N], smoothed: the joints feel -c tanh(q' / v_s) with v_s =
+        #: :attr:`coulomb_smoothing` [rad/s] / [m/s] (``None``: none).
+        self.coulomb: np.ndarray | None = None
+        self.coulomb_smoothing = 0.05
+        #: Actuator gain s per joint: the joints receive s tau of the commanded tau (``None``: 1).
+        self.torque_scale: np.ndarray | None = None
+        #: What makes this plant differ from its URDF (the resolved ``[plant]`` section; empty:
+        #: the URDF's own dynamics), for the results.
+        self.mismatch: dict = {}
+        # the URDF text given to Pinocchio and what from_urdf did after it, to rebuild the model
+        # with other link inertias (armbound.sim.mismatch)
+        self._xml: str | None = None
+        self._unbounded: list[str] = []
+        self._reduced: list[str] = []
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         self.effort_limit = np.array(model.effortLimit, dtype=float)
         self.lower = np.array(model.lowerPositionLimit, dtype=float)
@@ -265,19 +279,68 @@ class PinocchioPlant:
         plant.package_dirs = [str(Path(d).resolve()) for d in package_dirs]
         plant.locked_joints = [*locked_joints, *followers]
         plant.continuous = np.array([name in continuous for name in plant.joint_names], dtype=bool)
+        plant._xml, plant._unbounded, plant._reduced = xml, [*continuous, *degenerate], plant.locked_joints
         return plant
+
+    def model_from_xml(self, xml: str) -> pin.Model:
+        """The model of another URDF text of this robot (the same joints; other inertias), built
+        the way :meth:`from_urdf` built this one's: continuous joints unbounded, the same joints
+        locked."""
+        model = pin.buildModelFromXML(xml)
+        unbound_continuous(model, self._unbounded)
+        if self._reduced:
+            model = _reduce(model, self._reduced, self.source, "robot.locked_joints")
+        return model
 
     @property
     def n(self) -> int:
         """Number of joints."""
         return self.model.nv
 
-    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``q'' = M^-1 (tau - b q' - C q' - G)`` by the articulated-body algorithm (``b``:
-        :attr:`friction`, zero unless set)."""
+    @property
+    def has_joint_terms(self) -> bool:
+        """Whether the joints feel more than the commanded torque: friction or an actuator gain."""
+        return self.friction is not None or self.coulomb is not None or self.torque_scale is not None
+
+    def joint_torque(self, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """What the joints receive for the commanded ``tau`` [N m] / [N] at velocity ``dq``:
+        ``s tau - b q' - c tanh(q' / v_s)`` (:attr:`torque_scale`, :attr:`friction`,
+        :attr:`coulomb`, :attr:`coulomb_smoothing`; each absent term is left out)."""
+        if self.torque_scale is not None:
+            tau = self.torque_scale * tau
         if self.friction is not None:
             tau = tau - self.friction * dq
+        if self.coulomb is not None:
+            tau = tau - self.coulomb * np.tanh(dq / self.coulomb_smoothing)
+        return tau
+
+    def joint_damping(self, dq: np.ndarray) -> np.ndarray:
+        """``-d joint_torque / d q'`` per joint, ``b + (c / v_s) (1 - tanh^2(q' / v_s))``
+        [N m s/rad] / [N s/m] (zeros without friction)."""
+        out = np.zeros(self.n) if self.friction is None else np.array(self.friction, dtype=float)
+        if self.coulomb is not None:
+            out = out + self.coulomb / self.coulomb_smoothing * (1.0 - np.tanh(dq / self.coulomb_smoothing) ** 2)
+        return out
+
+    def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """``q'' = M^-1 (joint_torque(q', tau) - C q' - G)`` by the articulated-body algorithm
+        (:meth:`joint_torque`: the commanded torque itself unless friction or an actuator gain
+        is set; M includes the model's armature)."""
+        if self.has_joint_terms:
+            tau = self.joint_torque(dq, tau)
         return pin.aba(self.model, self.data, q, dq, tau)
+
+    def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
+        """The commanded torque [N m] / [N] that gives ``ddq`` at ``(q, dq)``: the inverse of
+        :meth:`forward_dynamics`."""
+        tau = self.mass_matrix(q) @ ddq + self.coriolis_matrix(q, dq) @ dq + self.gravity(q)
+        if self.friction is not None:
+            tau = tau + self.friction * dq
+        if self.coulomb is not None:
+            tau = tau + self.coulomb * np.tanh(dq / self.coulomb_smoothing)
+        if self.torque_scale is not None:
+            tau = tau / self.torque_scale
+        return tau
 
     def perturbed(
         self, mass_scale: float = 1.0, inertia_scale: float = 1.0, payload: float = 0.0, friction=None
@@ -297,10 +360,17 @@ class PinocchioPlant:
         plant = type(self)(model, source=self.source)
         plant.urdf_path, plant.package_dirs, plant.locked_joints = self.urdf_path, self.package_dirs, self.locked_joints
         plant.continuous = self.continuous.copy()
+        plant._xml, plant._unbounded, plant._reduced = self._xml, self._unbounded, self._reduced
         plant.warnings = list(getattr(self, "warnings", []))
         if friction is not None:
             b = np.broadcast_to(np.asarray(friction, dtype=float), (plant.n,)).copy()
             plant.friction = b if np.any(b) else None
+        plant.mismatch = {
+            "mass_scale": float(mass_scale),
+            "inertia_scale": float(inertia_scale),
+            "payload_kg": float(payload),
+            "viscous": None if plant.friction is None else plant.friction.tolist(),
+        }
         return plant
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:

@@ -177,7 +177,7 @@ def _span(reference, duration: float, samples: int) -> np.ndarray:
 
 def check_rates(setup) -> list[RateViolation]:
     """The joints of ``setup`` that break a rule (empty when all fit)."""
-    c, plant, sim = setup.controller, setup.plant, setup.simulation
+    c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
     k1 = c.gains.K1

@@ -29,8 +29,9 @@ Figures of merit, with RMS_j the per-joint RMS of z1, geometric means over the j
   worth without any adaptation;
 * ``approximation_error``, per joint: the relative RMS error, along the reference over the
   continuation, of the learned term ``B tanh(B^-1 theta_hat^T phi(Z_d))`` against the ideal
-  ``f_d = M(q_d) q_d'' + C(q_d, q_d') q_d' + G(q_d)`` from Pinocchio (the comparison may use the
-  model; the controller never does). A joint whose f_d leaves its budget (mu^-, mu^+) cannot be
+  ``f_d = M(q_d) q_d'' + C(q_d, q_d') q_d' + G(q_d)`` of the simulated plant from Pinocchio, its
+  friction added and divided by its actuator gain when a gains file's ``[plant]`` sets them (the
+  comparison may use the model; the controller never does). A joint whose f_d leaves its budget (mu^-, mu^+) cannot be
   matched and is reported as saturated;
 * ``model_gap`` = RMS(nn) / RMS(model_based) over the window.
 """
@@ -141,7 +142,7 @@ def variant(
     if name == "nn":
         return setup if isinstance(c, StateFeedbackNN) else None
     if name == "model_based":
-        mb = ModelBasedController(c.gains, c.reference, model=setup.plant)
+        mb = ModelBasedController(c.gains, c.reference, model=setup.nominal)
         return dataclasses.replace(setup, name=f"{setup.name}-model_based", controller=mb)
     if name == "off":
         if isinstance(c, StateFeedbackNN):
@@ -195,7 +196,7 @@ def approximation(setup: Setup, theta: np.ndarray, t0: float, length: float) -> 
     f_d = np.empty_like(learned)
     for k, tk in enumerate(t):
         r = c.reference(float(tk))
-        f_d[k] = plant.mass_matrix(r.q) @ r.ddq + plant.coriolis_matrix(r.q, r.dq) @ r.dq + plant.gravity(r.q)
+        f_d[k] = plant.inverse_dynamics(r.q, r.dq, r.ddq)
     rms_f = np.sqrt(np.mean(f_d**2, axis=0))
     err = np.sqrt(np.mean((learned - f_d) ** 2, axis=0)) / np.where(rms_f > 0, rms_f, np.nan)
     sat = (f_d.max(axis=0) >= g.mu_plus) | (f_d.min(axis=0) <= g.mu_minus)

@@ -8,7 +8,7 @@ A sweep file (TOML) names a base gains file and the parameters to vary::
 
     [grid]                             # every combination (the cartesian product)
     "controller.K1[0:3]" = [20.0, 40.0, 60.0] # entries 0 to 2; a bare key gives every joint
-    "plant.payload" = [0.0, 1.0, 2.0]         # [kg] at the end effector
+    "plant.payload.mass" = [0.0, 1.0, 2.0]    # [kg] at the end effector
 
     [zip]                              # lists of one length, varied together
     "reference.omega" = [[1.0, 1.0, 1.0, 1.0, 1.0, 1.0], [2.0, 2.0, 2.0, 2.0, 2.0, 2.0]]
@@ -19,10 +19,9 @@ A sweep file (TOML) names a base gains file and the parameters to vary::
     "plant.mass_scale" = { uniform = [0.8, 1.2] }
 
 The cases are the product of the three parts (a missing part counts once). Any key of a gains
-file can vary, and so can the plant perturbations that the controller does not see:
-``plant.mass_scale`` and ``plant.inertia_scale`` (factors on every link), ``plant.payload`` [kg]
-and ``plant.friction`` (viscous, [N m s/rad] or [N s/m]). Measurement noise is the gains file's
-``simulation.noise_q`` (sampled mode).
+file can vary, the ``[plant]`` keys that the controller does not see among them
+(``plant.payload.mass`` [kg], ``plant.mass_scale``, ``plant.friction.viscous``, ...; see
+docs/gains.md). Measurement noise is the gains file's ``simulation.noise_q`` (sampled mode).
 
 Cases run as Dask tasks, on a local cluster of one process per core by default or on an
 existing Dask scheduler: the same code path. Each finished case is appended to ``cases.jsonl``
@@ -51,16 +50,6 @@ import numpy as np
 from ..errors import ConfigError, ConfigErrors, InputError, SweepInterrupted
 from ..io.config import read_toml, validate_scenario
 
-#: Plant perturbations (not gains-file keys): name -> (check, what it must be).
-PLANT_KEYS = {
-    "plant.mass_scale": (lambda v: _num(v) and v > 0, "a number > 0"),
-    "plant.inertia_scale": (lambda v: _num(v) and v > 0, "a number > 0"),
-    "plant.payload": (lambda v: _num(v) and v >= 0, "a mass >= 0 [kg]"),
-    "plant.friction": (
-        lambda v: (_num(v) and v >= 0) or (isinstance(v, list) and all(_num(x) and x >= 0 for x in v)),
-        "a coefficient >= 0, or one per joint",
-    ),
-}
 _TOP = {"base", "name", "duration", "window", "learning_gain", "grid", "zip", "random"}
 _DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 _INDEXED = re.compile(r"(\w+)\[(\d+)(:)?(\d+)?\]")
@@ -237,14 +226,10 @@ def _random(path: Path, table) -> list[dict]:
     return [{k: draws[k][i] for k in keys} for i in range(samples)] if keys else [{}]
 
 
-def _apply(base_raw: dict, params: dict) -> tuple[dict, dict]:
-    """The gains-file table with the case's gains keys set, and the plant perturbations."""
+def _apply(base_raw: dict, params: dict) -> dict:
+    """The gains-file table with the case's keys set."""
     raw = copy.deepcopy(base_raw)
-    plant = {}
     for key, value in params.items():
-        if key.startswith("plant."):
-            plant[key.split(".", 1)[1]] = value
-            continue
         *sections, leaf = key.split(".")
         node = raw
         for s in sections:
@@ -268,19 +253,12 @@ def _apply(base_raw: dict, params: dict) -> tuple[dict, dict]:
         old = node.get(leaf)
         # a scalar for a per-joint vector goes to every joint
         node[leaf] = [value] * len(old) if isinstance(old, list) and _num(value) else value
-    return raw, plant
+    return raw
 
 
 def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
-    for key, value in case.params.items():
-        if key.startswith("plant."):
-            if key not in PLANT_KEYS:
-                raise ConfigError(sweep.path, key, f"unknown plant perturbation; known: {', '.join(PLANT_KEYS)}", value)
-            ok, what = PLANT_KEYS[key]
-            if not ok(value):
-                raise ConfigError(sweep.path, key, f"must be {what}", value)
     try:
-        raw, _ = _apply(base_raw, case.params)
+        raw = _apply(base_raw, case.params)
     except KeyError as exc:
         raise ConfigError(
             sweep.path, str(exc.args[0]), "is not a key of the base gains file, or its index is out of range"
@@ -305,19 +283,15 @@ def _validate_case(sweep: Sweep, base_raw: dict, case: Case) -> None:
 
 
 def build_case(base: str | Path, params: dict, duration: float | None = None):
-    """The :class:`~armbound.io.build.Setup` of one case: the base gains file with the case's keys,
-    and the plant perturbed behind the controller's back (a model-based controller keeps the
-    nominal model)."""
+    """The :class:`~armbound.io.build.Setup` of one case: the base gains file with the case's keys
+    (the ``plant.*`` keys change the simulated robot behind the controllers' back)."""
     from ..io.build import build
 
     base = Path(base)
-    raw, plant_args = _apply(read_toml(base), params)
+    raw = _apply(read_toml(base), params)
     if duration is not None:
         raw.setdefault("simulation", {})["duration"] = duration
-    setup = build(validate_scenario(raw, base), base, meshes_required=False)  # a sweep draws no robot
-    if plant_args:
-        setup.plant = setup.plant.perturbed(**plant_args)
-    return setup
+    return build(validate_scenario(raw, base), base, meshes_required=False)  # a sweep draws no robot
 
 
 def run_case(base: str, params: dict, duration: float | None = None, window=None, learning_gain: bool = False) -> dict:

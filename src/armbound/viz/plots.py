@@ -343,8 +343,11 @@ PARAMETERS: dict[str, tuple[str, str | None]] = {
     "simulation.control_rate": ("control rate", "Hz"),
     "plant.mass_scale": ("mass scale", "-"),
     "plant.inertia_scale": ("inertia scale", "-"),
-    "plant.payload": ("payload", "kg"),
-    "plant.friction": ("viscous friction", "friction"),
+    "plant.payload.mass": ("payload", "kg"),
+    "plant.friction.viscous": ("viscous friction", "friction"),
+    "plant.friction.coulomb": ("Coulomb friction", "force"),
+    "plant.damping": ("joint damping", "friction"),
+    "plant.torque_scale": ("actuator gain", "-"),
     "reference.amplitude": ("reference amplitude", "position"),
     "reference.omega": (r"reference frequency $\omega$", "rad/s"),
 }
