@@ -97,19 +97,22 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _viewer_options(run)
     cmp = sub.add_parser(
         "compare",
-        help="what the learning buys: NN, adaptation off, a no-capacity twin, frozen weights, model-based",
-        description="Run a gains file four ways, in parallel: the NN controller as configured "
+        help="what the learning buys: NN, adaptation off, a no-capacity twin, frozen weights, model-based, "
+        "computed torque, PD plus gravity",
+        description="Run a gains file six ways, in parallel: the NN controller as configured "
         "(nn); the same with adaptation off (off: gamma = 0, theta = 0, the bounded PD-like part "
         "alone); the same with a one-node network, phi = 1, with the network's mean adaptation "
         "rate and leak (twin: pure feedback on z2, no capacity to learn); and the model-based "
-        "controller (23) with the same K, K1 and budgets. Then continue from the NN run's final "
+        "controller (23) with the same K, K1 and budgets, computed torque and PD plus gravity "
+        "compensation clamped into the same bounds (these three with the URDF's model, whatever "
+        "[plant] makes the simulated robot). Then continue from the NN run's final "
         "state for as long as the window, with its final weights frozen (frozen) and with none "
         "(zero). Prints and writes compare.csv, compare.json, compare.png and learned.png: "
         "per-joint RMS and max |z1|, learning_gain = RMS(off) / RMS(nn), twin_gain = "
         "RMS(twin) / RMS(nn), frozen_gain = RMS(zero) / RMS(frozen) (geometric means over the "
         "joints), approximation_error per joint (the learned term against Pinocchio's "
         "f_d = M q_d'' + C q_d' + G along the reference) and the model gap "
-        "RMS(nn) / RMS(model-based).",
+        "RMS(nn) / RMS(model-based), and RMS(nn) over each baseline's.",
     )
     cmp.add_argument("file", type=Path, metavar="FILE", help="gains file (TOML)")
     cmp.add_argument(
@@ -560,7 +563,7 @@ def _compare(args) -> int:
     if not (0.0 <= window[0] < window[1] <= duration):
         return _fail(f"--window = {list(window)}: must satisfy 0 <= T0 < T1 <= duration = {duration:g} s")
     nn = isinstance(setup.controller, StateFeedbackNN)
-    names = list(compare.VARIANTS) if nn else ["off", "model_based"]
+    names = list(compare.VARIANTS) if nn else ["off", *compare.BASELINES]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
     _check_out(out, args.overwrite, "compare")
     span = window[1] - window[0]  # the continuations last as long as the window

@@ -168,6 +168,8 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
     q0 = wrap_continuous(plant, q0, start.q)
     if c.kind == "model_based":
         controller: Controller = ModelBasedController(gains, reference, model=plant)
+    elif c.kind in ("computed_torque", "pd_gravity"):
+        controller = make_baseline(c.kind, gains, reference, plant, scenario.simulation.duration, c.Kp, c.Kd)
     else:
         net = scenario.network
         assert net is not None  # required for a network controller (config._check_sections)
@@ -214,6 +216,22 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
         reference_peaks,
         plant if simulated is not None else None,
     )
+
+
+def make_baseline(kind: str, gains: BoundedGains, reference, model: PinocchioPlant, duration: float, Kp=None, Kd=None):
+    """The baseline ``kind`` (``"computed_torque"`` or ``"pd_gravity"``) with the model ``model``
+    (the nominal one), clamped into the bounds of ``gains``; ``Kp``, ``Kd`` left out: the rule of
+    :func:`armbound.control.baselines.baseline_gains`, with the inertia along ``reference``
+    over ``duration`` [s]."""
+    from ..control.baselines import BASELINES, baseline_gains
+    from ..sim.rates import along_reference
+
+    if Kp is None or Kd is None:
+        a = along_reference(model, reference, duration)
+        kp, kd = baseline_gains(kind, gains.K, gains.K1, np.sqrt(a.m_min * a.m_max))
+        Kp = kp if Kp is None else Kp
+        Kd = kd if Kd is None else Kd
+    return BASELINES[kind](gains, reference, model=model, Kp=np.asarray(Kp, float), Kd=np.asarray(Kd, float))
 
 
 def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):

@@ -99,7 +99,7 @@ REFERENCE_KEYS = {
 
 
 class ControllerSection(_Section):
-    kind: Literal["model_based", "state_feedback", "output_feedback"]
+    kind: Literal["model_based", "state_feedback", "output_feedback", "computed_torque", "pd_gravity"]
     K: list[Pos] | None = None
     """[1/s]; absent: chosen per joint by the gain rule (armbound.sim.rates), min(50, 3 K1_i / max M_ii)."""
     K1: list[Pos] | None = None
@@ -109,6 +109,12 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: effort - 1 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
     """Budget of the psi term; absent: -(effort - 1 - K1)."""
+    Kp: list[NonNeg] | None = None
+    """computed_torque [1/s^2], pd_gravity [N m/rad] or [N/m]: the baselines' position gain;
+    absent: the bandwidth of the bounded controllers of K and K1 (armbound.control.baselines)."""
+    Kd: list[NonNeg] | None = None
+    """computed_torque [1/s], pd_gravity [N m s/rad] or [N s/m]: the baselines' velocity gain;
+    absent: as Kp."""
 
 
 InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
@@ -470,6 +476,9 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
                 )
 
 
+#: The controller kinds that use the (nominal) model and no network.
+MODEL_KINDS = ("model_based", "computed_torque", "pd_gravity")
+
 #: The smallest rtol a double-precision step can honour: 10 machine epsilons.
 MIN_RTOL = 10 * float(np.finfo(float).eps)
 
@@ -501,9 +510,18 @@ def _check_sections(s: Scenario, path: Path) -> None:
             {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v},
         )
     kind = s.controller.kind
-    if kind == "model_based" and s.network is not None:
-        raise ConfigError(path, "network", "is not used by controller.kind = 'model_based'; remove it")
-    if kind != "model_based" and s.network is None:
+    modelled = kind in MODEL_KINDS
+    if modelled and s.network is not None:
+        raise ConfigError(path, "network", f"is not used by controller.kind = {kind!r}; remove it")
+    for key in ("Kp", "Kd"):
+        if getattr(s.controller, key) is not None and kind not in ("computed_torque", "pd_gravity"):
+            raise ConfigError(
+                path,
+                f"controller.{key}",
+                f"is a gain of controller.kind = 'computed_torque' and 'pd_gravity', not {kind!r}",
+                getattr(s.controller, key),
+            )
+    if not modelled and s.network is None:
         raise ConfigError(path, "network", f"is required for controller.kind = {kind!r}")
     if kind != "output_feedback" and s.observer is not None:
         raise ConfigError(path, "observer", f"is not used by controller.kind = {kind!r}; remove it")
@@ -627,6 +645,8 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         "controller.K1": s.controller.K1,
         "controller.mu_plus": s.controller.mu_plus,
         "controller.mu_minus": s.controller.mu_minus,
+        "controller.Kp": s.controller.Kp,
+        "controller.Kd": s.controller.Kd,
     }
     if s.network is not None:
         vectors["network.gamma"] = s.network.gamma

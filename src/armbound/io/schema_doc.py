@@ -93,7 +93,7 @@ SECTION_NOTES = {
     "joint from the URDF; `armbound run` prints what it chose, and metrics.json "
     "records it under `gains`.",
     "network": 'Required for `controller.kind = "state_feedback"` and `"output_feedback"`, an '
-    'error for `"model_based"`. An empty `[network]` section is the default design. '
+    'error for `"model_based"`, `"computed_torque"` and `"pd_gravity"`. An empty `[network]` section is the default design. '
     "See [learning.md](learning.md) for what the designs do and measure.",
     "observer": 'Required for `controller.kind = "output_feedback"`, an error for the other '
     "kinds. The high-gain observer rho pi1' = pi2, rho pi2' = -lambda1 pi2 - pi1 + q, "
@@ -137,7 +137,10 @@ KEY_NOTES = {
     "controller.kind": "`model_based`: eq. (23)-(25), with M, C and G from the model; "
     "`state_feedback`: (30)-(33), model-free; `output_feedback`: (41)-(46), "
     "model-free, with q' from the high-gain observer. See "
-    "[method.md](method.md#the-control-law).",
+    "[method.md](method.md#the-control-law). `computed_torque` and `pd_gravity`: the baselines "
+    "with the model, computed torque and PD plus gravity compensation, their torques clamped into "
+    "the same bounds (clamped, not bounded by construction); see "
+    "[method.md](method.md#baselines-with-the-nominal-model).",
     "controller.mu_plus": "The upper bound is then the effort. A missing effort limit, or one "
     "below 1 + K1, is then an error.",
     "controller.mu_minus": "The lower bound is then minus the effort.",

@@ -14,6 +14,11 @@ A scenario is run, from t = 0 to its duration T, four ways:
   the network's mean rate). It can represent no function of the state: whatever it achieves is
   feedback;
 * ``model_based``: the with-model reference (23) with the same K, K1, mu^+- and reference;
+* ``computed_torque`` and ``pd_gravity``: the baselines of :mod:`armbound.control.baselines`,
+  clamped into the same bounds, their gains by its rule from the same K and K1;
+
+the last three with the nominal model (the URDF's), whatever the gains file's ``[plant]`` makes
+the simulated robot;
 
 and then continued from the NN run's final state, along the continued reference, for as long as
 the evaluation window, two ways:
@@ -33,7 +38,10 @@ Figures of merit, with RMS_j the per-joint RMS of z1, geometric means over the j
   friction added and divided by its actuator gain when a gains file's ``[plant]`` sets them (the
   comparison may use the model; the controller never does). A joint whose f_d leaves its budget (mu^-, mu^+) cannot be
   matched and is reported as saturated;
-* ``model_gap`` = RMS(nn) / RMS(model_based) over the window.
+* ``model_gap`` = RMS(nn) / RMS(model_based) over the window, and ``baselines``: for each of
+  ``model_based``, ``computed_torque`` and ``pd_gravity`` its per-joint RMS, their geometric
+  mean and ``nn_over_baseline`` = RMS(nn) / RMS(baseline) (below 1: the learning controller
+  tracks better).
 """
 
 from __future__ import annotations
@@ -66,7 +74,9 @@ __all__ = [
 ]
 
 #: Variants run from t = 0 (in this order), and the continuations from the NN run's final state.
-VARIANTS = ("nn", "off", "twin", "model_based")
+VARIANTS = ("nn", "off", "twin", "model_based", "computed_torque", "pd_gravity")
+#: The variants that use the nominal model: compare.json gives RMS(nn) over each one's RMS.
+BASELINES = ("model_based", "computed_torque", "pd_gravity")
 CONTINUATIONS = ("frozen", "zero")
 _ALONG = 4000  # samples of the reference for the approximation
 
@@ -144,6 +154,12 @@ def variant(
     if name == "model_based":
         mb = ModelBasedController(c.gains, c.reference, model=setup.nominal)
         return dataclasses.replace(setup, name=f"{setup.name}-model_based", controller=mb)
+    if name in ("computed_torque", "pd_gravity"):
+        from ..io.build import make_baseline
+
+        d = setup.simulation.duration if duration is None else duration
+        base = make_baseline(name, c.gains, c.reference, setup.nominal, d)
+        return dataclasses.replace(setup, name=f"{setup.name}-{name}", controller=base)
     if name == "off":
         if isinstance(c, StateFeedbackNN):
             assert c.network is not None  # StateFeedbackNN refuses None
@@ -203,6 +219,14 @@ def approximation(setup: Setup, theta: np.ndarray, t0: float, length: float) -> 
     return {"t": t, "learned": learned, "f_d": f_d, "error": err, "saturated": sat}
 
 
+def _geomean(values) -> float | None:
+    """The geometric mean of per-joint values (``None`` when one is missing)."""
+    if values is None or any(v is None for v in values):
+        return None
+    with np.errstate(divide="ignore"):
+        return float(np.exp(np.mean(np.log(np.asarray(values, dtype=float)))))
+
+
 def _rms(metrics: dict | None) -> list | None:
     if metrics is None:
         return None
@@ -240,6 +264,15 @@ def summarize(metrics: dict[str, dict], approx: dict | None = None, joint_names=
     out["twin_gain"] = ratio(rms.get("twin"), rms.get("nn")) if "twin" in rms else None
     out["model_gap"] = ratio(rms.get("nn"), rms.get("model_based")) if has_nn else None
     out["off_over_model_based"] = ratio(rms.get("off"), rms.get("model_based"))
+    out["baselines"] = {
+        k: {
+            "rms_z1": rms[k],
+            "rms_z1_geomean": _geomean(rms[k]),
+            "nn_over_baseline": ratio(rms.get("nn"), rms[k]) if has_nn else None,
+        }
+        for k in BASELINES
+        if k in rms
+    }
     out["per_joint"] = {
         "learning_gain": per_joint("off", "nn"),
         "frozen_gain": per_joint("zero", "frozen"),
@@ -306,6 +339,12 @@ def table(summary: dict) -> str:
         + "   model gap (nn / model_based): "
         + _fmt(summary["model_gap"])
     )
+    base = summary.get("baselines") or {}
+    if base and summary.get("learning_gain") is not None:
+        lines.append(
+            "nn over each baseline with the nominal model (RMS z1, below 1: nn tracks better): "
+            + ", ".join(f"{k} {_fmt(v['nn_over_baseline'])}" for k, v in base.items())
+        )
     ap = summary.get("approximation")
     if ap:
         lines.append(
