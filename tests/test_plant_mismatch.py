@@ -243,3 +243,37 @@ def test_metrics_record_the_plant_that_ran(tmp_path):
     assert plain.nominal_plant is not None  # an empty [plant] still makes a copy, as the URDF
     plain.simulation = plain.simulation.model_copy(update={"duration": 0.05})
     assert compute_metrics(plain, simulate(plain))["plant"]["per_joint"]["viscous"] is None
+
+
+def test_model_based_jacobian_with_the_plants_terms(tmp_path):
+    """The model-based loop's Jacobian (the plant's ABA derivatives with its friction slope and
+    actuator gain, the torque's differences) agrees with central differences of the loop to 1e-5
+    of its largest entry, on IV-A with a mismatched plant; it evaluates the plant once."""
+    from armbound.sim.implicit import RosenbrockGeneric, make_implicit_stepper
+
+    plant = {
+        "payload": {"mass": 0.4},
+        "friction": {"viscous": [0.5, 0.2, 1.0], "coulomb": [1.0, 0.5, 2.0], "smoothing": 0.1},
+        "armature": [0.05, 0.02, 0.1],
+        "torque_scale": [0.9, 1.1, 0.95],
+    }
+    s = _setup(tmp_path, PAPER["A"], plant)
+    loop = ClosedLoop(s.plant, s.controller)
+    st = make_implicit_stepper(loop, s.q0, s.dq0)
+    assert isinstance(st, RosenbrockGeneric)
+    st.y[:] = np.array([0.1, 0.4, 0.3, 0.05, -0.1, 0.08])
+    st.jacobian(0.4)
+    assert st.nfev == 1
+    f = st.loop
+    y = st.y.copy()
+    Jfd = np.empty((6, 6))
+    for col in range(6):
+        e = 1e-6 * max(1.0, abs(y[col]))
+        yp, ym = y.copy(), y.copy()
+        yp[col] += e
+        ym[col] -= e
+        Jfd[:, col] = (f(0.4, yp) - f(0.4, ym)) / (2 * e)
+    ftfd = (f(0.4 + 1e-6, y) - f(0.4 - 1e-6, y)) / 2e-6
+    np.testing.assert_allclose(st.f0, f(0.4, y), rtol=1e-12, atol=1e-12)
+    assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
+    assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)

@@ -93,7 +93,8 @@ SECTION_NOTES = {
     "joint from the URDF; `armbound run` prints what it chose, and metrics.json "
     "records it under `gains`.",
     "network": 'Required for `controller.kind = "state_feedback"` and `"output_feedback"`, an '
-    'error for `"model_based"`, `"computed_torque"` and `"pd_gravity"`. An empty `[network]` section is the default design. '
+    'error for `"model_based"`, `"computed_torque"` and `"pd_gravity"`. An empty `[network]` '
+    "section is the default design. "
     "See [learning.md](learning.md) for what the designs do and measure.",
     "observer": 'Required for `controller.kind = "output_feedback"`, an error for the other '
     "kinds. The high-gain observer rho pi1' = pi2, rho pi2' = -lambda1 pi2 - pi1 + q, "

@@ -10,9 +10,11 @@ solves linear systems with ``I / (h gamma) - J`` instead.
   (the plant) and closed forms (the controller); the weights' block is eliminated by a Schur
   complement and the weights are kept in coefficient form (:mod:`armbound.kernels.rosenbrock`), so
   that no ``(m + n l)^2`` matrix is ever built and each stage costs O(l) per basis vector.
-* :class:`RosenbrockGeneric`, for any other closed loop of a small state (the model-based
-  controller): the Jacobian by forward differences (one right-hand side per state entry and
-  one for time), dense LU.
+* :class:`RosenbrockGeneric`, for any other closed loop of a small state: the Jacobian by
+  forward differences (one right-hand side per state entry and one for time), dense LU; for
+  the model-based controller (:class:`ModelBasedLoop`) the plant's part from the ABA
+  derivatives and only the torque by differences (one right-hand side per Jacobian, as the NN
+  steppers).
 
 Both are stepped by :func:`rodas`, which records on the output grid by dense output and never
 changes a state inside a step's stages.
@@ -265,6 +267,7 @@ class ModelBasedLoop:
         self._args = (controller.kernel_law(600.0),)  # a user's own reference is tabulated over 600 s
         self._torque = kern.mb_torque
         self._fd = plant.forward_dynamics
+        self._plant = plant
         self.tau, self.z1, self.z2 = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
         self.nfev = 0
 
@@ -292,19 +295,35 @@ class ModelBasedLoop:
         return np.concatenate((y[n:], self._fd(y[:n], y[n:], self.tau)))
 
     def jacobian(self, t: float, y: np.ndarray):
-        """``(F(t, y), dF/dy, dF/dt)`` by forward differences, reusing the model's terms that a
-        column does not change (M and G do not depend on q', none of them on t)."""
-        n, m, fd, torque, args = self.n, self.model, self._fd, self._torque, self._args
+        """``(F(t, y), dF/dy, dF/dt)``: the plant's part from Pinocchio's ABA derivatives (with
+        the plant's friction slope and actuator gain), the torque's by forward differences of
+        the compiled torque alone, reusing the model's terms that a column does not change (M
+        and G do not depend on q', none of them on t). One right-hand side: the base point (the
+        torque's columns call the model and the kernel, not the plant's dynamics)."""
+        import pinocchio as pin
+
+        n, m, torque, args = self.n, self.model, self._torque, self._args
         q, dq = y[:n], y[n:]
         Mq, Cq, Gq = m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q)
         tau, z1, z2 = self.tau, self.z1, self.z2
         t = float(t)
+        self.nfev += 1
         if not torque(t, q, dq, Mq, Cq, Gq, *args, tau, z1, z2):
             nan = np.full(2 * n, np.nan)
             return nan, np.full((2 * n, 2 * n), np.nan), nan
-        f0 = np.concatenate((dq, fd(q, dq, tau)))
-        J = np.zeros((2 * n, 2 * n))
-        J[:n, n:] = np.eye(n)
+        tau0 = tau.copy()
+        p = self._plant
+        joint = bool(getattr(p, "has_joint_terms", False))
+        applied = p.joint_torque(dq, tau0) if joint else tau0
+        dq_dq, dq_dv, minv = pin.computeABADerivatives(p.model, p.data, q, dq, applied)
+        f0 = np.concatenate((dq, p.data.ddq))
+        minv = np.array(minv)
+        dq_dv = np.array(dq_dv)
+        if joint:
+            dq_dv = dq_dv - minv * p.joint_damping(dq)[None, :]
+            if p.torque_scale is not None:
+                minv = minv * p.torque_scale[None, :]
+        dtau = np.empty((n, 2 * n + 1))
         eps = math.sqrt(np.finfo(float).eps)
         for c in range(2 * n):
             d = eps * max(1.0, abs(y[c]))
@@ -315,12 +334,17 @@ class ModelBasedLoop:
                 torque(t, qp, dqp, m.mass_matrix(qp), m.coriolis_matrix(qp, dqp), m.gravity(qp), *args, tau, z1, z2)
             else:
                 torque(t, qp, dqp, Mq, m.coriolis_matrix(qp, dqp), Gq, *args, tau, z1, z2)
-            J[n:, c] = (fd(qp, dqp, tau) - f0[n:]) / d
+            dtau[:, c] = (tau - tau0) / d
         dt = eps * max(1.0, abs(t))
         torque(t + dt, q, dq, Mq, Cq, Gq, *args, tau, z1, z2)
+        dtau[:, 2 * n] = (tau - tau0) / dt
+        tau[:] = tau0
+        J = np.zeros((2 * n, 2 * n))
+        J[:n, n:] = np.eye(n)
+        J[n:, :n] = dq_dq + minv @ dtau[:, :n]
+        J[n:, n:] = dq_dv + minv @ dtau[:, n : 2 * n]
         ft = np.zeros(2 * n)
-        ft[n:] = (fd(q, dq, tau) - f0[n:]) / dt
-        self.nfev += 2 * n + 2
+        ft[n:] = minv @ dtau[:, 2 * n]
         return f0, J, ft
 
     def output(self, t: float, y: np.ndarray):
@@ -358,9 +382,10 @@ class RosenbrockGeneric:
 
     def jacobian(self, t: float) -> None:
         if hasattr(self.loop, "jacobian"):
+            before = self.loop.nfev
             self.f0[:], self.J, self.ft = self.loop.jacobian(t, self.y)
             self.njev += 1
-            self.nfev += self.size + 2  # its base point, one per state entry and one for time
+            self.nfev += self.loop.nfev - before  # what the loop's own Jacobian evaluated
             return
         y, f = self.y, self.loop
         f0 = np.asarray(f(t, y), dtype=float)
