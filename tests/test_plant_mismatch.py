@@ -277,3 +277,45 @@ def test_model_based_jacobian_with_the_plants_terms(tmp_path):
     np.testing.assert_allclose(st.f0, f(0.4, y), rtol=1e-12, atol=1e-12)
     assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
     assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)
+
+
+def test_sweeps_vary_the_plant_keys_of_the_gains_file():
+    """A sweep's plant.* keys are the gains file's [plant] keys: a payload mass and one link's
+    mass scale reach the simulated plant, and the controller keeps the URDF's model."""
+    from armbound.studies.sweep import build_case
+
+    s = build_case(EXAMPLES / "double_pendulum.toml", {"plant.payload.mass": 0.7, "plant.mass_scale.link_1": 1.2})
+    assert s.plant.mismatch["payload"]["mass"] == 0.7 and s.plant.mismatch["mass_scale"] == {"link_1": 1.2}
+    assert s.plant.model.inertias[1].mass == pytest.approx(1.2)
+    assert s.plant.model.inertias[2].mass == pytest.approx(1.7)
+    assert s.nominal.model.inertias[1].mass == pytest.approx(1.0)
+
+
+def test_robustness_summary_counts_the_cases():
+    """robustness.json: the fractions within bounds and within the tolerance, counted by hand on
+    four rows (one stopped early), and the worst case (a stopped case is the worst)."""
+    from armbound.studies.robustness import summary
+
+    def row(i, status, bounded, errors):
+        return {
+            "id": f"c{i}",
+            "params": {"plant.payload.mass": float(i)},
+            "status": status,
+            "error": "" if status == "ok" else "left the envelope",
+            "within_bounds": bounded,
+            "joints": [{"max_abs_z1": e, "rms_z1": None if e is None else e / 2} for e in errors],
+        }
+
+    rows = [
+        row(0, "ok", True, [1e-3, 5e-3]),
+        row(1, "ok", True, [1e-3, 3e-2]),
+        row(2, "ok", False, [1e-2, 1e-2]),
+        row(3, "incomplete", False, [None, None]),
+    ]
+    s = summary(rows, 2e-2)
+    assert s["cases"] == 4 and s["completed"] == 3
+    assert s["fraction_within_bounds"] == 0.5 and s["fraction_within_tolerance"] == 0.5
+    assert s["worst_case"]["id"] == "c3" and s["worst_case"]["max_abs_z1"] is None
+    s = summary(rows[:3], 2e-2)
+    assert s["worst_case"]["id"] == "c1" and s["worst_case"]["max_abs_z1"] == 3e-2
+    assert s["worst_case"]["worst_rms_z1"] == 1.5e-2

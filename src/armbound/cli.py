@@ -715,7 +715,10 @@ def _sweep(args) -> int:
     for r in rows:
         if r["status"] != "ok":
             print(f"  {r['id']} {r['params']}: {r['status']}: {r['error']}")
-    print(f"sweep folder: {out} (sweep.csv)")
+    from .studies.robustness import line, summary
+
+    print(line(summary(rows, sweep.tolerance)))
+    print(f"sweep folder: {out} (sweep.csv, robustness.json)")
     return EXIT_OK if counts["ok"] == len(rows) else EXIT_INCOMPLETE
 
 

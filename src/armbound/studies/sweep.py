@@ -50,7 +50,7 @@ import numpy as np
 from ..errors import ConfigError, ConfigErrors, InputError, SweepInterrupted
 from ..io.config import read_toml, validate_scenario
 
-_TOP = {"base", "name", "duration", "window", "learning_gain", "grid", "zip", "random"}
+_TOP = {"base", "name", "duration", "window", "learning_gain", "tolerance", "grid", "zip", "random"}
 _DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
 _INDEXED = re.compile(r"(\w+)\[(\d+)(:)?(\d+)?\]")
 
@@ -84,6 +84,8 @@ class Sweep:
     learning_gain: bool
     cases: list[Case] = field(default_factory=list)
     swept: list[str] = field(default_factory=list)
+    tolerance: float = 2e-2
+    """[rad] or [m]: robustness.json's tracking tolerance on max |z1|."""
 
     def fingerprint(self) -> str:
         """What makes two sweeps the same: base file, settings and cases."""
@@ -147,7 +149,10 @@ def load_sweep(path: str | Path) -> Sweep:
     why = check_name(name)
     if why is not None:
         raise ConfigError(path, "name", why, name)
-    sweep = Sweep(path, base, name, duration, window, lg, cases, swept)
+    tol = raw.get("tolerance", 2e-2)
+    if not (_num(tol) and tol > 0):
+        raise ConfigError(path, "tolerance", "must be a number > 0 [rad] or [m]", tol)
+    sweep = Sweep(path, base, name, duration, window, lg, cases, swept, float(tol))
     for case in cases:
         _validate_case(sweep, base_raw, case)
     if len({c.id for c in cases}) != len(cases):
@@ -326,6 +331,7 @@ def run_case(base: str, params: dict, duration: float | None = None, window=None
             for j in metrics["joints"]
         ]
         row["simulated_until_s"] = metrics["simulated_until_s"]
+        row["within_bounds"] = metrics["within_bounds"]
         row["runs"] = {"nn": {"complete": result.complete, "message": result.message}}
         if learning_gain:
             off = variant(setup, "off")
@@ -628,6 +634,9 @@ def write_table(sweep: Sweep, rows: list[dict], folder: Path, figures: bool = Tr
     w.writerow(header)
     w.writerows([["" if v is None else (f"{v:.10g}" if isinstance(v, float) else v) for v in line] for line in table])
     _write(folder / "sweep.csv", buf.getvalue())
+    from .robustness import summary
+
+    _write(folder / "robustness.json", json.dumps(summary(rows, sweep.tolerance), indent=2) + "\n")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
