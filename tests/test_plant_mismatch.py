@@ -319,3 +319,47 @@ def test_robustness_summary_counts_the_cases():
     s = summary(rows[:3], 2e-2)
     assert s["worst_case"]["id"] == "c1" and s["worst_case"]["max_abs_z1"] == 3e-2
     assert s["worst_case"]["worst_rms_z1"] == 1.5e-2
+
+
+@pytest.mark.parametrize("kind", ["computed_torque", "pd_gravity"])
+def test_baseline_jacobian_with_the_plants_terms(tmp_path, kind):
+    """The baselines' closed-form Jacobian (RNEA or gravity derivatives of the nominal model,
+    zero where the clamp holds, the plant's ABA derivatives with its friction and actuator gain)
+    agrees with central differences of the loop to 1e-5 of its largest entry, with one joint
+    clamped, and evaluates the plant once."""
+    from armbound.sim.implicit import BaselineLoop, RosenbrockGeneric, make_implicit_stepper
+
+    plant = {
+        "payload": {"mass": 0.4},
+        "friction": {"viscous": [0.5, 0.2, 1.0], "coulomb": [1.0, 0.5, 2.0], "smoothing": 0.1},
+        "armature": [0.05, 0.02, 0.1],
+        "torque_scale": [0.9, 1.1, 0.95],
+    }
+    raw = tomllib.loads(PAPER["A"].read_text())
+    raw["controller"]["kind"] = kind
+    s = _setup(tmp_path, PAPER["A"], plant, controller=raw["controller"])
+    loop = ClosedLoop(s.plant, s.controller)
+    st = make_implicit_stepper(loop, s.q0, s.dq0)
+    assert isinstance(st, RosenbrockGeneric) and isinstance(st.loop, BaselineLoop)
+    ref = s.controller.reference(0.4)
+    near = np.concatenate((ref.q + [1e-5, -2e-5, 5e-6], ref.dq + [5e-5, -1e-4, 8e-5]))  # Kp up to 1e5 /s^2
+    for y, clamped in ((near, False), (near + [0.0, 2.0, 0.0, 0.0, 0.0, 0.0], True)):
+        st.y[:] = y
+        before = st.nfev
+        st.jacobian(0.4)
+        assert st.nfev - before == 1
+        raw_tau = s.controller.unclamped(0.4, y[:3], y[3:])
+        held = (raw_tau <= s.controller.torque_lower) | (raw_tau >= s.controller.torque_upper)
+        assert held.any() == clamped
+        f = st.loop
+        Jfd = np.empty((6, 6))
+        for col in range(6):
+            e = 1e-6 * max(1.0, abs(y[col]))
+            yp, ym = y.copy(), y.copy()
+            yp[col] += e
+            ym[col] -= e
+            Jfd[:, col] = (f(0.4, yp) - f(0.4, ym)) / (2 * e)
+        ftfd = (f(0.4 + 1e-6, y) - f(0.4 - 1e-6, y)) / 2e-6
+        np.testing.assert_allclose(st.f0, f(0.4, y), rtol=1e-12, atol=1e-12)
+        assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
+        assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)

@@ -300,8 +300,6 @@ class ModelBasedLoop:
         the compiled torque alone, reusing the model's terms that a column does not change (M
         and G do not depend on q', none of them on t). One right-hand side: the base point (the
         torque's columns call the model and the kernel, not the plant's dynamics)."""
-        import pinocchio as pin
-
         n, m, torque, args = self.n, self.model, self._torque, self._args
         q, dq = y[:n], y[n:]
         Mq, Cq, Gq = m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q)
@@ -312,17 +310,6 @@ class ModelBasedLoop:
             nan = np.full(2 * n, np.nan)
             return nan, np.full((2 * n, 2 * n), np.nan), nan
         tau0 = tau.copy()
-        p = self._plant
-        joint = bool(getattr(p, "has_joint_terms", False))
-        applied = p.joint_torque(dq, tau0) if joint else tau0
-        dq_dq, dq_dv, minv = pin.computeABADerivatives(p.model, p.data, q, dq, applied)
-        f0 = np.concatenate((dq, p.data.ddq))
-        minv = np.array(minv)
-        dq_dv = np.array(dq_dv)
-        if joint:
-            dq_dv = dq_dv - minv * p.joint_damping(dq)[None, :]
-            if p.torque_scale is not None:
-                minv = minv * p.torque_scale[None, :]
         dtau = np.empty((n, 2 * n + 1))
         eps = math.sqrt(np.finfo(float).eps)
         for c in range(2 * n):
@@ -339,13 +326,7 @@ class ModelBasedLoop:
         torque(t + dt, q, dq, Mq, Cq, Gq, *args, tau, z1, z2)
         dtau[:, 2 * n] = (tau - tau0) / dt
         tau[:] = tau0
-        J = np.zeros((2 * n, 2 * n))
-        J[:n, n:] = np.eye(n)
-        J[n:, :n] = dq_dq + minv @ dtau[:, :n]
-        J[n:, n:] = dq_dv + minv @ dtau[:, n : 2 * n]
-        ft = np.zeros(2 * n)
-        ft[n:] = minv @ dtau[:, 2 * n]
-        return f0, J, ft
+        return plant_jacobian(self._plant, q, dq, tau0, dtau)
 
     def output(self, t: float, y: np.ndarray):
         from .engine import Sample
@@ -356,6 +337,87 @@ class ModelBasedLoop:
 
             raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
         return Sample(y[:n].copy(), y[n:].copy(), self.tau.copy(), self.z1.copy(), self.z2.copy(), np.zeros(0), None)
+
+
+def plant_jacobian(plant, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, dtau: np.ndarray):
+    """``(F, dF/dy, dF/dt)`` of ``[q', q''] = [q', ABA(q, q', tau(t, q, q'))]`` at the commanded
+    torque ``tau`` with its derivative ``dtau`` = ``[dtau/dq, dtau/dq', dtau/dt]`` ``(n, 2n + 1)``:
+    the plant's part from Pinocchio's ABA derivatives, with its friction slope and actuator gain
+    (:meth:`armbound.sim.plant.PinocchioPlant.joint_torque`)."""
+    import pinocchio as pin
+
+    n = q.shape[0]
+    joint = bool(getattr(plant, "has_joint_terms", False))
+    applied = plant.joint_torque(dq, tau) if joint else tau
+    dq_dq, dq_dv, minv = pin.computeABADerivatives(plant.model, plant.data, q, dq, applied)
+    f0 = np.concatenate((dq, plant.data.ddq))
+    minv = np.array(minv)
+    dq_dv = np.array(dq_dv)
+    if joint:
+        dq_dv = dq_dv - minv * plant.joint_damping(dq)[None, :]
+        if plant.torque_scale is not None:
+            minv = minv * plant.torque_scale[None, :]
+    J = np.zeros((2 * n, 2 * n))
+    J[:n, n:] = np.eye(n)
+    J[n:, :n] = dq_dq + minv @ dtau[:, :n]
+    J[n:, n:] = dq_dv + minv @ dtau[:, n : 2 * n]
+    ft = np.zeros(2 * n)
+    ft[n:] = minv @ dtau[:, 2 * n]
+    return f0, J, ft
+
+
+class BaselineLoop:
+    """The closed loop ``[q', q''] = F(t, [q, q'])`` of a baseline (computed torque, PD plus
+    gravity: :mod:`armbound.control.baselines`) whose model is a Pinocchio plant: the torque
+    from the controller, its Jacobian in closed form from Pinocchio's RNEA (computed torque is
+    RNEA(q, q', q_d'' - Kd e' - Kp e)) or gravity derivatives, zero where the clamp holds the
+    torque, and by a difference in t; the plant's part as :func:`plant_jacobian`. One
+    right-hand side per Jacobian."""
+
+    def __init__(self, plant, controller):
+        self.n = plant.n
+        self.c = controller
+        self._plant = plant
+        self._fd = plant.forward_dynamics
+        self.nfev = 0
+        self._empty = np.zeros(0)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        n = self.n
+        tau = self.c.evaluate(t, y[:n], y[n:], self._empty).tau
+        return np.concatenate((y[n:], self._fd(y[:n], y[n:], tau)))
+
+    def jacobian(self, t: float, y: np.ndarray):
+        import pinocchio as pin
+
+        n, c = self.n, self.c
+        q, dq = y[:n], y[n:]
+        self.nfev += 1
+        tau = c.evaluate(t, q, dq, self._empty).tau
+        raw = c.unclamped(t, q, dq)
+        free = ((raw > c.torque_lower) & (raw < c.torque_upper)).astype(float)
+        model = c.model
+        if c.kind == "computed_torque":
+            ref = c.reference(t)
+            a = ref.ddq - c.Kd * (dq - ref.dq) - c.Kp * (q - ref.q)
+            dr_dq, dr_dv, M = (np.array(x) for x in pin.computeRNEADerivatives(model.model, model.data, q, dq, a))
+            M = np.triu(M) + np.triu(M, 1).T
+            dtq, dtv = dr_dq - M * c.Kp[None, :], dr_dv - M * c.Kd[None, :]
+        else:
+            dtq = np.array(pin.computeGeneralizedGravityDerivatives(model.model, model.data, q)) - np.diag(c.Kp)
+            dtv = -np.diag(c.Kd)
+        dt = math.sqrt(np.finfo(float).eps) * max(1.0, abs(float(t)))
+        dtt = (c.unclamped(float(t) + dt, q, dq) - raw) / dt
+        dtau = np.concatenate((dtq, dtv, dtt[:, None]), axis=1) * free[:, None]
+        return plant_jacobian(self._plant, q, dq, tau, dtau)
+
+    def output(self, t: float, y: np.ndarray):
+        from .engine import Sample
+
+        n = self.n
+        out = self.c.evaluate(t, y[:n], y[n:], self._empty)
+        return Sample(y[:n].copy(), y[n:].copy(), out.tau, out.z1, out.z2, np.zeros(0), None)
 
 
 class RosenbrockGeneric:
@@ -456,6 +518,12 @@ def make_implicit_stepper(loop, q0, dq0, horizon: float = 600.0, output: Callabl
     if isinstance(c, ModelBasedController):
         mb = ModelBasedLoop(loop.plant, c)
         return RosenbrockGeneric(mb, np.concatenate((q0, dq0)), mb.output)
+    from ..control.baselines import ComputedTorqueController, PDGravityController
+    from .plant import PinocchioPlant
+
+    if isinstance(c, (ComputedTorqueController, PDGravityController)) and isinstance(c.model, PinocchioPlant):
+        bl = BaselineLoop(loop.plant, c)
+        return RosenbrockGeneric(bl, np.concatenate((q0, dq0)), bl.output)
     return RosenbrockGeneric(loop, loop.initial_state(q0, dq0), output)
 
 
