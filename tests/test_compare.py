@@ -64,11 +64,14 @@ def test_compare_paper_preset(tmp_path, capsys):
     assert summary["frozen_gain"] == pytest.approx(1.0, abs=0.01)
     assert len(summary["approximation_error"]) == 3
     assert all(e > 0.95 for e in summary["approximation_error"])
-    assert set(summary["variants"]) == {"nn", "off", "twin", "model_based", "frozen", "zero"}
+    names = {"nn", "off", "twin", "model_based", "computed_torque", "pd_gravity", "frozen", "zero"}
+    assert set(summary["variants"]) == names
     assert summary["variants"]["frozen"]["window_s"] == [0.0, 2.0]
+    assert set(summary["baselines"]) == {"model_based", "computed_torque", "pd_gravity"}
+    assert summary["baselines"]["model_based"]["nn_over_baseline"] == pytest.approx(summary["model_gap"])
     rows = (out / "compare.csv").read_text().splitlines()
-    assert rows[0].startswith("variant,joint,window_start_s,window_end_s,rms_z1") and len(rows) == 1 + 6 * 3
-    for v in ("nn", "off", "twin", "model_based", "frozen", "zero"):
+    assert rows[0].startswith("variant,joint,window_start_s,window_end_s,rms_z1") and len(rows) == 1 + 8 * 3
+    for v in names:
         assert (out / v / "metrics.json").is_file()
     assert (out / "nn" / "network.npz").is_file() and not (out / "model_based" / "network.npz").exists()
 
