@@ -43,7 +43,7 @@ CASES = [
     ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-2.0, 0.5, -2.0]", ["controller.mu_minus[1]", "= 0.5"]),
     ("K = [100.0, 100.0, 100.0]", "K = [nan, 100.0, 100.0]", ["controller.K[0] = nan"]),
     ("K = [100.0, 100.0, 100.0]", 'K = "stiff"', ["controller.K = 'stiff'"]),
-    ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0, 100.0]\nKp = 3", ["controller.Kp", "= 3", "unknown key"]),
+    ("K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0, 100.0]\nKx = 3", ["controller.Kx", "= 3", "unknown key"]),
     ("[simulation]", "[simulaton]", ["simulaton", "unknown key"]),
     ("duration = 20.0", "duration = -1.0", ["simulation.duration", "= -1.0"]),
     ("q = [0.05, 0.56, -0.05]", "q = [0.05, 0.56]", ["initial.q", "[0.05, 0.56]"]),
