@@ -33,7 +33,7 @@ CORPUS = {
     "wrong_length.toml": ["controller.K = [100.0, 100.0]", "has 2 entries, the robot has 3 joints"],
     "nan_value.toml": ["controller.K1[1] = nan"],
     "inf_value.toml": ["controller.mu_plus[1] = inf"],
-    "unknown_key.toml": ["controller.Kd = [1.0, 1.0, 1.0]", "unknown key"],
+    "unknown_key.toml": ["controller.Kv = [1.0, 1.0, 1.0]", "unknown key"],
     "unknown_section.toml": ["simulaton = {'duration': 0.1}", "unknown key"],
     "missing_section.toml": ["controller", "is required"],
     "negative_duration.toml": ["simulation.duration = -1.0"],
