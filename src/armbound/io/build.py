@@ -57,6 +57,14 @@ class Setup:
     inputs: list = field(default_factory=list)
     """every file the run read, as read (:class:`armbound.io.inputs.InputRecord`): the gains
     file, the URDF and its meshes, a trajectory file, a network file."""
+    nominal_plant: PinocchioPlant | None = None
+    """The URDF's model, when ``plant`` (what the simulation integrates) differs from it (a
+    gains file's ``[plant]``): what the controllers and the rules were given."""
+
+    @property
+    def nominal(self) -> PinocchioPlant:
+        """The model the controllers know: the URDF's (``plant`` itself without a mismatch)."""
+        return self.nominal_plant if self.nominal_plant is not None else self.plant
 
 
 def setup_from_parts(
@@ -163,6 +171,12 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
             _check_limits(plant, q0, path)
     with found:
         _check_magnitudes(scenario, {"K": K, "K1": K1, "K0": K0, "mu_plus": mu_plus, "mu_minus": mu_minus}, path)
+    simulated = None
+    if scenario.plant is not None:
+        from ..sim.mismatch import simulated_plant
+
+        with found:
+            simulated = simulated_plant(plant, scenario.plant, path)
     found.raise_any()
     # without an error, the reference was made (and q0 with it)
     assert reference is not None and start is not None and q0 is not None
@@ -174,6 +188,8 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
     q0 = wrap_continuous(plant, q0, start.q)
     if c.kind == "model_based":
         controller: Controller = ModelBasedController(gains, reference, model=plant)
+    elif c.kind in ("computed_torque", "pd_gravity"):
+        controller = make_baseline(c.kind, gains, reference, plant, scenario.simulation.duration, c.Kp, c.Kd)
     else:
         net = scenario.network
         assert net is not None  # required for a network controller (config._check_sections)
@@ -218,7 +234,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
     return Setup(
         scenario.name or path.stem,
         path,
-        plant,
+        simulated if simulated is not None else plant,
         controller,
         q0,
         dq0,
@@ -228,7 +244,24 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
         reference_peaks,
         source_bytes,
         records,
+        plant if simulated is not None else None,
     )
+
+
+def make_baseline(kind: str, gains: BoundedGains, reference, model: PinocchioPlant, duration: float, Kp=None, Kd=None):
+    """The baseline ``kind`` (``"computed_torque"`` or ``"pd_gravity"``) with the model ``model``
+    (the nominal one), clamped into the bounds of ``gains``; ``Kp``, ``Kd`` left out: the rule of
+    :func:`armbound.control.baselines.baseline_gains`, with the inertia along ``reference``
+    over ``duration`` [s]."""
+    from ..control.baselines import BASELINES, baseline_gains
+    from ..sim.rates import along_reference
+
+    if Kp is None or Kd is None:
+        a = along_reference(model, reference, duration)
+        kp, kd = baseline_gains(kind, gains.K, gains.K1, np.sqrt(a.m_min * a.m_max))
+        Kp = kp if Kp is None else Kp
+        Kd = kd if Kd is None else Kd
+    return BASELINES[kind](gains, reference, model=model, Kp=np.asarray(Kp, float), Kd=np.asarray(Kd, float))
 
 
 def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path, records: list | None = None):

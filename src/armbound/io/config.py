@@ -99,7 +99,7 @@ REFERENCE_KEYS = {
 
 
 class ControllerSection(_Section):
-    kind: Literal["model_based", "state_feedback", "output_feedback"]
+    kind: Literal["model_based", "state_feedback", "output_feedback", "computed_torque", "pd_gravity"]
     K: list[Pos] | None = None
     """[1/s]; absent: chosen per joint by the gain rule (armbound.sim.rates), min(50, 3 K1_i / max M_ii)."""
     K1: list[Pos] | None = None
@@ -116,6 +116,12 @@ class ControllerSection(_Section):
     """Budget of the psi term; absent: effort - K0 - K1 from the URDF effort limits."""
     mu_minus: list[Neg] | None = None
     """Budget of the psi term; absent: -(effort - K0 - K1)."""
+    Kp: list[NonNeg] | None = None
+    """computed_torque [1/s^2], pd_gravity [N m/rad] or [N/m]: the baselines' position gain;
+    absent: the bandwidth of the bounded controllers of K and K1 (armbound.control.baselines)."""
+    Kd: list[NonNeg] | None = None
+    """computed_torque [1/s], pd_gravity [N m s/rad] or [N s/m]: the baselines' velocity gain;
+    absent: as Kp."""
 
 
 InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
@@ -259,6 +265,56 @@ class SimulationSection(_Section):
     velocity limit (none where the URDF gives none)"""
 
 
+PerJoint = NonNeg | list[NonNeg]
+
+
+class PayloadSection(_Section):
+    mass: NonNeg
+    """[kg]"""
+    frame: str | None = None
+    """The URDF frame (a link or a joint) the payload is fixed to; absent: the last frame of the
+    chain (the end effector or the flange)."""
+    offset: Annotated[Vec, Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
+    """[m] its centre of mass [x, y, z] in the frame."""
+    inertia: Annotated[Vec, Field(min_length=6, max_length=6)] | None = None
+    """[kg m^2] its rotational inertia about its centre of mass in the frame's axes, [ixx, ixy,
+    ixz, iyy, iyz, izz] (the URDF's order); absent: a point mass."""
+
+
+class FrictionSection(_Section):
+    viscous: PerJoint | None = None
+    """b [N m s/rad] or [N s/m], one value for every joint or one per joint: the joint feels
+    -b q'."""
+    coulomb: PerJoint | None = None
+    """c [N m] or [N], one value or one per joint: the joint feels -c tanh(q' / smoothing), a
+    smoothed -c sign(q')."""
+    smoothing: Pos = 0.05
+    """v_s [rad/s] or [m/s]: the velocity over which the Coulomb term turns (76 % of c at
+    q' = v_s, 96 % at 2 v_s)."""
+
+
+class PlantSection(_Section):
+    payload: PayloadSection | None = None
+    """A rigid body fixed to a frame of the robot."""
+    mass_scale: Pos | dict[str, Pos] = 1.0
+    """Factor on the links' masses and inertias: one number for every link, or a table of link
+    names (the links left out keep 1)."""
+    inertia_scale: Pos | dict[str, Pos] = 1.0
+    """Further factor on the links' rotational inertias about their centres of mass (the masses
+    stay): one number, or per link by name."""
+    friction: FrictionSection | None = None
+    """Joint friction, viscous and Coulomb."""
+    damping: PerJoint | None = None
+    """[N m s/rad] or [N s/m], one value or one per joint: more viscous damping, added to
+    friction.viscous (the URDF's <dynamics damping>, which Pinocchio's model leaves out)."""
+    armature: PerJoint | None = None
+    """[kg m^2] or [kg], one value or one per joint: rotor inertia reflected through the gear,
+    added to M's diagonal."""
+    torque_scale: Annotated[float, Field(gt=0, le=10)] | list[Annotated[float, Field(gt=0, le=10)]] | None = None
+    """One value or one per joint: the actuator's gain error; the joint receives torque_scale x
+    the commanded torque."""
+
+
 class Scenario(_Section):
     """A validated gains file."""
 
@@ -271,6 +327,8 @@ class Scenario(_Section):
     network: NetworkSection | None = None
     observer: ObserverSection | None = None
     simulation: SimulationSection
+    plant: PlantSection | None = None
+    """The simulated robot's differences from its URDF, which no controller sees."""
 
 
 def _key(loc: tuple[Any, ...]) -> str:
@@ -436,6 +494,9 @@ def _check_reference(r: ReferenceSection, path: Path) -> None:
                 )
 
 
+#: The controller kinds that use the (nominal) model and no network.
+MODEL_KINDS = ("model_based", "computed_torque", "pd_gravity")
+
 #: The smallest rtol a double-precision step can honour: 10 machine epsilons.
 MIN_RTOL = 10 * float(np.finfo(float).eps)
 
@@ -467,9 +528,18 @@ def _check_sections(s: Scenario, path: Path) -> None:
             {k: v for k, v in (("urdf", s.robot.urdf), ("name", s.robot.name)) if v},
         )
     kind = s.controller.kind
-    if kind == "model_based" and s.network is not None:
-        raise ConfigError(path, "network", "is not used by controller.kind = 'model_based'; remove it")
-    if kind != "model_based" and s.network is None:
+    modelled = kind in MODEL_KINDS
+    if modelled and s.network is not None:
+        raise ConfigError(path, "network", f"is not used by controller.kind = {kind!r}; remove it")
+    for key in ("Kp", "Kd"):
+        if getattr(s.controller, key) is not None and kind not in ("computed_torque", "pd_gravity"):
+            raise ConfigError(
+                path,
+                f"controller.{key}",
+                f"is a gain of controller.kind = 'computed_torque' and 'pd_gravity', not {kind!r}",
+                getattr(s.controller, key),
+            )
+    if not modelled and s.network is None:
         raise ConfigError(path, "network", f"is required for controller.kind = {kind!r}")
     if kind != "output_feedback" and s.observer is not None:
         raise ConfigError(path, "observer", f"is not used by controller.kind = {kind!r}; remove it")
@@ -595,6 +665,8 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         "controller.z1_scale": s.controller.z1_scale,
         "controller.mu_plus": s.controller.mu_plus,
         "controller.mu_minus": s.controller.mu_minus,
+        "controller.Kp": s.controller.Kp,
+        "controller.Kd": s.controller.Kd,
     }
     if s.network is not None:
         vectors["network.gamma"] = s.network.gamma
@@ -603,6 +675,17 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
             vectors["observer.rho"] = s.observer.rho
         vectors["observer.pi1"] = s.observer.pi1
         vectors["observer.pi2"] = s.observer.pi2
+    p = s.plant
+    if p is not None:
+        fr = p.friction
+        for key, v in (
+            ("plant.damping", p.damping),
+            ("plant.armature", p.armature),
+            ("plant.torque_scale", p.torque_scale),
+            ("plant.friction.viscous", None if fr is None else fr.viscous),
+            ("plant.friction.coulomb", None if fr is None else fr.coulomb),
+        ):
+            vectors[key] = v if isinstance(v, list) else None
     wrong = [
         ConfigError(path, key, f"has {len(v)} entries, the robot has {n} joints", v)
         for key, v in vectors.items()

@@ -173,6 +173,7 @@ def compute_metrics(
         ),
         "inputs": [r.as_dict() for r in getattr(setup, "inputs", [])],
         "gains": gains,
+        "plant": {"as_urdf": not plant.mismatch, **plant.mismatch},
         "reference": reference,
         **({"ee_position_error": ee} if ee is not None else {}),
         "network": network,

@@ -10,9 +10,11 @@ solves linear systems with ``I / (h gamma) - J`` instead.
   (the plant) and closed forms (the controller); the weights' block is eliminated by a Schur
   complement and the weights are kept in coefficient form (:mod:`armbound.kernels.rosenbrock`), so
   that no ``(m + n l)^2`` matrix is ever built and each stage costs O(l) per basis vector.
-* :class:`RosenbrockGeneric`, for any other closed loop of a small state (the model-based
-  controller): the Jacobian by forward differences (one right-hand side per state entry and
-  one for time), dense LU.
+* :class:`RosenbrockGeneric`, for any other closed loop of a small state: the Jacobian by
+  forward differences (one right-hand side per state entry and one for time), dense LU; for
+  the model-based controller (:class:`ModelBasedLoop`) the plant's part from the ABA
+  derivatives and only the torque by differences (one right-hand side per Jacobian, as the NN
+  steppers).
 
 Both are stepped by :func:`rodas`, which records on the output grid by dense output and never
 changes a state inside a step's stages.
@@ -72,11 +74,10 @@ class RosenbrockNN:
         d = sel.shape[0]
         fshape = net._levels.shape if grid else (1, 1)
         S = ros.STAGES
-        fric = getattr(plant, "friction", None)
         values: dict[str, Any] = nn_arrays(controller, q0, dq0, horizon)  # the kernels' arguments by name
         values.update(
             cols=cols,
-            fric=np.zeros(n) if fric is None else np.asarray(fric, float),
+            fric=np.zeros(n),  # the joint terms' slope is in dq_dv (jacobian), not here
             BV=np.zeros((nb, ell)),
             FS=np.zeros((S + 1, *fshape)),
             GC=np.zeros((max(nc, 1), *fshape)),
@@ -111,7 +112,12 @@ class RosenbrockNN:
         self.YS, self.ddq = values["YS"], values["ddq"]
         self.rho, self.lam = values["rho"], values["lambda1"]
         model, data = plant.model, plant.data
-        self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
+        self._plant = plant
+        self._joint_terms = bool(getattr(plant, "has_joint_terms", False))
+        if self._joint_terms:
+            self._aba = plant.forward_dynamics
+        else:
+            self._aba = lambda q, v, tau: pin.aba(model, data, q, v, tau)
         self._derivatives = lambda q, v, tau: pin.computeABADerivatives(model, data, q, v, tau)
         self._data = data
         self.ddq0 = np.zeros(n)
@@ -127,9 +133,15 @@ class RosenbrockNN:
         n = self.n
         ros.ros_jacobian(self.work, t)
         q, v = self.yf[:n], self.yf[n : 2 * n]
-        tau = self.tau - self.fric * v if self.fric.any() else self.tau
+        p = self._plant
+        tau = p.joint_torque(v, self.tau) if self._joint_terms else self.tau
         self.dq_dq, self.dq_dv, self.minv = self._derivatives(q, v, tau)
         self.ddq0[:] = self._data.ddq
+        if self._joint_terms:
+            # q'' = ABA(q, v, s tau - f(v)): d/dv gains -M^-1 diag(f'(v)), d/dtau is M^-1 diag(s)
+            minv = np.array(self.minv)
+            self.dq_dv = self.dq_dv - minv * p.joint_damping(v)[None, :]
+            self.minv = minv * p.torque_scale[None, :] if p.torque_scale is not None else minv
         self.njev += 1
         self.nfev += 1
 
@@ -198,12 +210,10 @@ class RosenbrockNN:
         n, w = self.n, self.work
         if not ros.ros_prepare(w, t, h, self.ddq0, self.dq_dq, self.dq_dv, self.minv):
             return math.inf
-        aba, fric, tau, YS, ddq = self._aba, self.fric, self.tau, self.YS, self.ddq
-        has_fric = fric.any()
+        aba, tau, YS, ddq = self._aba, self.tau, self.YS, self.ddq
         stage = ros.ros_stage
         for i in range(1, ros.STAGES):
-            v = YS[i, n : 2 * n]
-            ddq[:] = aba(YS[i, :n], v, tau - fric * v if has_fric else tau)
+            ddq[:] = aba(YS[i, :n], YS[i, n : 2 * n], tau)
             stage(w, i, t, h, ddq)
         self.nfev += ros.STAGES - 1
         return ros.ros_error(w, self._rtol, self._atol)
@@ -257,6 +267,7 @@ class ModelBasedLoop:
         self._args = (controller.kernel_law(600.0),)  # a user's own reference is tabulated over 600 s
         self._torque = kern.mb_torque
         self._fd = plant.forward_dynamics
+        self._plant = plant
         self.tau, self.z1, self.z2 = np.zeros(self.n), np.zeros(self.n), np.zeros(self.n)
         self.nfev = 0
 
@@ -284,19 +295,22 @@ class ModelBasedLoop:
         return np.concatenate((y[n:], self._fd(y[:n], y[n:], self.tau)))
 
     def jacobian(self, t: float, y: np.ndarray):
-        """``(F(t, y), dF/dy, dF/dt)`` by forward differences, reusing the model's terms that a
-        column does not change (M and G do not depend on q', none of them on t)."""
-        n, m, fd, torque, args = self.n, self.model, self._fd, self._torque, self._args
+        """``(F(t, y), dF/dy, dF/dt)``: the plant's part from Pinocchio's ABA derivatives (with
+        the plant's friction slope and actuator gain), the torque's by forward differences of
+        the compiled torque alone, reusing the model's terms that a column does not change (M
+        and G do not depend on q', none of them on t). One right-hand side: the base point (the
+        torque's columns call the model and the kernel, not the plant's dynamics)."""
+        n, m, torque, args = self.n, self.model, self._torque, self._args
         q, dq = y[:n], y[n:]
         Mq, Cq, Gq = m.mass_matrix(q), m.coriolis_matrix(q, dq), m.gravity(q)
         tau, z1, z2 = self.tau, self.z1, self.z2
         t = float(t)
+        self.nfev += 1
         if not torque(t, q, dq, Mq, Cq, Gq, *args, tau, z1, z2):
             nan = np.full(2 * n, np.nan)
             return nan, np.full((2 * n, 2 * n), np.nan), nan
-        f0 = np.concatenate((dq, fd(q, dq, tau)))
-        J = np.zeros((2 * n, 2 * n))
-        J[:n, n:] = np.eye(n)
+        tau0 = tau.copy()
+        dtau = np.empty((n, 2 * n + 1))
         eps = math.sqrt(np.finfo(float).eps)
         for c in range(2 * n):
             d = eps * max(1.0, abs(y[c]))
@@ -307,13 +321,12 @@ class ModelBasedLoop:
                 torque(t, qp, dqp, m.mass_matrix(qp), m.coriolis_matrix(qp, dqp), m.gravity(qp), *args, tau, z1, z2)
             else:
                 torque(t, qp, dqp, Mq, m.coriolis_matrix(qp, dqp), Gq, *args, tau, z1, z2)
-            J[n:, c] = (fd(qp, dqp, tau) - f0[n:]) / d
+            dtau[:, c] = (tau - tau0) / d
         dt = eps * max(1.0, abs(t))
         torque(t + dt, q, dq, Mq, Cq, Gq, *args, tau, z1, z2)
-        ft = np.zeros(2 * n)
-        ft[n:] = (fd(q, dq, tau) - f0[n:]) / dt
-        self.nfev += 2 * n + 2
-        return f0, J, ft
+        dtau[:, 2 * n] = (tau - tau0) / dt
+        tau[:] = tau0
+        return plant_jacobian(self._plant, q, dq, tau0, dtau)
 
     def output(self, t: float, y: np.ndarray):
         from .engine import Sample
@@ -324,6 +337,87 @@ class ModelBasedLoop:
 
             raise NonFiniteInput(f"model_based controller: non-finite torque at t = {t!r}")
         return Sample(y[:n].copy(), y[n:].copy(), self.tau.copy(), self.z1.copy(), self.z2.copy(), np.zeros(0), None)
+
+
+def plant_jacobian(plant, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, dtau: np.ndarray):
+    """``(F, dF/dy, dF/dt)`` of ``[q', q''] = [q', ABA(q, q', tau(t, q, q'))]`` at the commanded
+    torque ``tau`` with its derivative ``dtau`` = ``[dtau/dq, dtau/dq', dtau/dt]`` ``(n, 2n + 1)``:
+    the plant's part from Pinocchio's ABA derivatives, with its friction slope and actuator gain
+    (:meth:`armbound.sim.plant.PinocchioPlant.joint_torque`)."""
+    import pinocchio as pin
+
+    n = q.shape[0]
+    joint = bool(getattr(plant, "has_joint_terms", False))
+    applied = plant.joint_torque(dq, tau) if joint else tau
+    dq_dq, dq_dv, minv = pin.computeABADerivatives(plant.model, plant.data, q, dq, applied)
+    f0 = np.concatenate((dq, plant.data.ddq))
+    minv = np.array(minv)
+    dq_dv = np.array(dq_dv)
+    if joint:
+        dq_dv = dq_dv - minv * plant.joint_damping(dq)[None, :]
+        if plant.torque_scale is not None:
+            minv = minv * plant.torque_scale[None, :]
+    J = np.zeros((2 * n, 2 * n))
+    J[:n, n:] = np.eye(n)
+    J[n:, :n] = dq_dq + minv @ dtau[:, :n]
+    J[n:, n:] = dq_dv + minv @ dtau[:, n : 2 * n]
+    ft = np.zeros(2 * n)
+    ft[n:] = minv @ dtau[:, 2 * n]
+    return f0, J, ft
+
+
+class BaselineLoop:
+    """The closed loop ``[q', q''] = F(t, [q, q'])`` of a baseline (computed torque, PD plus
+    gravity: :mod:`armbound.control.baselines`) whose model is a Pinocchio plant: the torque
+    from the controller, its Jacobian in closed form from Pinocchio's RNEA (computed torque is
+    RNEA(q, q', q_d'' - Kd e' - Kp e)) or gravity derivatives, zero where the clamp holds the
+    torque, and by a difference in t; the plant's part as :func:`plant_jacobian`. One
+    right-hand side per Jacobian."""
+
+    def __init__(self, plant, controller):
+        self.n = plant.n
+        self.c = controller
+        self._plant = plant
+        self._fd = plant.forward_dynamics
+        self.nfev = 0
+        self._empty = np.zeros(0)
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        self.nfev += 1
+        n = self.n
+        tau = self.c.evaluate(t, y[:n], y[n:], self._empty).tau
+        return np.concatenate((y[n:], self._fd(y[:n], y[n:], tau)))
+
+    def jacobian(self, t: float, y: np.ndarray):
+        import pinocchio as pin
+
+        n, c = self.n, self.c
+        q, dq = y[:n], y[n:]
+        self.nfev += 1
+        tau = c.evaluate(t, q, dq, self._empty).tau
+        raw = c.unclamped(t, q, dq)
+        free = ((raw > c.torque_lower) & (raw < c.torque_upper)).astype(float)
+        model = c.model
+        if c.kind == "computed_torque":
+            ref = c.reference(t)
+            a = ref.ddq - c.Kd * (dq - ref.dq) - c.Kp * (q - ref.q)
+            dr_dq, dr_dv, M = (np.array(x) for x in pin.computeRNEADerivatives(model.model, model.data, q, dq, a))
+            M = np.triu(M) + np.triu(M, 1).T
+            dtq, dtv = dr_dq - M * c.Kp[None, :], dr_dv - M * c.Kd[None, :]
+        else:
+            dtq = np.array(pin.computeGeneralizedGravityDerivatives(model.model, model.data, q)) - np.diag(c.Kp)
+            dtv = -np.diag(c.Kd)
+        dt = math.sqrt(np.finfo(float).eps) * max(1.0, abs(float(t)))
+        dtt = (c.unclamped(float(t) + dt, q, dq) - raw) / dt
+        dtau = np.concatenate((dtq, dtv, dtt[:, None]), axis=1) * free[:, None]
+        return plant_jacobian(self._plant, q, dq, tau, dtau)
+
+    def output(self, t: float, y: np.ndarray):
+        from .engine import Sample
+
+        n = self.n
+        out = self.c.evaluate(t, y[:n], y[n:], self._empty)
+        return Sample(y[:n].copy(), y[n:].copy(), out.tau, out.z1, out.z2, np.zeros(0), None)
 
 
 class RosenbrockGeneric:
@@ -350,9 +444,10 @@ class RosenbrockGeneric:
 
     def jacobian(self, t: float) -> None:
         if hasattr(self.loop, "jacobian"):
+            before = self.loop.nfev
             self.f0[:], self.J, self.ft = self.loop.jacobian(t, self.y)
             self.njev += 1
-            self.nfev += self.size + 2  # its base point, one per state entry and one for time
+            self.nfev += self.loop.nfev - before  # what the loop's own Jacobian evaluated
             return
         y, f = self.y, self.loop
         f0 = np.asarray(f(t, y), dtype=float)
@@ -423,6 +518,12 @@ def make_implicit_stepper(loop, q0, dq0, horizon: float = 600.0, output: Callabl
     if isinstance(c, ModelBasedController):
         mb = ModelBasedLoop(loop.plant, c)
         return RosenbrockGeneric(mb, np.concatenate((q0, dq0)), mb.output)
+    from ..control.baselines import ComputedTorqueController, PDGravityController
+    from .plant import PinocchioPlant
+
+    if isinstance(c, (ComputedTorqueController, PDGravityController)) and isinstance(c.model, PinocchioPlant):
+        bl = BaselineLoop(loop.plant, c)
+        return RosenbrockGeneric(bl, np.concatenate((q0, dq0)), bl.output)
     return RosenbrockGeneric(loop, loop.initial_state(q0, dq0), output)
 
 

@@ -210,7 +210,7 @@ def _span(reference, duration: float, samples: int) -> np.ndarray:
 
 def check_rates(setup) -> list[RateViolation]:
     """The joints of ``setup`` that break a rule (empty when all fit)."""
-    c, plant, sim = setup.controller, setup.plant, setup.simulation
+    c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
     k1, k0 = c.gains.K1, c.gains.K0
@@ -520,7 +520,7 @@ def _entry(v, i: int) -> float:
 def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     """The joints of a sampled run whose linearised loop breaks the rule (module section
     "the sampled loop's rule"), each with the values that would satisfy it."""
-    c, plant, sim = setup.controller, setup.plant, setup.simulation
+    c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
     loop = sampled_loop(sim, c.kind)
     g = c.gains
     observer = getattr(c, "observer", None)
