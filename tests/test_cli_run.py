@@ -6,6 +6,7 @@ import csv
 import json
 
 import numpy as np
+import pytest
 from conftest import PAPER
 
 from armbound.cli import main
@@ -72,28 +73,50 @@ def test_default_scenario_is_iv_b(tmp_path, capsys):
     assert m["scenario"] == "paper_state_feedback" and m["controller"] == "state_feedback"
 
 
-def test_a_slow_first_step_prints_one_compile_line(capsys, monkeypatch):
-    """The compile notice: one line when the first step takes longer than AFTER (numba compiling),
-    none when the step comes first, and never twice in a process. The test waits for the notice's
-    timer thread to end (join), not for a length of time."""
+def test_the_compile_notice_is_printed_on_a_real_compile_only(capsys, monkeypatch):
+    """The compile notice listens to numba's compile event, which numba fires only when it
+    compiles (not when it loads from its cache): one line when a function of armbound's compiles,
+    none for a function of another module or one already compiled, never twice in a process."""
+    import numba
+
     from armbound.sim import simulation
 
     monkeypatch.setattr(simulation._CompileNotice, "shown", False)
-    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 600.0)  # never reached before the step
-    fast = simulation._CompileNotice()
-    fast.wrap(None)(0.0)  # the first step arrives at once
-    fast._timer.join(timeout=60)
-    assert not fast._timer.is_alive()
+
+    def make(module: str):
+        space = {"__name__": module}
+        exec("def twice(x):\n    return 2.0 * x\n", space)
+        return numba.njit(cache=False)(space["twice"])
+
+    other, ours = make("someone_else.kernels"), make("armbound.kernels.scratch")
+    with simulation.compile_notice():
+        assert other(1.0) == 2.0  # compiled: not armbound's
     assert capsys.readouterr().err == ""
-    monkeypatch.setattr(simulation._CompileNotice, "AFTER", 0.02)
-    slow = simulation._CompileNotice()
-    slow._timer.join(timeout=60)  # it fires after 0.02 s: no step came
-    assert not slow._timer.is_alive()
-    slow.cancel()
+    with simulation.compile_notice():
+        assert ours(1.0) == 2.0  # compiled now: the notice
+        assert ours(2.0) == 4.0  # compiled already: nothing more
     err = capsys.readouterr().err.splitlines()
-    assert len(err) == 1 and err[0].startswith("armbound: compiling the numerical kernels")
-    again = simulation._CompileNotice()  # AFTER is still 0.02 s and no step comes
-    if again._timer.ident is not None:  # a started timer: let it run out
-        again._timer.join(timeout=60)
-    again.cancel()
+    assert err == [simulation._CompileNotice.MESSAGE]
+    again = make("armbound.kernels.scratch2")
+    with simulation.compile_notice():
+        assert again(1.0) == 2.0  # a second compile in the process: the line was shown
     assert capsys.readouterr().err == ""
+    monkeypatch.setattr(simulation._CompileNotice, "shown", False)
+    after = make("armbound.kernels.scratch3")
+    assert after(1.0) == 2.0  # outside any notice: no listener left registered
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.slow
+def test_a_warm_cache_prints_no_compile_notice():
+    """A run whose kernels are in numba's cache prints no compile notice, however slow the
+    machine (the former 3 s timer printed it on a busy machine): the second of two runs in
+    fresh processes, the first of which fills the cache if it was empty."""
+    import subprocess
+    import sys
+
+    code = f"import armbound; s = armbound.load({str(PAPER['B'])!r}, meshes_required=False)"
+    code += "; armbound.simulate(s, duration=0.02)"
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=900)
+    warm = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=900)
+    assert "compiling the numerical kernels" not in warm.stderr, warm.stderr

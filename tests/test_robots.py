@@ -113,7 +113,7 @@ def run_bad(path, capsys) -> str:
 @pytest.mark.parametrize(
     "old,new,fragments",
     [
-        ('name = "ur5"', 'name = "ur42"', ["robot.name = 'ur42'", "known:", "ur5", "panda"]),
+        ('name = "ur5"', 'name = "ur42"', ["robot.name = 'ur42'", "did you mean", "'ur5'"]),
         ('name = "ur5"', 'name = "solo12"', ["robot.name = 'solo12'", "floating base"]),
         (
             'name = "ur5"',

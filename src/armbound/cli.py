@@ -40,6 +40,18 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "moves, and the gains and torque bounds of the gains file `armbound init` writes.",
     )
     insp.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
+    insp.add_argument(
+        "--frames",
+        action="store_true",
+        help="list every frame with its position [m] and roll-pitch-yaw [rad] at a pose, and the end effector",
+    )
+    insp.add_argument(
+        "--q",
+        type=float,
+        nargs="+",
+        metavar="Q",
+        help="with --frames: the pose, one value per joint [rad] or [m] (default: the start of init's reference)",
+    )
     init = sub.add_parser(
         "init",
         help="write a gains file that runs as is on a robot",
@@ -61,6 +73,11 @@ def get_argument_parser() -> argparse.ArgumentParser:
         default="state_feedback",
         choices=["state_feedback", "output_feedback", "model_based"],
         help="the controller (default state_feedback)",
+    )
+    init.add_argument(
+        "--cartesian",
+        action="store_true",
+        help="a closed Cartesian path of the end effector (four straight sides, position only) instead of the sinusoid",
     )
     run = sub.add_parser(
         "run",
@@ -206,7 +223,7 @@ def _init(args) -> int:
         raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
         raise InputError(f"-o {out}: no such folder {out.parent}")
-    text = gains_file(args.target, args.controller, out)
+    text = gains_file(args.target, args.controller, out, args.cartesian)
     try:
         _atomic_write(out, text.encode())
     except OSError as exc:
@@ -359,9 +376,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(robots_text())
             return EXIT_OK
         if args.command == "inspect":
-            from .io.starter import inspect_text
+            from .io.starter import frames_text, inspect_text
 
-            print(inspect_text(args.target))
+            if args.q is not None and not args.frames:
+                raise InputError("--q: gives the pose of --frames; add --frames")
+            print(frames_text(args.target, args.q) if args.frames else inspect_text(args.target))
             return EXIT_OK
         if args.command == "init":
             return _init(args)
@@ -723,13 +742,29 @@ def _check_rates(setup, strict: bool) -> None:
 
     where = setup.source if setup.source is not None else setup.name
     if setup.chosen:
-        g = setup.controller.gains
-        picked = ", ".join(f"{k} = [{', '.join(f'{x:.3g}' for x in getattr(g, k))}]" for k in setup.chosen)
-        print(f'armbound: {where}: the gain rule chose {picked} (docs/method.md, "The gain rule")', file=sys.stderr)
+        print(f"armbound: {where}: {chosen_text(setup)}", file=sys.stderr)
     for v in check_rates(setup):
         if strict:
             raise InputError(f"{where}: {v.message} (--strict)")
         print(f"armbound: warning: {where}: {v.message}", file=sys.stderr)
+
+
+def chosen_text(setup) -> str:
+    """One line: each value a rule chose (``setup.chosen``) and the rule."""
+    from .io.results import chosen_values
+
+    why = {
+        "K": 'the gain rule (docs/method.md, "The gain rule")',
+        "K1": 'the gain rule (docs/method.md, "The gain rule")',
+        "mu_plus": "effort - 1 - K1",
+        "mu_minus": "-(effort - 1 - K1)",
+        "rho": "half the rate rule's limit",
+        "gamma": "learning_rate K1 / mean |phi|^2",
+    }
+    values = chosen_values(setup)
+    return "chosen by rule: " + "; ".join(
+        f"{k} = [{', '.join(f'{x:.3g}' for x in values[k])}] ({why[k]})" for k in setup.chosen
+    )
 
 
 def _check_viewer_options(args) -> None:
@@ -830,7 +865,9 @@ def _run_one(setup, folder: Path, args) -> int:
 
 
 def summary_table(metrics: dict) -> str:
-    """A short text table of a run's metrics."""
+    """A short text table of a run's metrics: every column over the window (stated once above
+    them), then the end effector's error for a Cartesian path and whether the torque kept its
+    bounds over the whole run."""
     lo, hi = metrics["window_s"]
     s = metrics["solver"]
     lines = [
@@ -839,21 +876,29 @@ def summary_table(metrics: dict) -> str:
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
         + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "")
         + f", {s['steps']} steps",
+        f"over the window [{lo:g}, {hi:g}] s:",
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix
-    lines += [
-        f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in",
-        f"{'':<{w}} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
-    ]
+    lines.append(f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>18}  {'bounds':>17}  in")
     for j in metrics["joints"]:
         rms = "-" if j["rms_z1"] is None else f"{j['rms_z1']:.3e}"
         mx = "-" if j["max_abs_z1"] is None else f"{j['max_abs_z1']:.3e}"
-        rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
+        t_lo, t_hi = j.get("window_torque_min"), j.get("window_torque_max")
+        rng = "-" if t_lo is None or t_hi is None else f"[{t_lo:7.3f}, {t_hi:7.3f}]"
+        inside = "-"
+        if t_lo is not None and t_hi is not None:
+            inside = "yes" if j["bound_lower"] <= t_lo and t_hi <= j["bound_upper"] else "NO"
         bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
-        unit = j["unit"]
-        lines.append(
-            f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes' if j['within_bounds'] else 'NO'}  ({unit})"
-        )
+        lines.append(f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng:>18}  {bnd}  {inside:<3}  ({j['unit']})")
+    ee = metrics.get("ee_position_error")
+    if ee is not None:
+        lines.append(f"end effector {ee['frame']}: position error RMS {ee['rms']:.3e} m, max {ee['max']:.3e} m")
+    held = [j["name"] for j in metrics["joints"] if not j["within_bounds"]]
+    until = metrics.get("simulated_until_s", hi)
+    lines.append(
+        f"torque within its bounds over the whole run [0, {until:g}] s: "
+        + ("yes, every joint" if not held else "NO: " + ", ".join(held))
+    )
     return "\n".join(lines)
 
 

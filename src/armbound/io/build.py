@@ -48,7 +48,9 @@ class Setup:
     simulation: SimulationSection
     layout: str | None = None
     chosen: list[str] = field(default_factory=list)
-    """the gains the rule chose (``"K"``, ``"K1"``) because the gains file left them out."""
+    """the values a rule chose because the gains file left them out: ``"K"``, ``"K1"`` (the gain
+    rule), ``"mu_plus"``, ``"mu_minus"`` (from the URDF efforts), ``"rho"`` (the observer's rule),
+    ``"gamma"`` (from the network's learning rate)."""
     reference_peaks: dict | None = None
     """``peak_velocity`` and ``peak_acceleration`` of the reference per joint, from the
     pre-run limit check."""
@@ -187,6 +189,11 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True) -> Setup
             )
     layout = scenario.network.layout if scenario.network is not None else None
     chosen = [] if rule is None else (["K"] if c.K is None else []) + (["K1"] if c.K1 is None else [])
+    chosen += [k for k in ("mu_plus", "mu_minus") if getattr(c, k) is None]  # from the efforts
+    if o is not None and o.rho is None:
+        chosen.append("rho")
+    if scenario.network is not None and scenario.network.gamma is None and scenario.network.resolved().learning_rate:
+        chosen.append("gamma")
     return Setup(
         scenario.name or path.stem,
         path,
@@ -213,8 +220,23 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path):
         return tj.waypoints(r, n, path)
     if r.kind == "file":
         return tj.file_reference(r, list(plant.joint_names), path)
-    mid = np.where(np.isfinite(plant.lower) & np.isfinite(plant.upper), 0.5 * (plant.lower + plant.upper), 0.0)
+    bounded = np.isfinite(plant.lower) & np.isfinite(plant.upper)  # continuous joints: 0
+    mid = np.where(bounded, 0.5 * (np.where(bounded, plant.lower, 0.0) + np.where(bounded, plant.upper, 0.0)), 0.0)
     seed = np.asarray(scenario.initial.q, dtype=float) if scenario.initial.q is not None else mid
+    if r.posture is not None:
+        posture = np.asarray(r.posture, dtype=float)
+        found = Collector()
+        for i, name in enumerate(plant.joint_names):
+            if not plant.lower[i] <= posture[i] <= plant.upper[i]:
+                found.add(
+                    ConfigError(
+                        path,
+                        f"reference.posture[{i}]",
+                        f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]",
+                        float(posture[i]),
+                    )
+                )
+        found.raise_any()
     return tj.cartesian_reference(r, plant, seed, path)
 
 
@@ -361,5 +383,8 @@ def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
 
 def load(path: str | Path, meshes_required: bool = True) -> Setup:
     """Read, validate and build a gains file (``meshes_required``: see :func:`build`)."""
-    scenario, resolved = load_scenario(path)
-    return build(scenario, resolved, meshes_required)
+    from ..sim.simulation import compile_notice  # the build may compile kernels (the reference's)
+
+    with compile_notice():
+        scenario, resolved = load_scenario(path)
+        return build(scenario, resolved, meshes_required)

@@ -84,6 +84,10 @@ class ReferenceSection(_Section):
     orientations: list[Vec] | None = None
     """cartesian: the frame's orientation at each position, roll-pitch-yaw [rad]; absent: only
     the position is followed"""
+    posture: Vec | None = None
+    """cartesian: the joint configuration [rad] or [m] the inverse kinematics pulls the joints the
+    poses leave free towards (null space), so that a closed path returns to the configuration it
+    starts from; absent: initial.q, or the middle of the joint limits (0 for a continuous joint)"""
 
 
 #: The keys each reference kind takes (beside ``kind``), and those it needs.
@@ -92,7 +96,7 @@ REFERENCE_KEYS = {
     "waypoints": ({"points", "times", "durations", "interpolation", "dwell", "repeat"}, {"points"}),
     "file": ({"path", "repeat"}, {"path"}),
     "cartesian": (
-        {"frame", "positions", "orientations", "times", "durations", "interpolation", "dwell", "repeat"},
+        {"frame", "positions", "orientations", "posture", "times", "durations", "interpolation", "dwell", "repeat"},
         {"frame", "positions"},
     ),
 }
@@ -571,6 +575,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
         "reference.omega": s.reference.omega,
         "reference.phase": s.reference.phase,
         "reference.offset": s.reference.offset,
+        "reference.posture": s.reference.posture,
         "controller.K": s.controller.K,
         "controller.K1": s.controller.K1,
         "controller.mu_plus": s.controller.mu_plus,

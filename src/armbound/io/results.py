@@ -33,6 +33,35 @@ def default_window(duration: float) -> tuple[float, float]:
     return (max(0.5 * duration, duration - DEFAULT_WINDOW_S), duration)
 
 
+def run_window(setup: Setup, duration: float) -> tuple[float, float]:
+    """The default window of a run of ``duration`` [s]: :func:`default_window`, but for a path
+    that runs once (a waypoint, file or Cartesian reference without ``repeat``) the motion,
+    ``[0, min(end of the path, duration)]`` [s], so that the errors describe the motion and not
+    the hold after it."""
+    ref = setup.controller.reference
+    knots = getattr(ref, "knots", None)
+    if knots is not None and getattr(ref, "cycle", None) is None and len(knots):
+        return (0.0, float(min(max(float(knots[-1]), 0.0), duration)) or duration)
+    return default_window(duration)
+
+
+def chosen_values(setup: Setup) -> dict[str, list[float]]:
+    """The values of ``setup.chosen`` (the keys a rule chose), per joint."""
+    c = setup.controller
+    g = c.gains
+    obs = getattr(c, "observer", None)
+    net = getattr(c, "network", None)
+    table: dict[str, Any] = {
+        "K": g.K,
+        "K1": g.K1,
+        "mu_plus": g.mu_plus,
+        "mu_minus": g.mu_minus,
+        "rho": None if obs is None else obs.rho_per_joint(c.n),
+        "gamma": None if net is None else net.gamma,
+    }
+    return {k: [float(x) for x in np.atleast_1d(table[k])] for k in setup.chosen if table.get(k) is not None}
+
+
 def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
     """Samples in the evaluation window; default :func:`default_window`."""
     lo, hi = window if window is not None else default_window(duration)
@@ -52,7 +81,7 @@ def compute_metrics(
     """
     tr = result.trajectory
     plant = setup.plant
-    lo, hi = window if window is not None else default_window(result.duration)
+    lo, hi = window if window is not None else run_window(setup, result.duration)
     m = window_mask(tr.t, result.duration, (lo, hi))
     has_window = bool(np.any(m))
     z1 = tr.z1[m]
@@ -68,6 +97,8 @@ def compute_metrics(
                 "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
                 "torque_min": float(mu.min()),
                 "torque_max": float(mu.max()),
+                "window_torque_min": float(tr.mu[m, i].min()) if has_window else None,
+                "window_torque_max": float(tr.mu[m, i].max()) if has_window else None,
                 "bound_lower": float(result.torque_lower[i]),
                 "bound_upper": float(result.torque_upper[i]),
                 "effort_limit": float(plant.effort_limit[i]),

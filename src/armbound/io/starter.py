@@ -16,6 +16,12 @@
   gravity along that reference and its efforts, and written out with what limits each.
 - The network's default design (state and output feedback), and the observer's lambda1 = 2 with
   rho from the rule (output feedback).
+- With ``cartesian``: instead of the sinusoid, a closed four-sided path of the end effector
+  (:func:`end_effector`) from its position at the sinusoid's offset, its corners where the frame
+  is when the two joints that move it most turn by about :data:`SIDE` m of its motion each
+  (:func:`_square`; halved until the inverse kinematics follows the straight sides, up to three
+  times), 2 s per side, position only, repeated; ``reference.posture`` is that offset, so that
+  the cycle closes.
 
 The file is validated as ``armbound run`` would, before it is written.
 """
@@ -36,6 +42,11 @@ AMPLITUDE = {"rad": 0.3, "m": 0.03}
 MARGIN = {"rad": 0.05, "m": 0.005}
 START_OFFSET = {"rad": 0.05, "m": 0.005}
 DURATION = 20.0  # [s]
+#: The Cartesian path init writes: about its side [m], each side's duration [s], and how often the
+#: side is halved when the inverse kinematics cannot reach it.
+SIDE, SIDE_DURATION, SIDE_HALVINGS = 0.05, 2.0, 3
+#: Names a tool frame goes by, preferred among frames equally far from the last joint.
+TOOL_NAMES = ("tcp", "tool", "ee", "end", "grasp", "tip")
 CONTROLLERS = ("state_feedback", "output_feedback", "model_based")
 
 
@@ -53,7 +64,7 @@ class Target:
 
 def resolve_target(target: str) -> Target:
     """A robot name of example-robot-data, or the path of a URDF file."""
-    from ..sim.robots import describe, joints_to_lock, known_robots, urdf_joints
+    from ..sim.robots import describe, joints_to_lock, suggest, urdf_joints
 
     path = Path(target)
     if path.suffix.lower() == ".urdf" or path.exists():
@@ -69,7 +80,7 @@ def resolve_target(target: str) -> Target:
         info = describe(target)
     except ValueError:
         raise StarterError(
-            f"{target}: neither a URDF file nor a robot of example-robot-data (known: {', '.join(known_robots())})"
+            f"{target}: neither a URDF file nor a robot of example-robot-data; {suggest(target)}"
         ) from None
     if info.problem is not None:
         raise StarterError(f"{target}: {info.problem}")
@@ -134,13 +145,69 @@ def _vec(values, digits: int = 4) -> str:
     return "[" + ", ".join(_num(v, digits) for v in values) + "]"
 
 
-def gains_file(target: str, controller: str = "state_feedback", out: Path | None = None) -> str:
+def end_effector(plant) -> str:
+    """The frame init takes as the end effector: of the frames carried by the chain's last joint,
+    the one farthest from that joint (the tool's tip: locked grippers and fixed links are carried
+    with it); among frames equally far (to 1 um), the last whose name holds one of
+    :data:`TOOL_NAMES`, else the last."""
+    model = plant.model
+    last = model.njoints - 1
+    carried = [f for f in model.frames if f.parentJoint == last]
+    far = max(round(float(np.linalg.norm(f.placement.translation)), 6) for f in carried)
+    best = [f.name for f in carried if round(float(np.linalg.norm(f.placement.translation)), 6) == far]
+    named = [b for b in best if any(k in b.lower() for k in TOOL_NAMES)]
+    return (named or best)[-1]
+
+
+def _square(plant, frame: str, q: np.ndarray, amp: np.ndarray, side: float) -> np.ndarray:
+    """The corners of the closed path init writes (module docstring), ``(5, 3)`` [m]: the frame's
+    positions at ``q``, with joint i turned, with joints i and j turned, with joint j turned,
+    and at ``q`` again, where i and j are the two joints that move the frame most at ``q`` and
+    each turns by the angle that moves the frame about ``side`` [m] (at most ``amp``, and
+    towards the middle of its range): reachable corners whatever the arm, even at a singular
+    pose (an arm hanging straight)."""
+    import pinocchio as pin
+
+    model, data = plant.model, plant.data
+    fid = model.getFrameId(frame)
+    pin.forwardKinematics(model, data, q)
+    pin.updateFramePlacement(model, data, fid)
+    J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+    reach = np.linalg.norm(J, axis=0)  # [m/rad] or [m/m]
+    if plant.n < 2 or np.sort(reach)[-2] <= 1e-6 * max(float(reach.max()), 1e-9):
+        moving = ", ".join(plant.joint_names[k] for k in range(plant.n) if reach[k] > 1e-6 * reach.max()) or "none"
+        raise StarterError(
+            f"init --cartesian: only {moving} moves frame {frame!r} at the reference's pose (the frame sits on "
+            "the last joint's axis: the URDF has no frame beyond it), so no closed path of it has two sides; "
+            "give the URDF a frame beyond the last joint (a tool tip), or write the path by hand"
+        )
+    i, j = sorted(np.argsort(-reach, kind="stable")[:2])
+    bounded = np.isfinite(plant.lower) & np.isfinite(plant.upper)
+    mid = np.where(bounded, 0.5 * (np.where(bounded, plant.lower, 0.0) + np.where(bounded, plant.upper, 0.0)), 0.0)
+    step = np.zeros(plant.n)
+    for k in (i, j):
+        step[k] = min(float(amp[k]), side / max(float(reach[k]), 1e-9)) * (1.0 if q[k] <= mid[k] else -1.0)
+
+    def at(dq: np.ndarray) -> np.ndarray:
+        pin.forwardKinematics(model, data, q + dq)
+        pin.updateFramePlacement(model, data, fid)
+        return data.oMf[fid].translation.copy()
+
+    di, dj = np.where(np.arange(plant.n) == i, step, 0.0), np.where(np.arange(plant.n) == j, step, 0.0)
+    p0 = at(np.zeros(plant.n))
+    return np.array([p0, at(di), at(di + dj), at(dj), p0])
+
+
+def gains_file(
+    target: str, controller: str = "state_feedback", out: Path | None = None, cartesian: bool = False
+) -> str:
     """The text of a gains file for ``target`` that runs as is (module docstring). ``out``: where
-    it will be written (a URDF path is written relative to it)."""
-    return _gains_file(target, controller, out)[0]
+    it will be written (a URDF path is written relative to it); ``cartesian``: a closed Cartesian
+    path of the end effector instead of the sinusoid."""
+    return _gains_file(target, controller, out, cartesian)[0]
 
 
-def _gains_file(target: str, controller: str = "state_feedback", out: Path | None = None):
+def _gains_file(target: str, controller: str = "state_feedback", out: Path | None = None, cartesian: bool = False):
     """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
     from .. import __version__
     from .build import build
@@ -154,6 +221,14 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
     n = plant.n
     names = plant.joint_names
     no_effort = [i for i in range(n) if not (np.isfinite(plant.effort_limit[i]) and plant.effort_limit[i] > 0)]
+    if not no_effort:
+        bounds_text = "bounds from the URDF efforts"
+    elif len(no_effort) == n:
+        bounds_text = "no effort in the URDF: bounds +-2 (1 + K1), to be set"
+    else:
+        bounds_text = (
+            f"bounds from the URDF efforts ({', '.join(names[i] for i in no_effort)}: none in the URDF, +-2 (1 + K1))"
+        )
     out = Path(out) if out is not None else Path(f"{t.label}.toml")
     if t.robot_name is not None:
         robot = f'name = "{t.robot_name}"'
@@ -164,14 +239,43 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
         robot = f'urdf = "{rel}"'
     locked = "[" + ", ".join(f'"{j}"' for j in t.lock) + "]"
     sections = {"robot": robot, "locked": locked}
+    sinusoid_lines = [
+        "# A sinusoid about the pose where gravity loads the joints least for their efforts,",
+        "# inside the joint limits (continuous joints: within one turn).",
+        'kind = "sinusoid"',
+        f"amplitude = {_vec(amp)}   # [rad] or [m]",
+        f"omega = {_vec(np.full(n, OMEGA))}   # [rad/s]",
+        f"phase = {_vec(np.zeros(n))}   # [rad]",
+        f"offset = {_vec(offset)}   # [rad] or [m]",
+    ]
+    reference_lines: list[str] = []
+    frame = end_effector(plant) if cartesian else ""
+
+    def cartesian_lines(side: float) -> list[str]:
+        corners = _square(plant, frame, offset, amp, side)
+        return [
+            f"# A closed path of the end effector, about {side:g} m a side, from its position at the pose where",
+            "# gravity loads the joints least; `armbound inspect "
+            + target
+            + " --frames` lists the frames and their poses.",
+            'kind = "cartesian"',
+            f'frame = "{frame}"',
+            "positions = [   # [m], world frame",
+            *(f"  {_vec(c, 6)}," for c in corners),
+            "]",
+            f"durations = {_vec(np.full(4, SIDE_DURATION))}   # [s] per side, resting at each corner",
+            "repeat = true",
+            f"posture = {_vec(offset)}   # [rad] or [m]: the joints the path leaves free are pulled here",
+        ]
 
     def text(K=None, K1=None, mu=None, limited=None) -> str:
         lines = [
-            f"# Gains file for {t.label}, written by `armbound init {target}` (armbound {__version__}).",
+            f"# Gains file for {t.label}, written by `armbound init {target}{' --cartesian' if cartesian else ''}` "
+            f"(armbound {__version__}).",
             "# It runs as is: `armbound run " + out.name + "`. The rules behind each value: docs/cli.md",
             '# ("armbound init"); `armbound inspect ' + target + "` shows the robot's joints and limits.",
             f'name = "{t.label}"',
-            f'description = "{t.label}, {controller.replace("_", "-")} control, bounds from the URDF efforts"',
+            f'description = "{t.label}, {controller.replace("_", "-")} control, {bounds_text}"',
             "",
             "[robot]",
             sections["robot"],
@@ -183,13 +287,7 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
             f"dq = {_vec(np.zeros(n))}",
             "",
             "[reference]",
-            "# A sinusoid about the pose where gravity loads the joints least for their efforts,",
-            "# inside the joint limits (continuous joints: within one turn).",
-            'kind = "sinusoid"',
-            f"amplitude = {_vec(amp)}   # [rad] or [m]",
-            f"omega = {_vec(np.full(n, OMEGA))}   # [rad/s]",
-            f"phase = {_vec(np.zeros(n))}   # [rad]",
-            f"offset = {_vec(offset)}   # [rad] or [m]",
+            *(reference_lines if cartesian else sinusoid_lines),
             "",
             "[controller]",
             f'kind = "{controller}"',
@@ -234,16 +332,34 @@ def _gains_file(target: str, controller: str = "state_feedback", out: Path | Non
 
     def setup_of(raw: dict):
         try:
-            return build(validate_scenario(raw, where), where)
+            return build(validate_scenario(raw, where), where, meshes_required=False)  # meshes: the run says
         except ArmboundError as exc:
             raise StarterError(f"{target}: no gains file runs on it as init writes them: {exc}") from None
 
     # first K and K1 by the rule (left out, the build chooses them; placeholder budgets where the
     # URDF gives no effort), then the file with them written out
-    raw = tomllib.loads(text())
-    if no_effort:
-        raw["controller"]["mu_plus"], raw["controller"]["mu_minus"] = [1.0] * n, [-1.0] * n
-    setup = setup_of(raw)
+    def first_setup():
+        raw = tomllib.loads(text())
+        if no_effort:
+            raw["controller"]["mu_plus"], raw["controller"]["mu_minus"] = [1.0] * n, [-1.0] * n
+        return setup_of(raw)
+
+    if cartesian:
+        side = SIDE
+        for halving in range(SIDE_HALVINGS + 1):
+            reference_lines[:] = cartesian_lines(side)
+            try:
+                setup = first_setup()
+                break
+            except StarterError as exc:
+                if "reference" not in str(exc) or halving == SIDE_HALVINGS:
+                    raise StarterError(
+                        f"{target}: init --cartesian found no closed path of frame {frame!r} down to "
+                        f"{side:g} m a side that the inverse kinematics reaches: {exc}"
+                    ) from None
+                side *= 0.5
+    else:
+        setup = first_setup()
     K, K1 = np.asarray(setup.controller.gains.K, float), np.asarray(setup.controller.gains.K1, float)
     from ..sim.rates import rule_gains
 
@@ -298,6 +414,61 @@ def inspect_text(target: str) -> str:
     ]
     for i, name in enumerate(plant.joint_names):
         lines.append(f"{name:<24} {g.K[i]:>9.4g} {g.K1[i]:>9.4g} {g.torque_lower[i]:>10.4g} {g.torque_upper[i]:>10.4g}")
+    return "\n".join(lines)
+
+
+def frames_text(target: str, q=None) -> str:
+    """What ``armbound inspect ROBOT --frames`` prints: every frame of the robot (its joints
+    locked as init locks them) with its world position [m] and roll-pitch-yaw [rad] (R = Rz(yaw)
+    Ry(pitch) Rx(roll)) at the pose ``q`` [rad] / [m] (default: the start of init's reference),
+    and the frame init takes as the end effector."""
+    import pinocchio as pin
+
+    t = resolve_target(target)
+    plant = load_plant(t)
+    n = plant.n
+    if q is None:
+        pose, where = _reference(plant)[0], "the start of the reference `armbound init` writes"
+    else:
+        pose = np.asarray(q, dtype=float)
+        if pose.shape != (n,):
+            raise StarterError(
+                f"--q: has {pose.size} values, {t.label} has {n} joints ({', '.join(plant.joint_names)})"
+            )
+        for i, name in enumerate(plant.joint_names):
+            if not (np.isfinite(pose[i]) and plant.lower[i] <= pose[i] <= plant.upper[i]):
+                raise StarterError(
+                    f"--q: {pose[i]:g} for joint {name!r} is outside its limits "
+                    f"[{plant.lower[i]:g}, {plant.upper[i]:g}]"
+                )
+        where = "--q"
+    model, data = plant.model, plant.data
+    pin.framesForwardKinematics(model, data, pose)
+    ee = end_effector(plant)
+    w = max(24, *(len(f.name) for f in model.frames))
+    lines = [
+        f"{t.label}: frames at q = {_vec(pose)} ({where})",
+        f"joints, in order: {', '.join(plant.joint_names)}",
+        "",
+        f"{'frame':<{w}} {'type':<11} {'x':>9} {'y':>9} {'z':>9}  {'roll':>8} {'pitch':>8} {'yaw':>8}",
+        f"{'':<{w}} {'':<11} {'[m]':>9} {'[m]':>9} {'[m]':>9}  {'[rad]':>8} {'[rad]':>8} {'[rad]':>8}",
+    ]
+    for k, f in enumerate(model.frames):
+        if f.name in ("universe", "root_joint"):
+            continue
+        m = data.oMf[k]
+        p, rpy = m.translation, pin.rpy.matrixToRpy(m.rotation)
+        kind = str(f.type).rsplit(".", 1)[-1].lower()
+        mark = "  <- end effector" if f.name == ee else ""
+        lines.append(
+            f"{f.name:<{w}} {kind:<11} {p[0]:>9.4f} {p[1]:>9.4f} {p[2]:>9.4f}  "
+            f"{rpy[0]:>8.4f} {rpy[1]:>8.4f} {rpy[2]:>8.4f}{mark}"
+        )
+    lines += [
+        "",
+        f"end effector (`armbound init {target} --cartesian` uses it): {ee}, the frame carried by the last "
+        "joint farthest from it",
+    ]
     return "\n".join(lines)
 
 

@@ -1,5 +1,12 @@
 """Inverse kinematics on the Pinocchio model, for Cartesian references: damped least squares
-(closed-loop IK, as in Pinocchio's own example), each iterate clipped into the joint limits."""
+(closed-loop IK, as in Pinocchio's own example), each iterate clipped into the joint limits.
+
+Where the arm has more joints than the pose asks for (a position only on a 6-joint arm, a full
+pose on a 7-joint one), the joints left free move in the null space of the task Jacobian
+towards a *posture* q_p: each step adds (I - J^+ J) k (q_p - q). The solution is then the pose's
+configuration nearest q_p (the first-order condition of min |q - q_p|^2 with the pose met),
+which depends on the pose alone, not on the path taken to it, so a closed path returns to the
+configuration it started from."""
 
 from __future__ import annotations
 
@@ -10,6 +17,9 @@ from ..errors import ConfigError
 
 #: The IK's tolerance on the pose error [m] (and [rad] for an orientation), and its limits.
 TOLERANCE, ITERATIONS, DAMPING = 1e-4, 400, 1e-6
+#: The posture term's gain per iteration (dimensionless) and its stopping tolerance on the
+#: null-space step [rad] or [m].
+POSTURE_GAIN, POSTURE_TOLERANCE = 0.5, 1e-9
 
 
 def frame_id(plant, name: str, path) -> int:
@@ -34,11 +44,18 @@ def slerp(r0: np.ndarray, r1: np.ndarray, s: float) -> np.ndarray:
 
 
 def solve(
-    plant, fid: int, position: np.ndarray, rotation: np.ndarray | None, q0: np.ndarray
+    plant,
+    fid: int,
+    position: np.ndarray,
+    rotation: np.ndarray | None,
+    q0: np.ndarray,
+    posture: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """``(q, error)``: joints within the URDF limits that put frame ``fid`` at ``position`` [m]
     (and ``rotation``, if given), from ``q0``; ``error`` is the remaining pose error (the norm of
-    the position error [m], with the rotation error [rad] where one is asked)."""
+    the position error [m], with the rotation error [rad] where one is asked). ``posture``
+    [rad] / [m]: the configuration the joints the pose leaves free are pulled to (module
+    docstring); ``None``: no pull, the free joints stay where the iteration leaves them."""
     model, data = plant.model, plant.data
     lo, hi = plant.lower, plant.upper
     q = np.clip(np.asarray(q0, dtype=float).copy(), lo, hi)
@@ -55,9 +72,16 @@ def solve(
             e = pin.log6(target.actInv(cur)).vector  # in the frame
             J = pin.Jlog6(target.actInv(cur)) @ pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)
         err = float(np.linalg.norm(e))
-        if err < 0.1 * TOLERANCE:
+        inv = np.linalg.solve(J @ J.T + DAMPING * np.eye(J.shape[0]), np.eye(J.shape[0]))
+        dq = -J.T @ (inv @ e)
+        pull = 0.0
+        if posture is not None:
+            free = np.eye(len(q)) - J.T @ inv @ J  # the damped null-space projector
+            step = free @ (POSTURE_GAIN * (posture - q))
+            pull = float(np.abs(step).max())
+            dq = dq + step
+        if err < 0.1 * TOLERANCE and pull < POSTURE_TOLERANCE:
             break
-        dq = -J.T @ np.linalg.solve(J @ J.T + DAMPING * np.eye(J.shape[0]), e)
         q_new = np.clip(pin.integrate(model, q, dq), lo, hi)
         if np.allclose(q_new, q, atol=1e-13, rtol=0.0):
             break  # stuck on a limit

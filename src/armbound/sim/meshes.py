@@ -70,6 +70,22 @@ def roots(urdf: Path, package_dirs: Sequence[str | Path] = ()) -> list[Path]:
     return list(dict.fromkeys(out))
 
 
+def installed_package_root(pkg: str) -> Path | None:
+    """The folder of an installed Python package that holds the ROS package ``pkg``: example-robot-data's
+    ``share`` folder for ``package://example-robot-data/...`` (a URDF copied out of its package
+    finds its meshes there through ROS_PACKAGE_PATH); ``None`` when none holds it."""
+    try:
+        from example_robot_data import getModelPath
+
+        robots = Path(getModelPath(".")).resolve()
+    except Exception:  # noqa: BLE001 - not installed, or its files not found
+        return None
+    for root in (robots, *robots.parents[:3]):
+        if (root / pkg).is_dir():
+            return root
+    return None
+
+
 def _inside(path: Path, folders: Sequence[Path]) -> bool:
     return any(path == f or path.is_relative_to(f) for f in folders)
 
@@ -112,10 +128,13 @@ def resolve(filename: str, urdf: Path, package_dirs: Sequence[str | Path] = ()) 
             )
             or "no package folder"
         )
-        raise MeshError(
-            f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; "
-            "set ROS_PACKAGE_PATH to the folder that holds it)"
+        installed = installed_package_root(pkg)
+        hint = (
+            f"it is installed in {installed}: set ROS_PACKAGE_PATH={installed}"
+            if installed is not None
+            else "set ROS_PACKAGE_PATH to the folder that holds it"
         )
+        raise MeshError(f"mesh {filename!r} not found (package {pkg!r} looked up in {where}; {hint})")
     name = filename[len("file://") :] if filename.startswith("file://") else filename
     candidate = Path(name) if Path(name).is_absolute() else urdf.parent / name
     if not candidate.is_file():

@@ -173,11 +173,11 @@ def describe(name: str) -> RobotInfo:
     """What armbound makes of example-robot-data's ``name`` (see :class:`RobotInfo`).
 
     Raises:
-        ValueError: unknown name (the message lists the known ones).
+        ValueError: unknown name (the message suggests the close known ones).
     """
     loaders = _loaders()
     if name not in loaders:
-        raise ValueError(f"example-robot-data has no robot {name!r}; known: {', '.join(known_robots())}")
+        raise ValueError(f"example-robot-data has no robot {name!r}; {suggest(name)}")
     loader = loaders[name]
     if not getattr(loader, "urdf_filename", None):
         return RobotInfo(name, None, None, problem="it comes as SDF only; armbound reads URDF")
@@ -211,6 +211,19 @@ def describe(name: str) -> RobotInfo:
     return info
 
 
+def suggest(name: str) -> str:
+    """What to say of an unknown robot ``name``: the close known names (difflib), or where the
+    known ones are listed."""
+    import difflib
+
+    close = difflib.get_close_matches(name, known_robots(), n=3, cutoff=0.5)
+    ratio = [difflib.SequenceMatcher(None, name, c).ratio() for c in close]
+    close = [c for c, r in zip(close, ratio) if r >= ratio[0] - 0.1]  # the best and those as close
+    if close:
+        return "did you mean " + " or ".join(repr(c) for c in close) + "? (`armbound robots` lists them all)"
+    return "`armbound robots` lists the robots it has"
+
+
 def known_robots() -> list[str]:
     """Names of the robots with a URDF in example-robot-data."""
     return sorted(name for name, loader in _loaders().items() if getattr(loader, "urdf_filename", None))
@@ -220,7 +233,7 @@ def robot_urdf(name: str) -> tuple[Path, Path]:
     """``(urdf_path, package_dir)`` of an example-robot-data robot armbound can drive.
 
     Raises:
-        ValueError: unknown name (the message lists the known ones), or a robot armbound cannot
+        ValueError: unknown name (the message suggests the close known ones), or a robot armbound cannot
         drive (the message says why).
     """
     info = describe(name)

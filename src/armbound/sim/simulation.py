@@ -14,6 +14,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -326,9 +327,7 @@ def simulate(
     )
     complete, message = False, ""
     start = time.perf_counter()
-    notice = _CompileNotice() if (sim.mode == "sampled" or sim.engine != "scipy") else None
-    if notice is not None:
-        progress = notice.wrap(progress)
+    notice = _CompileNotice()
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
     runner: _SampledRun | _ImplicitRun | _FastRun | _ScipyRun
     if sim.mode == "sampled":
@@ -341,8 +340,6 @@ def simulate(
         runner = _ScipyRun(loop, y0)
     try:
         complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
-        if notice is not None:
-            notice.cancel()
     except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
         message = str(exc)
         idx = getattr(exc, "index", None)
@@ -351,8 +348,7 @@ def simulate(
     except KeyboardInterrupt:
         message = "interrupted"
     finally:
-        if notice is not None:
-            notice.cancel()
+        notice.cancel()
     wall = time.perf_counter() - start
     if sim.engine == "scipy" and sim.mode == "continuous":
         stats.nfev = loop.nfev
@@ -373,44 +369,60 @@ def simulate(
 
 
 class _CompileNotice:
-    """One line on stderr when a run's first step takes longer than :attr:`AFTER` [s]: numba is
-    compiling the kernels, which happens once after an install (they are cached on disk) and
-    takes 20-60 s; a warm cache loads in about 1 s. Printed at most once per process."""
+    """One line on stderr when numba compiles one of armbound's kernels: a real miss of its disk
+    cache, which happens once after an install (or an edit of the kernels) and takes 20-60 s.
+    It listens to numba's ``numba:compile`` event, which numba fires only when it compiles (not
+    when it loads a kernel from its cache); numba's own helpers that it never caches (the
+    bundles' constructors, compiled in well under a second) are not armbound's kernels and print
+    nothing. Printed at most once per process."""
 
-    AFTER = 3.0
     shown = False
+    MESSAGE = "armbound: compiling the numerical kernels; once after an install (numba caches them), 20-60 s"
 
     def __init__(self) -> None:
-        import threading
+        from numba.core import event
 
-        self._timer = threading.Timer(self.AFTER, self._show)
-        self._timer.daemon = True
-        if not _CompileNotice.shown:
-            self._timer.start()
+        notice = self
 
-    def _show(self) -> None:
+        class _Listener(event.Listener):
+            def on_start(self, ev) -> None:
+                notice.compiling(ev.data.get("dispatcher"))
+
+            def on_end(self, ev) -> None:
+                pass
+
+        self._listener = _Listener()
+        self._registered = True
+        event.register("numba:compile", self._listener)
+
+    @staticmethod
+    def is_kernel(dispatcher) -> bool:
+        """Whether ``dispatcher`` is one of armbound's compiled functions."""
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", None) or ""
+        return module.startswith("armbound.")
+
+    def compiling(self, dispatcher) -> None:
+        if _CompileNotice.shown or not self.is_kernel(dispatcher):
+            return
         _CompileNotice.shown = True
-        print(
-            "armbound: compiling the numerical kernels; once after an install (numba caches them), 20-60 s",
-            file=sys.stderr,
-            flush=True,
-        )
+        print(self.MESSAGE, file=sys.stderr, flush=True)
 
     def cancel(self) -> None:
-        self._timer.cancel()
+        if self._registered:
+            from numba.core import event
 
-    def wrap(self, progress):
-        """``progress`` with the notice cancelled at the first accepted step."""
-        pending = [True]
+            event.unregister("numba:compile", self._listener)
+            self._registered = False
 
-        def first(t: float) -> None:
-            if pending[0]:
-                pending[0] = False
-                self._timer.cancel()
-            if progress is not None:
-                progress(t)
 
-        return first
+@contextmanager
+def compile_notice():
+    """Print :class:`_CompileNotice`'s line if armbound's kernels compile inside the block."""
+    notice = _CompileNotice()
+    try:
+        yield notice
+    finally:
+        notice.cancel()
 
 
 def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:

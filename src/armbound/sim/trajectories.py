@@ -11,7 +11,9 @@ check of any reference against the robot's limits before a run.
   where the file has them.
 * ``cartesian``: poses of a frame, interpolated with rest at each waypoint (positions on
   straight lines, orientations on the shortest rotation), turned into joints by inverse kinematics
-  (:mod:`armbound.sim.ik`) every :data:`IK_STEP` seconds and joined by a C2 spline.
+  (:mod:`armbound.sim.ik`) every :data:`IK_STEP` seconds and joined by a C2 spline. The joints
+  the poses leave free are pulled towards ``posture`` (default: the IK's seed, ``initial.q`` or
+  the middle of the limits), so that a closed path ends in the configuration it starts from.
 """
 
 from __future__ import annotations
@@ -273,6 +275,7 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
         rots = [ik.rpy_matrix(o) for o in r.orientations]
     t_pts = _times(r)
     dwell = _dwell(r, len(pos))
+    posture = np.asarray(q_seed if getattr(r, "posture", None) is None else r.posture, dtype=float)
     # sample times along the path, resting at each waypoint (and dwelling there)
     samples_t, samples_p, samples_r, samples_w = [], [], [], []  # w: the waypoint a sample heads for
     t = t_pts[0]
@@ -302,13 +305,13 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
     q_list = []
     for k, (p, rot) in enumerate(zip(samples_p, samples_r)):
         q_prev = q
-        q, err = ik.solve(plant, frame_id, p, rot, q_prev)
+        q, err = ik.solve(plant, frame_id, p, rot, q_prev, posture)
         if k == 0 and err > ik.TOLERANCE:  # the first pose: try other starting guesses
             rng = np.random.default_rng(0)
             lo = np.where(np.isfinite(plant.lower), plant.lower, -np.pi)
             hi = np.where(np.isfinite(plant.upper), plant.upper, np.pi)
             for _ in range(16):
-                q, err = ik.solve(plant, frame_id, p, rot, rng.uniform(lo, hi))
+                q, err = ik.solve(plant, frame_id, p, rot, rng.uniform(lo, hi), posture)
                 if err <= ik.TOLERANCE:
                     break
         if err > ik.TOLERANCE:
@@ -330,8 +333,9 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
                 path,
                 "reference.repeat",
                 f"the inverse kinematics ends the cycle {gap:.3g} rad away "
-                "from where it starts (another arm configuration for the same pose); give "
-                "initial.q near the path, or repeat = false",
+                "from where it starts (another arm configuration for the same pose, or a "
+                "joint limit on the way); give reference.posture (or initial.q) near the path, "
+                "or repeat = false",
                 True,
             )
         qs[-1] = qs[0]
