@@ -84,8 +84,12 @@ def test_run_figures_log_error_units_mathtext_and_outside_legends(run):
     # the joint units: q in rad, rad, m; torques in N m, N m, N
     mu = [ax.get_ylabel() for ax in figs["mu"].axes]
     assert mu == [r"$\mu_{1}$ [N m]", r"$\mu_{2}$ [N m]", r"$\mu_{3}$ [N]"]
-    labels = [t.get_text() for leg in _legends(figs["mu"]) for t in leg.get_texts()]
-    assert any(r"\mu_c^+" in s for s in labels) and any(r"\mu_c^-" in s for s in labels)
+    # the bounds named in the gains file's keys (no mu_c^+ to confuse with mu_plus), on the
+    # axes or, off the torque's scale, written at its edge
+    mu_texts = [t.get_text() for leg in _legends(figs["mu"]) for t in leg.get_texts()]
+    mu_texts += [t.get_text() for ax in figs["mu"].axes for t in ax.texts]
+    assert not any("mu_c" in s for s in mu_texts)
+    assert all(any(word in s for s in mu_texts) for word in ("upper bound", "lower bound"))
     assert figs["theta_norm"].axes[0].get_ylabel() == r"$\|\hat\theta_i\|$ [N m or N]"
 
 
@@ -98,8 +102,18 @@ def test_tracking_figure_has_an_error_panel_equal_to_q_minus_q_d(run):
     for i, ax in enumerate(panels):
         (line,) = _data_lines(ax, len(tr.t))
         np.testing.assert_array_equal(line.get_xdata(), tr.t)
-        np.testing.assert_allclose(line.get_ydata(), tr.q[:, i] - tr.q_d[:, i], rtol=0, atol=1e-12)
-        assert ax.get_ylabel() == rf"$q_{{{i + 1}}} - q_{{d,{i + 1}}}$ [{setup.plant.joint_units[i]}]"
+        e = tr.q[:, i] - tr.q_d[:, i]
+        u = setup.plant.joint_units[i]
+        a = np.abs(e[np.abs(e) > 0])
+        decades = np.log10(np.percentile(a, 99) / np.percentile(a, 1))
+        if decades > plots.LOG_DECADES:  # the error spans decades: |q - q_d| on a log scale
+            assert ax.get_yscale() == "log"
+            np.testing.assert_allclose(line.get_ydata(), plots._floor(e), rtol=1e-12)
+            assert ax.get_ylabel() == rf"$|q_{{{i + 1}}} - q_{{d,{i + 1}}}|$ [{u}]"
+        else:
+            assert ax.get_yscale() == "linear"
+            np.testing.assert_allclose(line.get_ydata(), e, rtol=0, atol=1e-12)
+            assert ax.get_ylabel() == rf"$q_{{{i + 1}}} - q_{{d,{i + 1}}}$ [{u}]"
 
 
 def test_z1_figure_never_takes_the_log_of_zero(run):

@@ -100,7 +100,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="empty and reuse a run folder armbound created (never a foreign one)"
     )
     run.add_argument("--no-figures", action="store_true", help="skip the figures")
-    _format_option(run)
+    _format_option(run, style=True)
     _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-motion", action="store_true", help="skip motion.html, the offline 3-D replay of the run")
@@ -153,7 +153,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the figures and motion.html (written for the first variant only)",
     )
-    _format_option(cmp)
+    _format_option(cmp, style=True)
     _strict_option(cmp)
     view = sub.add_parser(
         "view",
@@ -234,15 +234,57 @@ def _init(args) -> int:
     return EXIT_OK
 
 
-def _format_option(p: argparse.ArgumentParser) -> None:
+def _format_option(p: argparse.ArgumentParser, style: bool = False) -> None:
     p.add_argument(
-        "--format", default="png", choices=["png", "svg", "pdf"], help="file format of the figures (default png)"
+        "--format",
+        choices=["png", "svg", "pdf"],
+        help="file format of the figures (default png" + ("; pdf with --figure-style paper)" if style else ")"),
     )
+    if style:
+        p.add_argument(
+            "--joints",
+            nargs="+",
+            metavar="JOINT",
+            help="the joints the figures draw, by name or number (1 = the first), in that order (default: all)",
+        )
+        p.add_argument(
+            "--figure-style",
+            choices=["screen", "paper"],
+            default="screen",
+            help="paper: a column (3.5 in) wide, small fonts, no titles inside, PDF unless --format says "
+            "otherwise (default screen)",
+        )
 
 
 def _figures(args) -> str | Literal[False]:
     """What the figures option says: ``False`` (none) or the file format."""
-    return False if args.no_figures else args.format
+    return False if args.no_figures else (args.format or "png")
+
+
+def _figure_spec(args, setup):
+    """``False`` (no figures) or the :class:`armbound.viz.plots.Style` of ``--format``,
+    ``--joints`` and ``--figure-style`` for ``setup``'s robot; an unknown joint is an InputError."""
+    from .viz.plots import Style
+
+    if args.no_figures:
+        return False
+    paper = args.figure_style == "paper"
+    names = list(setup.plant.joint_names)
+    joints = None
+    if args.joints:
+        joints = []
+        for j in args.joints:
+            if j in names:
+                joints.append(names.index(j))
+            elif j.isdigit() and 1 <= int(j) <= len(names):
+                joints.append(int(j) - 1)
+            else:
+                raise InputError(
+                    f"--joints: {j!r} is neither a joint of {setup.name} nor a number 1 .. {len(names)} "
+                    f"(its joints: {', '.join(names)})"
+                )
+        joints = tuple(dict.fromkeys(joints))
+    return Style(paper=paper, joints=joints, format=args.format or ("pdf" if paper else "png"))
 
 
 def _strict_option(p: argparse.ArgumentParser) -> None:
@@ -437,8 +479,10 @@ def _run_parallel(files, setups, folders, args) -> int:
     pool, stop = _pool(workers)
     with pool:
         futures = {
-            pool.submit(_worker, str(f), str(d), args.duration, _figures(args), None, None, not args.no_motion): k
-            for k, (f, d) in enumerate(zip(files, folders))
+            pool.submit(
+                _worker, str(f), str(d), args.duration, _figure_spec(args, st), None, None, not args.no_motion
+            ): k
+            for k, (f, d, st) in enumerate(zip(files, folders, setups))
         }
         bar = tqdm(total=len(files), unit="run", desc="scenarios", disable=args.no_progress)
         try:
@@ -474,10 +518,15 @@ def _simulate_and_save(
     setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
-    ``figures``: False, or the figures' file format (True: png)."""
+    ``figures``: False, the figures' file format (True: png), or a
+    :class:`armbound.viz.plots.Style` (its format, joints and paper style)."""
     from .io import outdir
     from .io.results import compute_metrics, write_run
     from .sim.simulation import simulate
+    from .viz.plots import Style
+
+    style = figures if isinstance(figures, Style) else None
+    fmt = style.format if style is not None else (figures if isinstance(figures, str) else "png")
 
     outdir.lock(folder)
     try:
@@ -498,7 +547,8 @@ def _simulate_and_save(
                 metrics,
                 figures=bool(figures),
                 motion=motion,
-                figure_format=figures if isinstance(figures, str) else "png",
+                figure_format=fmt,
+                style=style,
             )
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             spare = outdir.fallback_folder(setup.name)
@@ -509,7 +559,8 @@ def _simulate_and_save(
                 metrics,
                 figures=bool(figures),
                 motion=motion,
-                figure_format=figures if isinstance(figures, str) else "png",
+                figure_format=fmt,
+                style=style,
             )
             print(
                 f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
@@ -590,7 +641,7 @@ def _compare(args) -> int:
         + f", on {workers} processes",
         flush=True,
     )
-    figs = _figures(args)
+    figs = _figure_spec(args, setup)
     interrupted = False
     results = {}
     pool, stop = _pool(workers)
@@ -645,6 +696,7 @@ def _compare(args) -> int:
         series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
         from .viz.plots import close, encode
 
+        rms = {v: [j["rms_z1"] for j in m["joints"]] for v, m in metrics.items()}
         pngs = {
             "compare": compare_errors(
                 series,
@@ -652,12 +704,14 @@ def _compare(args) -> int:
                 setup.plant.joint_units,
                 window,
                 (duration, duration + span) if "frozen" in results else None,
+                rms,
+                figs,
             )
         }
         if approx is not None:
             pngs["learned"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
         for stem, fig in pngs.items():
-            files[f"{stem}.{figs}"] = encode(fig, figs)
+            files[f"{stem}.{figs.format}"] = encode(fig, figs.format)
             close(fig)
     try:
         for fname, data in files.items():
@@ -848,7 +902,7 @@ def _run_one(setup, folder: Path, args) -> int:
 
     try:
         result, metrics = _simulate_and_save(
-            setup, folder, duration, _figures(args), progress=progress, motion=not args.no_motion
+            setup, folder, duration, _figure_spec(args, setup), progress=progress, motion=not args.no_motion
         )
     finally:
         bar.close()

@@ -259,11 +259,13 @@ def write_run(
     figures: bool = True,
     motion: bool = True,
     figure_format: str = "png",
+    style: plots.Style | None = None,
 ) -> list[Path]:
     """Write the run folder; returns the files written. Each file is written atomically.
 
     ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
-    (png, svg, pdf; another is :class:`ValueError` before anything is written).
+    (png, svg, pdf; another is :class:`ValueError` before anything is written); ``style``: the
+    joints drawn and the paper style (:class:`armbound.viz.plots.Style`).
 
     ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viz.viewer`);
     a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
@@ -310,7 +312,7 @@ def write_run(
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:
-        figs = plots.figures(setup, result)
+        figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
         try:
             for stem, fig in figs.items():
                 path = folder / f"{stem}.{figure_format}"

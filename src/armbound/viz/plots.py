@@ -4,6 +4,11 @@ Each function returns :class:`matplotlib.figure.Figure` objects drawn on the non
 canvas; nothing here calls ``show()`` or creates pyplot figures. Labels are mathtext with a unit
 in brackets, legends sit outside the axes (right of them), and :func:`encode` writes a figure
 as PNG, SVG or PDF. Whoever saves a figure closes it afterwards with :func:`close`.
+
+A :class:`Style` chooses the joints drawn and the paper style (a column's width, small fonts, no
+titles inside the figure, a vector format). Series longer than :data:`MAX_DRAWN` samples are
+drawn decimated, the minimum and the maximum of each stretch kept (:func:`_drawn`), so a long run
+draws fast and its peaks show; the data written to the run folder stay whole.
 """
 
 from __future__ import annotations
@@ -11,7 +16,8 @@ from __future__ import annotations
 import io
 import re
 import sys
-from typing import Final
+from dataclasses import dataclass
+from typing import Any, Final
 
 import matplotlib
 import numpy as np
@@ -27,6 +33,86 @@ FORMATS = ("png", "svg", "pdf")
 
 #: |z1| and the other log-scaled errors are clipped at this floor; exact zeros are not drawn.
 LOG_FLOOR = 1e-12
+
+#: A series longer than this is drawn decimated (:func:`_drawn`).
+MAX_DRAWN = 4000
+
+#: An error panel is drawn on a log scale when its error spans more than this many decades
+#: (between its 1st and 99th percentiles of |e| > 0).
+LOG_DECADES = 2.0
+
+#: The paper style: a column's width and a two-column figure's [in], and the fonts.
+COLUMN_WIDTH, DOUBLE_WIDTH = 3.5, 7.16
+PAPER_RC: Final = {
+    "font.size": 8,
+    "axes.labelsize": 8,
+    "axes.titlesize": 8,
+    "legend.fontsize": 7,
+    "xtick.labelsize": 7,
+    "ytick.labelsize": 7,
+    "lines.linewidth": 0.8,
+}
+
+
+@dataclass(frozen=True)
+class Style:
+    """How figures are drawn: ``paper`` (a column wide, small fonts, no titles inside),
+    ``joints``, the joints drawn (0-based indices, in order; ``None``: all), and the file
+    ``format``."""
+
+    paper: bool = False
+    joints: tuple[int, ...] | None = None
+    format: str = "png"
+    """the file format of the figures (one of :data:`FORMATS`)"""
+
+    def chosen(self, n: int) -> list[int]:
+        """The joints drawn of ``n``."""
+        return list(range(n)) if self.joints is None else [i for i in self.joints if 0 <= i < n]
+
+
+DEFAULT_STYLE = Style()
+
+
+def _rc(style: Style) -> Any:
+    """The rcParams of ``style`` for a ``with`` block (the paper style's fonts)."""
+    params: Any = PAPER_RC if style.paper else {}
+    return matplotlib.rc_context(params)
+
+
+def _drawn(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` as drawn: whole up to :data:`MAX_DRAWN` samples, else the first and last
+    samples and, in each of about MAX_DRAWN / 2 equal stretches, the samples of its minimum and
+    maximum, in time order (the peaks survive; NaN is kept where a stretch is all NaN)."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(t)
+    if n <= MAX_DRAWN:
+        return t, y
+    buckets = MAX_DRAWN // 2
+    edges = np.linspace(0, n, buckets + 1).astype(int)
+    keep = [0, n - 1]
+    with np.errstate(invalid="ignore"):
+        for a, b in zip(edges[:-1], edges[1:]):
+            seg = y[a:b]
+            if b <= a:
+                continue
+            if np.all(np.isnan(seg)):
+                keep.append(a)
+                continue
+            keep += [a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))]
+    idx = np.unique(np.asarray(keep))
+    return t[idx], y[idx]
+
+
+def _spans_decades(e: np.ndarray) -> bool:
+    """Whether |e| spans more than :data:`LOG_DECADES` decades (1st to 99th percentile of the
+    nonzero finite values)."""
+    a = np.abs(np.asarray(e, float))
+    a = a[np.isfinite(a) & (a > 0)]
+    if a.size < 2:
+        return False
+    lo, hi = np.percentile(a, [1.0, 99.0])
+    return bool(lo > 0 and np.log10(hi / lo) > LOG_DECADES)
+
 
 #: Where every legend goes: in the figure's right margin, beside the axes (constrained layout
 #: makes room for it, so it covers no data), and clear of the title.
@@ -93,6 +179,12 @@ def _floor(a: np.ndarray) -> np.ndarray:
     return np.where(a > 0, np.maximum(a, LOG_FLOOR), np.nan)
 
 
+def _title(ax, text: str, style: Style = DEFAULT_STYLE, **kwargs) -> None:
+    """An axes title, left out in the paper style (the caption says it)."""
+    if not style.paper:
+        ax.set_title(text, **kwargs)
+
+
 def _legend(fig: Figure, ncols: int = 1) -> None:
     """One legend for the whole figure, outside the axes: every labelled artist of every axes,
     each label once."""
@@ -113,11 +205,18 @@ def _new(figsize: tuple[float, float]) -> Figure:
     return fig
 
 
-def _axes(n: int, title: str, cols: int = 1, width: float = 7.5) -> tuple[Figure, np.ndarray]:
-    """``n`` rows of ``cols`` axes sharing the time axis, each with its own ``t [s]`` label."""
-    fig = _new((width, 2.3 * n + 0.7))
+def _axes(
+    n: int, title: str, cols: int = 1, width: float = 7.5, style: Style = DEFAULT_STYLE
+) -> tuple[Figure, np.ndarray]:
+    """``n`` rows of ``cols`` axes sharing the time axis, each with its own ``t [s]`` label; in
+    the paper style a column (or two) wide and without the title."""
+    if style.paper:
+        fig = _new((COLUMN_WIDTH if cols == 1 else DOUBLE_WIDTH, 1.25 * n + 0.45))
+    else:
+        fig = _new((width, 2.3 * n + 0.7))
     axes = fig.subplots(n, cols, sharex=True, squeeze=False)
-    fig.suptitle(title)
+    if not style.paper:
+        fig.suptitle(title)
     for ax in axes.flat:
         ax.set_xlabel("$t$ [s]")
         ax.tick_params(labelbottom=True)
@@ -128,58 +227,99 @@ def _axes(n: int, title: str, cols: int = 1, width: float = 7.5) -> tuple[Figure
 # -- the figures of a run --------------------------------------------------------------------------
 
 
-def tracking(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+def tracking(result: SimulationResult, names: list[str], units: list[str], style: Style = DEFAULT_STYLE) -> Figure:
     """Per joint (one row each): ``q`` against ``q_d`` on the left (paper Figs. 1, 4, 8) and the
-    tracking error ``q - q_d`` on the right, where it can be seen. The error axes have the gid
-    ``"tracking_error"``."""
+    tracking error ``q - q_d`` on the right, where it can be seen: on a log scale as
+    ``|q - q_d|`` when it spans more than :data:`LOG_DECADES` decades (a start far off and a
+    small steady state), else linear. The error axes have the gid ``"tracking_error"``."""
     tr = result.trajectory
-    n = tr.q.shape[1]
-    fig, axes = _axes(n, r"Tracking: $q$ against $q_d$, and the error $q - q_d$", cols=2, width=10.0)
-    for i in range(n):
+    joints = style.chosen(tr.q.shape[1])
+    fig, axes = _axes(
+        len(joints), r"Tracking: $q$ against $q_d$, and the error $q - q_d$", cols=2, width=10.0, style=style
+    )
+    for row, i in enumerate(joints):
         k, u = i + 1, units[i]
-        a, b = axes[i]
-        a.plot(tr.t, tr.q_d[:, i], "k--", lw=1.2, label=r"$q_d$ (reference)")
-        a.plot(tr.t, tr.q[:, i], color="tab:blue", lw=1.0, label=r"$q$ (arm)")
+        a, b = axes[row]
+        a.plot(*_drawn(tr.t, tr.q_d[:, i]), "k--", lw=1.2, label=r"$q_d$ (reference)")
+        a.plot(*_drawn(tr.t, tr.q[:, i]), color="tab:blue", lw=1.0, label=r"$q$ (arm)")
         a.set_ylabel(rf"$q_{{{k}}}$ [{u}]")
-        a.set_title(_text(names[i]), loc="left", fontsize=9)
-        b.axhline(0.0, color="0.6", lw=0.6)
-        b.plot(tr.t, tr.q[:, i] - tr.q_d[:, i], color="tab:red", lw=1.0, label=r"$q - q_d$ (error)")
-        b.set_ylabel(rf"$q_{{{k}}} - q_{{d,{k}}}$ [{u}]")
-        b.set_title(f"{_text(names[i])}: tracking error", loc="left", fontsize=9)
+        _title(a, _text(names[i]), style, loc="left", fontsize=9)
+        e = tr.q[:, i] - tr.q_d[:, i]
+        if _spans_decades(e):
+            b.semilogy(*_drawn(tr.t, _floor(e)), color="tab:red", lw=1.0, label=r"$|q - q_d|$ (error)")
+            b.set_ylabel(rf"$|q_{{{k}}} - q_{{d,{k}}}|$ [{u}]")
+        else:
+            b.axhline(0.0, color="0.6", lw=0.6)
+            b.plot(*_drawn(tr.t, e), color="tab:red", lw=1.0, label=r"$q - q_d$ (error)")
+            b.set_ylabel(rf"$q_{{{k}}} - q_{{d,{k}}}$ [{u}]")
+        _title(b, f"{_text(names[i])}: tracking error", style, loc="left", fontsize=9)
         b.set_gid("tracking_error")
     _legend(fig)
     return fig
 
 
-def tracking_error(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
+def tracking_error(
+    result: SimulationResult, names: list[str], units: list[str], style: Style = DEFAULT_STYLE
+) -> Figure:
     """``|z1| = |x1 - x_d|`` per joint on a log scale (paper Figs. 2, 5, 9): the start and the
     steady state both show. Values are clipped at :data:`LOG_FLOOR`; exact zeros are not drawn."""
     tr = result.trajectory
-    fig, axes = _axes(tr.q.shape[1], r"Tracking error $|z_1| = |x_1 - x_d|$ (log scale)")
-    for i, ax in enumerate(axes[:, 0]):
-        ax.semilogy(tr.t, _floor(tr.z1[:, i]), color="tab:red", lw=1.0)
+    joints = style.chosen(tr.q.shape[1])
+    fig, axes = _axes(len(joints), r"Tracking error $|z_1| = |x_1 - x_d|$ (log scale)", style=style)
+    for ax, i in zip(axes[:, 0], joints):
+        ax.semilogy(*_drawn(tr.t, _floor(tr.z1[:, i])), color="tab:red", lw=1.0)
         ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
-        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+        _title(ax, _text(names[i]), style, loc="left", fontsize=9)
     return fig
 
 
-def torque(result: SimulationResult, names: list[str], units: list[str]) -> Figure:
-    """``mu`` per joint with both guaranteed bounds (paper Figs. 3, 6, 10)."""
+#: The bounds' legend labels, in the gains file's keys: mu_c^+- = +-(1 + K1) + mu_plus / mu_minus.
+UPPER_LABEL, LOWER_LABEL = "upper bound 1 + K1 + mu_plus", "lower bound -(1 + K1) + mu_minus"
+
+
+def torque(result: SimulationResult, names: list[str], units: list[str], style: Style = DEFAULT_STYLE) -> Figure:
+    """``mu`` per joint with both guaranteed bounds (paper Figs. 3, 6, 10), the axis fitted to
+    the torque (10 % margin) so that a torque far inside its bounds does not draw flat: a bound
+    off that scale is drawn as a labelled arrow at the axis' edge, its value written."""
     tr = result.trajectory
-    fig, axes = _axes(tr.q.shape[1], r"Control input $\mu$ and its bounds $\mu_c^-$, $\mu_c^+$")
-    for i, ax in enumerate(axes[:, 0]):
-        ax.plot(tr.t, tr.mu[:, i], lw=1.0, label=r"$\mu$")
-        if np.isfinite(result.torque_upper[i]):
-            ax.axhline(result.torque_upper[i], color="r", ls="--", lw=1.0, label=r"$\mu_c^+$ (upper bound)")
-        if np.isfinite(result.torque_lower[i]):
-            ax.axhline(result.torque_lower[i], color="m", ls="--", lw=1.0, label=r"$\mu_c^-$ (lower bound)")
-        ax.set_ylabel(rf"$\mu_{{{i + 1}}}$ [{_torque_unit(units[i])}]")
-        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+    joints = style.chosen(tr.q.shape[1])
+    fig, axes = _axes(len(joints), r"Control input $\mu$ and its guaranteed bounds", style=style)
+    for ax, i in zip(axes[:, 0], joints):
+        force = _torque_unit(units[i])
+        ax.plot(*_drawn(tr.t, tr.mu[:, i]), lw=1.0, label=r"$\mu$ (torque)")
+        mu = tr.mu[:, i][np.isfinite(tr.mu[:, i])]
+        lo, hi = (float(mu.min()), float(mu.max())) if mu.size else (-1.0, 1.0)
+        pad = 0.1 * (hi - lo) if hi > lo else max(abs(hi), 1e-3) * 0.1
+        view = (lo - pad, hi + pad)
+        for bound, colour, label, edge in (
+            (result.torque_upper[i], "r", UPPER_LABEL, 1),
+            (result.torque_lower[i], "m", LOWER_LABEL, 0),
+        ):
+            if not np.isfinite(bound):
+                continue
+            if view[0] <= bound <= view[1] or abs(bound - (hi if edge else lo)) <= 3 * (hi - lo + pad):
+                ax.axhline(bound, color=colour, ls="--", lw=1.0, label=label)
+                view = (min(view[0], bound - pad), max(view[1], bound + pad))
+            else:  # far off the torque's scale: an arrow at the edge with the value
+                ax.annotate(
+                    f"{'↑' if edge else '↓'} {label.split(' ', 2)[0]} bound {bound:.4g} {force}",
+                    xy=(0.99, 0.97 if edge else 0.03),
+                    xycoords="axes fraction",
+                    ha="right",
+                    va="top" if edge else "bottom",
+                    fontsize=7,
+                    color=colour,
+                )
+        ax.set_ylim(*view)
+        ax.set_ylabel(rf"$\mu_{{{i + 1}}}$ [{force}]")
+        _title(ax, _text(names[i]), style, loc="left", fontsize=9)
     _legend(fig)
     return fig
 
 
-def weight_norms(result: SimulationResult, names: list[str], units: list[str] | None = None) -> Figure | None:
+def weight_norms(
+    result: SimulationResult, names: list[str], units: list[str] | None = None, style: Style = DEFAULT_STYLE
+) -> Figure | None:
     """``||theta_hat_i||`` per joint (paper Figs. 7, 11); ``None`` without a network. The basis
     functions are dimensionless, so a joint's weights have the unit of its torque (``units``:
     the joints' units, default all revolute)."""
@@ -187,40 +327,46 @@ def weight_norms(result: SimulationResult, names: list[str], units: list[str] | 
     n = tr.theta_norm.shape[1]
     if n == 0:
         return None
+    joints = style.chosen(n)
     forces = [_torque_unit(u) for u in (units or ["rad"] * n)]
-    fig = _new((7.5, 3.4))
+    fig = _new((COLUMN_WIDTH, 2.2) if style.paper else (7.5, 3.4))
     ax = fig.subplots()
-    for i in range(n):
+    for i in joints:
         ax.plot(
-            tr.t, tr.theta_norm[:, i], lw=1.2, label=rf"$\|\hat\theta_{{{i + 1}}}\|$ ({_text(names[i])}) [{forces[i]}]"
+            *_drawn(tr.t, tr.theta_norm[:, i]),
+            lw=1.2,
+            label=rf"$\|\hat\theta_{{{i + 1}}}\|$ ({_text(names[i])}) [{forces[i]}]",
         )
     ax.set_xlabel("$t$ [s]")
-    ax.set_ylabel(rf"$\|\hat\theta_i\|$ [{_joined(forces)}]")
-    ax.set_title("Euclidean norm of the weight vectors")
+    ax.set_ylabel(rf"$\|\hat\theta_i\|$ [{_joined(forces[i] for i in joints)}]")
+    _title(ax, "Euclidean norm of the weight vectors", style)
     ax.grid(True, alpha=0.3)
     _legend(fig)
     return fig
 
 
-def velocity_estimate(result: SimulationResult, names: list[str], units: list[str]) -> Figure | None:
+def velocity_estimate(
+    result: SimulationResult, names: list[str], units: list[str], style: Style = DEFAULT_STYLE
+) -> Figure | None:
     """Observer estimate ``x2_hat`` against ``x2``; ``None`` without an observer."""
     tr = result.trajectory
     if tr.dq_hat is None:
         return None
-    fig, axes = _axes(tr.q.shape[1], r"High-gain observer: $x_2$ and $\hat x_2$")
-    for i, ax in enumerate(axes[:, 0]):
-        ax.plot(tr.t, tr.dq[:, i], "k", lw=1.0, label=r"$x_2 = \dot q$")
-        ax.plot(tr.t, tr.dq_hat[:, i], lw=0.8, alpha=0.8, label=r"$\hat x_2$ (observer)")
+    joints = style.chosen(tr.q.shape[1])
+    fig, axes = _axes(len(joints), r"High-gain observer: $x_2$ and $\hat x_2$", style=style)
+    for ax, i in zip(axes[:, 0], joints):
+        ax.plot(*_drawn(tr.t, tr.dq[:, i]), "k", lw=1.0, label=r"$x_2 = \dot q$")
+        ax.plot(*_drawn(tr.t, tr.dq_hat[:, i]), lw=0.8, alpha=0.8, label=r"$\hat x_2$ (observer)")
         lo, hi = np.percentile(tr.dq[:, i], [0.5, 99.5])
         pad = 0.5 * (hi - lo) + 1e-3
         ax.set_ylim(lo - pad, hi + pad)
         ax.set_ylabel(rf"$\dot q_{{{i + 1}}}$ [{units[i]}/s]")
-        ax.set_title(_text(names[i]), loc="left", fontsize=9)
+        _title(ax, _text(names[i]), style, loc="left", fontsize=9)
     _legend(fig)
     return fig
 
 
-def ee_path(setup, result: SimulationResult) -> Figure | None:
+def ee_path(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> Figure | None:
     """A Cartesian reference: the frame's path against its reference path, seen from above
     (x, y) and from the side (x, z) [m], and the distance between them over time [m]."""
     ref = setup.controller.reference
@@ -230,11 +376,14 @@ def ee_path(setup, result: SimulationResult) -> Figure | None:
     from ..sim.ik import frame_positions
 
     plant = setup.plant
-    actual = frame_positions(plant, plant.model.getFrameId(ref.frame), tr.q)
-    wanted = ref.ee_position(tr.t)
-    fig = _new((11.0, 4.0))
+    keep = np.unique(np.linspace(0, len(tr.t) - 1, min(len(tr.t), MAX_DRAWN)).astype(int))
+    t = tr.t[keep]
+    actual = frame_positions(plant, plant.model.getFrameId(ref.frame), tr.q[keep])
+    wanted = ref.ee_position(t)
+    fig = _new((DOUBLE_WIDTH, 2.4) if style.paper else (11.0, 4.0))
     a, b, c = fig.subplots(1, 3)
-    fig.suptitle(f"End effector {_text(repr(ref.frame))}: path against its reference")
+    if not style.paper:
+        fig.suptitle(f"End effector {_text(repr(ref.frame))}: path against its reference")
     for ax, (i, j) in ((a, (0, 1)), (b, (0, 2))):
         ax.plot(wanted[:, i], wanted[:, j], "--", color="tab:blue", label=r"reference $p_d$")
         ax.plot(actual[:, i], actual[:, j], color="tab:orange", lw=0.8, label=r"the arm $p$")
@@ -242,31 +391,37 @@ def ee_path(setup, result: SimulationResult) -> Figure | None:
         ax.set_ylabel(f"${'xyz'[j]}$ [m]")
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
-    c.semilogy(tr.t, _floor(np.linalg.norm(actual - wanted, axis=1)), color="tab:red")
+    c.semilogy(t, _floor(np.linalg.norm(actual - wanted, axis=1)), color="tab:red")
     c.set_xlabel("$t$ [s]")
     c.set_ylabel(r"$\|p - p_d\|$ [m]")
-    c.set_title("position error", fontsize=9)
+    _title(c, "position error", style, fontsize=9)
     c.grid(True, which="both", alpha=0.3)
     _legend(fig)
     return fig
 
 
-def figures(setup, result: SimulationResult) -> dict[str, Figure]:
+def figures(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> dict[str, Figure]:
     """All the figures of a run, by file stem (``tracking``, ``z1``, ``mu`` and, where they
-    apply, ``theta_norm``, ``velocity_estimate`` and ``ee_path``)."""
+    apply, ``theta_norm``, ``velocity_estimate`` and ``ee_path``), drawn in ``style``."""
     names, units = setup.plant.joint_names, setup.plant.joint_units
-    out = {
-        "ee_path": ee_path(setup, result),
-        "tracking": tracking(result, names, units),
-        "z1": tracking_error(result, names, units),
-        "mu": torque(result, names, units),
-        "theta_norm": weight_norms(result, names, units),
-        "velocity_estimate": velocity_estimate(result, names, units),
-    }
+    with _rc(style):
+        out = {
+            "ee_path": ee_path(setup, result, style),
+            "tracking": tracking(result, names, units, style),
+            "z1": tracking_error(result, names, units, style),
+            "mu": torque(result, names, units, style),
+            "theta_norm": weight_norms(result, names, units, style),
+            "velocity_estimate": velocity_estimate(result, names, units, style),
+        }
     return {k: v for k, v in out.items() if v is not None}
 
 
 # -- compare ---------------------------------------------------------------------------------------
+
+#: The variants that do not learn online beside the network's: left out of the curves of
+#: :func:`compare_errors` (their error, near 1e-10 for the model-based controller, would set the
+#: scale), shown in its bar chart.
+NOT_LEARNING = ("model_based",)
 
 
 def compare_errors(
@@ -275,29 +430,63 @@ def compare_errors(
     units: list[str],
     window: tuple[float, float],
     continuation: tuple[float, float] | None = None,
+    rms: dict[str, list[float | None]] | None = None,
+    style: Style = DEFAULT_STYLE,
 ) -> Figure:
     """|z1| of each variant per joint, on a log scale, with the evaluation window shaded (and the
     continuation, where the frozen and zero runs go on from the NN run's end), both named in
-    the legend; ``series[variant] = (t, z1)``."""
-    n = len(names)
-    fig, axes = _axes(
-        n, r"Tracking error $|z_1|$: NN, adaptation off, twin, model-based; then frozen and zero", width=8.5
-    )
-    styles = {"frozen": {"color": "k"}, "zero": {"color": "0.55", "ls": "--"}}
-    for i, ax in enumerate(axes[:, 0]):
-        for label, (t, z1) in series.items():
-            ax.semilogy(t, _floor(z1[:, i]), lw=0.9, label=_text(label), **styles.get(label, {}))
-        ax.axvspan(*window, color="0.9", zorder=0, label=f"metrics window [{window[0]:g}, {window[1]:g}] s")
-        if continuation is not None:
-            ax.axvspan(
-                *continuation,
-                color="#dde8f5",
-                zorder=0,
-                label=f"continuation [{continuation[0]:g}, {continuation[1]:g}] s",
-            )
-        ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
-        ax.set_title(_text(names[i]), loc="left", fontsize=9)
-    _legend(fig)
+    the legend; ``series[variant] = (t, z1)``. The curves are those of the variants that learn
+    (all but :data:`NOT_LEARNING`), on their own scale. With ``rms`` (``rms[variant]``: the RMS
+    |z1| per joint over the variant's window, ``None`` where it has none), a first row of bars,
+    one group per joint and one bar per variant, on a log scale: every variant side by side,
+    the model-based one included."""
+    joints = style.chosen(len(names))
+    rows = len(joints) + (1 if rms else 0)
+    with _rc(style):
+        if style.paper:
+            fig = _new((COLUMN_WIDTH, 1.25 * rows + 0.45))
+        else:
+            fig = _new((8.5, 2.3 * rows + 0.7))
+            fig.suptitle(r"Tracking error $|z_1|$: NN, adaptation off, twin, model-based; then frozen and zero")
+        grid = fig.subplots(rows, 1, squeeze=False)[:, 0]
+        if rms:
+            bar, curves = grid[0], grid[1:]
+            variants = list(rms)
+            width = 0.8 / max(len(variants), 1)
+            for k, v in enumerate(variants):
+                vals = [rms[v][i] if i < len(rms[v]) else None for i in joints]
+                heights = [np.nan if x is None or not x > 0 else max(float(x), LOG_FLOOR) for x in vals]
+                bar.bar(np.arange(len(joints)) + (k - (len(variants) - 1) / 2) * width, heights, width, label=_text(v))
+            bar.set_yscale("log")
+            bar.set_xticks(range(len(joints)), [f"joint {i + 1}" for i in joints])
+            bar.set_xlabel("joint [-]")
+            bar.set_ylabel(rf"RMS $|z_1|$ [{_joined(units[i] for i in joints)}]")
+            bar.grid(True, axis="y", which="both", alpha=0.3)
+            bar.set_gid("rms_bars")
+            _title(bar, "RMS over each variant's window", style, loc="left", fontsize=9)
+        else:
+            curves = grid
+        styles = {"frozen": {"color": "k"}, "zero": {"color": "0.55", "ls": "--"}}
+        for ax in curves[1:]:
+            ax.sharex(curves[0])
+        for ax, i in zip(curves, joints):
+            ax.set_xlabel("$t$ [s]")
+            ax.grid(True, which="both", alpha=0.3)
+            for label, (t, z1) in series.items():
+                if label in NOT_LEARNING:
+                    continue
+                ax.semilogy(*_drawn(t, _floor(z1[:, i])), lw=0.9, label=_text(label), **styles.get(label, {}))
+            ax.axvspan(*window, color="0.9", zorder=0, label=f"metrics window [{window[0]:g}, {window[1]:g}] s")
+            if continuation is not None:
+                ax.axvspan(
+                    *continuation,
+                    color="#dde8f5",
+                    zorder=0,
+                    label=f"continuation [{continuation[0]:g}, {continuation[1]:g}] s",
+                )
+            ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
+            _title(ax, _text(names[i]), style, loc="left", fontsize=9)
+        _legend(fig)
     return fig
 
 
