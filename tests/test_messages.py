@@ -123,3 +123,17 @@ def test_a_path_run_once_is_judged_over_its_motion(tmp_path, repeat, window):
     setup = load(f, meshes_required=False)
     m = compute_metrics(setup, simulate(setup))
     assert m["window_s"] == window
+
+
+def test_the_readmes_python_snippet_runs_from_any_folder(tmp_path):
+    """The README's "From Python" snippet finds its gains file wherever it runs: here from an
+    empty folder, not the repository root."""
+    import subprocess
+    import sys
+
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## From Python", 1)[1]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip(), "the snippet prints the RMS and the bounds"

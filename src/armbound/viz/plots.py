@@ -422,6 +422,8 @@ def figures(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> di
 #: :func:`compare_errors` (their error, near 1e-10 for the model-based controller, would set the
 #: scale), shown in its bar chart.
 NOT_LEARNING = ("model_based",)
+#: Each variant's colour, the same in the bars and the curves.
+_VARIANT_COLOURS = {"nn": "C0", "off": "C1", "twin": "C2", "model_based": "C3", "frozen": "k", "zero": "0.55"}
 
 
 def compare_errors(
@@ -456,7 +458,8 @@ def compare_errors(
             for k, v in enumerate(variants):
                 vals = [rms[v][i] if i < len(rms[v]) else None for i in joints]
                 heights = [np.nan if x is None or not x > 0 else max(float(x), LOG_FLOOR) for x in vals]
-                bar.bar(np.arange(len(joints)) + (k - (len(variants) - 1) / 2) * width, heights, width, label=_text(v))
+                x = np.arange(len(joints)) + (k - (len(variants) - 1) / 2) * width
+                bar.bar(x, heights, width, label=_text(v), color=_VARIANT_COLOURS.get(v, f"C{k}"))
             bar.set_yscale("log")
             bar.set_xticks(range(len(joints)), [f"joint {i + 1}" for i in joints])
             bar.set_xlabel("joint [-]")
@@ -466,7 +469,8 @@ def compare_errors(
             _title(bar, "RMS over each variant's window", style, loc="left", fontsize=9)
         else:
             curves = grid
-        styles = {"frozen": {"color": "k"}, "zero": {"color": "0.55", "ls": "--"}}
+        styles = {v: {"color": c} for v, c in _VARIANT_COLOURS.items()}
+        styles["zero"] = {"color": _VARIANT_COLOURS["zero"], "ls": "--"}
         for ax in curves[1:]:
             ax.sharex(curves[0])
         for ax, i in zip(curves, joints):
