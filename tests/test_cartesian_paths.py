@@ -215,3 +215,37 @@ def test_the_posture_key_is_checked_against_the_limits_and_the_joints(capsys):
     assert main(["run", str(short), "--no-progress", "--no-figures", "--no-motion"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "reference.posture" in err[0] and "the robot has 6 joints" in err[0]
+
+
+def test_a_cartesian_path_on_an_arm_with_continuous_joints_warns_nothing(tmp_path):
+    """kinova has three continuous joints (no limits): a Cartesian file without [initial] seeds
+    the IK at the middle of the limits, 0 for those joints, with no RuntimeWarning (the suite
+    runs with warnings as errors), and the frame follows the path (down from the top of its
+    reach, where the arm stands straight, and back)."""
+    import warnings
+
+    from armbound.io.starter import end_effector, load_plant, resolve_target
+
+    plant = load_plant(resolve_target("kinova"))
+    assert plant.continuous.sum() == 3
+    frame = end_effector(plant)
+    bounded = np.isfinite(plant.lower) & np.isfinite(plant.upper)
+    seed = np.where(bounded, 0.5 * (np.where(bounded, plant.lower, 0) + np.where(bounded, plant.upper, 0)), 0.0)
+    p = ik.frame_positions(plant, plant.model.getFrameId(frame), seed[None, :])[0]
+    path = [[float(x) for x in c] for c in (p, p + [0.0, 0.0, -0.08], p + [0.02, 0.02, -0.08], p)]
+    f = tmp_path / "k.toml"
+    f.write_text(
+        f'[robot]\nname = "kinova"\n[reference]\nkind = "cartesian"\nframe = "{frame}"\n'
+        f"positions = {path}\ndurations = [3.0, 3.0, 3.0]\nrepeat = true\n"
+        '[controller]\nkind = "state_feedback"\n[network]\n[simulation]\nduration = 3.0\n'
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        setup = load(f, meshes_required=False)
+    ref = setup.controller.reference
+    t = np.linspace(0.0, 9.0, 451)
+    q = np.array([ref(tk).q for tk in t])
+    err = np.linalg.norm(
+        ik.frame_positions(setup.plant, setup.plant.model.getFrameId(frame), q) - ref.ee_position(t), axis=1
+    )
+    assert err.max() < 1e-3
