@@ -153,7 +153,7 @@ def test_rule_gains_on_a_light_wrist(tmp_path, rate):
     assert k1[-1] == pytest.approx(0.25 * m_min[-1] / dt) and k1[-1] < 0.1 * effort[-1]  # the wrist
     np.testing.assert_allclose(s.controller.torque_upper, effort, rtol=1e-12)
     np.testing.assert_allclose(s.controller.torque_lower, -effort, rtol=1e-12)
-    assert s.chosen == ["K", "K1"]
+    assert s.chosen == ["K", "K1", "mu_plus", "mu_minus", "gamma"]  # the budgets from the efforts, gamma from the rate
     assert check_rates(s) == []
 
 
@@ -241,6 +241,6 @@ def test_a_file_without_gains_runs_and_says_so(tmp_path, capsys):
         == 0
     )
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "the gain rule chose K = [" in err[0] and "K1 = [" in err[0], err
+    assert len(err) == 1 and "chosen by rule: K = [" in err[0] and "K1 = [" in err[0], err
     g = json.loads((tmp_path / "run" / "metrics.json").read_text())["gains"]
-    assert g["chosen_by_rule"] == ["K", "K1"] and len(g["K1"]) == 6 and g["rho"] is None
+    assert g["chosen_by_rule"][:2] == ["K", "K1"] and len(g["K1"]) == 6 and g["rho"] is None
