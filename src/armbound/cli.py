@@ -817,7 +817,8 @@ def chosen_text(setup) -> str:
     }
     values = chosen_values(setup)
     return "chosen by rule: " + "; ".join(
-        f"{k} = [{', '.join(f'{x:.3g}' for x in values[k])}] ({why[k]})" for k in setup.chosen
+        (f"{k} = [{', '.join(f'{x:.3g}' for x in values[k])}]" if k in values else k) + f" ({why.get(k, 'its rule')})"
+        for k in setup.chosen
     )
 
 

@@ -59,7 +59,12 @@ def chosen_values(setup: Setup) -> dict[str, list[float]]:
         "rho": None if obs is None else obs.rho_per_joint(c.n),
         "gamma": None if net is None else net.gamma,
     }
-    return {k: [float(x) for x in np.atleast_1d(table[k])] for k in setup.chosen if table.get(k) is not None}
+    out = {}
+    for k in setup.chosen:  # a key of the gains not in the table (another rule's) is read off the gains
+        value = table[k] if k in table else getattr(g, k, None)
+        if value is not None:
+            out[k] = [float(x) for x in np.atleast_1d(value)]
+    return out
 
 
 def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
