@@ -40,6 +40,18 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "moves, and the gains and torque bounds of the gains file `armbound init` writes.",
     )
     insp.add_argument("target", metavar="ROBOT|URDF", help="an example-robot-data name or a URDF file")
+    insp.add_argument(
+        "--frames",
+        action="store_true",
+        help="list every frame with its position [m] and roll-pitch-yaw [rad] at a pose, and the end effector",
+    )
+    insp.add_argument(
+        "--q",
+        type=float,
+        nargs="+",
+        metavar="Q",
+        help="with --frames: the pose, one value per joint [rad] or [m] (default: the start of init's reference)",
+    )
     init = sub.add_parser(
         "init",
         help="write a gains file that runs as is on a robot",
@@ -76,6 +88,11 @@ def get_argument_parser() -> argparse.ArgumentParser:
         help="sampled: the velocity from filtered differences (default) or the observer (output feedback)",
     )
     init.add_argument("--delay", type=int, default=0, metavar="N", help="sampled: measurement delay [samples]")
+    init.add_argument(
+        "--cartesian",
+        action="store_true",
+        help="a closed Cartesian path of the end effector (four straight sides, position only) instead of the sinusoid",
+    )
     run = sub.add_parser(
         "run",
         help="simulate one or more gains files",
@@ -97,7 +114,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="empty and reuse a run folder armbound created (never a foreign one)"
     )
     run.add_argument("--no-figures", action="store_true", help="skip the figures")
-    _format_option(run)
+    _format_option(run, style=True)
     _strict_option(run)
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--no-motion", action="store_true", help="skip motion.html, the offline 3-D replay of the run")
@@ -153,7 +170,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the figures and motion.html (written for the first variant only)",
     )
-    _format_option(cmp)
+    _format_option(cmp, style=True)
     _strict_option(cmp)
     view = sub.add_parser(
         "view",
@@ -223,7 +240,9 @@ def _init(args) -> int:
         raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
         raise InputError(f"-o {out}: no such folder {out.parent}")
-    text = gains_file(args.target, args.controller, out, args.mode, args.control_rate, args.velocity, args.delay)
+    text = gains_file(
+        args.target, args.controller, out, args.cartesian, args.mode, args.control_rate, args.velocity, args.delay
+    )
     try:
         _atomic_write(out, text.encode())
     except OSError as exc:
@@ -234,15 +253,57 @@ def _init(args) -> int:
     return EXIT_OK
 
 
-def _format_option(p: argparse.ArgumentParser) -> None:
+def _format_option(p: argparse.ArgumentParser, style: bool = False) -> None:
     p.add_argument(
-        "--format", default="png", choices=["png", "svg", "pdf"], help="file format of the figures (default png)"
+        "--format",
+        choices=["png", "svg", "pdf"],
+        help="file format of the figures (default png" + ("; pdf with --figure-style paper)" if style else ")"),
     )
+    if style:
+        p.add_argument(
+            "--joints",
+            nargs="+",
+            metavar="JOINT",
+            help="the joints the figures draw, by name or number (1 = the first), in that order (default: all)",
+        )
+        p.add_argument(
+            "--figure-style",
+            choices=["screen", "paper"],
+            default="screen",
+            help="paper: a column (3.5 in) wide, small fonts, no titles inside, PDF unless --format says "
+            "otherwise (default screen)",
+        )
 
 
 def _figures(args) -> str | Literal[False]:
     """What the figures option says: ``False`` (none) or the file format."""
-    return False if args.no_figures else args.format
+    return False if args.no_figures else (args.format or "png")
+
+
+def _figure_spec(args, setup):
+    """``False`` (no figures) or the :class:`armbound.viz.plots.Style` of ``--format``,
+    ``--joints`` and ``--figure-style`` for ``setup``'s robot; an unknown joint is an InputError."""
+    from .viz.plots import Style
+
+    if args.no_figures:
+        return False
+    paper = args.figure_style == "paper"
+    names = list(setup.plant.joint_names)
+    joints = None
+    if args.joints:
+        joints = []
+        for j in args.joints:
+            if j in names:
+                joints.append(names.index(j))
+            elif j.isdigit() and 1 <= int(j) <= len(names):
+                joints.append(int(j) - 1)
+            else:
+                raise InputError(
+                    f"--joints: {j!r} is neither a joint of {setup.name} nor a number 1 .. {len(names)} "
+                    f"(its joints: {', '.join(names)})"
+                )
+        joints = tuple(dict.fromkeys(joints))
+    return Style(paper=paper, joints=joints, format=args.format or ("pdf" if paper else "png"))
 
 
 def _strict_option(p: argparse.ArgumentParser) -> None:
@@ -376,9 +437,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(robots_text())
             return EXIT_OK
         if args.command == "inspect":
-            from .io.starter import inspect_text
+            from .io.starter import frames_text, inspect_text
 
-            print(inspect_text(args.target))
+            if args.q is not None and not args.frames:
+                raise InputError("--q: gives the pose of --frames; add --frames")
+            print(frames_text(args.target, args.q) if args.frames else inspect_text(args.target))
             return EXIT_OK
         if args.command == "init":
             return _init(args)
@@ -441,7 +504,7 @@ def _run_parallel(files, setups, folders, args) -> int:
                 str(f),
                 str(d),
                 args.duration,
-                _figures(args),
+                _figure_spec(args, s),
                 None,
                 None,
                 not args.no_motion,
@@ -492,10 +555,15 @@ def _simulate_and_save(
     setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
-    ``figures``: False, or the figures' file format (True: png)."""
+    ``figures``: False, the figures' file format (True: png), or a
+    :class:`armbound.viz.plots.Style` (its format, joints and paper style)."""
     from .io import outdir
     from .io.results import compute_metrics, write_metrics, write_run
     from .sim.simulation import simulate
+    from .viz.plots import Style
+
+    style = figures if isinstance(figures, Style) else None
+    fmt = style.format if style is not None else (figures if isinstance(figures, str) else "png")
 
     outdir.lock(folder)
     try:
@@ -511,7 +579,7 @@ def _simulate_and_save(
         fmt = figures if isinstance(figures, str) else "png"
         written: list[Path] = []
         try:
-            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written)
+            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM while saving: say so in metrics.json
             names = ", ".join(p.name for p in written) or "nothing else"
             metrics["complete"] = False
@@ -524,7 +592,7 @@ def _simulate_and_save(
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             outdir.own(folder, written)
             spare = outdir.fallback_folder(setup.name)
-            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt)
+            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt, style=style)
             print(
                 f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
                 f"saved it in {spare}",
@@ -624,7 +692,7 @@ def _compare(args) -> int:
         + f", on {workers} processes",
         flush=True,
     )
-    figs = _figures(args)
+    figs = _figure_spec(args, setup)
     interrupted = False
     results = {}
     pool, stop = _pool(workers)
@@ -689,6 +757,7 @@ def _compare(args) -> int:
         series = {v: (r[2] + (duration if v in compare.CONTINUATIONS else 0.0), r[3]) for v, r in results.items()}
         from .viz.plots import close, encode
 
+        rms = {v: [j["rms_z1"] for j in m["joints"]] for v, m in metrics.items()}
         pngs = {
             "compare": compare_errors(
                 series,
@@ -696,12 +765,14 @@ def _compare(args) -> int:
                 setup.plant.joint_units,
                 window,
                 (duration, duration + span) if "frozen" in results else None,
+                rms,
+                figs,
             )
         }
         if approx is not None:
             pngs["learned"] = learned_term(approx, setup.plant.joint_names, setup.plant.joint_units)
         for stem, fig in pngs.items():
-            files[f"{stem}.{figs}"] = encode(fig, figs)
+            files[f"{stem}.{figs.format}"] = encode(fig, figs.format)
             close(fig)
     try:
         for fname, data in files.items():
@@ -792,13 +863,30 @@ def _check_rates(setup, strict: bool) -> None:
 
     where = setup.source if setup.source is not None else setup.name
     if setup.chosen:
-        g = setup.controller.gains
-        picked = ", ".join(f"{k} = [{', '.join(f'{x:.3g}' for x in getattr(g, k))}]" for k in setup.chosen)
-        print(f'armbound: {where}: the gain rule chose {picked} (docs/method.md, "The gain rule")', file=sys.stderr)
+        print(f"armbound: {where}: {chosen_text(setup)}", file=sys.stderr)
     for v in check_rates(setup):
         if strict:
             raise InputError(f"{where}: {v.message} (--strict)")
         print(f"armbound: warning: {where}: {v.message}", file=sys.stderr)
+
+
+def chosen_text(setup) -> str:
+    """One line: each value a rule chose (``setup.chosen``) and the rule."""
+    from .io.results import chosen_values
+
+    why = {
+        "K": 'the gain rule (docs/method.md, "The gain rule")',
+        "K1": 'the gain rule (docs/method.md, "The gain rule")',
+        "mu_plus": "effort - 1 - K1",
+        "mu_minus": "-(effort - 1 - K1)",
+        "rho": "half the rate rule's limit",
+        "gamma": "learning_rate K1 / mean |phi|^2",
+    }
+    values = chosen_values(setup)
+    return "chosen by rule: " + "; ".join(
+        (f"{k} = [{', '.join(f'{x:.3g}' for x in values[k])}]" if k in values else k) + f" ({why.get(k, 'its rule')})"
+        for k in setup.chosen
+    )
 
 
 def _check_viewer_options(args) -> None:
@@ -891,7 +979,7 @@ def _run_one(setup, folder: Path, args) -> int:
 
     try:
         result, metrics = _simulate_and_save(
-            setup, folder, duration, _figures(args), progress=progress, motion=not args.no_motion
+            setup, folder, duration, _figure_spec(args, setup), progress=progress, motion=not args.no_motion
         )
     finally:
         bar.close()
@@ -909,7 +997,9 @@ def _run_one(setup, folder: Path, args) -> int:
 
 
 def summary_table(metrics: dict) -> str:
-    """A short text table of a run's metrics."""
+    """A short text table of a run's metrics: every column over the window (stated once above
+    them), then the end effector's error for a Cartesian path and whether the torque kept its
+    bounds over the whole run."""
     lo, hi = metrics["window_s"]
     s = metrics["solver"]
     lines = [
@@ -918,24 +1008,22 @@ def summary_table(metrics: dict) -> str:
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
         + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "")
         + f", {s['steps']} steps",
+        f"over the window [{lo:g}, {hi:g}] s:",
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix
-    lines += [
-        f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>17}  {'bounds':>17}  in  {'hf':>5}",
-        f"{'':<{w}} {'[' + format(lo, 'g') + ', ' + format(hi, 'g') + '] s':>21}",
-    ]
+    lines.append(f"{'joint':<{w}} {'RMS z1':>10} {'max|z1|':>10}  {'torque range':>18}  {'bounds':>17}  in  {'hf':>6}")
     for j in metrics["joints"]:
         rms = "-" if j["rms_z1"] is None else f"{j['rms_z1']:.3e}"
         mx = "-" if j["max_abs_z1"] is None else f"{j['max_abs_z1']:.3e}"
-        rng = f"[{j['torque_min']:7.3f}, {j['torque_max']:7.3f}]"
+        t_lo, t_hi = j.get("window_torque_min"), j.get("window_torque_max")
+        rng = "-" if t_lo is None or t_hi is None else f"[{t_lo:7.3f}, {t_hi:7.3f}]"
+        inside = "-"
+        if t_lo is not None and t_hi is not None:
+            inside = "yes" if j["bound_lower"] <= t_lo and t_hi <= j["bound_upper"] else "NO"
         bnd = f"[{j['bound_lower']:7.2f}, {j['bound_upper']:7.2f}]"
-        unit = j["unit"]
         f = j.get("hf_torque_fraction")
         hf = "-" if f is None else f"{100.0 * f:.1f}%"
-        lines.append(
-            f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng}  {bnd}  {'yes ' if j['within_bounds'] else 'NO  '}"
-            f"{hf:>6}  ({unit})"
-        )
+        lines.append(f"{j['name']:<{w}} {rms:>10} {mx:>10}  {rng:>18}  {bnd}  {inside:<3} {hf:>6}  ({j['unit']})")
     from .io.results import HF_WARN
 
     chatter = [j for j in metrics["joints"] if (j.get("hf_torque_fraction") or 0.0) > HF_WARN]
@@ -946,6 +1034,15 @@ def summary_table(metrics: dict) -> str:
             + f": its high-frequency part (hf: the torque minus its {1e3 * 0.021:g} ms moving average, RMS, as a "
             f'share of the half-range) exceeds {100.0 * HF_WARN:g}%; docs/method.md, "The rate rule"'
         )
+    ee = metrics.get("ee_position_error")
+    if ee is not None:
+        lines.append(f"end effector {ee['frame']}: position error RMS {ee['rms']:.3e} m, max {ee['max']:.3e} m")
+    held = [j["name"] for j in metrics["joints"] if not j["within_bounds"]]
+    until = metrics.get("simulated_until_s", hi)
+    lines.append(
+        f"torque within its bounds over the whole run [0, {until:g}] s: "
+        + ("yes, every joint" if not held else "NO: " + ", ".join(held))
+    )
     return "\n".join(lines)
 
 

@@ -33,6 +33,40 @@ def default_window(duration: float) -> tuple[float, float]:
     return (max(0.5 * duration, duration - DEFAULT_WINDOW_S), duration)
 
 
+def run_window(setup: Setup, duration: float) -> tuple[float, float]:
+    """The default window of a run of ``duration`` [s]: :func:`default_window`, but for a path
+    that runs once (a waypoint, file or Cartesian reference without ``repeat``) the motion,
+    ``[0, min(end of the path, duration)]`` [s], so that the errors describe the motion and not
+    the hold after it."""
+    ref = setup.controller.reference
+    knots = getattr(ref, "knots", None)
+    if knots is not None and getattr(ref, "cycle", None) is None and len(knots):
+        return (0.0, float(min(max(float(knots[-1]), 0.0), duration)) or duration)
+    return default_window(duration)
+
+
+def chosen_values(setup: Setup) -> dict[str, list[float]]:
+    """The values of ``setup.chosen`` (the keys a rule chose), per joint."""
+    c = setup.controller
+    g = c.gains
+    obs = getattr(c, "observer", None)
+    net = getattr(c, "network", None)
+    table: dict[str, Any] = {
+        "K": g.K,
+        "K1": g.K1,
+        "mu_plus": g.mu_plus,
+        "mu_minus": g.mu_minus,
+        "rho": None if obs is None else obs.rho_per_joint(c.n),
+        "gamma": None if net is None else net.gamma,
+    }
+    out = {}
+    for k in setup.chosen:  # a key of the gains not in the table (another rule's) is read off the gains
+        value = table[k] if k in table else getattr(g, k, None)
+        if value is not None:
+            out[k] = [float(x) for x in np.atleast_1d(value)]
+    return out
+
+
 def window_mask(t: np.ndarray, duration: float, window: tuple[float, float] | None = None) -> np.ndarray:
     """Samples in the evaluation window; default :func:`default_window`."""
     lo, hi = window if window is not None else default_window(duration)
@@ -82,7 +116,7 @@ def compute_metrics(
     """
     tr = result.trajectory
     plant = setup.plant
-    lo, hi = window if window is not None else default_window(result.duration)
+    lo, hi = window if window is not None else run_window(setup, result.duration)
     m = window_mask(tr.t, result.duration, (lo, hi))
     has_window = bool(np.any(m))
     z1 = tr.z1[m]
@@ -99,6 +133,8 @@ def compute_metrics(
                 "max_abs_z1": float(np.max(np.abs(z1[:, i]))) if has_window else None,
                 "torque_min": float(mu.min()),
                 "torque_max": float(mu.max()),
+                "window_torque_min": float(tr.mu[m, i].min()) if has_window else None,
+                "window_torque_max": float(tr.mu[m, i].max()) if has_window else None,
                 "bound_lower": float(result.torque_lower[i]),
                 "bound_upper": float(result.torque_upper[i]),
                 "effort_limit": float(plant.effort_limit[i]),
@@ -265,12 +301,14 @@ def write_run(
     motion: bool = True,
     figure_format: str = "png",
     written: list[Path] | None = None,
+    style: plots.Style | None = None,
 ) -> list[Path]:
     """Write the run folder; returns the files written (also appended to ``written`` as they
     are). Each file is written atomically, and ``metrics.json`` last.
 
     ``figure_format``: the figures are ``STEM.<figure_format>``, one of :data:`plots.FORMATS`
-    (png, svg, pdf; another is :class:`ValueError` before anything is written).
+    (png, svg, pdf; another is :class:`ValueError` before anything is written); ``style``: the
+    joints drawn and the paper style (:class:`armbound.viz.plots.Style`).
 
     ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viz.viewer`);
     a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
@@ -314,7 +352,7 @@ def write_run(
         written.append(folder / "gains.toml")
 
     if figures and len(tr.t) > 1:
-        figs = plots.figures(setup, result)
+        figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
         try:
             for stem, fig in figs.items():
                 path = folder / f"{stem}.{figure_format}"
