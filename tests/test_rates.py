@@ -35,30 +35,29 @@ def test_observer_rule_on_iv_c():
 @pytest.mark.parametrize("rate, joints", [(1000.0, ["joint_2"]), (1e6, []), (9.0, ["joint_1", "joint_2", "joint_3"])])
 def test_sampled_rule(rate, joints):
     """IV-B sampled with the measured velocity: joint 2 (1 / (M^-1)_22 = 1e-4 kg m^2 against
-    K1 = 10 N m: dt K1 / m = 100 at 1 kHz) breaks the rule at 1 kHz and holds at 1 MHz; at 9 Hz
-    every joint breaks it. Each warning's remedy satisfies the rule when applied."""
-    from armbound.sim.rates import ZETA_MIN, joint_loop, sampled_loop, seen_inertia
+    K1 = 10 N m: dt K1 / m = 100 at 1 kHz) breaks the rule on its own at 1 kHz and holds at
+    1 MHz; at 9 Hz every joint breaks it. The joints its coupled mode moves are warned about too
+    ("coupled loop"). Each warning's rate satisfies the rule when applied."""
+    from armbound.sim.rates import ZETA_MIN, along_reference, joint_loop, sampled_loop, seen_inertia
 
     s = load(PAPER["B"])
     s.simulation = s.simulation.model_copy(update={"mode": "sampled", "control_rate": rate})
     v = check_rates(s)
-    assert [x.joint for x in v] == joints
-    assert {x.ratio for x in v} <= {"dt K1 / m"}
-    from armbound.sim.rates import along_reference
-
+    alone = [x for x in v if x.ratio == "dt K1 / m"]
+    assert [x.joint for x in alone] == joints
+    assert {x.ratio for x in v} <= {"dt K1 / m", "coupled loop"}
+    assert bool(joints) == bool(v)
     along = along_reference(s.plant, s.controller.reference, 20.0)
     m = seen_inertia(along)
     loop = sampled_loop(s.simulation, s.controller.kind)
     g = s.controller.gains
-    for x in v:
+    for x in alone:
         i = x.index
         assert x.value == pytest.approx(g.K1[i] / rate / m[i], rel=1e-9)
-        assert "simulation.control_rate >=" in x.message and f"controller.K1[{i}] <=" in x.message
-        # the suggested gains (scaled together) pass
-        k1 = float(x.message.split(f"controller.K1[{i}] <= ")[1].split()[0])
-        k0 = float(x.message.split(f"controller.K0[{i}] <= ")[1].split(",")[0])
-        a = joint_loop(loop, m[i], k0 * 0.999, k1 * 0.999, g.K[i], 1.0, None)
-        assert a.radius < 1.0 and a.zeta >= ZETA_MIN * 0.95, (x.message, a)
+        assert f"controller.K1[{i}] <=" in x.message
+        faster = float(x.message.split("simulation.control_rate >= ")[1].split()[0])
+        a = joint_loop(loop.at_rate(faster * 1.001), m[i], g.K0[i], g.K1[i], g.K[i], 1.0, None)
+        assert a.radius < 1.0 and a.zeta >= ZETA_MIN, (x.message, a)
 
 
 def test_continuous_state_feedback_has_no_rule():

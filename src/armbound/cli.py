@@ -576,7 +576,6 @@ def _simulate_and_save(
         finally:
             _IN_RUN[0] = False
         metrics = compute_metrics(setup, result, window=window)
-        fmt = figures if isinstance(figures, str) else "png"
         written: list[Path] = []
         try:
             write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style)
