@@ -86,12 +86,15 @@ def high_frequency_fraction(
     """Per joint, the RMS of the torque's high-frequency part, ``mu`` minus its centred moving
     average over :data:`HF_WINDOW_S` [s], over ``t >= settle`` [s] (the whole run when it is
     shorter), as a fraction of the joint's half-range ``(mu_c^+ - mu_c^-) / 2``: chatter in the
-    loop, whatever the torque's level. NaN without enough samples or an infinite bound."""
+    loop, whatever the torque's level. NaN without enough samples, with samples further apart
+    than a fifth of the window (a 10 ms output grid cannot show it), or with an infinite bound."""
     n = mu.shape[1] if mu.ndim == 2 else 0
     out = np.full(n, np.nan)
     if len(t) < 3:
         return out
     dt = float(np.median(np.diff(t)))
+    if not dt <= HF_WINDOW_S / 5.0:  # samples too sparse to tell chatter from motion
+        return out
     width = max(3, int(round(HF_WINDOW_S / dt)) | 1)  # odd: centred
     if len(t) < 2 * width:
         return out
