@@ -191,3 +191,23 @@ def test_a_light_arm_at_1khz_with_delay(tmp_path):
     assert np.all(tr.mu >= r.torque_lower) and np.all(tr.mu <= r.torque_upper)
     hf = high_frequency_fraction(tr.t, tr.mu, r.torque_lower, r.torque_upper, settle=0.3)
     assert np.all(hf < 0.05), hf
+
+
+@pytest.mark.parametrize("velocity", ["measured", "difference", "observer"])
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_coupled_loop_on_a_diagonal_inertia_is_the_joints_alone(velocity, delay):
+    """With a diagonal M the coupled loop falls apart into its joints: its radius, its smallest
+    damping and each joint's noise-driven torque (integrated over frequency) equal the per-joint
+    analysis (roots of the polynomial, impulse response) to 1e-3."""
+    from armbound.sim.discrete_loop import analyse_coupled
+
+    m = np.array([2e-3, 0.3, 1e-4])
+    k0, k1, k = [1.0, 1.0, 0.2], [0.5, 20.0, 0.01], [50.0, 50.0, 50.0]
+    c = analyse_coupled(np.diag(1 / m), 1e-3, k0, k1, k, delay, velocity, 2e-3, 2.0, 2e-3, noise=1e-4, fast=60.0)
+    alone = [
+        analyse(m[i], 1e-3, k0[i], k1[i], k[i], delay, velocity, 2e-3, 2.0, 2e-3, noise=1e-4, fast=60.0)
+        for i in range(3)
+    ]
+    assert c.radius == pytest.approx(max(a.radius for a in alone), rel=1e-9)
+    assert c.zeta == pytest.approx(min(a.zeta for a in alone), rel=1e-6)
+    np.testing.assert_allclose(c.hf_torque, [a.hf_torque for a in alone], rtol=1e-3)

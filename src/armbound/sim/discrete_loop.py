@@ -61,6 +61,21 @@ class LoopAnalysis:
     hf_torque: float
 
 
+def least_damped(poles: np.ndarray, dt: float, fast: float) -> tuple[float, int | None]:
+    """The smallest damping ratio ``zeta = -Re(s) / |s|`` (``s = ln(z) / dt``) among the discrete
+    ``poles`` faster than ``fast`` [rad/s], and that pole's index (1 and None when there is none).
+    A pole at 0 is a pure delay: it never rings."""
+    live = np.flatnonzero(np.abs(poles) > 1e-12)
+    s = np.log(poles[live].astype(complex)) / dt
+    mag = np.abs(s)
+    keep = mag > fast
+    if not np.any(keep):
+        return 1.0, None
+    damping = np.where(keep, -s.real / np.where(mag > 0, mag, 1.0), np.inf)
+    least = int(np.argmin(damping))
+    return float(damping[least]), int(live[least])
+
+
 def _velocity_filter(velocity: str, dt: float, tau: float, lambda1: float, rho: float):
     """``V(z)`` as (num, den) in powers of ``z^-1``."""
     if velocity == "difference":
@@ -157,11 +172,7 @@ def analyse(
     radius = float(np.max(np.abs(poles))) if poles.size else 0.0
     if not np.isfinite(radius) or radius >= 1.0:
         return LoopAnalysis(radius, 0.0, np.inf)
-    live = poles[np.abs(poles) > 1e-12]  # a pole at 0 is a pure delay: it never rings
-    s = np.log(live.astype(complex)) / dt
-    mag = np.abs(s)
-    keep = mag > fast
-    zeta = float(np.min(-s.real[keep] / mag[keep])) if np.any(keep) else 1.0
+    zeta, _ = least_damped(poles, dt, fast)
     hf = 0.0
     if noise > 0.0:
         steps = max(3, int(round(window / dt)) | 1)  # odd: the metric's centred average
@@ -286,23 +297,16 @@ def analyse_coupled(
     G = np.vstack((Gam @ J, Bc @ Wn))
     poles, modes = np.linalg.eig(F)
     radius = float(np.max(np.abs(poles)))
-    worst = modes[:n, int(np.argmax(np.abs(poles)))]  # the least stable mode's joint motion
-    share = np.abs(worst) ** 2
-    share = share / share.sum() if share.sum() > 0 else np.full(n, 1.0 / n)
-    if not np.isfinite(radius) or radius >= 1.0:
-        return CoupledAnalysis(radius, 0.0, np.full(n, np.inf), share)
-    live = np.flatnonzero(np.abs(poles) > 1e-12)
-    sp = np.log(poles[live].astype(complex)) / dt
-    mag = np.abs(sp)
-    keep = mag > fast
-    zeta = 1.0
-    if np.any(keep):
-        damping = np.where(keep, -sp.real / np.where(mag > 0, mag, 1.0), np.inf)
-        least = int(np.argmin(damping))
-        zeta = float(damping[least])
-        worst = modes[:n, live[least]]  # the least damped fast mode's joint motion
-        share = np.abs(worst) ** 2
-        share = share / share.sum() if share.sum() > 0 else np.full(n, 1.0 / n)
+
+    def share_of(k: int) -> np.ndarray:
+        """Each joint's share of mode k's motion (sums to 1)."""
+        w = np.abs(modes[:n, k]) ** 2
+        return w / w.sum() if w.sum() > 0 else np.full(n, 1.0 / n)
+
+    if not np.isfinite(radius) or radius >= 1.0:  # the least stable mode
+        return CoupledAnalysis(radius, 0.0, np.full(n, np.inf), share_of(int(np.argmax(np.abs(poles)))))
+    zeta, least = least_damped(poles, dt, fast)
+    share = share_of(least if least is not None else int(np.argmax(np.abs(poles))))
     hf = np.zeros(n)
     if noise > 0.0:
         # the torque's response to white noise, integrated over frequency: |1 - MA(w)|^2 of the
