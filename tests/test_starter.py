@@ -104,6 +104,8 @@ def test_inspect_shows_joints_limits_masses_and_default_bounds(capsys):
         ("kinova", "state_feedback"),
         ("talos_arm", "output_feedback"),
         ("ur3", "model_based"),
+        ("z1", "computed_torque"),
+        ("xarm7", "pd_gravity"),
     ],
 )
 def test_init_then_run(tmp_path, capsys, robot, controller):

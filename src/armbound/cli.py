@@ -71,8 +71,9 @@ def get_argument_parser() -> argparse.ArgumentParser:
     init.add_argument(
         "--controller",
         default="state_feedback",
-        choices=["state_feedback", "output_feedback", "model_based"],
-        help="the controller (default state_feedback; output_feedback with --velocity observer)",
+        choices=["state_feedback", "output_feedback", "model_based", "computed_torque", "pd_gravity"],
+        help="the controller (default state_feedback; output_feedback with --velocity observer); computed_torque "
+        "and pd_gravity are the baselines with the nominal model, clamped into the same bounds",
     )
     init.add_argument(
         "--mode",

@@ -47,7 +47,7 @@ DURATION = 20.0  # [s]
 SIDE, SIDE_DURATION, SIDE_HALVINGS = 0.05, 2.0, 3
 #: Names a tool frame goes by, preferred among frames equally far from the last joint.
 TOOL_NAMES = ("tcp", "tool", "ee", "end", "grasp", "tip")
-CONTROLLERS = ("state_feedback", "output_feedback", "model_based")
+CONTROLLERS = ("state_feedback", "output_feedback", "model_based", "computed_torque", "pd_gravity")
 
 
 @dataclass
@@ -372,7 +372,7 @@ def _gains_file(
             ]
         else:
             lines += ["# mu_plus and mu_minus are left out: the bounds are the URDF's effort limits."]
-        if controller != "model_based":
+        if controller in ("state_feedback", "output_feedback"):
             lines += [
                 "",
                 "[network]",
