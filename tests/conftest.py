@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -98,3 +99,17 @@ def bad_input(argv: list[str], capsys, *fragments: str) -> str:
     """:func:`bad_input_lines`, and the first line. A test about a single error asserts that
     there is one line with :func:`bad_input_lines` itself."""
     return bad_input_lines(argv, capsys, *fragments)[0]
+
+
+def fd_jacobian(f, t: float, y):
+    """Central differences of a vector field ``f(t, y)`` in y (step 1e-6 max(1, |y_c|)) and in t
+    (step 1e-6 s): the oracle the engines' Jacobians are checked against."""
+    J = np.empty((y.size, y.size))
+    for c in range(y.size):
+        e = 1e-6 * max(1.0, abs(y[c]))
+        yp, ym = y.copy(), y.copy()
+        yp[c] += e
+        ym[c] -= e
+        J[:, c] = (f(t, yp) - f(t, ym)) / (2 * e)
+    e = 1e-6
+    return J, (f(t + e, y) - f(t - e, y)) / (2 * e)

@@ -8,7 +8,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, PAPER, with_engine
+from conftest import EXAMPLES, PAPER, fd_jacobian, with_engine
 
 from armbound.control import OutputFeedbackNN, StateFeedbackNN
 from armbound.control.observer import HighGainObserver
@@ -74,19 +74,6 @@ def _loops():
             yield ClosedLoop(s.plant, ctrl), np.array([0.1, 0.5, 0.3]), np.array([0.2, -0.3, 0.1]), 0.7
 
 
-def _fd_jacobian(loop, t, y):
-    """Central differences of the closed loop's vector field in y and in t."""
-    J = np.empty((y.size, y.size))
-    for c in range(y.size):
-        e = 1e-6 * max(1.0, abs(y[c]))
-        yp, ym = y.copy(), y.copy()
-        yp[c] += e
-        ym[c] -= e
-        J[:, c] = (loop(t, yp) - loop(t, ym)) / (2 * e)
-    e = 1e-6
-    return J, (loop(t + e, y) - loop(t - e, y)) / (2 * e)
-
-
 def test_jacobian_matches_finite_differences():
     """The Jacobian the implicit engine uses (Pinocchio's ABA derivatives, the controller's closed
     forms, dphi/dxi on grids and direct centres, raw and normalised, z2 and tanh laws, with and
@@ -96,7 +83,7 @@ def test_jacobian_matches_finite_differences():
         st = RosenbrockNN(loop.plant, loop.controller, q0, dq0)
         y = st.state()
         J, ft = st.jacobian_matrix(t)
-        Jfd, ftfd = _fd_jacobian(loop, t, y)
+        Jfd, ftfd = fd_jacobian(loop, t, y)
         scale = np.abs(Jfd).max()
         assert np.abs(J - Jfd).max() <= 1e-6 * scale, (type(loop.controller).__name__, np.abs(J - Jfd).max(), scale)
         assert np.abs(ft - ftfd).max() <= 1e-6 * max(np.abs(ftfd).max(), 1.0)
@@ -242,7 +229,7 @@ def test_generic_stepper_jacobian_matches_central_differences():
     assert isinstance(st, RosenbrockGeneric)
     st.y[:] = np.array([0.1, 0.4, 0.3, 0.2, -0.1, 0.05])
     st.jacobian(0.4)
-    Jfd, ftfd = _fd_jacobian(st.loop, 0.4, st.y)
+    Jfd, ftfd = fd_jacobian(st.loop, 0.4, st.y)
     assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
     assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)
 

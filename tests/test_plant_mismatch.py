@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import tomllib
-from conftest import EXAMPLES, PAPER
+from conftest import EXAMPLES, PAPER, fd_jacobian
 
 from armbound.errors import ConfigError, ConfigErrors
 from armbound.io.build import build
@@ -148,13 +148,7 @@ def test_implicit_jacobian_includes_the_plants_terms(tmp_path):
     y = st.state()
     t = 0.7
     J, ft = st.jacobian_matrix(t)
-    Jfd = np.empty((y.size, y.size))
-    for col in range(y.size):
-        e = 1e-6 * max(1.0, abs(y[col]))
-        yp, ym = y.copy(), y.copy()
-        yp[col] += e
-        ym[col] -= e
-        Jfd[:, col] = (loop(t, yp) - loop(t, ym)) / (2 * e)
+    Jfd, _ = fd_jacobian(loop, t, y)
     scale = np.abs(Jfd).max()
     assert np.abs(J - Jfd).max() <= 1e-6 * scale, (np.abs(J - Jfd).max(), scale)
     # the friction's slope is there: without it the velocity block would differ by M^-1 diag(f')
@@ -266,14 +260,7 @@ def test_model_based_jacobian_with_the_plants_terms(tmp_path):
     assert st.nfev == 1
     f = st.loop
     y = st.y.copy()
-    Jfd = np.empty((6, 6))
-    for col in range(6):
-        e = 1e-6 * max(1.0, abs(y[col]))
-        yp, ym = y.copy(), y.copy()
-        yp[col] += e
-        ym[col] -= e
-        Jfd[:, col] = (f(0.4, yp) - f(0.4, ym)) / (2 * e)
-    ftfd = (f(0.4 + 1e-6, y) - f(0.4 - 1e-6, y)) / 2e-6
+    Jfd, ftfd = fd_jacobian(f, 0.4, y)
     np.testing.assert_allclose(st.f0, f(0.4, y), rtol=1e-12, atol=1e-12)
     assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
     assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)
@@ -352,14 +339,7 @@ def test_baseline_jacobian_with_the_plants_terms(tmp_path, kind):
         held = (raw_tau <= s.controller.torque_lower) | (raw_tau >= s.controller.torque_upper)
         assert held.any() == clamped
         f = st.loop
-        Jfd = np.empty((6, 6))
-        for col in range(6):
-            e = 1e-6 * max(1.0, abs(y[col]))
-            yp, ym = y.copy(), y.copy()
-            yp[col] += e
-            ym[col] -= e
-            Jfd[:, col] = (f(0.4, yp) - f(0.4, ym)) / (2 * e)
-        ftfd = (f(0.4 + 1e-6, y) - f(0.4 - 1e-6, y)) / 2e-6
+        Jfd, ftfd = fd_jacobian(f, 0.4, y)
         np.testing.assert_allclose(st.f0, f(0.4, y), rtol=1e-12, atol=1e-12)
         assert np.abs(st.J - Jfd).max() <= 1e-5 * np.abs(Jfd).max()
         assert np.abs(st.ft - ftfd).max() <= 1e-5 * max(np.abs(ftfd).max(), 1.0)
