@@ -211,3 +211,23 @@ def test_the_coupled_loop_on_a_diagonal_inertia_is_the_joints_alone(velocity, de
     assert c.radius == pytest.approx(max(a.radius for a in alone), rel=1e-9)
     assert c.zeta == pytest.approx(min(a.zeta for a in alone), rel=1e-6)
     np.testing.assert_allclose(c.hf_torque, [a.hf_torque for a in alone], rtol=1e-3)
+
+
+@pytest.mark.parametrize("velocity", ["measured", "difference", "observer"])
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_the_modal_frequency_response_equals_the_dense_solve(velocity, delay, monkeypatch):
+    """The coupled loop's noise-driven torque through F's eigenvectors equals the one from a
+    dense solve at every frequency, to 1e-8, on a full (coupled) inertia."""
+    from armbound.sim import discrete_loop
+
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((3, 3))
+    m = a @ a.T + np.diag([2e-3, 0.3, 1e-4])
+    args = (np.linalg.inv(m), 1e-3, [1.0, 1.0, 0.2], [0.5, 20.0, 0.01], [50.0, 50.0, 50.0], delay, velocity)
+    kw = dict(tau=2e-3, lambda1=2.0, rho=2e-3, noise=1e-4, fast=60.0)
+    monkeypatch.setattr(discrete_loop, "MODAL_CONDITION", np.inf)  # every matrix takes the modal form
+    modal = discrete_loop.analyse_coupled(*args, **kw)
+    monkeypatch.setattr(discrete_loop, "MODAL_CONDITION", 0.0)  # every matrix takes the solve
+    dense = discrete_loop.analyse_coupled(*args, **kw)
+    assert modal.radius < 1.0
+    np.testing.assert_allclose(modal.hf_torque, dense.hf_torque, rtol=1e-8)

@@ -235,6 +235,26 @@ def _controller_ss(dt, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale):
     return A.T, C.T, B.T, D.T
 
 
+#: The modal form of :func:`_frequency_response` is used while the eigenvectors' condition
+#: number stays below this (its relative error is about this times machine precision).
+MODAL_CONDITION = 1e6
+
+
+def _frequency_response(F, G, H, J, z, poles, modes) -> np.ndarray:
+    """T(z) = H (z I - F)^-1 G + J at each of the points ``z``, shape ``(z.size, outputs,
+    inputs)``. Through the eigenvectors of F (``poles``, ``modes`` from :func:`numpy.linalg.eig`)
+    it costs O(points x outputs x states x inputs), against a dense solve per point; a nearly
+    defective F (the condition number of ``modes`` above :data:`MODAL_CONDITION`) takes the
+    solve."""
+    if np.linalg.cond(modes) < MODAL_CONDITION:
+        hv = H @ modes
+        vg = np.linalg.solve(modes, G)
+        r = 1.0 / (z[:, None] - poles[None, :])
+        return (hv[None, :, :] * r[:, None, :]) @ vg + J
+    zinv = z[:, None, None] * np.eye(F.shape[0]) - F
+    return H @ np.linalg.solve(zinv, np.broadcast_to(G, (z.size, *G.shape))) + J
+
+
 def coupled_law(n: int, dt: float, k0, k1, k, delay, velocity, tau, lambda1, rho, z1_scale=None):
     """Every joint's law as one block ``(Ac, Bc, Cc, Dc)`` (:func:`analyse_coupled`'s ``law``);
     it does not depend on the pose."""
@@ -314,8 +334,7 @@ def analyse_coupled(
         steps = max(3, int(round(window / dt)) | 1)
         w = np.linspace(0.0, np.pi, FREQUENCIES + 1)[1:]
         ma = np.sin(0.5 * steps * w) / (steps * np.sin(0.5 * w))
-        zinv = np.exp(1j * w)[:, None, None] * np.eye(F.shape[0]) - F
-        T = H @ np.linalg.solve(zinv, np.broadcast_to(G, (w.size, *G.shape))) + J
+        T = _frequency_response(F, G, H, J, np.exp(1j * w), poles, modes)
         power = np.sum(np.abs(T) ** 2, axis=2) * ((1.0 - ma) ** 2)[:, None]  # [frequency, joint]
         hf = noise * np.sqrt(np.mean(power, axis=0))
     return CoupledAnalysis(radius, zeta, hf, share)
