@@ -247,6 +247,11 @@ class SimulationSection(_Section):
     the noise is added (0: none)."""
     delay_samples: Annotated[int, Field(ge=0, le=1000)] = 0
     """sampled mode: the measurement reaches the controller this many control periods late."""
+    delay_compensation: bool = True
+    """sampled mode: the controller knows delay_samples and evaluates its reference (errors and
+    network inputs) at the time the measurement was taken, t - delay_samples / control_rate, as
+    a loop with time-stamped measurements does; false compares the late measurement with the
+    present reference (a lag error of about q_d' times the delay)."""
     noise_q: NonNeg = 0.0
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
@@ -609,6 +614,7 @@ def _check_sections(s: Scenario, path: Path) -> None:
             "velocity_filter",
             "quantization_q",
             "delay_samples",
+            "delay_compensation",
         ):
             if key in sim.model_fields_set:
                 raise ConfigError(

@@ -509,8 +509,9 @@ class _SampledRun:
     alone is integrated between samples by the Dormand-Prince engine (restarted at each sample,
     where the torque jumps). The measurement model: q rounded to the encoder resolution
     ``quantization_q``, plus Gaussian noise ``noise_q`` from ``seed``, reaching the controller
-    ``delay_samples`` periods late; the velocity the controller gets is the true one, the filtered
-    difference of the measured q, or (output feedback) its observer's."""
+    ``delay_samples`` periods late (with ``delay_compensation``, the controller evaluates its
+    reference at the measurement's time); the velocity the controller gets is the true one, the
+    filtered difference of the measured q, or (output feedback) its observer's."""
 
     def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
         sim = setup.simulation
@@ -521,6 +522,8 @@ class _SampledRun:
         self.noise = float(sim.noise_q)
         self.quantum = float(sim.quantization_q)
         self.delay = int(sim.delay_samples)
+        #: [s] how far back the controller evaluates its reference (docs/method.md, "Delay")
+        self.lag = self.delay * self.dt if sim.delay_compensation else 0.0
         n = loop.n
         self.n = n
         tau_v = sim.velocity_filter if sim.velocity_filter is not None else 2.0 * self.dt
@@ -550,7 +553,8 @@ class _SampledRun:
             q_meas, dq_meas = self._measure(q, dq)
             if k % every == 0:
                 norms, v_hat = rt.theta_norms(), rt.velocity_estimate()
-            tau = rt.step(t, q_meas, dq_meas if uses_v else None)
+            # the reference at the time the measurement was taken (the first one is held till then)
+            tau = rt.step(max(t - self.lag, 0.0), q_meas, dq_meas if uses_v else None)
             if k % every == 0:
                 rec.record(t, Sample(q, dq, tau, q - ref(t).q, rt.z2.copy(), norms, v_hat))
                 rec.check_new()
