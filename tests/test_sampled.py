@@ -205,18 +205,20 @@ def _sampled_run(**sim):
 
 def test_quantisation_noise_and_delay():
     """q is rounded to the encoder's resolution; with delay d the controller gets the
-    measurement of d periods ago (the first one until then); the difference velocity uses the
-    measured, quantised q."""
+    measurement of d periods ago (the first one until then); the difference velocity is the
+    reference's velocity plus the difference of the measured, quantised tracking error."""
     run = _sampled_run(quantization_q=1e-3, delay_samples=2, velocity="difference", velocity_filter=1e-12)
+    dt, ref = run.dt, run.loop.controller.reference
     qs = [np.array([0.12345, -0.5, 0.0004]) + 1e-3 * k for k in range(5)]
-    got = [run._measure(q, np.zeros(3)) for q in qs]
+    got = [run._measure(k * dt, q, np.zeros(3)) for k, q in enumerate(qs)]
     quant = [np.round(q / 1e-3) * 1e-3 for q in qs]
     for k, (qm, _vm) in enumerate(got):
         np.testing.assert_allclose(qm, quant[max(k - 2, 0)], atol=1e-15)
         assert np.all(np.abs(np.round(qm / 1e-3) - qm / 1e-3) < 1e-9)
-    np.testing.assert_allclose(got[4][1], (quant[2] - quant[1]) / 1e-3, rtol=1e-6)
+    e1, e2 = quant[1] - ref(dt).q, quant[2] - ref(2 * dt).q
+    np.testing.assert_allclose(got[4][1], ref(2 * dt).dq + (e2 - e1) / dt, rtol=1e-6)
     noisy = _sampled_run(quantization_q=1e-3, noise_q=1e-4, seed=3)
-    qm, vm = noisy._measure(qs[0], np.ones(3))
+    qm, vm = noisy._measure(0.0, qs[0], np.ones(3))
     assert 0 < np.abs(qm - quant[0]).max() < 1e-3 and np.all(vm == 1.0)
 
 

@@ -236,9 +236,9 @@ class SimulationSection(_Section):
     """[Hz], sampled mode only (at most 100 kHz)"""
     velocity: Literal["measured", "difference", "observer"] | None = None
     """sampled mode only: the velocity the controller gets. measured: the true q' (the default
-    for state_feedback and model_based); difference: the backward difference of the measured q,
-    low-pass filtered (velocity_filter); observer: the high-gain observer's estimate (what
-    output_feedback uses, and its only choice)."""
+    for state_feedback and model_based); difference: q_d' plus the backward difference of the
+    measured tracking error q - q_d, low-pass filtered (velocity_filter); observer: the
+    high-gain observer's estimate (what output_feedback uses, and its only choice)."""
     velocity_filter: Pos | None = None
     """[s] sampled mode, velocity = "difference": the time constant of the first-order filter
     on the differences (default 2 control periods)."""

@@ -550,7 +550,7 @@ class _SampledRun:
             t = k * dt
             y = self.stepper.y
             q, dq = y[:n].copy(), y[n:].copy()
-            q_meas, dq_meas = self._measure(q, dq)
+            q_meas, dq_meas = self._measure(t, q, dq)
             if k % every == 0:
                 norms, v_hat = rt.theta_norms(), rt.velocity_estimate()
             # the reference at the time the measurement was taken (the first one is held till then)
@@ -570,12 +570,19 @@ class _SampledRun:
             return True, ""
         return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
 
-    def _measure(self, q: np.ndarray, dq: np.ndarray):
-        """(q, q') as the controller receives them this period."""
+    def _measure(self, t: float, q: np.ndarray, dq: np.ndarray):
+        """(q, q') as the controller receives them this period, measured at ``t`` [s]."""
         qm = np.round(q / self.quantum) * self.quantum if self.quantum > 0 else q
         if self.noise > 0:
             qm = qm + self.noise * self.rng.standard_normal(self.n)
-        vm = self.difference.update(qm) if self.difference is not None else dq
+        if self.difference is not None:
+            # the filtered difference of the tracking error, plus the reference's own velocity:
+            # the filter's lag then acts on the error alone (as the rate rule models it), not on
+            # the reference's motion (docs/method.md, "What the controller measures")
+            r = self.loop.controller.reference(t)
+            vm = r.dq + self.difference.update(qm - r.q)
+        else:
+            vm = dq
         if self.delay == 0:
             return qm, vm
         self._queue.append((qm, vm))
