@@ -17,7 +17,8 @@ Target: no failure the rule did not warn about, and at most 10 % warnings on run
     python benchmarks/sampled_arms.py                    # every arm and setting (about 20 min on 2 cores)
     python benchmarks/sampled_arms.py --arms z1 so_arm101 --rates 1000 --workers 1
 
-Writes benchmarks/results_sampled_arms.json and prints the table.
+Writes benchmarks/results_sampled_arms.json (row by row; a rerun skips the runs already there) and
+prints the summary.
 """
 
 from __future__ import annotations
@@ -141,14 +142,22 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=HERE / "results_sampled_arms.json")
     a = p.parse_args()
     names = a.arms or arms()
-    jobs = [(n, r, v, d, a.duration, a.gains) for n in names for r in a.rates for v in a.velocity for d in a.delays]
-    rows = []
+    rows = json.loads(a.out.read_text()) if a.out.exists() else []  # a rerun skips what is there
+    have = {(r["arm"], r["rate"], r["velocity"], r["delay"]) for r in rows}
+    jobs = [
+        (n, r, v, d, a.duration, a.gains)
+        for n in names
+        for r in a.rates
+        for v in a.velocity
+        for d in a.delays
+        if (n, r, v, d) not in have
+    ]
     with ProcessPoolExecutor(max_workers=a.workers) as pool:
         for row in pool.map(_safe, jobs):
             rows.append(row)
+            a.out.write_text(json.dumps(rows, indent=1) + "\n")  # each row as it comes
             _print(row)
             sys.stdout.flush()
-    a.out.write_text(json.dumps(rows, indent=1) + "\n")
     summarise(rows)
 
 
