@@ -26,7 +26,7 @@ def test_observer_rule_on_iv_c():
     """IV-C: rho K1 / M22 = 7e-4 x 10 / 1e-4 = 70 > lambda1 / 2 = 0.5 on joint 2 only
     (joint 1: 7e-4 x 10 / 1.0125 = 6.9e-3; joint 3: 7e-4 x 10 / 0.3 = 2.3e-2); it would hold with
     rho <= 0.5 x 1e-4 / 10 = 5e-6 s or K1_2 <= 0.5 x 1e-4 / 7e-4 = 0.0714 N m."""
-    v = check_rates(load(PAPER["C"]))
+    v = [x for x in check_rates(load(PAPER["C"])) if x.ratio != "f_d / budget"]  # the budget: below
     assert [(x.joint, x.ratio) for x in v] == [("joint_2", "rho K1 / M_ii")]
     assert v[0].value == pytest.approx(70.0, rel=1e-9) and v[0].limit == 0.5
     assert "observer.rho <= 5e-06 s" in v[0].message and "controller.K1[1] <= 0.0714" in v[0].message
@@ -42,7 +42,7 @@ def test_sampled_rule(rate, joints):
 
     s = load(PAPER["B"])
     s.simulation = s.simulation.model_copy(update={"mode": "sampled", "control_rate": rate})
-    v = check_rates(s)
+    v = [x for x in check_rates(s) if x.ratio != "f_d / budget"]  # IV-B's joint 3: test above
     alone = [x for x in v if x.ratio == "dt K1 / m"]
     assert [x.joint for x in alone] == joints
     assert {x.ratio for x in v} <= {"dt K1 / m", "coupled loop"}
@@ -61,13 +61,17 @@ def test_sampled_rule(rate, joints):
 
 
 def test_continuous_state_feedback_has_no_rule():
-    assert check_rates(load(PAPER["B"])) == []
+    """IV-B breaks no rate rule; its prismatic joint 3's f_d (the weight along its axis, 2.43 N
+    at t = 0, and its acceleration) leaves the paper's budget mu^+ = 2 N: the budget check names it."""
+    v = check_rates(load(PAPER["B"]))
+    assert [(x.joint, x.ratio) for x in v] == [("joint_3", "f_d / budget")]
+    assert "cannot learn: f_d up to 3.23 N against a budget of 2 N" in v[0].message
 
 
 def test_warning_and_strict(tmp_path, capsys):
     args = ["run", str(PAPER["C"]), "--duration", "0.01", "--no-progress", "--no-figures", "--no-motion"]
     assert main(args + ["-o", str(tmp_path / "a")]) == 0
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [x for x in capsys.readouterr().err.strip().splitlines() if "cannot learn" not in x]
     assert len(err) == 1 and err[0].startswith(f"armbound: warning: {PAPER['C']}: joint 'joint_2'"), err
     assert main(args + ["-o", str(tmp_path / "b"), "--strict"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -259,3 +263,77 @@ def test_a_file_without_gains_runs_and_says_so(tmp_path, capsys):
     assert len(err) == 1 and "chosen by rule: K = [" in err[0] and "K1 = [" in err[0], err
     g = json.loads((tmp_path / "run" / "metrics.json").read_text())["gains"]
     assert g["chosen_by_rule"][:2] == ["K", "K1"] and len(g["K1"]) == 6 and g["rho"] is None
+
+
+def _pendulum_f_d(q, dq, ddq):
+    """f = M(q) q'' + C(q, q') q' + G(q) of the bundled double pendulum by hand: two 0.5 m links
+    of 1 kg, mass at mid-length, rod inertia I = m l^2 / 12 about the joint axis, hanging at
+    q = 0, g = 9.81 m/s^2."""
+    m, l1, lc, inertia, grav = 1.0, 0.5, 0.25, 0.0208333, 9.81  # the URDF's inertia, m l^2 / 12 to 6 digits
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    m11 = 2 * inertia + m * lc**2 + m * (l1**2 + lc**2 + 2 * l1 * lc * c2)
+    m12 = inertia + m * (lc**2 + l1 * lc * c2)
+    m22 = inertia + m * lc**2
+    h = m * l1 * lc * s2
+    g1 = (m * lc + m * l1) * grav * np.sin(q[0]) + m * lc * grav * np.sin(q[0] + q[1])
+    g2 = m * lc * grav * np.sin(q[0] + q[1])
+    f1 = m11 * ddq[0] + m12 * ddq[1] - h * (2 * dq[0] * dq[1] + dq[1] ** 2) + g1
+    f2 = m12 * ddq[0] + m22 * ddq[1] + h * dq[0] ** 2 + g2
+    return np.array([f1, f2])
+
+
+def _pendulum_file(tmp_path, k1: str, extra: str = "") -> Path:
+    from conftest import EXAMPLES
+
+    text = (EXAMPLES / "double_pendulum.toml").read_text().replace("K1 = [10.0, 10.0]", f"K1 = {k1}\n{extra}")
+    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
+    f = tmp_path / "pendulum.toml"
+    f.write_text(text)
+    return f
+
+
+def test_budget_check_against_the_closed_form(tmp_path, capsys):
+    """f_d along the reference from the URDF equals the double pendulum's closed form (1e-9
+    relative); with K1 = 25 N m the budget 30 - 1 - 25 = 4 N m is below joint 1's f_d (about
+    9.8 N m at its peak) and above joint 2's (under 3 N m): joint 1 alone is named, with its f_d
+    peak and its budget; --strict refuses the file; the shipped K1 = 10 N m leaves room."""
+    from armbound.sim.rates import check_budgets, desired_term
+
+    f = _pendulum_file(tmp_path, "[25.0, 25.0]")
+    s = load(f)
+    ref = s.controller.reference
+    t = np.linspace(0.0, ref.period(), 400)
+    hand = np.array([_pendulum_f_d(ref(tk).q, ref(tk).dq, ref(tk).ddq) for tk in t])
+    np.testing.assert_allclose(desired_term(s.nominal, ref, s.simulation.duration), hand, rtol=1e-9, atol=1e-9)
+    hi = hand.max(axis=0)
+    assert hi[0] > 4.0 > np.abs(hand[:, 1]).max()  # the case is what the test says it is
+    v = check_budgets(s)
+    assert [x.joint for x in v] == ["joint_1"]
+    msg = v[0].message
+    assert msg.startswith(f"joint 'joint_1' cannot learn: f_d up to {hi[0]:.3g} N m against a budget of 4 N m"), msg
+    # the largest K1 that leaves room: effort - K0 - max f_d
+    assert f"controller.K1[0] < {30.0 - 1.0 - hi[0]:.3g} N m" in msg
+    args = ["run", str(f), "--duration", "0.01", "--no-progress", "--no-figures", "--no-motion"]
+    assert main(args + ["-o", str(tmp_path / "a")]) == 0
+    err = [x for x in capsys.readouterr().err.splitlines() if "cannot learn" in x]
+    assert len(err) == 1 and err[0].startswith(f"armbound: warning: {f}: joint 'joint_1' cannot learn"), err
+    assert main(args + ["-o", str(tmp_path / "b"), "--strict"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("armbound: error:") and "cannot learn" in err[-1] and err[-1].endswith("(--strict)")
+    assert check_budgets(load(_pendulum_file(tmp_path, "[10.0, 10.0]"))) == []
+
+
+def test_budget_check_with_given_budgets(tmp_path):
+    """Budgets given in the file: the check names the key to raise, and a negative f_d below
+    mu^- is named as such."""
+    from armbound.sim.rates import check_budgets, desired_term
+
+    f = _pendulum_file(tmp_path, "[10.0, 10.0]", "mu_plus = [19.0, 19.0]\nmu_minus = [-19.0, -1.0]")
+    s = load(f)
+    f_d = desired_term(s.nominal, s.controller.reference, s.simulation.duration)
+    lo = f_d[:, 1].min()
+    assert lo < -1.0  # joint 2's f_d goes below -1 N m along this reference
+    v = check_budgets(s)
+    assert [x.joint for x in v] == ["joint_2"]
+    assert f"f_d down to {lo:.3g} N m against a budget of -1 N m" in v[0].message
+    assert "controller.mu_minus[1]" in v[0].message

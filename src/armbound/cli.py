@@ -234,16 +234,19 @@ def _version() -> str:
 def _init(args) -> int:
     """`armbound init ROBOT|URDF`."""
     from .io.results import _atomic_write
-    from .io.starter import gains_file
+    from .io.starter import _gains_file
+    from .sim.rates import check_budgets
 
     out = args.out if args.out is not None else Path(f"{Path(args.target).stem}.toml")
     if out.exists():
         raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
         raise InputError(f"-o {out}: no such folder {out.parent}")
-    text = gains_file(
+    text, setup = _gains_file(
         args.target, args.controller, out, args.cartesian, args.mode, args.control_rate, args.velocity, args.delay
     )
+    for v in check_budgets(setup):  # where even init's K1 leaves the network no room
+        print(f"armbound: warning: {out}: {v.message}", file=sys.stderr)
     try:
         _atomic_write(out, text.encode())
     except OSError as exc:
@@ -313,8 +316,8 @@ def _strict_option(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="refuse (exit 2) a gains file that breaks a rate rule: a z2 loop too fast for its "
         "control rate or observer (dt K1 / M_ii > 1, rho K1 / M_ii > lambda1 / 2), or a learning "
-        "controller whose feedback cannot hold the arm against gravity (1 + K1 < max |G|), "
-        "which is otherwise a warning",
+        "controller whose feedback cannot hold the arm against gravity (1 + K1 < max |G|), or "
+        "whose f_d along the reference leaves the network's budget (mu^-, mu^+), which is otherwise a warning",
     )
 
 

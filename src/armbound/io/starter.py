@@ -357,7 +357,9 @@ def _gains_file(
         elif K is not None:
             lines += [
                 '# From the gain rule (docs/method.md, "The gain rule"): K1_i = max(min(0.5 effort_i, 250 M_ii),',
-                "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference.",
+                "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference;",
+                "# lowered (not below max|G_i| - K0) where the network's budget, effort - K0 - K1, would hold",
+                "# f_d = M q_d'' + C q_d' + G along the reference within less than 80 % of it.",
                 "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
                 f"K = {_vec(K)}   # [1/s]",
                 f"K1 = {_vec(K1)}   # [N m] or [N]",
@@ -459,6 +461,8 @@ def _gains_file(
             f"on joint {worst}: the joint is too light for that rate"
             + (f"; give --control-rate {lowest:.4g} or more" if np.isfinite(lowest) else "")
         )
+    if not sampled and controller in ("state_feedback", "output_feedback"):
+        K1, K, rule = _budget_room(setup, run_s, K, K1, K0, rule)
     mu = None
     if no_effort:
         effort = plant.effort_limit
@@ -469,6 +473,36 @@ def _gains_file(
     rho = obs.rho_per_joint(n) if (sampled and obs is not None) else None
     final = text(K, K1, mu, rule.limited_by, K0, rho, S0)
     return final, setup_of(tomllib.loads(final))
+
+
+def _budget_room(setup, duration: float, K, K1, K0, rule):
+    """``(K1, K, rule)`` with each learning joint's K1 lowered, where the rule's leaves its network
+    budget (effort - K0 - K1) too small for f_d along the reference, to the largest K1 that holds
+    f_d within :data:`armbound.sim.rates.BUDGET_FILL` of it, but not below ``max |G| - K0`` (the
+    feedback must still hold the arm against gravity until the network has learned it). K follows
+    the gain rule's ``min(50, 3 K1 / max M_ii)``; a joint still short is left to the run's budget
+    check, which names it (:func:`armbound.sim.rates.check_budgets`)."""
+    import dataclasses
+
+    from ..sim.rates import BUDGET_FILL, K_MAX, K_RATIO, along_reference, desired_term, fitting_k1
+
+    plant, ref = setup.plant, setup.controller.reference
+    effort = np.asarray(plant.effort_limit, dtype=float)
+    has = np.isfinite(effort) & (effort > 0)
+    if not has.any():
+        return K1, K, rule
+    f_d = desired_term(plant, ref, duration)
+    along = along_reference(plant, ref, duration)
+    fit = fitting_k1(f_d, -effort, effort, K0, BUDGET_FILL)
+    floor = np.maximum(along.g_max - K0, 0.0)
+    new = np.where(has & (fit < K1), np.maximum(fit, floor), K1)
+    new = np.minimum(new, K1)
+    lowered = new < K1
+    if not lowered.any():
+        return K1, K, rule
+    K = np.where(lowered, np.minimum(K_MAX, K_RATIO * new / along.m_max), K)
+    limited = ["network budget" if lowered[i] else w for i, w in enumerate(rule.limited_by)]
+    return new, K, dataclasses.replace(rule, K1=new, K=K, limited_by=limited)
 
 
 def inspect_text(target: str) -> str:

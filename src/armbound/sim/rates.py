@@ -236,6 +236,7 @@ def check_rates(setup) -> list[RateViolation]:
                         ),
                     )
                 )
+    out += check_budgets(setup)
     if sampled:
         return out + check_sampled(setup, along)
     if observer is None:
@@ -265,6 +266,94 @@ def check_rates(setup) -> list[RateViolation]:
                     ),
                 )
             )
+    return out
+
+
+# --- the network's budget -----------------------------------------------------------------------
+
+#: :func:`budget_gains` leaves f_d at most this share of the budget (mu^-, mu^+): at f_d = 0.8 B
+#: the term B tanh(psi / B) still moves at sech^2(artanh 0.8) = 36 % of its slope at 0.
+BUDGET_FILL = 0.8
+
+
+def desired_term(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
+    """``f_d = M(q_d) q_d'' + C(q_d, q_d') q_d' + G(q_d)`` (with the model's joint friction, as
+    :meth:`armbound.sim.plant.PinocchioPlant.inverse_dynamics` gives it) at ``samples`` points
+    over one period of a periodic reference, else over ``[0, duration]`` [s]: ``(samples, n)``
+    [N m] or [N]. On the reference z1 = z2 = 0 and alpha = q_d', so this is the f of eq. (23)
+    that the network's term must equal there."""
+    rows = []
+    for tk in _span(reference, duration, samples):
+        r = reference(float(tk))
+        rows.append(plant.inverse_dynamics(r.q, r.dq, r.ddq))
+    return np.array(rows)
+
+
+def fitting_k1(f_d: np.ndarray, lower, upper, k0, fill: float = 1.0) -> np.ndarray:
+    """The largest K1 per joint [N m] or [N] whose budgets from the bounds (``mu^+ = upper - K0 -
+    K1``, ``mu^- = lower + K0 + K1``) hold ``f_d`` within ``fill`` of them (negative: no K1 can)."""
+    hi = np.max(f_d, axis=0)
+    lo = np.min(f_d, axis=0)
+    up = np.asarray(upper, float) - np.asarray(k0, float) - np.maximum(hi, 0.0) / fill
+    down = -np.asarray(lower, float) - np.asarray(k0, float) - np.maximum(-lo, 0.0) / fill
+    return np.minimum(up, down)
+
+
+def check_budgets(setup) -> list[RateViolation]:
+    """The joints of a learning controller whose f_d along the reference (:func:`desired_term`,
+    from the URDF, before the run) leaves the network's budget (mu^-, mu^+): no bounded term
+    B tanh(psi / B) can equal it there, so the network cannot learn that joint."""
+    c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
+    if getattr(c, "network", None) is None:
+        return []
+    g = c.gains
+    f_d = desired_term(plant, c.reference, sim.duration)
+    hi, lo = f_d.max(axis=0), f_d.min(axis=0)
+    gmax = along_reference(plant, c.reference, sim.duration).g_max
+    chosen = set(getattr(setup, "chosen", []) or [])
+    from_effort = {"mu_plus", "mu_minus"} <= chosen
+    force = ["N" if u == "m" else "N m" for u in plant.joint_units]
+    out = []
+    for i, name in enumerate(plant.joint_names):
+        over_hi = hi[i] - g.mu_plus[i]
+        over_lo = g.mu_minus[i] - lo[i]
+        if over_hi < 0.0 and over_lo < 0.0:
+            continue
+        u = force[i]
+        if over_hi >= over_lo:
+            worst, budget, side = f"up to {hi[i]:.3g}", g.mu_plus[i], "mu_plus"
+        else:
+            worst, budget, side = f"down to {lo[i]:.3g}", g.mu_minus[i], "mu_minus"
+        short = max(over_hi, over_lo)
+        if from_effort:
+            k1_fit = float(fitting_k1(f_d[:, i : i + 1], [c.torque_lower[i]], [c.torque_upper[i]], [g.K0[i]])[0])
+            fix = (
+                f"controller.K1[{i}] < {k1_fit:.3g} {u} would leave it room (the budget is the effort less K0 + K1)"
+                if k1_fit > 0.0
+                else f"the effort leaves no K1 > 0 room for it: the bounds would need {short:.3g} {u} more"
+            )
+            if 0.0 < k1_fit and k1_fit + g.K0[i] < gmax[i]:
+                fix += (
+                    f", but K0 + K1 would then hold less than the {gmax[i]:.3g} {u} of gravity along the reference:"
+                    " the effort cannot both hold the arm and leave the network room"
+                )
+        else:
+            fix = f"controller.{side}[{i}] beyond {hi[i] if side == 'mu_plus' else lo[i]:.3g} {u} would leave it room"
+        out.append(
+            RateViolation(
+                name,
+                i,
+                "f_d / budget",
+                float(max(hi[i] / g.mu_plus[i], lo[i] / g.mu_minus[i])),
+                1.0,
+                (
+                    f"joint {name!r} cannot learn: f_d {worst} {u} against a budget of {budget:.3g} {u} "
+                    f"({short:.3g} {u} short; f_d = M q_d'' + C q_d' + G along the reference spans "
+                    f"[{lo[i]:.3g}, {hi[i]:.3g}] {u}, the budget (mu^-, mu^+) = ({g.mu_minus[i]:.3g}, "
+                    f"{g.mu_plus[i]:.3g}) {u}); {fix}"
+                ),
+            )
+        )
     return out
 
 
