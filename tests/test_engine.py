@@ -3,6 +3,7 @@ coefficient-form Dormand-Prince against full-state stepping and against the naiv
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 import numpy as np
@@ -55,7 +56,11 @@ def _normalized_grid():
     return (g.centres, g.eta2, g.gamma, 0.0, g.grid_levels, None, None, None, None, True)
 
 
-def _learning_setup(key="B", reads="Z", signal="z2"):
+#: feedback gains k_f inside the bounded term for the tests that use one [N m s/rad] / [N s/m]
+FEEDBACK = np.array([3.0, 0.002, 1.0])
+
+
+def _learning_setup(key="B", reads="Z", signal="z2", feedback=False):
     """The paper scenario with a network that learns fast (200 random centres: the
     general-centres kernel), so that the weights shape the trajectory, and with q3 kept in
     [0.2, 0.6] m, away from the crossing of q3 = 0 where the loop amplifies round-off.
@@ -81,6 +86,8 @@ def _learning_setup(key="B", reads="Z", signal="z2"):
             z_dim=18,
             signal=signal,
         )
+    if feedback:  # the feedback -k_f z2 inside the bounded term (design = "tracking")
+        net = dataclasses.replace(net, feedback=FEEDBACK)
     kw = dict(network=net, theta0=0.0)
     if key == "C":
         kw.update(observer=c.observer, pi0=c.pi0)
@@ -89,22 +96,25 @@ def _learning_setup(key="B", reads="Z", signal="z2"):
 
 
 @pytest.mark.parametrize(
-    "key,reads,signal",
+    "key,reads,signal,feedback",
     [
-        ("B", "Z", "z2"),
-        ("C", "Z", "z2"),
-        ("B", "reference", "z2"),
-        ("C", "reference", "z2"),
-        ("B", "reference", "tanh"),
-        ("C", "Z", "tanh"),
+        ("B", "Z", "z2", False),
+        ("C", "Z", "z2", False),
+        ("B", "reference", "z2", False),
+        ("C", "reference", "z2", False),
+        ("B", "reference", "tanh", False),
+        ("C", "Z", "tanh", False),
+        ("B", "reference", "tanh", True),
+        ("C", "Z", "z2", True),
     ],
 )
-def test_coefficient_form_step_equals_full_state_step(key, reads, signal):
+def test_coefficient_form_step_equals_full_state_step(key, reads, signal, feedback):
     """One Dormand-Prince step from the same state (random weights, h = 1e-3): the coefficient
     form (theta never formed per stage) and full-state stepping agree to round-off in every
     stage, in the new state, in the fast states' error and in the dense output; with the paper's
-    law and with the one on tanh z2 (NumPy's RBFNetwork.theta_dot against the compiled stages)."""
-    setup = _learning_setup(key, reads, signal)
+    law and with the one on tanh z2 (NumPy's RBFNetwork.theta_dot against the compiled stages), and
+    with the feedback k_f z2 inside the bounded term (NumPy's controller against the kernels)."""
+    setup = _learning_setup(key, reads, signal, feedback)
     c = setup.controller
     loop = ClosedLoop(setup.plant, c)
     a = NNStepper(setup.plant, c, setup.q0, setup.dq0)

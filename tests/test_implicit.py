@@ -21,10 +21,15 @@ from armbound.sim.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit
 from armbound.sim.simulation import ClosedLoop, simulate
 
 
+#: feedback gains k_f inside the bounded term [N m s/rad] / [N s/m] (joint 2: 1e-4 kg m^2)
+FEEDBACK = np.array([4.0, 0.003, 1.5])
+
+
 def _small_networks(n: int):
     """Small networks of every kind the kernels handle, reading Z = [q, q', z1, z2, q_d, q_d']
     in different ways: a grid on 4 inputs (raw, and normalised), direct centres on all 6n
-    inputs (raw, normalised with the tanh law) and on the reference blocks only."""
+    inputs (raw, normalised with the tanh law, and with the feedback k_f z2 inside the bounded
+    term) and on the reference blocks only."""
     rng = np.random.default_rng(11)
     g = np.full(n, 30.0)
     grid = dataclasses.replace(
@@ -38,6 +43,8 @@ def _small_networks(n: int):
     centres = rng.normal(size=(40, 6 * n))
     yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 1e-3, z_dim=6 * n)
     yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 0.0, z_dim=6 * n, normalize=True, signal="tanh")
+    # with the feedback k_f z2 inside the bounded term (design = "tracking")
+    yield RBFNetwork(centres, rng.uniform(0.3, 1.0, 40), g, 0.0, z_dim=6 * n, signal="tanh", feedback=FEEDBACK)
     yield RBFNetwork(
         rng.normal(size=(30, 2 * n)),
         np.full(30, 0.5),

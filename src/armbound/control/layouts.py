@@ -42,6 +42,11 @@ LEARNING_RATE, LEARNING_VARSIGMA, NODES_PER_PERIOD = 1.25, 0.0, 150
 #: leak at gamma varsigma = 100 [1/s], they forget in about 10 ms) and 600 centres over the run.
 #: It is a bounded high-gain feedback on z2: its one-node twin tracks as well.
 HIGH_GAIN_GAMMA, HIGH_GAIN_VARSIGMA, HIGH_GAIN_NODES = 1.0e4, 1.0e-2, 600
+#: The "tracking" design (docs/learning.md): the learning design plus the feedback -k_f z2 inside
+#: the network's bounded term, k_f,i = max(0, TRACKING_RATE m_i - K1_i) [N m s/rad], so that the
+#: z2 loop runs at TRACKING_RATE [1/s] on the joint's lightest inertia m_i along the reference;
+#: gamma follows K1 + k_f, the z2 loop's gain (continuous time only; 0 in sampled mode).
+TRACKING_RATE = 4000.0
 
 
 def input_map(inputs: list[str], n: int, reference: Reference, scaling: str, span: float = 20.0):

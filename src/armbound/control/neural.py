@@ -3,8 +3,11 @@
 State feedback, eq. (30)-(33)::
 
     Z = [x1, x2, z1, z2],  psi_hat_i = theta_hat_i^T phi(Z)
-    mu = -K0 tanh(z1 / s0) - K1 tanh(z2) + B tanh(B^-1 psi_hat)
+    mu = -K0 tanh(z1 / s0) - K1 tanh(z2) + B tanh(B^-1 (psi_hat - k_f z2))
     theta_hat_i' = -gamma_i (phi(Z) z2_i + varsigma theta_hat_i)
+
+``k_f`` (the network's ``feedback``, 0 in the paper) is a proportional feedback inside the same
+bounded term (docs/learning.md): it holds the path while the weights learn, and it is not stored.
 
 Output feedback, eq. (41)-(46): the same with ``x2`` replaced by the high-gain observer's
 ``x2_hat`` (so ``z2_hat = x2_hat - alpha`` and ``Z_hat = [x1, x2_hat, z1, z2_hat]``).
@@ -92,6 +95,7 @@ class StateFeedbackNN(Controller):
             net.signal == "tanh",
             K0=g.K0,
             z1_scale=g.z1_scale,
+            feedback=net.feedback,
         )
 
     def _law(self, t, q, v, xc):
@@ -101,6 +105,8 @@ class StateFeedbackNN(Controller):
         phi = net.phi(np.concatenate((q, v, z1, z2, ref.q, ref.dq))[: net.z_dim])
         theta = self.theta(xc)
         psi = theta @ phi
+        if net.feedback is not None:  # the feedback inside the bounded term
+            psi = psi - net.feedback * z2
         g = self.gains
         tau = bounded_torque(z1, z2, g.K1, budget_term(psi, g.mu_plus, g.mu_minus), g.K0, g.z1_scale)
         if not np.all(np.isfinite(tau)):

@@ -34,6 +34,7 @@ class RBFNetwork:
         varsigma: sigma-modification leakage ``varsigma >= 0``.
         inputs, shift, scale, z_dim: the network reads ``(Z[inputs] - shift) / scale`` from a Z of
             ``z_dim`` entries (default: all of Z, unscaled).
+        feedback: ``(n,)`` gains k_f [N m s/rad] of the feedback inside the bounded term (below).
         signal: what the law integrates: ``"z2"`` (the paper's (32)) or ``"tanh"``, tanh z2 (the
             same for small z2, but one pass with a large error writes a bounded amount into the
             weights, as K1 tanh z2 bounds the feedback).
@@ -56,6 +57,9 @@ class RBFNetwork:
     z_dim: int | None = None
     normalize: bool = False
     signal: str = "z2"
+    #: ``(n,)`` feedback gains k_f [N m s/rad] inside the controller's bounded term: it receives
+    #: ``theta_i^T phi - k_f,i z2_i`` (None: 0, the paper's). Part of the design, not stored.
+    feedback: np.ndarray | None = None
 
     if TYPE_CHECKING:  # set by __post_init__ (not fields at run time)
         _inv_eta2: np.ndarray = field(init=False)
@@ -86,6 +90,11 @@ class RBFNetwork:
             raise ValueError("gamma must be finite and >= 0")
         if not (np.isfinite(self.varsigma) and self.varsigma >= 0.0):
             raise ValueError("varsigma must be finite and >= 0")
+        if self.feedback is not None:
+            fb = np.asarray(self.feedback, dtype=float).reshape(-1)
+            if fb.shape != g.shape or np.any(fb < 0.0) or not np.all(np.isfinite(fb)):
+                raise ValueError(f"feedback must be {g.shape[0]} finite values >= 0")
+            object.__setattr__(self, "feedback", fb)
         if self.signal not in ("z2", "tanh"):
             raise ValueError(f"signal must be 'z2' or 'tanh', got {self.signal!r}")
         object.__setattr__(self, "centres", c)

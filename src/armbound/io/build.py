@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -195,13 +196,15 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
     else:
         net = scenario.network
         assert net is not None  # required for a network controller (config._check_sections)
+        kf = feedback_gains(net, plant, reference, scenario.simulation.duration, gains.K1, sim.mode == "sampled", o)
+        k_z2 = gains.K1 + kf  # the z2 loop's gain: gamma follows it (docs/learning.md)
         if net.load is not None:
-            network, theta0 = _stored_network(
-                net, plant, path, reference, scenario.simulation.duration, gains.K1, records
-            )
+            network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration, k_z2, records)
+            network = dataclasses.replace(network, feedback=kf)
         else:
             try:
-                network = build_network(net, n, reference, scenario.simulation.duration, gains.K1)
+                network = build_network(net, n, reference, scenario.simulation.duration, k_z2)
+                network = dataclasses.replace(network, feedback=kf)
             except (ValueError, OverflowError) as exc:
                 if "eta2" in str(exc) or isinstance(exc, OverflowError):  # a square double precision cannot hold
                     key, value = ("network.eta2", net.eta2) if net.eta2 is not None else ("network.width", net.width)
@@ -218,7 +221,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
             pi0 = (q0.copy() if o.pi1 is None else _arr(o.pi1, n), _arr(o.pi2, n))
             dt = 1.0 / sim.control_rate if sim.mode == "sampled" else 0.0
             rho = (
-                default_rho(o.lambda1, plant, reference, sim.duration, gains.K1, dt)
+                default_rho(o.lambda1, plant, reference, sim.duration, k_z2, dt)
                 if o.rho is None
                 else np.asarray(o.rho, dtype=float)
             )
@@ -305,6 +308,34 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path, record
     except (ValueError, FloatingPointError, OverflowError, np.linalg.LinAlgError) as exc:
         # what the checks above did not foresee: still one line, naming the section
         raise ConfigError(path, "reference", f"cannot be built: {' '.join(str(exc).split())[:200]}") from None
+
+
+def feedback_gains(
+    net, plant: PinocchioPlant, reference, duration: float, K1, sampled: bool, observer=None
+) -> np.ndarray:
+    """``network.feedback_gain`` k_f [N m s/rad] or [N s/m] per joint: the file's, else 0, and for
+    ``design = "tracking"`` in continuous time the rule ``k_f,i = max(0, TRACKING_RATE m_i - K1_i)``
+    (docs/learning.md): the z2 loop, (K1 + k_f) / m_i, at TRACKING_RATE [1/s] on the joint's
+    lightest inertia along the reference, m_i = min M_ii (output feedback: min 1 / (M^-1)_ii,
+    the inertia the observer's rule reads; where the file gives rho, the rate is at most
+    lambda1 / (4 rho), half the observer rule's limit). Sampled runs get 0 from the rule: their
+    rate rule sizes K1 alone. ``observer``: the ``[observer]`` section of output feedback."""
+    from ..control.layouts import TRACKING_RATE
+    from ..sim.rates import lightest_inertia
+
+    n = plant.n
+    if net.feedback_gain is not None:
+        return np.asarray(net.feedback_gain, dtype=float)
+    if net.design != "tracking" or sampled:
+        return np.zeros(n)
+    m = lightest_inertia(plant, reference, duration, effective=observer is not None)
+    rate = np.full(n, TRACKING_RATE)
+    if observer is not None and observer.rho is not None:
+        from ..sim.rates import OBSERVER_LIMIT
+
+        rho = np.broadcast_to(np.asarray(observer.rho, dtype=float), (n,))
+        rate = np.minimum(rate, 0.5 * OBSERVER_LIMIT * observer.lambda1 / rho)
+    return np.maximum(0.0, rate * m - np.asarray(K1, dtype=float))
 
 
 def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:

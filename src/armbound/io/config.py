@@ -132,11 +132,13 @@ InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
 
 
 class NetworkSection(_Section):
-    design: Literal["learning", "high_gain"] = "learning"
+    design: Literal["learning", "high_gain", "tracking"] = "learning"
     """learning (the default): gamma from learning_rate, no leak, centres over one period of a
     periodic reference: the weights converge to psi along the path and keep it. high_gain: the
     former default (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded high-gain
-    feedback whose one-node twin tracks as well; it learns nothing that it keeps."""
+    feedback whose one-node twin tracks as well; it learns nothing that it keeps. tracking: the
+    learning design with a proportional feedback on z2 inside the same bounded term
+    (feedback_gain from its rule), so that it holds a path it has not learned yet."""
     layout: Literal["grid", "halton", "reference"] = "reference"
     """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
     (the default): centres laid along the reference trajectory. Centres live in the scaled
@@ -169,6 +171,12 @@ class NetworkSection(_Section):
     (default 1.25)."""
     varsigma: NonNeg | None = None
     """The sigma-modification; default 0 (high_gain: 1e-2)."""
+    feedback_gain: list[NonNeg] | None = None
+    """[N m s/rad] or [N s/m] per joint: k_f of the feedback inside the network's bounded term,
+    B tanh((theta^T phi - k_f z2) / B), which is not stored. Default 0; tracking: the rule
+    k_f,i = max(0, 4000 /s x m_i - K1_i), m_i the lightest M_ii along the reference (output
+    feedback: 1 / (M^-1)_ii), in continuous time, and 0 in sampled mode, whose rate rule sizes
+    K1 alone. The default gamma then follows K1 + k_f, the z2 loop's gain."""
     signal: Literal["z2", "tanh"] | None = None
     """What the law integrates: z2 (the paper's (32); the high_gain default) or tanh z2 (the
     learning default: identical for small z2, but a pass with a large error, an arm sagging
@@ -575,7 +583,8 @@ def _check_sections(s: Scenario, path: Path) -> None:
                 )
         if net.load is not None:
             for key in sorted(
-                net.model_fields_set - {"load", "gamma", "varsigma", "max_nodes", "design", "learning_rate", "signal"}
+                net.model_fields_set
+                - {"load", "gamma", "varsigma", "max_nodes", "design", "learning_rate", "signal", "feedback_gain"}
             ):
                 raise ConfigError(
                     path,
@@ -675,6 +684,7 @@ def check_lengths(s: Scenario, n: int, path: Path) -> None:
     }
     if s.network is not None:
         vectors["network.gamma"] = s.network.gamma
+        vectors["network.feedback_gain"] = s.network.feedback_gain
     if s.observer is not None:
         if isinstance(s.observer.rho, list):
             vectors["observer.rho"] = s.observer.rho

@@ -58,6 +58,7 @@ def chosen_values(setup: Setup) -> dict[str, list[float]]:
         "mu_minus": g.mu_minus,
         "rho": None if obs is None else obs.rho_per_joint(c.n),
         "gamma": None if net is None else net.gamma,
+        "feedback_gain": None if net is None else net.feedback,
     }
     out = {}
     for k in setup.chosen:  # a key of the gains not in the table (another rule's) is read off the gains
@@ -172,6 +173,7 @@ def compute_metrics(
             "normalize": bool(net.normalize),
             "gamma": [float(g) for g in net.gamma],
             "varsigma": float(net.varsigma),
+            "feedback_gain": [0.0] * len(net.gamma) if net.feedback is None else [float(k) for k in net.feedback],
         }
     )
     c = setup.controller

@@ -156,7 +156,7 @@ KEY_NOTES = {
     "network.varsigma": "With 0, what is learned is kept.",
     "network.design": "See [learning.md](learning.md#why-the-default-design-learns).",
     "network.signal": 'The paper presets state `"z2"`.',
-    "network.load": "Only `gamma`, `learning_rate`, `varsigma`, `signal`, `design` and "
+    "network.load": "Only `gamma`, `learning_rate`, `varsigma`, `signal`, `feedback_gain`, `design` and "
     "`max_nodes` may stand beside it: the file defines the network. It must have "
     "been learned on the same joints, in the same order. See "
     "[learning.md](learning.md#keeping-what-was-learned).",

@@ -40,6 +40,7 @@ LAW_FIELDS = (
     "knots",  # (m + 1,) piecewise reference: knot times [s]; empty for the sinusoid
     "coeffs",  # (m, n, 6) piecewise reference: quintic coefficients, highest power first
     "cycle",  # the piecewise reference's period [s], 0 when it does not repeat
+    "feedback",  # (n,) gains k_f inside the network's bounded term, B tanh((psi - k_f z2) / B) [N m s/rad]
 )
 
 
@@ -104,6 +105,7 @@ def law(
     tanh_law: bool = False,
     K0=None,
     z1_scale=None,
+    feedback=None,
 ):
     """A :class:`Law` from per-joint arrays and the reference's kernel arguments ``(amplitude,
     omega, phase, offset, knots, coeffs, cycle)`` (knots and coeffs None or empty: the sinusoid)."""
@@ -129,6 +131,7 @@ def law(
         knots,
         coeffs.reshape(-1, n, 6),
         float(cycle),
+        np.zeros(n) if feedback is None else _vec(feedback, n),
     )
 
 

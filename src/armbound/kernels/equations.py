@@ -105,9 +105,17 @@ def bounded_torque(z1, z2, k0, s0, k1, term):
 
 
 @njit(cache=True, inline="always")
-def nn_torque(z1, z2, k0, s0, k1, mu_plus, mu_minus, psi):
-    """Eq. (30) (and (43) with the estimated z2): the bounded torque with the network's ``psi``."""
-    return bounded_torque(z1, z2, k0, s0, k1, budget_term(psi, mu_plus, mu_minus))
+def network_psi(psi, z2, kf):
+    """What the bounded term B tanh(. / B) receives: the network's ``psi = theta^T phi`` less the
+    feedback ``kf z2`` inside the same term (``kf = 0``: the paper's psi_hat) [N m] or [N]."""
+    return psi - kf * z2
+
+
+@njit(cache=True, inline="always")
+def nn_torque(z1, z2, k0, s0, k1, mu_plus, mu_minus, psi, kf):
+    """Eq. (30) (and (43) with the estimated z2): the bounded torque with the network's ``psi``
+    and the feedback ``kf`` [N m s/rad] inside its bounded term (:func:`network_psi`)."""
+    return bounded_torque(z1, z2, k0, s0, k1, budget_term(network_psi(psi, z2, kf), mu_plus, mu_minus))
 
 
 # --- the adaptation law, eq. (32) --------------------------------------------------------------

@@ -215,7 +215,9 @@ def _nn_torque(theta, law, net, tau, z1, z2):
     ell = phi.shape[0]
     for i in range(tau.shape[0]):
         psi = _dot(theta[i * ell : (i + 1) * ell], phi)
-        tau[i] = nn_torque(z1[i], z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        tau[i] = nn_torque(
+            z1[i], z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi, law.feedback[i]
+        )
 
 
 @njit(cache=True, fastmath=_FM)
@@ -429,7 +431,9 @@ def g_stage(s, t, h, arow, yf, w):
             D[s, k, i] = dk[k]
             if dk[k] != 0.0:
                 psi += dk[k] * G[k, s]
-        tau[i] = nn_torque(z1[i], S[s, i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        tau[i] = nn_torque(
+            z1[i], S[s, i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi, law.feedback[i]
+        )
         S[s, i] = law_signal(S[s, i], law.tanh_law)
     kf = KF[s]
     for i in range(n):
@@ -560,7 +564,9 @@ def g_output(t, yf, w):
                 for l2 in range(7):
                     sq += dx[k, i] * dx[l2, i] * G[k, l2]
         w.norms[i] = math.sqrt(max(sq, 0.0))
-        w.tau[i] = nn_torque(w.z1[i], w.z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi)
+        w.tau[i] = nn_torque(
+            w.z1[i], w.z2[i], law.K0[i], law.Z1S[i], law.K1[i], law.mu_plus[i], law.mu_minus[i], psi, law.feedback[i]
+        )
 
 
 @njit(cache=True, fastmath=_FM, inline="always")

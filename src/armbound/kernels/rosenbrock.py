@@ -32,7 +32,16 @@ import math
 import numpy as np
 from numba import njit
 
-from .equations import da_over_k, law_rate, law_signal, nn_torque, observer_estimate, observer_rate, sech2
+from .equations import (
+    da_over_k,
+    law_rate,
+    law_signal,
+    network_psi,
+    nn_torque,
+    observer_estimate,
+    observer_rate,
+    sech2,
+)
 from .loop import _FM, _dot, errors_and_z, rbf_phi, record_row, ref_at, ref_segment
 
 # RODAS4 (Hairer and Wanner, Solving ODEs II, rodas.f, METH = 1): stiffly accurate, L-stable,
@@ -281,12 +290,21 @@ def ros_jacobian(w, t):
         qd, dqd, ddqd = ref_at(w.law, t, j, seg, u, hold)
         psi = w.TU[0, j]
         w.tau[j] = nn_torque(
-            z1[j], z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+            z1[j],
+            z2[j],
+            w.law.K0[j],
+            w.law.Z1S[j],
+            w.law.K1[j],
+            w.law.mu_plus[j],
+            w.law.mu_minus[j],
+            psi,
+            w.law.feedback[j],
         )
-        bnd = w.law.mu_plus[j] if psi >= 0.0 else w.law.mu_minus[j]
-        t_psi = sech2(psi / bnd)
+        p_in = network_psi(psi, z2[j], w.law.feedback[j])  # what the bounded term receives
+        bnd = w.law.mu_plus[j] if p_in >= 0.0 else w.law.mu_minus[j]
+        t_psi = sech2(p_in / bnd)
         t_z1 = -w.law.K0[j] / w.law.Z1S[j] * sech2(z1[j] / w.law.Z1S[j])
-        t_z2 = -w.law.K1[j] * sech2(z2[j])
+        t_z2 = -w.law.K1[j] * sech2(z2[j]) - w.law.feedback[j] * t_psi
         ka = w.law.K[j] * da_over_k(z1[j])
         vcol = 3 * n + j if w.observer else n + j
         vsc = 1.0 / w.rho[j] if w.observer else 1.0
@@ -604,7 +622,15 @@ def _stage_point(w, i, ti):
             if w.BT[i, b, j] != 0.0:
                 psi += w.BT[i, b, j] * w.GB[b, i]
         w.tau[j] = nn_torque(
-            w.z1[j], w.z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+            w.z1[j],
+            w.z2[j],
+            w.law.K0[j],
+            w.law.Z1S[j],
+            w.law.K1[j],
+            w.law.mu_plus[j],
+            w.law.mu_minus[j],
+            psi,
+            w.law.feedback[j],
         )
         w.S2[i, j] = law_signal(w.z2[j], w.law.tanh_law)
 
@@ -827,7 +853,15 @@ def ros_record(w, k, t, s, cols):
                 psi += cb[b] * prod[b]
         norms[j] = math.sqrt(_theta_sq(w, j, ct, cb))
         w.tau[j] = nn_torque(
-            w.z1[j], w.z2[j], w.law.K0[j], w.law.Z1S[j], w.law.K1[j], w.law.mu_plus[j], w.law.mu_minus[j], psi
+            w.z1[j],
+            w.z2[j],
+            w.law.K0[j],
+            w.law.Z1S[j],
+            w.law.K1[j],
+            w.law.mu_plus[j],
+            w.law.mu_minus[j],
+            psi,
+            w.law.feedback[j],
         )
     record_row(cols, k, t, w.law, w.observer, yx, w.z1, w.z2, w.tau, w.v, norms)
 

@@ -203,6 +203,14 @@ def rule_gains(
     return RuleGains(k, k1, limited)
 
 
+def _feedback(c) -> np.ndarray:
+    """The feedback gains k_f inside a learning controller's bounded term (zeros without one):
+    they add to K1 in the z2 loop's linear gain."""
+    net = getattr(c, "network", None)
+    fb = None if net is None else net.feedback
+    return np.zeros(c.n) if fb is None else np.asarray(fb, dtype=float)
+
+
 def _span(reference, duration: float, samples: int) -> np.ndarray:
     """Sample times [s] over what the reference layout spans (one period, else the run)."""
     return np.linspace(0.0, reference_span(reference, duration), samples)
@@ -214,13 +222,16 @@ def check_rates(setup) -> list[RateViolation]:
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
     k1, k0 = c.gains.K1, c.gains.K0
+    kf = _feedback(c)
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
     along = along_reference(plant, c.reference, sim.duration)
     if getattr(c, "network", None) is not None and not sampled:
         g = along.g_max
+        # the feedback inside the network's term (k_f > 0) holds up to its budget as well
+        inner = np.where(kf > 0.0, np.minimum(c.gains.mu_plus, -c.gains.mu_minus), 0.0)
         for i, name in enumerate(plant.joint_names):
-            if k0[i] + k1[i] < g[i]:
+            if k0[i] + k1[i] + inner[i] < g[i]:
                 out.append(
                     RateViolation(
                         name,
@@ -245,9 +256,11 @@ def check_rates(setup) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         lam = float(observer.lambda1)
         rho = float(observer.rho_per_joint(len(k1))[i])
-        rate = k1[i] / m_eff[i]  # the joint with the others free
+        rate = (k1[i] + kf[i]) / m_eff[i]  # the joint with the others free; k_f adds to the z2 loop
+        with_kf = f", k_f = {kf[i]:.4g}" if kf[i] > 0.0 else ""
         where = (
-            f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} along the reference)"
+            f"joint {name!r} (K1 = {k1[i]:g} {force[i]}{with_kf}, "
+            f"lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} along the reference)"
         )
         v = rho * rate / lam
         if v > OBSERVER_LIMIT:
@@ -612,6 +625,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
     loop = sampled_loop(sim, c.kind)
     g = c.gains
+    kf = _feedback(c)  # k_f adds to K1 in the loop's linear gain
     observer = getattr(c, "observer", None)
     lam = float(observer.lambda1) if observer is not None else 1.0
     rhos = observer.rho_per_joint(c.n) if observer is not None else None
@@ -624,7 +638,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         half = 0.5 * (upper[i] - lower[i])
         rho_i = None if rhos is None else float(rhos[i])
-        k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i]), float(g.K[i]), float(g.z1_scale[i])
+        k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i] + kf[i]), float(g.K[i]), float(g.z1_scale[i])
         e = sag(k0, k1, k, float(along.g_max[i]), s0) if learns else 0.0
         if e > SAG_LIMIT:
             lo, hi = k1, max(2.0 * k1, 1.0)
@@ -693,7 +707,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     # every joint at once: the modes M couples, and the noise one joint's loop drives into another
     warned = {v.index for v in out if v.ratio != "sag"}
     v = coupled_verdict(
-        along, loop, g.K0, g.z1_scale, g.K1, g.K, lam, rhos, 0.5 * (upper - lower), COUPLED_ZETA, HF_LIMIT
+        along, loop, g.K0, g.z1_scale, g.K1 + kf, g.K, lam, rhos, 0.5 * (upper - lower), COUPLED_ZETA, HF_LIMIT
     )
     for i, name in enumerate(plant.joint_names):
         if not v.blame[i] or i in warned:

@@ -110,9 +110,12 @@ def twin_network(network: RBFNetwork, reference, n: int, duration: float) -> RBF
     s = mean_phi_sq(network, reference, n, duration)
     assert network.z_dim is not None  # RBFNetwork.__post_init__ fills it in
     if not s > 1e-12:  # a network silent along the reference: its twin neither adapts nor leaks
-        return RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
+        silent = RBFNetwork.constant(n, np.zeros_like(network.gamma), 0.0, network.z_dim)
+        return dataclasses.replace(silent, feedback=network.feedback)
     return dataclasses.replace(
-        RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim), signal=network.signal
+        RBFNetwork.constant(n, network.gamma * s, network.varsigma / s, network.z_dim),
+        signal=network.signal,
+        feedback=network.feedback,
     )
 
 
