@@ -20,7 +20,6 @@ from armbound.kernels import rosenbrock as ros
 from armbound.sim.implicit import RosenbrockGeneric, RosenbrockNN, make_implicit_stepper
 from armbound.sim.simulation import ClosedLoop, simulate
 
-
 #: feedback gains k_f inside the bounded term [N m s/rad] / [N s/m] (joint 2: 1e-4 kg m^2)
 FEEDBACK = np.array([4.0, 0.003, 1.5])
 
