@@ -172,7 +172,9 @@ def test_rule_gains_on_a_light_wrist(tmp_path, rate):
     assert k1[-1] == pytest.approx(0.25 * m_min[-1] / dt) and k1[-1] < 0.1 * effort[-1]  # the wrist
     np.testing.assert_allclose(s.controller.torque_upper, effort, rtol=1e-12)
     np.testing.assert_allclose(s.controller.torque_lower, -effort, rtol=1e-12)
-    assert s.chosen == ["K", "K1", "mu_plus", "mu_minus", "gamma"]  # the budgets from the efforts, gamma from the rate
+    # the budgets from the efforts, gamma from the rate, and (continuous time) the tracking design's k_f
+    chosen = ["K", "K1", "mu_plus", "mu_minus", "gamma"] + (["feedback_gain"] if rate is None else [])
+    assert s.chosen == chosen
     assert check_rates(s) == []
 
 

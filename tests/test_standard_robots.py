@@ -142,11 +142,16 @@ def test_normalized_phi_sums_to_one(tmp_path):
 
 
 def test_default_network_design(tmp_path):
-    """An empty [network] gets the default ("learning") design: 150 centres over one period of
-    the reference in the scaled (q_d, q_d'), eta = 4 x spacing, varsigma = 0 and
-    gamma_i = 1.25 /s x K1_i / mean ||phi||^2 along the reference; design = "high_gain" gets the
-    former default, 600 centres over the run, gamma = 1e4, varsigma = 1e-2."""
-    from armbound.control.layouts import mean_phi_sq
+    """An empty [network] gets the default ("tracking") design: 150 centres over one period of
+    the reference in the scaled (q_d, q_d'), eta = 4 x spacing, varsigma = 0, the feedback
+    k_f,i = max(0, 4000 /s x min_t M_ii(q_d(t)) - K1_i) inside the bounded term (M from
+    Pinocchio's CRBA along the reference, by hand here) and gamma_i = 1.25 /s x (K1_i + k_f,i) /
+    mean ||phi||^2 along the reference; design = "learning" has k_f = 0 and gamma_i = 1.25 /s x
+    K1_i / mean ||phi||^2; design = "high_gain" gets the former default, 600 centres over the
+    run, gamma = 1e4, varsigma = 1e-2."""
+    import pinocchio as pin
+
+    from armbound.control.layouts import mean_phi_sq, reference_span
 
     setup = load(_network_file(tmp_path, ""))
     net, c = setup.controller.network, setup.controller
@@ -154,15 +159,24 @@ def test_default_network_design(tmp_path):
     np.testing.assert_array_equal(net.inputs, np.arange(24, 36))
     s = mean_phi_sq(net, c.reference, 6, setup.simulation.duration)
     assert 3.0 < s < 7.0  # about sqrt(pi / 2) x 4 = 5.0 nodes' worth along a 1-D path
-    np.testing.assert_allclose(net.gamma, 1.25 * c.gains.K1 / s, rtol=1e-12)
+    model, data = setup.plant.model, setup.plant.data
+    ts = np.linspace(0.0, reference_span(c.reference, setup.simulation.duration), 400)
+    m = np.array([np.diag(pin.crba(model, data, c.reference(t).q)) for t in ts]).min(axis=0)
+    kf = np.maximum(0.0, 4000.0 * m - c.gains.K1)
+    assert np.all(kf > 0.0)  # the UR5's K1 = 40 / 10 N m is below 4000 /s x its inertia on every joint
+    np.testing.assert_allclose(net.feedback, kf, rtol=1e-9)
+    np.testing.assert_allclose(net.gamma, 1.25 * (c.gains.K1 + kf) / s, rtol=1e-9)
+    learning = load(_network_file(tmp_path, 'design = "learning"')).controller.network
+    assert learning.feedback is None or not np.any(learning.feedback)
+    np.testing.assert_allclose(learning.gamma, 1.25 * c.gains.K1 / s, rtol=1e-12)
     assert net.varsigma == 0.0 and not net.normalize
     gaps = np.median(np.linalg.norm(np.diff(net.centres, axis=0), axis=1))
     np.testing.assert_allclose(net.eta2, (4.0 * gaps) ** 2, rtol=1e-12)
     high = load(_network_file(tmp_path, 'design = "high_gain"')).controller.network
     assert high.n_nodes == 600 and high.varsigma == 1e-2
     np.testing.assert_array_equal(high.gamma, np.full(6, 1e4))
-    rate = load(_network_file(tmp_path, "learning_rate = 2.5")).controller.network
-    np.testing.assert_allclose(rate.gamma, 2.0 * net.gamma, rtol=1e-12)
+    rate = load(_network_file(tmp_path, 'design = "learning"\nlearning_rate = 2.5')).controller.network
+    np.testing.assert_allclose(rate.gamma, 2.0 * learning.gamma, rtol=1e-12)
 
 
 def test_network_reads_the_reference_not_the_state(tmp_path):

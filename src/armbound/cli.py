@@ -883,7 +883,8 @@ def chosen_text(setup) -> str:
         "mu_plus": "effort - 1 - K1",
         "mu_minus": "-(effort - 1 - K1)",
         "rho": "half the rate rule's limit",
-        "gamma": "learning_rate K1 / mean |phi|^2",
+        "gamma": "learning_rate (K1 + k_f) / mean |phi|^2",
+        "feedback_gain": "max(0, 4000 /s x lightest M_ii - K1), docs/learning.md",
     }
     values = chosen_values(setup)
     return "chosen by rule: " + "; ".join(

@@ -241,6 +241,9 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
         chosen.append("rho")
     if scenario.network is not None and scenario.network.gamma is None and scenario.network.resolved().learning_rate:
         chosen.append("gamma")
+    net_s = scenario.network
+    if net_s is not None and net_s.feedback_gain is None and net_s.design == "tracking" and sim.mode != "sampled":
+        chosen.append("feedback_gain")
     return Setup(
         scenario.name or path.stem,
         path,

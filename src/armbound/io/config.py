@@ -132,13 +132,13 @@ InputName = Literal["q", "dq", "z1", "z2", "qd", "dqd"]
 
 
 class NetworkSection(_Section):
-    design: Literal["learning", "high_gain", "tracking"] = "learning"
-    """learning (the default): gamma from learning_rate, no leak, centres over one period of a
+    design: Literal["learning", "high_gain", "tracking"] = "tracking"
+    """tracking (the default): the learning design with a proportional feedback on z2 inside the
+    network's bounded term (feedback_gain from its rule), so that it holds a path it has not
+    learned yet. learning: gamma from learning_rate, no leak, centres over one period of a
     periodic reference: the weights converge to psi along the path and keep it. high_gain: the
-    former default (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded high-gain
-    feedback whose one-node twin tracks as well; it learns nothing that it keeps. tracking: the
-    learning design with a proportional feedback on z2 inside the same bounded term
-    (feedback_gain from its rule), so that it holds a path it has not learned yet."""
+    default before 0.2 (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded
+    high-gain feedback whose one-node twin tracks as well; it learns nothing that it keeps."""
     layout: Literal["grid", "halton", "reference"] = "reference"
     """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
     (the default): centres laid along the reference trajectory. Centres live in the scaled

@@ -378,8 +378,9 @@ def _gains_file(
             lines += [
                 "",
                 "[network]",
-                "# The default design: centres along one period of the reference, learning rate 1.25 /s, no leak.",
-                'design = "learning"',
+                "# The default design: centres along one period of the reference, learning rate 1.25 /s, no leak,",
+                "# and a feedback on z2 inside the network's bounded term that holds the path while it learns.",
+                'design = "tracking"',
             ]
         if controller == "output_feedback":
             if rho is not None:
