@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -36,10 +38,14 @@ def controllers():
     ref = paper_reference()
     net = RBFNetwork.paper(3, np.array([100.0, 50.0, 100.0]), 1e-4)
     obs = HighGainObserver(1.0, 0.0007)
+    # the tracking design's feedback k_f z2 inside the bounded term, up to 1e6 N m s/rad
+    fed = dataclasses.replace(net, feedback=np.array([1e6, 40.0, 0.5]))
     return [
         ModelBasedController(PAPER_GAINS, ref, model=CubicModel()),
         StateFeedbackNN(PAPER_GAINS, ref, network=net),
         OutputFeedbackNN(PAPER_GAINS, ref, network=net, observer=obs),
+        StateFeedbackNN(PAPER_GAINS, ref, network=fed),
+        OutputFeedbackNN(PAPER_GAINS, ref, network=fed, observer=obs),
     ]
 
 

@@ -238,3 +238,59 @@ def test_learned_network_beats_zero_and_its_twin(tmp_path):
     ] == ["nn"]
     stored = read_network(out / "nn" / "network.npz")
     assert stored.network.n_nodes == 300  # one common period, 2 pi s: 150 per period (pi s) of joint 1
+
+
+def _one_shot(tmp_path, name: str, design: str, duration: float, repeat: bool | None = None):
+    """A shipped file with its [network] replaced by ``design`` alone and its duration set to
+    ``duration`` [s] (high_gain lays its centres over the run, as on a file of that length)."""
+    import re
+
+    text = (EXAMPLES / f"{name}.toml").read_text()
+    start, end = text.index("[network]"), text.index("[simulation]")
+    text = text[:start] + f'[network]\ndesign = "{design}"\n\n' + text[end:]
+    text = re.sub(r"(?m)^duration = .*$", f"duration = {duration:g}", text)
+    if repeat is not None:
+        text = re.sub(r"(?m)^repeat = .*$", f"repeat = {'true' if repeat else 'false'}", text)
+    f = tmp_path / f"{name}_{design}.toml"
+    f.write_text(text)
+    return load(f)
+
+
+def _late_max(result) -> float:
+    """max |z1| over every joint after 1 s [rad]."""
+    tr = result.trajectory
+    return float(np.abs(tr.z1[tr.t >= 1.0]).max())
+
+
+def test_tracking_design_holds_a_path_run_once(tmp_path):
+    """The UR5's reference run once (one period, 6.3 s): the default design (tracking) holds it
+    within 1.5x of high_gain's max |z1| after 1 s (measured 0.10x: 1.15e-3 against 1.18e-2 rad),
+    the learning design not within 5x of it (measured 0.159 rad, 14x), and every torque stays
+    inside the bounds."""
+    runs = {d: simulate(_one_shot(tmp_path, "ur5", d, 6.3)) for d in ("tracking", "high_gain", "learning")}
+    assert all(r.complete for r in runs.values())
+    m = {d: _late_max(r) for d, r in runs.items()}
+    assert m["tracking"] <= 1.5 * m["high_gain"], m
+    assert m["learning"] > 5.0 * m["tracking"], m
+    for r in runs.values():
+        assert np.all(r.trajectory.mu <= r.torque_upper + 1e-9) and np.all(r.trajectory.mu >= r.torque_lower - 1e-9)
+
+
+@pytest.mark.slow
+def test_pick_and_place_run_once_tracks_and_stores_nothing(tmp_path):
+    """The Panda's pick-and-place run once (10 s, repeat = false), the default design: the hand
+    within 5 mm of its path (measured 0.245 mm; high_gain 1.73 mm, learning 22.6 mm), and
+    `armbound compare` says that nothing is stored: frozen gain within [0.5, 2] (measured 1.39),
+    the learned term more than 40 % off f_d on every joint (measured 50-108 %)."""
+    setup = _one_shot(tmp_path, "panda_cartesian", "tracking", 10.0, repeat=False)
+    res = simulate(setup)
+    from armbound.io.results import compute_metrics
+
+    ee = compute_metrics(setup, res)["ee_position_error"]
+    assert res.complete and ee["max"] <= 5e-3, ee
+    out = tmp_path / "cmp"
+    f = tmp_path / "panda_cartesian_tracking.toml"
+    assert main(["compare", str(f), "-o", str(out), "--no-figures"]) == 0
+    s = json.loads((out / "compare.json").read_text())
+    assert 0.5 <= s["frozen_gain"] <= 2.0, s["frozen_gain"]
+    assert min(s["approximation_error"]) > 0.4, s["approximation_error"]
