@@ -171,13 +171,14 @@ def test_init_of_an_arm_too_weak_for_the_bound_is_one_error_per_joint(tmp_path, 
 
 
 def test_init_leaves_the_network_room_where_the_effort_allows(tmp_path, capsys):
-    """The TALOS arm: the gain rule's K1 leaves joint 4 (arm_left_4_joint) a budget too small for
-    f_d along init's reference; init lowers it until f_d fills at most 80 % of the budget. Joint
-    2's effort (22.3 N m) cannot both hold its gravity (about 14 N m) and leave room for its f_d
-    (up to 13.3 N m): init keeps K0 + K1 at its gravity and says, in one line, which joint cannot
-    learn and by how much."""
+    """The TALOS arm: the gain rule's K1 leaves joints 2 and 4 (arm_left_2_joint, 16.5 N m of
+    a 22.3 N m effort, against an f_d up to 13.3 N m; arm_left_4_joint) a budget too small for
+    f_d along init's reference, so that they could not learn it. init lowers each K1 until f_d
+    fills 80 % of its budget; the default design's feedback inside the network's term then holds
+    the arm against gravity with that budget (K0 + K1 + mu^+ >= max |G|), and neither the budget
+    check nor the hold rule has anything to say."""
     from armbound.io.starter import _gains_file
-    from armbound.sim.rates import BUDGET_FILL, along_reference, check_budgets, desired_term
+    from armbound.sim.rates import BUDGET_FILL, along_reference, check_budgets, check_rates, desired_term
 
     out = tmp_path / "talos.toml"
     text, setup = _gains_file("talos_arm", out=out)
@@ -186,16 +187,13 @@ def test_init_leaves_the_network_room_where_the_effort_allows(tmp_path, capsys):
     grav = along_reference(plant, ref, setup.simulation.duration).g_max
     peak = np.abs(f_d).max(axis=0)
     names = plant.joint_names
-    j2, j4 = names.index("arm_left_2_joint"), names.index("arm_left_4_joint")
-    assert "arm_left_4_joint network budget" in text and "arm_left_2_joint network budget" in text
-    # joint 4: lowered to fill exactly BUDGET_FILL of its budget (to the file's 4 digits)
-    assert peak[j4] / g.mu_plus[j4] == pytest.approx(BUDGET_FILL, rel=1e-3)
-    # joint 2: no lower than its gravity, still short, and named
-    assert g.K0[j2] + g.K1[j2] == pytest.approx(grav[j2], rel=1e-3)
-    assert peak[j2] > g.mu_plus[j2]
-    v = check_budgets(setup)
-    assert [x.joint for x in v] == ["arm_left_2_joint"]
-    assert f"{peak[j2] - g.mu_plus[j2]:.3g} N m short" in v[0].message
+    for j in ("arm_left_2_joint", "arm_left_4_joint"):
+        i = names.index(j)
+        assert f"{j} network budget" in text
+        assert peak[i] / g.mu_plus[i] == pytest.approx(BUDGET_FILL, rel=1e-3)  # to the file's 4 digits
+        assert g.K0[i] + g.K1[i] + g.mu_plus[i] >= grav[i]
+    j2 = names.index("arm_left_2_joint")
+    assert g.K0[j2] + g.K1[j2] < grav[j2]  # K1 alone no longer holds it: the network's term does
+    assert check_budgets(setup) == [] and check_rates(setup) == []
     assert main(["init", "talos_arm", "-o", str(tmp_path / "cli.toml")]) == 0
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "joint 'arm_left_2_joint' cannot learn" in err[0], err
+    assert capsys.readouterr().err.strip() == ""

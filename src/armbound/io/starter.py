@@ -358,8 +358,9 @@ def _gains_file(
             lines += [
                 '# From the gain rule (docs/method.md, "The gain rule"): K1_i = max(min(0.5 effort_i, 250 M_ii),',
                 "# 1.25 max|G_i| - 1) and K_i = min(50, 3 K1_i / max M_ii), on this robot along this reference;",
-                "# lowered (not below max|G_i| - K0) where the network's budget, effort - K0 - K1, would hold",
-                "# f_d = M q_d'' + C q_d' + G along the reference within less than 80 % of it.",
+                "# lowered where the network's budget, effort - K0 - K1, would hold f_d = M q_d'' + C q_d' + G",
+                "# along the reference within less than 80 % of it (not below a tenth of the rule's K1: the",
+                "# feedback inside the network's term holds the arm against gravity too).",
                 "# What limits each K1: " + ", ".join(f"{nm} {why}" for nm, why in zip(names, limited)),
                 f"K = {_vec(K)}   # [1/s]",
                 f"K1 = {_vec(K1)}   # [N m] or [N]",
@@ -479,9 +480,11 @@ def _gains_file(
 def _budget_room(setup, duration: float, K, K1, K0, rule):
     """``(K1, K, rule)`` with each learning joint's K1 lowered, where the rule's leaves its network
     budget (effort - K0 - K1) too small for f_d along the reference, to the largest K1 that holds
-    f_d within :data:`armbound.sim.rates.BUDGET_FILL` of it, but not below ``max |G| - K0`` (the
-    feedback must still hold the arm against gravity until the network has learned it). K follows
-    the gain rule's ``min(50, 3 K1 / max M_ii)``; a joint still short is left to the run's budget
+    f_d within :data:`armbound.sim.rates.BUDGET_FILL` of it, but not below a floor: the feedback
+    must still hold the arm against gravity until the network has learned it. With the tracking
+    design's feedback inside the network's term (k_f > 0) that term holds it too, up to the
+    budget, so the floor is a tenth of the rule's K1; without it, ``max |G| - K0``. K follows the
+    gain rule's ``min(50, 3 K1 / max M_ii)``; a joint still short is left to the run's budget
     check, which names it (:func:`armbound.sim.rates.check_budgets`)."""
     import dataclasses
 
@@ -495,7 +498,9 @@ def _budget_room(setup, duration: float, K, K1, K0, rule):
     f_d = desired_term(plant, ref, duration)
     along = along_reference(plant, ref, duration)
     fit = fitting_k1(f_d, -effort, effort, K0, BUDGET_FILL)
-    floor = np.maximum(along.g_max - K0, 0.0)
+    net = setup.controller.network
+    inner = net is not None and net.feedback is not None and bool(np.any(net.feedback))
+    floor = 0.1 * K1 if inner else np.maximum(along.g_max - K0, 0.0)
     new = np.where(has & (fit < K1), np.maximum(fit, floor), K1)
     new = np.minimum(new, K1)
     lowered = new < K1
