@@ -85,7 +85,8 @@ def test_high_gain_design_is_feedback(kind, tmp_path):
     joint: what the design buys is feedback."""
     text = (EXAMPLES / f"rrp_default_{kind}.toml").read_text()
     text = text.replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(EXAMPLES.parent / "urdf" / "rrp.urdf").as_posix()}"')
-    text = text.replace("[network]\n", '[network]\ndesign = "high_gain"\n')
+    assert 'design = "learning"' in text
+    text = text.replace('design = "learning"', 'design = "high_gain"')
     f = tmp_path / "high_gain.toml"
     f.write_text(text)
     setup = load(f)
