@@ -130,5 +130,6 @@ def test_run_with_the_paper_style_and_chosen_joints(tmp_path, capsys):
     assert json.loads((out / "metrics.json").read_text())["complete"]
     capsys.readouterr()
     assert main([*argv[:-1], str(tmp_path / "bad"), "--joints", "elbow"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    # (the paper's IV-B budget of joint 3 is below its f_d: the budget check's warning comes first)
+    err = [x for x in capsys.readouterr().err.strip().splitlines() if "cannot learn" not in x]
     assert len(err) == 1 and "--joints: 'elbow'" in err[0] and "its joints:" in err[0]

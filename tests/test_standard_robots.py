@@ -29,7 +29,8 @@ SHIPPED = {
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_scenario_meets_its_targets(name):
     """The whole run (120 s of learning): max |z1| over the last 20 s below 0.01 rad (measured
-    2.1e-4 on the UR5, 7.0e-4 on the Panda, 5.8e-3 on the double pendulum), every torque inside
+    1.6e-5 on the UR5 and 1.6e-4 on the Panda with the default design, tracking; 5.8e-3 on the
+    double pendulum, which states the learning design), every torque inside
     the URDF effort limits, which are also the guaranteed bounds; the default layout."""
     setup = load(EXAMPLES / f"{name}.toml")
     assert setup.plant.joint_names == SHIPPED[name]
