@@ -168,3 +168,32 @@ def test_init_of_an_arm_too_weak_for_the_bound_is_one_error_per_joint(tmp_path, 
     )
     assert "leaves no budget" in "\n".join(err)
     assert not (tmp_path / "h.toml").exists()
+
+
+def test_init_leaves_the_network_room_where_the_effort_allows(tmp_path, capsys):
+    """The TALOS arm: the gain rule's K1 leaves joints 2 and 4 (arm_left_2_joint, 16.5 N m of
+    a 22.3 N m effort, against an f_d up to 13.3 N m; arm_left_4_joint) a budget too small for
+    f_d along init's reference, so that they could not learn it. init lowers each K1 until f_d
+    fills 80 % of its budget; the default design's feedback inside the network's term then holds
+    the arm against gravity with that budget (K0 + K1 + mu^+ >= max |G|), and neither the budget
+    check nor the hold rule has anything to say."""
+    from armbound.io.starter import _gains_file
+    from armbound.sim.rates import BUDGET_FILL, along_reference, check_budgets, check_rates, desired_term
+
+    out = tmp_path / "talos.toml"
+    text, setup = _gains_file("talos_arm", out=out)
+    g, plant, ref = setup.controller.gains, setup.plant, setup.controller.reference
+    f_d = desired_term(plant, ref, setup.simulation.duration)
+    grav = along_reference(plant, ref, setup.simulation.duration).g_max
+    peak = np.abs(f_d).max(axis=0)
+    names = plant.joint_names
+    for j in ("arm_left_2_joint", "arm_left_4_joint"):
+        i = names.index(j)
+        assert f"{j} network budget" in text
+        assert peak[i] / g.mu_plus[i] == pytest.approx(BUDGET_FILL, rel=1e-3)  # to the file's 4 digits
+        assert g.K0[i] + g.K1[i] + g.mu_plus[i] >= grav[i]
+    j2 = names.index("arm_left_2_joint")
+    assert g.K0[j2] + g.K1[j2] < grav[j2]  # K1 alone no longer holds it: the network's term does
+    assert check_budgets(setup) == [] and check_rates(setup) == []
+    assert main(["init", "talos_arm", "-o", str(tmp_path / "cli.toml")]) == 0
+    assert capsys.readouterr().err.strip() == ""

@@ -203,6 +203,14 @@ def rule_gains(
     return RuleGains(k, k1, limited)
 
 
+def _feedback(c) -> np.ndarray:
+    """The feedback gains k_f inside a learning controller's bounded term (zeros without one):
+    they add to K1 in the z2 loop's linear gain."""
+    net = getattr(c, "network", None)
+    fb = None if net is None else net.feedback
+    return np.zeros(c.n) if fb is None else np.asarray(fb, dtype=float)
+
+
 def _span(reference, duration: float, samples: int) -> np.ndarray:
     """Sample times [s] over what the reference layout spans (one period, else the run)."""
     return np.linspace(0.0, reference_span(reference, duration), samples)
@@ -214,13 +222,16 @@ def check_rates(setup) -> list[RateViolation]:
     sampled = sim.mode == "sampled"
     observer = getattr(c, "observer", None)
     k1, k0 = c.gains.K1, c.gains.K0
+    kf = _feedback(c)
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     out = []
     along = along_reference(plant, c.reference, sim.duration)
     if getattr(c, "network", None) is not None and not sampled:
         g = along.g_max
+        # the feedback inside the network's term (k_f > 0) holds up to its budget as well
+        inner = np.where(kf > 0.0, np.minimum(c.gains.mu_plus, -c.gains.mu_minus), 0.0)
         for i, name in enumerate(plant.joint_names):
-            if k0[i] + k1[i] < g[i]:
+            if k0[i] + k1[i] + inner[i] < g[i]:
                 out.append(
                     RateViolation(
                         name,
@@ -236,6 +247,7 @@ def check_rates(setup) -> list[RateViolation]:
                         ),
                     )
                 )
+    out += check_budgets(setup)
     if sampled:
         return out + check_sampled(setup, along)
     if observer is None:
@@ -244,9 +256,11 @@ def check_rates(setup) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         lam = float(observer.lambda1)
         rho = float(observer.rho_per_joint(len(k1))[i])
-        rate = k1[i] / m_eff[i]  # the joint with the others free
+        rate = (k1[i] + kf[i]) / m_eff[i]  # the joint with the others free; k_f adds to the z2 loop
+        with_kf = f", k_f = {kf[i]:.4g}" if kf[i] > 0.0 else ""
         where = (
-            f"joint {name!r} (K1 = {k1[i]:g} {force[i]}, lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} along the reference)"
+            f"joint {name!r} (K1 = {k1[i]:g} {force[i]}{with_kf}, "
+            f"lightest 1 / (M^-1)_ii = {m_eff[i]:.3g} along the reference)"
         )
         v = rho * rate / lam
         if v > OBSERVER_LIMIT:
@@ -265,6 +279,94 @@ def check_rates(setup) -> list[RateViolation]:
                     ),
                 )
             )
+    return out
+
+
+# --- the network's budget -----------------------------------------------------------------------
+
+#: :func:`budget_gains` leaves f_d at most this share of the budget (mu^-, mu^+): at f_d = 0.8 B
+#: the term B tanh(psi / B) still moves at sech^2(artanh 0.8) = 36 % of its slope at 0.
+BUDGET_FILL = 0.8
+
+
+def desired_term(plant, reference, duration: float, samples: int = 400) -> np.ndarray:
+    """``f_d = M(q_d) q_d'' + C(q_d, q_d') q_d' + G(q_d)`` (with the model's joint friction, as
+    :meth:`armbound.sim.plant.PinocchioPlant.inverse_dynamics` gives it) at ``samples`` points
+    over one period of a periodic reference, else over ``[0, duration]`` [s]: ``(samples, n)``
+    [N m] or [N]. On the reference z1 = z2 = 0 and alpha = q_d', so this is the f of eq. (23)
+    that the network's term must equal there."""
+    rows = []
+    for tk in _span(reference, duration, samples):
+        r = reference(float(tk))
+        rows.append(plant.inverse_dynamics(r.q, r.dq, r.ddq))
+    return np.array(rows)
+
+
+def fitting_k1(f_d: np.ndarray, lower, upper, k0, fill: float = 1.0) -> np.ndarray:
+    """The largest K1 per joint [N m] or [N] whose budgets from the bounds (``mu^+ = upper - K0 -
+    K1``, ``mu^- = lower + K0 + K1``) hold ``f_d`` within ``fill`` of them (negative: no K1 can)."""
+    hi = np.max(f_d, axis=0)
+    lo = np.min(f_d, axis=0)
+    up = np.asarray(upper, float) - np.asarray(k0, float) - np.maximum(hi, 0.0) / fill
+    down = -np.asarray(lower, float) - np.asarray(k0, float) - np.maximum(-lo, 0.0) / fill
+    return np.minimum(up, down)
+
+
+def check_budgets(setup) -> list[RateViolation]:
+    """The joints of a learning controller whose f_d along the reference (:func:`desired_term`,
+    from the URDF, before the run) leaves the network's budget (mu^-, mu^+): no bounded term
+    B tanh(psi / B) can equal it there, so the network cannot learn that joint."""
+    c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
+    if getattr(c, "network", None) is None:
+        return []
+    g = c.gains
+    f_d = desired_term(plant, c.reference, sim.duration)
+    hi, lo = f_d.max(axis=0), f_d.min(axis=0)
+    gmax = along_reference(plant, c.reference, sim.duration).g_max
+    chosen = set(getattr(setup, "chosen", []) or [])
+    from_effort = {"mu_plus", "mu_minus"} <= chosen
+    force = ["N" if u == "m" else "N m" for u in plant.joint_units]
+    out = []
+    for i, name in enumerate(plant.joint_names):
+        over_hi = hi[i] - g.mu_plus[i]
+        over_lo = g.mu_minus[i] - lo[i]
+        if over_hi < 0.0 and over_lo < 0.0:
+            continue
+        u = force[i]
+        if over_hi >= over_lo:
+            worst, budget, side = f"up to {hi[i]:.3g}", g.mu_plus[i], "mu_plus"
+        else:
+            worst, budget, side = f"down to {lo[i]:.3g}", g.mu_minus[i], "mu_minus"
+        short = max(over_hi, over_lo)
+        if from_effort:
+            k1_fit = float(fitting_k1(f_d[:, i : i + 1], [c.torque_lower[i]], [c.torque_upper[i]], [g.K0[i]])[0])
+            fix = (
+                f"controller.K1[{i}] < {k1_fit:.3g} {u} would leave it room (the budget is the effort less K0 + K1)"
+                if k1_fit > 0.0
+                else f"the effort leaves no K1 > 0 room for it: the bounds would need {short:.3g} {u} more"
+            )
+            if 0.0 < k1_fit and k1_fit + g.K0[i] < gmax[i]:
+                fix += (
+                    f", but K0 + K1 would then hold less than the {gmax[i]:.3g} {u} of gravity along the reference:"
+                    " the effort cannot both hold the arm and leave the network room"
+                )
+        else:
+            fix = f"controller.{side}[{i}] beyond {hi[i] if side == 'mu_plus' else lo[i]:.3g} {u} would leave it room"
+        out.append(
+            RateViolation(
+                name,
+                i,
+                "f_d / budget",
+                float(max(hi[i] / g.mu_plus[i], lo[i] / g.mu_minus[i])),
+                1.0,
+                (
+                    f"joint {name!r} cannot learn: f_d {worst} {u} against a budget of {budget:.3g} {u} "
+                    f"({short:.3g} {u} short; f_d = M q_d'' + C q_d' + G along the reference spans "
+                    f"[{lo[i]:.3g}, {hi[i]:.3g}] {u}, the budget (mu^-, mu^+) = ({g.mu_minus[i]:.3g}, "
+                    f"{g.mu_plus[i]:.3g}) {u}); {fix}"
+                ),
+            )
+        )
     return out
 
 
@@ -523,6 +625,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     c, plant, sim = setup.controller, getattr(setup, "nominal", setup.plant), setup.simulation
     loop = sampled_loop(sim, c.kind)
     g = c.gains
+    kf = _feedback(c)  # k_f adds to K1 in the loop's linear gain
     observer = getattr(c, "observer", None)
     lam = float(observer.lambda1) if observer is not None else 1.0
     rhos = observer.rho_per_joint(c.n) if observer is not None else None
@@ -535,7 +638,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         half = 0.5 * (upper[i] - lower[i])
         rho_i = None if rhos is None else float(rhos[i])
-        k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i]), float(g.K[i]), float(g.z1_scale[i])
+        k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i] + kf[i]), float(g.K[i]), float(g.z1_scale[i])
         e = sag(k0, k1, k, float(along.g_max[i]), s0) if learns else 0.0
         if e > SAG_LIMIT:
             lo, hi = k1, max(2.0 * k1, 1.0)
@@ -604,7 +707,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     # every joint at once: the modes M couples, and the noise one joint's loop drives into another
     warned = {v.index for v in out if v.ratio != "sag"}
     v = coupled_verdict(
-        along, loop, g.K0, g.z1_scale, g.K1, g.K, lam, rhos, 0.5 * (upper - lower), COUPLED_ZETA, HF_LIMIT
+        along, loop, g.K0, g.z1_scale, g.K1 + kf, g.K, lam, rhos, 0.5 * (upper - lower), COUPLED_ZETA, HF_LIMIT
     )
     for i, name in enumerate(plant.joint_names):
         if not v.blame[i] or i in warned:
