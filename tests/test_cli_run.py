@@ -48,6 +48,28 @@ def test_run_folder_contents(tmp_path, capsys):
     np.testing.assert_allclose(float(rows[-1][-1]), ts["mu"][-1, 2], rtol=1e-9)
     # no weight history is stored: nothing of size n * l per sample
     assert all(ts[k].size < 501 * 3 * 10 for k in ts)
+    # the whole command's time, phase by phase: each phase took some time, the simulate phase
+    # holds the integration, and the phases fit in the total (which the summary prints)
+    tm = m["timings_s"]
+    assert set(tm) == {"total", "load", "simulate", "write", "figures", "replay"}
+    assert all(v > 0 for v in tm.values())
+    assert tm["simulate"] >= m["wall_time_s"] - 1e-3
+    assert sum(v for k, v in tm.items() if k != "total") <= tm["total"] + 1e-3
+    line = next(ln for ln in printed.splitlines() if ln.startswith("time "))
+    total = float(line.split()[1])
+    assert total >= tm["total"] - 5e-3 and "simulate" in line and "figures" in line
+
+
+def test_phase_lines_on_stderr(tmp_path, capsys):
+    """With the progress bar on, one line on stderr names each phase as it begins."""
+    out = tmp_path / "run"
+    assert main(["run", str(PAPER["B"]), "--duration", "0.2", "-o", str(out)]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("armbound: ") and ln.endswith("...")]
+    assert err == [
+        "armbound: writing the time series (timeseries.npz, timeseries.csv) ...",
+        "armbound: drawing the figures (png) ...",
+        "armbound: writing the replay (motion.html) ...",
+    ]
 
 
 def test_refuses_to_overwrite(tmp_path, capsys):

@@ -553,15 +553,19 @@ def _run_parallel(files, setups, folders, args) -> int:
 
 
 def _simulate_and_save(
-    setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True
+    setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True, phases=None
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, the figures' file format (True: png), or a
-    :class:`armbound.viz.plots.Style` (its format, joints and paper style)."""
+    :class:`armbound.viz.plots.Style` (its format, joints and paper style). ``phases``: the
+    :class:`armbound.io.timing.Phases` that times (and announces) each phase."""
     from .io import outdir
     from .io.results import compute_metrics, write_metrics, write_run
+    from .io.timing import Phases
     from .sim.simulation import simulate
     from .viz.plots import Style
+
+    phases = Phases() if phases is None else phases
 
     style = figures if isinstance(figures, Style) else None
     fmt = style.format if style is not None else (figures if isinstance(figures, str) else "png")
@@ -573,13 +577,15 @@ def _simulate_and_save(
             raise KeyboardInterrupt
         _IN_RUN[0] = True
         try:
-            result = simulate(setup, duration=duration, progress=progress)
+            with phases("simulate"):
+                result = simulate(setup, duration=duration, progress=progress)
         finally:
             _IN_RUN[0] = False
-        metrics = compute_metrics(setup, result, window=window)
+        with phases("write"):
+            metrics = compute_metrics(setup, result, window=window)
         written: list[Path] = []
         try:
-            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style)
+            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style, phases=phases)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM while saving: say so in metrics.json
             names = ", ".join(p.name for p in written) or "nothing else"
             metrics["complete"] = False
@@ -625,7 +631,9 @@ def _worker(
     ``expected``: the SHA-256 of each input the parent read, by path (a file changed since is
     an error)."""
     from .io.build import load
+    from .io.timing import Phases
 
+    phases = Phases(from_process_start=False)  # a worker runs several tasks: count from this one's start
     setup = load(path, meshes_required=bool(figures if motion is None else motion), data=source)
     for r in setup.inputs:
         if expected is not None and expected.get(r.path, r.sha256) != r.sha256:
@@ -644,6 +652,7 @@ def _worker(
         figures,
         None if window is None else tuple(window),
         motion=bool(figures if motion is None else motion),
+        phases=phases,
     )
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
@@ -961,6 +970,8 @@ def _inputs(setups) -> list[Path]:
 def _run_one(setup, folder: Path, args) -> int:
     from tqdm import tqdm
 
+    from .io.timing import Phases, stderr_line
+
     duration = args.duration if args.duration is not None else setup.simulation.duration
     bar = tqdm(
         total=duration,
@@ -977,12 +988,24 @@ def _run_one(setup, folder: Path, args) -> int:
             bar.update(t - last[0])
             last[0] = t
 
+    def announce(text: str) -> None:  # the bar ends with the integration; then a line per phase
+        bar.close()
+        stderr_line(f"{text} ...")
+
+    phases = Phases(announce=None if args.no_progress else announce)
     try:
         result, metrics = _simulate_and_save(
-            setup, folder, duration, _figure_spec(args, setup), progress=progress, motion=not args.no_motion
+            setup,
+            folder,
+            duration,
+            _figure_spec(args, setup),
+            progress=progress,
+            motion=not args.no_motion,
+            phases=phases,
         )
     finally:
         bar.close()
+    metrics["timings_s"] = {**metrics.get("timings_s", {}), "total": round(phases.total(), 3)}
     print(summary_table(metrics))
     folder = Path(metrics.get("saved_in", folder))  # where it was saved, after a full disk
     print(f"run folder: {folder}")
@@ -1008,6 +1031,12 @@ def summary_table(metrics: dict) -> str:
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
         + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "")
         + f", {s['steps']} steps",
+    ]
+    if metrics.get("timings_s"):
+        from .io.timing import line
+
+        lines.append(line(metrics["timings_s"]))
+    lines += [
         f"over the window [{lo:g}, {hi:g}] s:",
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix

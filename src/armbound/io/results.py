@@ -18,6 +18,7 @@ from ..control import StateFeedbackNN
 from ..sim.simulation import SimulationResult
 from ..viz import plots
 from .build import Setup
+from .timing import Phases
 
 if TYPE_CHECKING:
     from ..sim.trajectories import CartesianPath
@@ -305,6 +306,7 @@ def write_run(
     figure_format: str = "png",
     written: list[Path] | None = None,
     style: plots.Style | None = None,
+    phases: Phases | None = None,
 ) -> list[Path]:
     """Write the run folder; returns the files written (also appended to ``written`` as they
     are). Each file is written atomically, and ``metrics.json`` last.
@@ -314,12 +316,78 @@ def write_run(
     joints drawn and the paper style (:class:`armbound.viz.plots.Style`).
 
     ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viz.viewer`);
-    a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written."""
+    a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written.
+
+    ``phases``: times the phases ``write``, ``figures`` and ``replay`` (:class:`armbound.io.timing.Phases`)
+    and announces each as it starts."""
     plots.check_format(figure_format)
+    phases = Phases() if phases is None else phases
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
     written = [] if written is None else written  # the caller's list: it sees what an interrupt left
 
+    with phases("write", "writing the time series (timeseries.npz, timeseries.csv)"):
+        _write_series(folder, setup, result, written)
+
+    if figures and len(tr.t) > 1:
+        with phases("figures", f"drawing the figures ({figure_format})"):
+            figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
+            try:
+                for stem, fig in figs.items():
+                    path = folder / f"{stem}.{figure_format}"
+                    _atomic_write(path, plots.encode(fig, figure_format))
+                    written.append(path)
+            finally:  # every figure released, also when a write fails
+                for fig in figs.values():
+                    plots.close(fig)
+
+    if motion and len(tr.t) > 0:
+        with phases("replay", "writing the replay (motion.html)"):
+            _write_motion(folder, setup, result, metrics, written)
+    # last: a folder whose metrics.json says the run is saved holds every other file
+    with phases("write"):
+        metrics["timings_s"] = phases.as_dict()
+        write_metrics(folder, metrics)
+    written.append(folder / "metrics.json")
+    return written
+
+
+def _write_motion(folder: Path, setup: Setup, result: SimulationResult, metrics: dict[str, Any], written: list) -> None:
+    """``motion.html``, or a warning on stderr saying why not."""
+    tr = result.trajectory
+    from ..viz import viewer
+
+    try:
+        m = (
+            viewer.Motion(
+                tr.t,
+                tr.q,
+                tr.q_d,
+                tr.mu,
+                result.torque_lower,
+                result.torque_upper,
+                metrics["robot_model"],
+                setup.name,
+            )
+            if metrics.get("robot_model")
+            else None
+        )
+        if m is None:
+            print(
+                f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
+                file=sys.stderr,
+            )
+        else:
+            html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
+            _atomic_write(folder / "motion.html", html.encode())
+            written.append(folder / "motion.html")
+    except viewer.ViewerError as exc:
+        print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
+
+
+def _write_series(folder: Path, setup: Setup, result: SimulationResult, written: list) -> None:
+    """``timeseries.npz``, ``timeseries.csv``, ``network.npz`` (with a network) and ``gains.toml``."""
+    tr = result.trajectory
     arrays = {k: getattr(tr, k) for k in ("t", "q", "dq", "q_d", "dq_d", "z1", "z2", "mu", "theta_norm")}
     if tr.dq_hat is not None:
         arrays["dq_hat"] = tr.dq_hat
@@ -353,51 +421,6 @@ def write_run(
     if setup.source_bytes is not None:  # the gains file as it was read, whatever became of it since
         _atomic_write(folder / "gains.toml", setup.source_bytes)
         written.append(folder / "gains.toml")
-
-    if figures and len(tr.t) > 1:
-        figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
-        try:
-            for stem, fig in figs.items():
-                path = folder / f"{stem}.{figure_format}"
-                _atomic_write(path, plots.encode(fig, figure_format))
-                written.append(path)
-        finally:  # every figure released, also when a write fails
-            for fig in figs.values():
-                plots.close(fig)
-
-    if motion and len(tr.t) > 0:
-        from ..viz import viewer
-
-        try:
-            m = (
-                viewer.Motion(
-                    tr.t,
-                    tr.q,
-                    tr.q_d,
-                    tr.mu,
-                    result.torque_lower,
-                    result.torque_upper,
-                    metrics["robot_model"],
-                    setup.name,
-                )
-                if metrics.get("robot_model")
-                else None
-            )
-            if m is None:
-                print(
-                    f"warning: {folder / 'motion.html'}: not written, the robot was not loaded from a URDF",
-                    file=sys.stderr,
-                )
-            else:
-                html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
-                _atomic_write(folder / "motion.html", html.encode())
-                written.append(folder / "motion.html")
-        except viewer.ViewerError as exc:
-            print(f"warning: {folder / 'motion.html'}: not written: {exc}", file=sys.stderr)
-    # last: a folder whose metrics.json says the run is saved holds every other file
-    write_metrics(folder, metrics)
-    written.append(folder / "metrics.json")
-    return written
 
 
 def write_metrics(folder: Path, metrics: dict[str, Any]) -> Path:
