@@ -25,6 +25,8 @@ from matplotlib.artist import Artist
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.ticker import NullLocator
 
 from ..sim.simulation import SimulationResult
 
@@ -34,8 +36,10 @@ FORMATS = ("png", "svg", "pdf")
 #: |z1| and the other log-scaled errors are clipped at this floor; exact zeros are not drawn.
 LOG_FLOOR = 1e-12
 
-#: A series longer than this is drawn decimated (:func:`_drawn`).
-MAX_DRAWN = 4000
+#: A series longer than this is drawn decimated (:func:`_drawn`): 1000 stretches, more than the
+#: pixel columns of the widest axes (10 in at 110 dpi), so the min-max envelope is what full
+#: data would draw.
+MAX_DRAWN = 2000
 
 #: An error panel is drawn on a log scale when its error spans more than this many decades
 #: (between its 1st and 99th percentiles of |e| > 0).
@@ -82,25 +86,39 @@ def _rc(style: Style) -> Any:
 def _drawn(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(t, y)`` as drawn: whole up to :data:`MAX_DRAWN` samples, else the first and last
     samples and, in each of about MAX_DRAWN / 2 equal stretches, the samples of its minimum and
-    maximum, in time order (the peaks survive; NaN is kept where a stretch is all NaN)."""
+    maximum, in time order (the peaks survive; a stretch that is all NaN keeps its first sample)."""
     t, y = np.asarray(t), np.asarray(y)
     n = len(t)
     if n <= MAX_DRAWN:
         return t, y
-    buckets = MAX_DRAWN // 2
-    edges = np.linspace(0, n, buckets + 1).astype(int)
-    keep = [0, n - 1]
-    with np.errstate(invalid="ignore"):
-        for a, b in zip(edges[:-1], edges[1:]):
-            seg = y[a:b]
-            if b <= a:
-                continue
-            if np.all(np.isnan(seg)):
-                keep.append(a)
-                continue
-            keep += [a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))]
-    idx = np.unique(np.asarray(keep))
+    width = -(-n // (MAX_DRAWN // 2))  # samples per stretch
+    rows = -(-n // width)
+    padded = np.full(rows * width, np.nan)
+    padded[:n] = y
+    block = padded.reshape(rows, width)
+    nan = np.isnan(block)
+    lo = np.where(nan, np.inf, block).argmin(axis=1)  # an all-NaN stretch: its first sample
+    hi = np.where(nan, -np.inf, block).argmax(axis=1)
+    start = np.arange(rows) * width
+    idx = np.unique(np.concatenate(([0, n - 1], start + lo, start + hi)))
+    idx = idx[idx < n]
     return t[idx], y[idx]
+
+
+#: A log axis spanning more than this many decades draws no minor ticks (nor their grid): they
+#: would be too dense to read, and each costs a tick's layout.
+MINOR_DECADES = 4.0
+
+
+def _semilogy(ax, x: np.ndarray, y: np.ndarray, *args, **kwargs):
+    """``ax.semilogy`` of ``(x, y)``, without minor ticks when ``y`` spans more than
+    :data:`MINOR_DECADES` decades."""
+    lines = ax.semilogy(x, y, *args, **kwargs)
+    a = np.asarray(y, float)
+    a = a[np.isfinite(a) & (a > 0)]
+    if a.size and np.log10(a.max() / a.min()) > MINOR_DECADES:
+        ax.yaxis.set_minor_locator(NullLocator())
+    return lines
 
 
 def _spans_decades(e: np.ndarray) -> bool:
@@ -128,11 +146,14 @@ def check_format(fmt: str) -> str:
 
 def encode(fig: Figure, fmt: str = "png") -> bytes:
     """The bytes of ``fig`` as ``fmt`` (one of :data:`FORMATS`): PNG at 110 dpi; all cropped to
-    what is drawn (``bbox_inches="tight"``). SVG and PDF carry no date and SVG ids are salted
-    with a constant, so the same figure drawn afresh gives the same bytes. The figure stays
-    open."""
+    what is drawn (``bbox_inches="tight"``), except a figure with constrained layout, which fills
+    its canvas already (cropping it would lay it out and draw it twice more). SVG and PDF carry
+    no date and SVG ids are salted with a constant, so the same figure drawn afresh gives the
+    same bytes. The figure stays open."""
     check_format(fmt)
-    kwargs: dict = {"format": fmt, "bbox_inches": "tight"}
+    kwargs: dict = {"format": fmt}
+    if not isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine):
+        kwargs["bbox_inches"] = "tight"
     if fmt == "png":
         kwargs["dpi"] = 110
     elif fmt == "svg":
@@ -246,7 +267,7 @@ def tracking(result: SimulationResult, names: list[str], units: list[str], style
         _title(a, _text(names[i]), style, loc="left", fontsize=9)
         e = tr.q[:, i] - tr.q_d[:, i]
         if _spans_decades(e):
-            b.semilogy(*_drawn(tr.t, _floor(e)), color="tab:red", lw=1.0, label=r"$|q - q_d|$ (error)")
+            _semilogy(b, *_drawn(tr.t, _floor(e)), color="tab:red", lw=1.0, label=r"$|q - q_d|$ (error)")
             b.set_ylabel(rf"$|q_{{{k}}} - q_{{d,{k}}}|$ [{u}]")
         else:
             b.axhline(0.0, color="0.6", lw=0.6)
@@ -267,7 +288,7 @@ def tracking_error(
     joints = style.chosen(tr.q.shape[1])
     fig, axes = _axes(len(joints), r"Tracking error $|z_1| = |x_1 - x_d|$ (log scale)", style=style)
     for ax, i in zip(axes[:, 0], joints):
-        ax.semilogy(*_drawn(tr.t, _floor(tr.z1[:, i])), color="tab:red", lw=1.0)
+        _semilogy(ax, *_drawn(tr.t, _floor(tr.z1[:, i])), color="tab:red", lw=1.0)
         ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
         _title(ax, _text(names[i]), style, loc="left", fontsize=9)
     return fig
