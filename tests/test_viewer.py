@@ -256,3 +256,98 @@ def test_scene_follows_the_run(run_folder):
         assert all(len(track["keys"]) == n_frames for track in clip["clip"]["tracks"])
     assert viewer.torque_color(0.0) == [0.0, 1.0, 0.1] and viewer.torque_color(1.0) == [1.0, 0.0, 0.1]
     assert viewer.torque_color(7.0) == viewer.torque_color(1.0)
+
+
+def _array(text: str, dtype) -> np.ndarray:
+    import base64
+
+    return np.frombuffer(base64.b64decode(text), dtype=dtype)
+
+
+def test_replay_scene_stores_each_part_once_and_follows_the_kinematics(run_folder):
+    """motion.html's compact scene: one geometry per visual, which the robot and its ghost both
+    draw; the vertices back from 16 bits within half a step; each node's position and quaternion
+    per frame those of Pinocchio's forward kinematics at that frame's q (robot) and q_d (ghost)."""
+    import pinocchio as pin
+
+    motion = viewer.Motion.from_folder(run_folder)
+    scene = viewer.replay_scene(motion, fps=10.0)
+    model, visual = viewer.robot_models(motion.robot)
+    n_geom = len(visual.geometryObjects)
+    assert len(scene["parts"]) == n_geom and len(scene["nodes"]) == 2 * n_geom
+    assert [nd["part"] for nd in scene["nodes"]] == list(range(n_geom)) * 2
+    parts = viewer.simplified(viewer._parts(visual))
+    for enc, part in zip(scene["parts"], parts):
+        v = enc["offset"] + _array(enc["position"], "<u2").reshape(-1, 3) * np.array(enc["step"])
+        assert np.all(np.abs(v - part.vertices) <= 0.51 * np.array(enc["step"]))
+        faces = _array(enc["index"], "<u4" if enc["index32"] else "<u2").reshape(-1, 3)
+        assert np.array_equal(faces, part.faces)
+    frames = viewer._frame_indices(motion.t, 10.0)
+    assert scene["frames"] == len(frames) == 21 and scene["fps"] == 10.0  # 2 s at 10 fps
+    n = len(scene["animated"])
+    pos = _array(scene["position"], "<f4").reshape(n, len(frames), 3)
+    quat = _array(scene["quaternion"], "<i2").reshape(n, len(frames), 4) / 32767.0
+    data, gdata = model.createData(), pin.GeometryData(visual)
+    for layer, qs in enumerate((motion.q, motion.q_d)):
+        for k in (0, 7, 20):
+            pin.forwardKinematics(model, data, qs[frames[k]])
+            pin.updateGeometryPlacements(model, data, visual, gdata)
+            for g in range(n_geom):
+                M = gdata.oMg[g]
+                np.testing.assert_allclose(pos[layer * n_geom + g, k], M.translation, atol=1e-6)
+                c = pin.Quaternion(M.rotation).coeffs()
+                assert (
+                    min(np.abs(quat[layer * n_geom + g, k] - c).max(), np.abs(quat[layer * n_geom + g, k] + c).max())
+                    < 1e-4
+                )
+    # the markers' colours: |mu| / bound from green to red
+    colors = _array(scene["colors"], np.uint8).reshape(len(scene["markers"]), len(frames), 3) / 255.0
+    bound = np.maximum(np.abs(motion.lower), np.abs(motion.upper))
+    for j in range(len(scene["markers"])):
+        want = np.array([viewer.torque_color(abs(motion.mu[i, j]) / bound[j]) for i in frames])
+        assert np.abs(colors[j] - want).max() <= 0.5 / 255 + 1e-9
+
+
+def test_simplified_meshes_keep_their_shape():
+    """Vertex clustering of a fine unit sphere (20 480 triangles) to 2000: at most 2000 triangles,
+    every vertex a mean of sphere points in one cell, so inside the sphere and within a cell's
+    diagonal of its surface, and the sphere's extent kept to a cell."""
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=1.0)
+    part = viewer._Part(np.asarray(sphere.vertices), np.asarray(sphere.faces), None, (1.0, 1.0, 1.0), 1.0)
+    (out,) = viewer.simplified([part], max_faces=2000)
+    assert 200 < len(out.faces) <= 2000 and out.faces.max() < len(out.vertices)
+    cell = np.sqrt(2.0 * viewer._area(part) / 2000)  # the first grid tried; a coarser one is larger
+    r = np.linalg.norm(out.vertices, axis=1)
+    assert r.max() <= 1.0 + 1e-12
+    assert r.min() >= 1.0 - 4.0 * np.sqrt(3.0) * cell
+    assert np.all(np.abs(np.abs(out.vertices).max(axis=0) - 1.0) <= 4.0 * cell)
+    (same,) = viewer.simplified([part], max_faces=30_000)  # fits: kept whole
+    assert same is part
+
+
+@pytest.mark.slow
+def test_a_mesh_robot_replay_is_small_and_renders_fast(tmp_path, browser):
+    """20 s of the Z1 (example-robot-data's meshes, 270 000 triangles): motion.html at most 5 MB,
+    and headless Chromium draws the arm within 10 s of opening it (the issue's budget; the one
+    timing this suite asserts)."""
+    gains, out = tmp_path / "z1.toml", tmp_path / "run"
+    assert main(["init", "z1", "-o", str(gains)]) == 0
+    assert main(["run", str(gains), "--duration", "20", "-o", str(out), "--no-figures", "--no-progress"]) == 0
+    size = (out / "motion.html").stat().st_size
+    assert size <= 5e6, f"motion.html is {size / 1e6:.1f} MB"
+    page = browser.new_page(viewport={"width": 800, "height": 600})
+    start = time.monotonic()
+    page.goto((out / "motion.html").as_uri())
+    page.wait_for_function("window.armboundReady === true", timeout=60000)
+    page.wait_for_function(
+        "() => { const r = viewer.scene.getObjectByName('robot'); return r !== undefined && r.children.length > 0; }",
+        timeout=60000,
+    )
+    page.screenshot()  # a frame rendered
+    took = time.monotonic() - start
+    seen = _check_drawn_and_animated(page)
+    page.close()
+    print(f"z1 motion.html: {size / 1e6:.2f} MB, drawn in {took:.1f} s; the arm covers {seen['drawn']:.2%}")
+    assert took < 10.0, f"Chromium took {took:.1f} s to draw motion.html"

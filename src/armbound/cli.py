@@ -328,6 +328,13 @@ def _viewer_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, metavar="N", help="web port (default: the first free one from 7000)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="playback speed, 1 = real time (default)")
     p.add_argument("--no-ghost", action="store_true", help="draw no ghost robot at the reference")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        metavar="N",
+        help="frames of the replay per second of simulated time (default 30; fewer make a smaller motion.html)",
+    )
 
 
 def _fail(message: str) -> int:
@@ -512,6 +519,7 @@ def _run_parallel(files, setups, folders, args) -> int:
                 None,
                 s.source_bytes,
                 {r.path: r.sha256 for r in s.inputs},
+                fps=args.fps,
             ): k
             for k, (f, d, s) in enumerate(zip(files, folders, setups))
         }
@@ -553,7 +561,15 @@ def _run_parallel(files, setups, folders, args) -> int:
 
 
 def _simulate_and_save(
-    setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True, phases=None
+    setup,
+    folder: Path,
+    duration,
+    figures: str | bool,
+    window=None,
+    progress=None,
+    motion: bool = True,
+    phases=None,
+    fps: float | None = None,
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, the figures' file format (True: png), or a
@@ -585,7 +601,9 @@ def _simulate_and_save(
             metrics = compute_metrics(setup, result, window=window)
         written: list[Path] = []
         try:
-            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style, phases=phases)
+            write_run(
+                folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style, phases=phases, fps=fps
+            )
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM while saving: say so in metrics.json
             names = ", ".join(p.name for p in written) or "nothing else"
             metrics["complete"] = False
@@ -598,7 +616,7 @@ def _simulate_and_save(
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             outdir.own(folder, written)
             spare = outdir.fallback_folder(setup.name)
-            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt, style=style)
+            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt, style=style, fps=fps)
             print(
                 f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
                 f"saved it in {spare}",
@@ -624,6 +642,7 @@ def _worker(
     start=None,
     source: bytes | None = None,
     expected: dict | None = None,
+    fps: float | None = None,
 ):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
@@ -653,6 +672,7 @@ def _worker(
         None if window is None else tuple(window),
         motion=bool(figures if motion is None else motion),
         phases=phases,
+        fps=fps,
     )
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
@@ -903,6 +923,8 @@ def _check_viewer_options(args) -> None:
         raise InputError(f"--port = {args.port}: must be in 1 .. 65535")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise InputError(f"--speed = {args.speed!r}: must be > 0")
+    if not (0 < args.fps <= 1000):
+        raise InputError(f"--fps = {args.fps!r}: must be in (0, 1000]")
 
 
 def _view(folder: Path, args) -> int:
@@ -911,7 +933,7 @@ def _view(folder: Path, args) -> int:
     from .viz import viewer
 
     motion = viewer.Motion.from_folder(folder)
-    commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost)
+    commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost, fps=args.fps)
 
     def ready(url: str) -> None:
         print(f"viewer: open {url} in a browser (Ctrl-C stops the server)", flush=True)
@@ -1002,6 +1024,7 @@ def _run_one(setup, folder: Path, args) -> int:
             progress=progress,
             motion=not args.no_motion,
             phases=phases,
+            fps=args.fps,
         )
     finally:
         bar.close()

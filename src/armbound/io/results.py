@@ -307,6 +307,7 @@ def write_run(
     written: list[Path] | None = None,
     style: plots.Style | None = None,
     phases: Phases | None = None,
+    fps: float | None = None,
 ) -> list[Path]:
     """Write the run folder; returns the files written (also appended to ``written`` as they
     are). Each file is written atomically, and ``metrics.json`` last.
@@ -318,8 +319,9 @@ def write_run(
     ``motion``: also write ``motion.html``, the offline meshcat replay (see :mod:`armbound.viz.viewer`);
     a robot that cannot be drawn gets a warning on stderr instead, and the rest is still written.
 
-    ``phases``: times the phases ``write``, ``figures`` and ``replay`` (:class:`armbound.io.timing.Phases`)
-    and announces each as it starts."""
+    ``fps``: the replay's frames per second of simulated time (default
+    :data:`armbound.viz.viewer.FPS`). ``phases``: times the phases ``write``, ``figures`` and
+    ``replay`` (:class:`armbound.io.timing.Phases`) and announces each as it starts."""
     plots.check_format(figure_format)
     phases = Phases() if phases is None else phases
     folder.mkdir(parents=True, exist_ok=True)
@@ -343,7 +345,7 @@ def write_run(
 
     if motion and len(tr.t) > 0:
         with phases("replay", "writing the replay (motion.html)"):
-            _write_motion(folder, setup, result, metrics, written)
+            _write_motion(folder, setup, result, metrics, written, fps)
     # last: a folder whose metrics.json says the run is saved holds every other file
     with phases("write"):
         metrics["timings_s"] = phases.as_dict()
@@ -352,7 +354,9 @@ def write_run(
     return written
 
 
-def _write_motion(folder: Path, setup: Setup, result: SimulationResult, metrics: dict[str, Any], written: list) -> None:
+def _write_motion(
+    folder: Path, setup: Setup, result: SimulationResult, metrics: dict[str, Any], written: list, fps: float | None
+) -> None:
     """``motion.html``, or a warning on stderr saying why not."""
     tr = result.trajectory
     from ..viz import viewer
@@ -378,7 +382,7 @@ def _write_motion(folder: Path, setup: Setup, result: SimulationResult, metrics:
                 file=sys.stderr,
             )
         else:
-            html = viewer.standalone_html(viewer.scene_commands(m), setup.name)
+            html = viewer.motion_page(m, viewer.FPS if fps is None else fps)
             _atomic_write(folder / "motion.html", html.encode())
             written.append(folder / "motion.html")
     except viewer.ViewerError as exc:

@@ -221,6 +221,12 @@ class _CommandLog:
         self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
 
 
+#: The mesh Pinocchio reads in place of each of the robot's (one triangle).
+_STAND_IN_STL = (
+    "solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid s\n"
+)
+
+
 def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
     """The kinematic model and the visual geometry of a run's robot (joints locked as in the run).
 
@@ -244,22 +250,37 @@ def robot_models(robot: dict) -> tuple[pin.Model, pin.GeometryModel]:
         raise ViewerError(f"{urdf}: cannot read the URDF ({_why(exc)})") from None
     if root.tag != "robot":
         raise ViewerError(f"{urdf}: not a URDF (its root element is <{_short(root.tag, 40)}>)")
-    try:
-        for mesh in root.iter("mesh"):
-            filename = mesh.get("filename")
-            if filename:
-                mesh.set("filename", str(resolve(filename, urdf, package_dirs)))
-    except MeshError as exc:
-        raise ViewerError(f"{urdf}: {exc}") from None
+    import tempfile
+
     from ..sim.plant import pinocchio_urdf, unbound_continuous
 
-    xml, continuous = pinocchio_urdf(root)  # one angle per continuous joint, as in the run
-    try:
-        model = pin.buildModelFromXML(xml)
-        visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
-        unbound_continuous(model, continuous)
-    except (ValueError, RuntimeError) as exc:  # a mesh that cannot be read
-        raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
+    # Pinocchio is handed a one-triangle stand-in for each mesh (it would read and index every
+    # mesh for collision checks the replay never makes); each geometry then gets its checked file
+    # back as meshPath, which the replay decodes itself (armbound.sim.meshes.decode).
+    with tempfile.TemporaryDirectory(prefix="armbound-visual-") as tmp:
+        stand_ins: dict[str, str] = {}
+        try:
+            for mesh in root.iter("mesh"):
+                filename = mesh.get("filename")
+                if filename:
+                    real = str(resolve(filename, urdf, package_dirs))
+                    if real not in stand_ins.values():
+                        stand_in = Path(tmp, f"mesh{len(stand_ins)}.stl")
+                        stand_in.write_text(_STAND_IN_STL, encoding="ascii")
+                        stand_ins[str(stand_in)] = real
+                    mesh.set("filename", next(k for k, v in stand_ins.items() if v == real))
+        except MeshError as exc:
+            raise ViewerError(f"{urdf}: {exc}") from None
+        xml, continuous = pinocchio_urdf(root)  # one angle per continuous joint, as in the run
+        try:
+            model = pin.buildModelFromXML(xml)
+            visual = pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
+            unbound_continuous(model, continuous)
+        except (ValueError, RuntimeError) as exc:  # a URDF Pinocchio cannot read
+            raise ViewerError(f"{urdf}: cannot load the visual geometry: {' '.join(str(exc).split())}") from None
+    for g in visual.geometryObjects:
+        if g.meshPath in stand_ins:
+            g.meshPath = stand_ins[g.meshPath]
     locked = list(robot.get("locked_joints", []))
     if locked:
         unknown = [name for name in locked if not model.existJointName(name)]
@@ -440,6 +461,313 @@ def scene_commands(
     return log.commands
 
 
+#: The most triangles the replay page draws of the robot (its ghost shares the geometry): finer
+#: meshes are simplified by vertex clustering (:func:`_clustered`) on one grid for the whole
+#: robot, so a page of a mesh robot stays a few MB and draws fast in a software renderer.
+MAX_FACES = 60_000
+
+
+@dataclass
+class _Part:
+    """One visual of the robot as the replay page draws it: vertices [m] (the URDF's scale
+    applied), triangles, per-vertex RGB in [0, 1] or None, and the material's RGB and opacity."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray | None
+    rgb: tuple[float, float, float]
+    opacity: float
+
+
+def _primitive(geometry):
+    """A URDF box, cylinder, sphere or capsule (hpp-fcl's shapes, centred, along z) as a trimesh,
+    or None for another shape."""
+    import trimesh
+
+    kind = type(geometry).__name__
+    if kind == "Box":
+        return trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide, dtype=float))
+    if kind == "Cylinder":
+        return trimesh.creation.cylinder(radius=float(geometry.radius), height=2.0 * float(geometry.halfLength))
+    if kind == "Sphere":
+        return trimesh.creation.icosphere(subdivisions=2, radius=float(geometry.radius))
+    if kind == "Capsule":
+        return trimesh.creation.capsule(height=2.0 * float(geometry.halfLength), radius=float(geometry.radius))
+    return None
+
+
+def _parts(visual: pin.GeometryModel) -> list[_Part] | None:
+    """The robot's visuals as :class:`_Part` (None when one is a shape the page cannot draw)."""
+    from ..sim.meshes import MeshError, decode
+
+    parts = []
+    for g in visual.geometryObjects:
+        rgba = np.asarray(g.meshColor, dtype=float)
+        path = str(getattr(g, "meshPath", "") or "")
+        scale = np.asarray(g.meshScale, dtype=float)
+        colors = None
+        if path and Path(path).suffix.lower().lstrip(".") in ("dae", "obj", "stl", "ply", "glb"):
+            try:
+                mesh = decode(Path(path))
+            except MeshError as exc:
+                raise ViewerError(str(exc)) from None
+            vertices, faces = mesh.vertices.astype(float) * scale, mesh.faces.astype(np.int64)
+            # the URDF's colour, unless the file gives the mesh one colour (as meshcat draws it)
+            rgb = rgba[:3] if mesh.color is None or _has_urdf_color(g) else np.asarray(mesh.color, dtype=float)
+            if mesh.colors is not None:
+                colors = np.asarray(mesh.colors, dtype=float)
+        else:
+            shape = _primitive(g.geometry)
+            if shape is None:
+                return None
+            vertices, faces, rgb = np.asarray(shape.vertices, dtype=float), np.asarray(shape.faces, np.int64), rgba[:3]
+        parts.append(_Part(vertices, faces, colors, (float(rgb[0]), float(rgb[1]), float(rgb[2])), float(rgba[3])))
+    return parts
+
+
+def _area(p: _Part) -> float:
+    v = p.vertices
+    return 0.5 * float(
+        np.linalg.norm(np.cross(v[p.faces[:, 1]] - v[p.faces[:, 0]], v[p.faces[:, 2]] - v[p.faces[:, 0]]), axis=1).sum()
+    )
+
+
+def _clustered(p: _Part, cell: float) -> _Part:
+    """``p`` simplified by vertex clustering: the vertices in each cube of side ``cell`` [m]
+    merged into their mean (their colours too), and the triangles that collapse dropped, as
+    are repeated ones (the page draws both sides)."""
+    v = p.vertices
+    key = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+    span = key.max(axis=0) + 1
+    flat = (key[:, 0] * span[1] + key[:, 1]) * span[2] + key[:, 2]
+    _, inverse = np.unique(flat, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    faces = inverse[p.faces]
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    faces = faces[keep]
+    if len(faces) == 0:  # smaller than a cell: keep it whole
+        return p
+    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    faces = faces[np.sort(first)]
+    used, faces = np.unique(faces, return_inverse=True)
+    faces = faces.reshape(-1, 3)
+    count = np.bincount(inverse, minlength=used.max() + 1)[used].astype(float)
+
+    def mean(a: np.ndarray) -> np.ndarray:
+        return (
+            np.stack([np.bincount(inverse, weights=a[:, k])[used] for k in range(a.shape[1])], axis=1) / count[:, None]
+        )
+
+    colors = None if p.colors is None else mean(p.colors)
+    return _Part(mean(v), faces, colors, p.rgb, p.opacity)
+
+
+def simplified(parts: list[_Part], max_faces: int = MAX_FACES) -> list[_Part]:
+    """``parts`` with at most about ``max_faces`` triangles in all: whole when they have fewer,
+    else clustered on one grid whose cell [m] is chosen from their surface area and enlarged
+    until they fit."""
+    total = sum(len(p.faces) for p in parts)
+    if total <= max_faces:
+        return parts
+    area = sum(_area(p) for p in parts)
+    cell = max(np.sqrt(2.0 * area / max_faces), 1e-6)
+    for _ in range(8):
+        out = [_clustered(p, cell) for p in parts]
+        total = sum(len(p.faces) for p in out)
+        if total <= max_faces:
+            return out
+        cell *= 1.1 * np.sqrt(total / max_faces)
+    return out
+
+
+def _b64(a: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(a).tobytes()).decode("ascii")
+
+
+def _encoded(p: _Part) -> dict:
+    """A part for the page: vertices quantised to 16 bits over their box, triangles as 16-bit
+    indices where they fit, colours as bytes, all base64 little-endian typed arrays."""
+    lo, hi = p.vertices.min(axis=0), p.vertices.max(axis=0)
+    step = np.maximum(hi - lo, 1e-9) / 65535.0
+    q = np.clip(np.round((p.vertices - lo) / step), 0, 65535).astype("<u2")
+    wide = len(p.vertices) > 65535
+    out = {
+        "position": _b64(q),
+        "offset": [float(x) for x in lo],
+        "step": [float(x) for x in step],
+        "index": _b64(p.faces.astype("<u4" if wide else "<u2")),
+        "index32": wide,
+        "colors": None if p.colors is None else _b64(np.clip(np.round(255 * p.colors), 0, 255).astype(np.uint8)),
+    }
+    return out
+
+
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of rotation matrices ``R`` ``(..., 3, 3)``."""
+    out = np.empty(R.shape[:-2] + (4,))
+    flat_R, flat = R.reshape(-1, 3, 3), out.reshape(-1, 4)
+    for k in range(len(flat_R)):
+        flat[k] = pin.Quaternion(flat_R[k]).coeffs()  # x, y, z, w
+    return out
+
+
+def replay_scene(
+    motion: Motion,
+    speed: float = 1.0,
+    ghost: bool = True,
+    path: bool = True,
+    torque: bool = True,
+    fps: float = FPS,
+    repetitions: int = 1000,
+    max_faces: int = MAX_FACES,
+) -> dict | None:
+    """The replay of ``motion`` for :func:`standalone_html`, compact: each visual's geometry once
+    (the ghost draws the same arrays), simplified to ``max_faces`` triangles
+    (:func:`simplified`), and the animation as typed arrays (each node's position and
+    quaternion per frame, each marker's colour per frame) that the page turns into meshcat's
+    commands, and meshcat's commands for the rest (the path, the markers, the camera) as JSON.
+    None when a visual is a shape it cannot draw."""
+    if not (np.isfinite(speed) and speed > 0):
+        raise ViewerError(f"speed must be > 0, got {speed!r}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ViewerError(f"fps must be > 0, got {fps!r}")
+    model, visual = robot_models(motion.robot)
+    if model.nq != motion.q.shape[1]:
+        raise ViewerError(f"{motion.robot['urdf']}: the model has {model.nq} joints, the run {motion.q.shape[1]}")
+    parts = _parts(visual)
+    if parts is None:
+        return None
+    parts = simplified(parts, max_faces)
+    names = [g.name for g in visual.geometryObjects]
+    layers = [("robot", motion.q)] + ([("reference", motion.q_d)] if ghost else [])
+    frames = _frame_indices(motion.t, fps)
+    data, gdata = model.createData(), pin.GeometryData(visual)
+    n_geom, n_frames = len(names), len(frames)
+    joints = list(range(1, model.njoints)) if torque else []
+    pos = np.zeros((len(layers) * n_geom + len(joints), n_frames, 3))
+    rot = np.zeros((len(layers) * n_geom + len(joints), n_frames, 3, 3))
+    for layer, (_, qs) in enumerate(layers):
+        for k, i in enumerate(frames):
+            pin.forwardKinematics(model, data, qs[i])
+            pin.updateGeometryPlacements(model, data, visual, gdata)
+            for gid in range(n_geom):
+                M = gdata.oMg[gid]
+                pos[layer * n_geom + gid, k], rot[layer * n_geom + gid, k] = M.translation, M.rotation
+            if layer == 0:
+                for m, j in enumerate(joints):
+                    pos[len(layers) * n_geom + m, k] = data.oMi[j].translation
+                    rot[len(layers) * n_geom + m, k] = data.oMi[j].rotation
+    quat = _quaternions(rot)
+    bound = np.maximum(np.abs(motion.lower), np.abs(motion.upper))
+    colours = np.zeros((len(joints), n_frames, 3))
+    for m, j in enumerate(joints):
+        b = bound[j - 1]
+        ratio = np.abs(motion.mu[frames, j - 1]) / b if b > 0 else np.zeros(n_frames)
+        r = np.clip(ratio, 0.0, 1.0)
+        colours[m] = np.stack(
+            [np.minimum(1.0, 2.0 * r), np.minimum(1.0, 2.0 * (1.0 - r)), np.full_like(r, 0.1)], axis=1
+        )
+
+    nodes = []
+    for root, _ in layers:
+        for gid, p in enumerate(parts):
+            if root == "reference":
+                rgb, opacity, vertex_colors = GHOST_RGBA[:3], GHOST_RGBA[3], False
+            else:
+                vertex_colors = p.colors is not None
+                rgb, opacity = ((1.0, 1.0, 1.0) if vertex_colors else p.rgb), p.opacity
+            nodes.append(
+                {
+                    "path": f"/meshcat/{root}/visuals/{names[gid]}",
+                    "part": gid,
+                    "color": _hex(rgb),
+                    "opacity": float(opacity),
+                    "vertexColors": vertex_colors,
+                }
+            )
+    animated = [n["path"] for n in nodes] + [f"/meshcat/torque/{model.names[j]}" for j in joints]
+
+    commands: list[dict] = []
+    tip = model.nframes - 1  # the last frame of the chain: the end effector
+    pts = np.zeros((0, 3))
+    if path:
+        tips = []
+        for qd in motion.q_d[frames]:
+            pin.framesForwardKinematics(model, data, qd)
+            tips.append(data.oMf[tip].translation.copy())
+        pts = np.array(tips)
+        line = {"itemSize": 3, "type": "Float32Array", "array": [round(float(x), 6) for x in pts.reshape(-1)]}
+        commands.append(
+            _object(
+                "/meshcat/reference_path",
+                {"type": "BufferGeometry", "data": {"attributes": {"position": line}}},
+                {"type": "LineBasicMaterial", "color": PATH_COLOR, "linewidth": 3},
+                "Line",
+            )
+        )
+    reach = float(np.max(np.linalg.norm(pts, axis=1))) if len(pts) else 0.0
+    radius = MARKER_SCALE * max(reach, 0.5)
+    for j in joints:
+        commands.append(
+            _object(
+                f"/meshcat/torque/{model.names[j]}",
+                {"type": "SphereGeometry", "radius": radius, "widthSegments": 20, "heightSegments": 20},
+                {"type": "MeshLambertMaterial", "color": 0x00FF00},
+                "Mesh",
+            )
+        )
+    pin.framesForwardKinematics(model, data, motion.q[0])
+    pin.updateGeometryPlacements(model, data, visual, gdata)
+    seen = [data.oMf[k].translation for k in range(model.nframes)]
+    seen += [gdata.oMg[k].translation for k in range(n_geom)]
+    commands += _camera_commands(np.array(seen + [*pts]))
+    scene = {
+        "commands": commands,
+        "fps": float(fps * speed),
+        "frames": int(n_frames),
+        "repetitions": int(repetitions),
+        "parts": [_encoded(p) for p in parts],
+        "nodes": nodes,
+        "animated": animated,
+        "position": _b64(pos.astype("<f4")),  # (animated, frames, 3)
+        "quaternion": _b64(np.round(np.clip(quat, -1.0, 1.0) * 32767).astype("<i2")),  # (animated, frames, 4)
+        "markers": [f"/meshcat/torque/{model.names[j]}/<object>" for j in joints],
+        "colors": _b64(np.round(255 * colours).astype(np.uint8)),  # (markers, frames, 3)
+    }
+    return scene
+
+
+def _object(path: str, geometry: dict, material: dict, kind: str) -> dict:
+    """meshcat's ``set_object`` command (three.js's object JSON) as the page hands it over."""
+    return {
+        "type": "set_object",
+        "path": path,
+        "object": {
+            "metadata": {"version": 4.5, "type": "Object"},
+            "geometries": [{"uuid": f"{path}/g", **geometry}],
+            "materials": [{"uuid": f"{path}/m", **material}],
+            "object": {"uuid": f"{path}/o", "type": kind, "geometry": f"{path}/g", "material": f"{path}/m"},
+        },
+    }
+
+
+def _camera_commands(pts: np.ndarray) -> list[dict]:
+    """:func:`_frame_camera`'s commands, as JSON for the page."""
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    size = max(float(np.linalg.norm(hi - lo)), 0.5) + 0.3
+    matrix = pin.SE3(np.eye(3), centre).homogeneous.T.reshape(-1)  # column-major, as three.js reads it
+    return [
+        {"type": "set_transform", "path": "/Cameras/default", "matrix": [float(x) for x in matrix]},
+        {
+            "type": "set_property",
+            "path": "/Cameras/default/rotated/<object>",
+            "property": "position",
+            "value": [0.8 * size, 0.35 * size, 0.6 * size],
+        },
+    ]
+
+
 def _frame_camera(vis, pts: np.ndarray) -> None:
     """Point meshcat's camera at the middle of ``pts`` [m] from a distance that shows them all."""
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -465,12 +793,64 @@ _PAGE = """<!DOCTYPE html>
 </script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-var armboundCommands = {commands};
-for (var k = 0; k < armboundCommands.length; k++) {{
-  var bin = atob(armboundCommands[k]);
+function armboundBytes(text) {{
+  var bin = atob(text);
   var bytes = new Uint8Array(bin.length);
   for (var j = 0; j < bin.length; j++) bytes[j] = bin.charCodeAt(j);
-  viewer.handle_command_bytearray(bytes);
+  return bytes;
+}}
+function armboundArray(text, T) {{ return new T(armboundBytes(text).buffer); }}
+var armboundScene = {scene};
+if (armboundScene !== null) {{
+  // the robot's parts, each stored once: the robot and its ghost draw the same arrays
+  var S = armboundScene, parts = [];
+  for (var k = 0; k < S.parts.length; k++) {{
+    var P = S.parts[k], q = armboundArray(P.position, Uint16Array), v = new Float32Array(q.length);
+    for (var j = 0; j < q.length; j++) v[j] = P.offset[j % 3] + q[j] * P.step[j % 3];
+    var attrs = {{position: {{itemSize: 3, type: "Float32Array", array: v}}}};
+    if (P.colors !== null) {{
+      var c8 = armboundArray(P.colors, Uint8Array), c = new Float32Array(c8.length);
+      for (var j = 0; j < c8.length; j++) c[j] = c8[j] / 255;
+      attrs.color = {{itemSize: 3, type: "Float32Array", array: c}};
+    }}
+    var index = P.index32 ? armboundArray(P.index, Uint32Array) : armboundArray(P.index, Uint16Array);
+    var kind = P.index32 ? "Uint32Array" : "Uint16Array";
+    parts.push({{attributes: attrs, index: {{itemSize: 1, type: kind, array: index}}}});
+  }}
+  for (var k = 0; k < S.nodes.length; k++) {{
+    var N = S.nodes[k];
+    viewer.handle_command({{type: "set_object", path: N.path, object: {{
+      metadata: {{version: 4.5, type: "Object"}},
+      geometries: [{{uuid: "armbound-g" + k, type: "BufferGeometry", data: parts[N.part]}}],
+      materials: [{{uuid: "armbound-m" + k, type: "MeshPhongMaterial", color: N.color, vertexColors: N.vertexColors,
+                   transparent: N.opacity < 1, opacity: N.opacity, flatShading: true, side: 2}}],
+      object: {{uuid: "armbound-o" + k, type: "Mesh", geometry: "armbound-g" + k, material: "armbound-m" + k}}}}}});
+  }}
+}}
+var armboundCommands = {commands};
+for (var k = 0; k < armboundCommands.length; k++) viewer.handle_command_bytearray(armboundBytes(armboundCommands[k]));
+if (armboundScene !== null) {{
+  for (var k = 0; k < armboundScene.commands.length; k++) viewer.handle_command(armboundScene.commands[k]);
+  // one clip per node: its position and quaternion per frame, and each marker's colour
+  var S = armboundScene, F = S.frames, animations = [];
+  var pos = armboundArray(S.position, Float32Array), quat = armboundArray(S.quaternion, Int16Array);
+  var frames = function () {{ var t = new Float32Array(F); for (var j = 0; j < F; j++) t[j] = j; return t; }};
+  for (var k = 0; k < S.animated.length; k++) {{
+    var qk = new Float32Array(4 * F);
+    for (var j = 0; j < 4 * F; j++) qk[j] = quat[4 * F * k + j] / 32767;
+    animations.push({{path: S.animated[k], clip: {{fps: S.fps, name: "default", tracks: [
+      {{name: ".position", type: "vector3", times: frames(), values: pos.slice(3 * F * k, 3 * F * (k + 1))}},
+      {{name: ".quaternion", type: "quaternion", times: frames(), values: qk}}]}}}});
+  }}
+  var col = armboundArray(S.colors, Uint8Array);
+  for (var k = 0; k < S.markers.length; k++) {{
+    var ck = new Float32Array(3 * F);
+    for (var j = 0; j < 3 * F; j++) ck[j] = col[3 * F * k + j] / 255;
+    animations.push({{path: S.markers[k], clip: {{fps: S.fps, name: "default", tracks: [
+      {{name: ".material.color", type: "color", times: frames(), values: ck}}]}}}});
+  }}
+  var options = {{play: true, repetitions: S.repetitions}};
+  viewer.handle_command({{type: "set_animation", animations: animations, options: options}});
 }}
 window.armboundReady = true;
 </script>
@@ -484,20 +864,46 @@ _LABEL = (
 )
 
 
-def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armbound") -> str:
-    """One offline page with meshcat's viewer script and the scene: no server, no network."""
-    _import_meshcat()
-    from meshcat.servers.zmqserver import VIEWER_ROOT
-
-    viewer_js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+def standalone_html(commands: list[tuple[str, str, bytes]], name: str = "armbound", scene: dict | None = None) -> str:
+    """One offline page with meshcat's viewer script and the scene: no server, no network.
+    ``commands``: meshcat's commands, run in order; ``scene``: the compact part of
+    :func:`replay_scene` (the robot, its ghost and the animation), built by the page itself."""
+    viewer_js = _viewer_script().read_text(encoding="utf-8")
     blobs = json.dumps([base64.b64encode(data).decode("ascii") for _, _, data in commands])
+    scene_js = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")
     safe = name.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
     return _PAGE.format(
         title=f"{safe}: armbound motion",
         label=_LABEL.format(name=safe),
         viewer_js=viewer_js.replace("</script", "<\\/script"),
         commands=blobs,
+        scene=scene_js,
     )
+
+
+def _viewer_script() -> Path:
+    """meshcat's viewer script (found without importing meshcat, whose server modules are slow
+    to import)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("meshcat")
+    for root in (spec.submodule_search_locations or []) if spec is not None else []:
+        path = Path(root, "viewer", "dist", "main.min.js")
+        if path.is_file():
+            return path
+    _import_meshcat()
+    from meshcat.servers.zmqserver import VIEWER_ROOT
+
+    return Path(VIEWER_ROOT, "main.min.js")
+
+
+def motion_page(motion: Motion, fps: float = FPS) -> str:
+    """``motion.html`` of ``motion``: the compact page of :func:`replay_scene`, or (for a robot
+    with a visual shape it cannot draw that way) meshcat's own commands of :func:`scene_commands`."""
+    scene = replay_scene(motion, fps=fps)
+    if scene is not None:
+        return standalone_html([], motion.name, scene)
+    return standalone_html(scene_commands(motion, fps=fps), motion.name)
 
 
 def _why(exc: BaseException) -> str:
