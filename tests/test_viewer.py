@@ -351,3 +351,64 @@ def test_a_mesh_robot_replay_is_small_and_renders_fast(tmp_path, browser):
     page.close()
     print(f"z1 motion.html: {size / 1e6:.2f} MB, drawn in {took:.1f} s; the arm covers {seen['drawn']:.2%}")
     assert took < 10.0, f"Chromium took {took:.1f} s to draw motion.html"
+
+
+@pytest.fixture(scope="module")
+def mesh_folder(tmp_path_factory):
+    """A 1 s run of the Z1 (example-robot-data's meshes, tens of MB to stream to a page)."""
+    d = tmp_path_factory.mktemp("z1")
+    assert main(["init", "z1", "-o", str(d / "z1.toml")]) == 0
+    out = d / "run"
+    args = ["run", str(d / "z1.toml"), "--duration", "1", "-o", str(out), "--no-figures", "--no-progress"]
+    assert main(args) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_view_survives_pages_that_leave_while_meshes_stream(mesh_folder):
+    """Three pages connect and leave after the first message, while the Z1's meshes are still
+    streaming: the server goes on, prints no traceback, and a fourth page gets the whole scene."""
+    import asyncio
+
+    from tornado.websocket import websocket_connect
+
+    port = _free_port()
+    proc, url = _start_view(mesh_folder, port)
+
+    async def visit(read_all: bool) -> int:
+        conn = await websocket_connect(f"ws://127.0.0.1:{port}/", max_message_size=1 << 30)
+        count = 0
+        while True:
+            try:  # the whole scene comes at once: a pause of 3 s ends it
+                msg = await asyncio.wait_for(conn.read_message(), timeout=30 if count == 0 else 3)
+            except asyncio.TimeoutError:
+                break
+            if msg is None:
+                break
+            count += 1
+            if not read_all:
+                break
+        conn.close()
+        return count
+
+    async def visits() -> list[int]:
+        counts = [await visit(False) for _ in range(3)]
+        await asyncio.sleep(1.0)
+        counts.append(await visit(True))
+        await asyncio.sleep(1.0)
+        return counts
+
+    try:
+        counts = asyncio.run(visits())
+    finally:
+        proc.send_signal(2)  # Ctrl-C
+        try:
+            out, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "WebSocketClosedError" not in err, err[:2000]
+    # the last page got every visual of the robot and its ghost, the markers and the animation
+    assert counts[:3] == [1, 1, 1] and counts[3] > 20, counts

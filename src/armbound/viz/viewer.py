@@ -948,6 +948,28 @@ def _check_port(host: str, port: int) -> None:
             raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
+def _send(websocket, data: bytes) -> bool:
+    """Write one binary message to a page; False once the page has gone. A write that fails
+    later (the page closed while it was under way) is collected here, so that it prints no
+    "exception was never retrieved" traceback."""
+    from tornado.websocket import WebSocketClosedError
+
+    conn = websocket.ws_connection
+    if conn is None or conn.is_closing():
+        return False
+    try:
+        future = websocket.write_message(data, binary=True)
+    except WebSocketClosedError:
+        return False
+    future.add_done_callback(_collected)
+    return True
+
+
+def _collected(future) -> None:
+    if not future.cancelled():
+        future.exception()
+
+
 def serve(
     commands: list[tuple[str, str, bytes]],
     host: str = "127.0.0.1",
@@ -960,7 +982,7 @@ def serve(
     once the server listens. Raises :class:`ViewerError` when the port is taken.
     """
     _import_meshcat()
-    from meshcat.servers.tree import find_node
+    from meshcat.servers.tree import find_node, walk
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
     class _Bridge(ZMQWebSocketBridge):
@@ -975,6 +997,20 @@ def serve(
 
             app.listen = bound_listen
             return app
+
+        def send_scene(self, websocket):
+            """The scene to a page that has just connected, message by message, until the page
+            goes (a tab closed or reloaded while the meshes stream): then quietly stop."""
+            for node in walk(self.tree):
+                messages = [node.object, *node.properties, node.transform, node.animation]
+                for data in messages:
+                    if data is not None and not _send(websocket, data):
+                        return
+
+        def forward_to_websockets(self, frames):
+            _, _, data = frames
+            for websocket in list(self.websocket_pool):
+                _send(websocket, data)
 
         def setup_zmq(self, url):
             """meshcat's command socket; an IPv6 host in brackets, with IPv6 on (meshcat
