@@ -17,7 +17,6 @@ Without ``eta2``, the width is eta = width x spacing.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import qmc
 
 from .rbf import RBFNetwork
 from .reference import Reference, Sinusoid, sample, scaling_of, slowest_period
@@ -145,6 +144,8 @@ def build_network(net, n: int, reference: Reference, duration: float, K1=None) -
     else:
         if net.layout == "halton":
             nodes = net.nodes if net.nodes is not None else HALTON_NODES
+            from scipy.stats import qmc  # imported here: scipy.stats takes a second to import
+
             centres = 2.0 * qmc.Halton(d, scramble=True, seed=net.seed).random(nodes) - 1.0
             spacing = 2.0 / nodes ** (1.0 / d)
         else:

@@ -1,12 +1,35 @@
 """The scalar equations of :mod:`.equations` as NumPy ufuncs (numba ``vectorize``): what the
 NumPy-facing functions of :mod:`armbound.control.numerics` call, so that the virtual control has
-one source for arrays and for the compiled loops."""
+one source for arrays and for the compiled loops.
+
+Each ufunc is made (loaded from numba's cache, or compiled) on its first call, not on import: a
+run that never calls one does not pay for it."""
 
 from __future__ import annotations
 
-from numba import vectorize
+import functools
+from collections.abc import Callable
 
 from . import equations as eq
+
+
+def vectorize(signatures: list[str], cache: bool = True) -> Callable:
+    """numba's ``vectorize(signatures, cache=cache)``, applied on the function's first call."""
+
+    def wrap(fn: Callable) -> Callable:
+        made: list = []
+
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            if not made:
+                from numba import vectorize as numba_vectorize
+
+                made.append(numba_vectorize(signatures, cache=cache)(fn))
+            return made[0](*args, **kwargs)
+
+        return call
+
+    return wrap
 
 
 @vectorize(["float64(float64)"], cache=True)
