@@ -146,13 +146,14 @@ def check_format(fmt: str) -> str:
 
 def encode(fig: Figure, fmt: str = "png") -> bytes:
     """The bytes of ``fig`` as ``fmt`` (one of :data:`FORMATS`): PNG at 110 dpi; all cropped to
-    what is drawn (``bbox_inches="tight"``), except a figure with constrained layout, which fills
-    its canvas already (cropping it would lay it out and draw it twice more). SVG and PDF carry
+    what is drawn (``bbox_inches="tight"``), except a figure laid out already (constrained layout,
+    or the fixed margins of :func:`_place`), which fills its canvas (cropping it would lay it out
+    and draw it again). SVG and PDF carry
     no date and SVG ids are salted with a constant, so the same figure drawn afresh gives the
     same bytes. The figure stays open."""
     check_format(fmt)
     kwargs: dict = {"format": fmt}
-    if not isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine):
+    if not isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine) and getattr(fig, _GRID, None) is None:
         kwargs["bbox_inches"] = "tight"
     if fmt == "png":
         kwargs["dpi"] = 110
@@ -216,12 +217,50 @@ def _legend(fig: Figure, ncols: int = 1) -> None:
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    if handles:
+    if not handles:
+        return
+    grid = getattr(fig, _GRID, None)
+    if grid is None:
         fig.legend(handles, labels, loc=_OUTSIDE, fontsize=8, ncols=ncols)
+        return
+    # a laid-out grid: the legend in the right margin, which is made as wide as the legend
+    legend = fig.legend(handles, labels, loc="center right", fontsize=8, ncols=ncols, borderaxespad=0.3)
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)  # _new draws on Agg
+    wide = legend.get_window_extent(canvas.get_renderer()).width / fig.dpi
+    rows, cols = grid
+    _place(fig, rows, cols, right=wide + 0.25)
 
 
-def _new(figsize: tuple[float, float]) -> Figure:
-    fig = Figure(figsize=figsize, layout="constrained")
+#: The attribute of a figure whose stacked axes :func:`_place` lays out (screen style): its
+#: rows and columns.
+_GRID = "_armbound_grid"
+
+#: The margins of stacked axes in the screen style [in]: left of the first column (tick labels
+#: and the y label), between columns, above (the title), below, and between rows (a panel's x
+#: labels and the next one's title).
+_MARGIN_IN: Final = {"left": 0.95, "wspace": 1.05, "top": 0.6, "bottom": 0.55, "hspace": 0.78}
+
+
+def _place(fig: Figure, rows: int, cols: int, right: float = 0.2) -> None:
+    """Lay out ``fig``'s grid of axes with the fixed margins of :data:`_MARGIN_IN` and ``right``
+    [in] on the right: one layout, no constrained-layout passes over every tick label."""
+    w, h = fig.get_size_inches()
+    m = _MARGIN_IN
+    inner_w = w - m["left"] - right - (cols - 1) * m["wspace"]
+    inner_h = h - m["top"] - m["bottom"] - (rows - 1) * m["hspace"]
+    fig.subplots_adjust(
+        left=m["left"] / w,
+        right=1.0 - right / w,
+        top=1.0 - m["top"] / h,
+        bottom=m["bottom"] / h,
+        wspace=m["wspace"] * cols / max(inner_w, 0.1),
+        hspace=m["hspace"] * rows / max(inner_h, 0.1),
+    )
+
+
+def _new(figsize: tuple[float, float], layout: str | None = "constrained") -> Figure:
+    fig = Figure(figsize=figsize, layout=layout)
     FigureCanvasAgg(fig)  # draws without pyplot, so fig.canvas.draw() renders
     return fig
 
@@ -233,11 +272,13 @@ def _axes(
     the paper style a column (or two) wide and without the title."""
     if style.paper:
         fig = _new((COLUMN_WIDTH if cols == 1 else DOUBLE_WIDTH, 1.25 * n + 0.45))
-    else:
-        fig = _new((width, 2.3 * n + 0.7))
+    else:  # fixed margins (_place): constrained layout would measure every tick label twice more
+        fig = _new((width, 2.3 * n + 0.7), layout=None)
     axes = fig.subplots(n, cols, sharex=True, squeeze=False)
     if not style.paper:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 - 0.12 / fig.get_size_inches()[1], va="top")
+        setattr(fig, _GRID, (n, cols))
+        _place(fig, n, cols)
     for ax in axes.flat:
         ax.set_xlabel("$t$ [s]")
         ax.tick_params(labelbottom=True)
