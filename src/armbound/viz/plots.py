@@ -17,7 +17,7 @@ import io
 import re
 import sys
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import matplotlib
 import numpy as np
@@ -259,7 +259,7 @@ def _place(fig: Figure, rows: int, cols: int, right: float = 0.2) -> None:
     )
 
 
-def _new(figsize: tuple[float, float], layout: str | None = "constrained") -> Figure:
+def _new(figsize: tuple[float, float], layout: Literal["constrained"] | None = "constrained") -> Figure:
     fig = Figure(figsize=figsize, layout=layout)
     FigureCanvasAgg(fig)  # draws without pyplot, so fig.canvas.draw() renders
     return fig
