@@ -429,18 +429,18 @@ def test_a_missing_mesh_is_a_warning_with_no_motion(tmp_path, capsys):
     assert (tmp_path / "out" / "metrics.json").is_file()
 
 
-def _page_blobs(html: str) -> list[bytes]:
-    """The msgpack bytes of each meshcat command embedded in a motion.html."""
-    import base64
+def _page_scene(html: str) -> dict:
+    """The compact scene a motion.html embeds (armbound.viz.viewer.replay_scene)."""
     import re
 
-    blobs = json.loads(re.search(r"var armboundCommands = (\[.*?\]);", html, re.S).group(1))
-    return [base64.b64decode(b) for b in blobs]
+    return json.loads(re.search(r"var armboundScene = (.*?);\n", html).group(1))
 
 
 def test_motion_html_embeds_decoded_geometry_not_the_file(tmp_path):
-    """The page carries the mesh's vertices, faces and normals, and none of the file's bytes (its
-    comment, its object name)."""
+    """The page carries the mesh's vertices and faces, once for the arm and its ghost, and none of
+    the file's bytes (its comment, its object name); the faces keep the file's outward winding."""
+    import base64
+
     import numpy as np
 
     robot = tmp_path / "robot"
@@ -448,32 +448,21 @@ def test_motion_html_embeds_decoded_geometry_not_the_file(tmp_path):
     (robot / "meshes" / "tetra.obj").write_text(_TETRA)
     gains = _one_joint_robot(robot, "meshes/tetra.obj")
     assert _run(gains, tmp_path / "out") == 0
-    import umsgpack
-
     html = (tmp_path / "out" / "motion.html").read_text()
-    blobs = _page_blobs(html)
-    assert "SECRET-COMMENT" not in html and not any(b"SECRET-COMMENT" in b or b"tetra" in b for b in blobs)
-    commands = [umsgpack.unpackb(b) for b in blobs]
-    meshes = [
-        g
-        for c in commands
-        if c["type"] == "set_object"
-        for g in c["object"].get("geometries", [])
-        if g.get("type") == "BufferGeometry" and "normal" in g["data"]["attributes"]
-    ]
-    assert len(meshes) == 2  # the arm and its ghost
-    attrs = meshes[0]["data"]["attributes"]
-    # meshcat packs (3, V) arrays in Fortran order: one (x, y, z) after another
-    pos = np.frombuffer(attrs["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
-    normals = np.frombuffer(attrs["normal"]["array"].data, dtype=np.float32).reshape(-1, 3)
-    faces = np.frombuffer(meshes[0]["data"]["index"]["array"].data, dtype=np.uint32).reshape(-1, 3)
-    expected = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], dtype=np.float32)
+    assert "SECRET-COMMENT" not in html and "tetra" not in html.split("</script>", 1)[1]
+    scene = _page_scene(html)
+    assert len(scene["parts"]) == 1 and [n["part"] for n in scene["nodes"]] == [0, 0]  # the arm and its ghost
+    part = scene["parts"][0]
+    q = np.frombuffer(base64.b64decode(part["position"]), dtype="<u2").reshape(-1, 3)
+    pos = np.array(part["offset"]) + q * np.array(part["step"])
+    faces = np.frombuffer(base64.b64decode(part["index"]), dtype="<u2").reshape(-1, 3)
+    expected = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]])
     assert sorted(map(tuple, pos.round(6))) == sorted(map(tuple, expected))
     assert faces.shape == (4, 3) and set(faces.ravel()) == {0, 1, 2, 3}
-    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
-    # the normal at the origin points away from the solid, along -(1, 1, 1)
-    origin = int(np.argmin(np.linalg.norm(pos, axis=1)))
-    np.testing.assert_allclose(normals[origin], -np.ones(3) / np.sqrt(3), atol=1e-5)
+    # every face's normal (b - a) x (c - a) points away from the solid
+    a, b, c = (pos[faces[:, k]] for k in range(3))
+    outward = np.einsum("ij,ij->i", np.cross(b - a, c - a), (a + b + c) / 3 - pos.mean(axis=0))
+    assert np.all(outward > 0)
 
 
 def test_an_example_robot_data_urdf_given_by_path_finds_its_package_meshes(tmp_path, capsys):
