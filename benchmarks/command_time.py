@@ -5,10 +5,10 @@ command, the phases the run's metrics.json records (``timings_s``), the size of 
 and the peak RSS, as the median over ``--repeat`` runs.
 
 ``--baseline SRC`` runs the same commands with another source tree of armbound first on the
-Python path (for example ``git archive main | tar -x -C /tmp/main``), interleaved with this
-one, so both are measured on the same machine at the same load.
+Python path (for example ``mkdir before && git archive main | tar -x -C before``), interleaved
+with this one, so both are measured on the same machine at the same load.
 
-    python benchmarks/command_time.py --robot z1 --repeat 3 --baseline /tmp/main/src \\
+    python benchmarks/command_time.py --robot z1 --repeat 3 --baseline before/src \\
         --out benchmarks/results_command_time.json
 """
 
@@ -81,7 +81,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the medians as JSON here")
     ap.add_argument("extra", nargs="*", help="further options of armbound run")
     args = ap.parse_args()
-    variants = {"this": None} if args.baseline is None else {"baseline": args.baseline, "this": None}
+    baseline = None if args.baseline is None else str(Path(args.baseline).resolve())  # the commands run elsewhere
+    variants = {"this": None} if baseline is None else {"baseline": baseline, "this": None}
     rows: dict[str, list[dict]] = {k: [] for k in variants}
     with tempfile.TemporaryDirectory(prefix="armbound-bench-") as tmp:
         for name, src in variants.items():  # warm: the compiled kernels' cache written, files read once

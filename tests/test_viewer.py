@@ -13,6 +13,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -398,8 +399,15 @@ def test_view_survives_pages_that_leave_while_meshes_stream(mesh_folder):
         await asyncio.sleep(1.0)
         return counts
 
+    counts: list = []
+
+    def client() -> None:  # its own thread and loop: Playwright's sync API may hold this thread's
+        counts.extend(asyncio.run(visits()))
+
     try:
-        counts = asyncio.run(visits())
+        worker = threading.Thread(target=client)
+        worker.start()
+        worker.join(timeout=180)
     finally:
         proc.send_signal(2)  # Ctrl-C
         try:
