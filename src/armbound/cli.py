@@ -331,6 +331,13 @@ def _viewer_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, metavar="N", help="web port (default: the first free one from 7000)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="playback speed, 1 = real time (default)")
     p.add_argument("--no-ghost", action="store_true", help="draw no ghost robot at the reference")
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        metavar="N",
+        help="frames of the replay per second of simulated time (default 30; fewer make a smaller motion.html)",
+    )
 
 
 def _fail(message: str) -> int:
@@ -515,6 +522,7 @@ def _run_parallel(files, setups, folders, args) -> int:
                 None,
                 s.source_bytes,
                 {r.path: r.sha256 for r in s.inputs},
+                fps=args.fps,
             ): k
             for k, (f, d, s) in enumerate(zip(files, folders, setups))
         }
@@ -556,15 +564,27 @@ def _run_parallel(files, setups, folders, args) -> int:
 
 
 def _simulate_and_save(
-    setup, folder: Path, duration, figures: str | bool, window=None, progress=None, motion: bool = True
+    setup,
+    folder: Path,
+    duration,
+    figures: str | bool,
+    window=None,
+    progress=None,
+    motion: bool = True,
+    phases=None,
+    fps: float | None = None,
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
     ``figures``: False, the figures' file format (True: png), or a
-    :class:`armbound.viz.plots.Style` (its format, joints and paper style)."""
+    :class:`armbound.viz.plots.Style` (its format, joints and paper style). ``phases``: the
+    :class:`armbound.io.timing.Phases` that times (and announces) each phase."""
     from .io import outdir
     from .io.results import compute_metrics, write_metrics, write_run
+    from .io.timing import Phases
     from .sim.simulation import simulate
     from .viz.plots import Style
+
+    phases = Phases() if phases is None else phases
 
     style = figures if isinstance(figures, Style) else None
     fmt = style.format if style is not None else (figures if isinstance(figures, str) else "png")
@@ -576,13 +596,17 @@ def _simulate_and_save(
             raise KeyboardInterrupt
         _IN_RUN[0] = True
         try:
-            result = simulate(setup, duration=duration, progress=progress)
+            with phases("simulate"):
+                result = simulate(setup, duration=duration, progress=progress)
         finally:
             _IN_RUN[0] = False
-        metrics = compute_metrics(setup, result, window=window)
+        with phases("write"):
+            metrics = compute_metrics(setup, result, window=window)
         written: list[Path] = []
         try:
-            write_run(folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style)
+            write_run(
+                folder, setup, result, metrics, bool(figures), motion, fmt, written, style=style, phases=phases, fps=fps
+            )
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM while saving: say so in metrics.json
             names = ", ".join(p.name for p in written) or "nothing else"
             metrics["complete"] = False
@@ -595,7 +619,7 @@ def _simulate_and_save(
         except OSError as exc:  # the folder was writable before the run; keep what was computed
             outdir.own(folder, written)
             spare = outdir.fallback_folder(setup.name)
-            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt, style=style)
+            written = write_run(spare, setup, result, metrics, bool(figures), motion, fmt, style=style, fps=fps)
             print(
                 f"armbound: {folder}: cannot write the run ({exc.strerror or exc.__class__.__name__}); "
                 f"saved it in {spare}",
@@ -621,6 +645,7 @@ def _worker(
     start=None,
     source: bytes | None = None,
     expected: dict | None = None,
+    fps: float | None = None,
 ):
     """Run one gains file (or one `compare` variant of it) in a worker process; returns
     (metrics, exit status, t, z1, final state). ``start``: (state, time [s]) where a
@@ -628,7 +653,9 @@ def _worker(
     ``expected``: the SHA-256 of each input the parent read, by path (a file changed since is
     an error)."""
     from .io.build import load
+    from .io.timing import Phases
 
+    phases = Phases(from_process_start=False)  # a worker runs several tasks: count from this one's start
     setup = load(path, meshes_required=bool(figures if motion is None else motion), data=source)
     for r in setup.inputs:
         if expected is not None and expected.get(r.path, r.sha256) != r.sha256:
@@ -647,6 +674,8 @@ def _worker(
         figures,
         None if window is None else tuple(window),
         motion=bool(figures if motion is None else motion),
+        phases=phases,
+        fps=fps,
     )
     return metrics, _status(result), result.trajectory.t, result.trajectory.z1, result.final_state
 
@@ -898,6 +927,8 @@ def _check_viewer_options(args) -> None:
         raise InputError(f"--port = {args.port}: must be in 1 .. 65535")
     if not (args.speed > 0 and args.speed < float("inf")):
         raise InputError(f"--speed = {args.speed!r}: must be > 0")
+    if not (0 < args.fps <= 1000):
+        raise InputError(f"--fps = {args.fps!r}: must be in (0, 1000]")
 
 
 def _view(folder: Path, args) -> int:
@@ -906,7 +937,7 @@ def _view(folder: Path, args) -> int:
     from .viz import viewer
 
     motion = viewer.Motion.from_folder(folder)
-    commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost)
+    commands = viewer.scene_commands(motion, speed=args.speed, ghost=not args.no_ghost, fps=args.fps)
 
     def ready(url: str) -> None:
         print(f"viewer: open {url} in a browser (Ctrl-C stops the server)", flush=True)
@@ -965,6 +996,8 @@ def _inputs(setups) -> list[Path]:
 def _run_one(setup, folder: Path, args) -> int:
     from tqdm import tqdm
 
+    from .io.timing import Phases, stderr_line
+
     duration = args.duration if args.duration is not None else setup.simulation.duration
     bar = tqdm(
         total=duration,
@@ -981,12 +1014,25 @@ def _run_one(setup, folder: Path, args) -> int:
             bar.update(t - last[0])
             last[0] = t
 
+    def announce(text: str) -> None:  # the bar ends with the integration; then a line per phase
+        bar.close()
+        stderr_line(f"{text} ...")
+
+    phases = Phases(announce=None if args.no_progress else announce)
     try:
         result, metrics = _simulate_and_save(
-            setup, folder, duration, _figure_spec(args, setup), progress=progress, motion=not args.no_motion
+            setup,
+            folder,
+            duration,
+            _figure_spec(args, setup),
+            progress=progress,
+            motion=not args.no_motion,
+            phases=phases,
+            fps=args.fps,
         )
     finally:
         bar.close()
+    metrics["timings_s"] = {**metrics.get("timings_s", {}), "total": round(phases.total(), 3)}
     print(summary_table(metrics))
     folder = Path(metrics.get("saved_in", folder))  # where it was saved, after a full disk
     print(f"run folder: {folder}")
@@ -1012,6 +1058,12 @@ def summary_table(metrics: dict) -> str:
         f"wall {metrics['wall_time_s']:.1f} s, {s['method']} ({s['engine']}): {s['rhs_calls']} RHS calls"
         + (f", {s['jacobian_calls']} Jacobians" if s.get("jacobian_calls") else "")
         + f", {s['steps']} steps",
+    ]
+    if metrics.get("timings_s"):
+        from .io.timing import line
+
+        lines.append(line(metrics["timings_s"]))
+    lines += [
         f"over the window [{lo:g}, {hi:g}] s:",
     ]
     w = max([12, *(len(j["name"]) for j in metrics["joints"])])  # whole names: they may share a prefix

@@ -17,7 +17,7 @@ import io
 import re
 import sys
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import matplotlib
 import numpy as np
@@ -25,6 +25,8 @@ from matplotlib.artist import Artist
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+from matplotlib.layout_engine import ConstrainedLayoutEngine
+from matplotlib.ticker import NullLocator
 
 from ..sim.simulation import SimulationResult
 
@@ -34,8 +36,10 @@ FORMATS = ("png", "svg", "pdf")
 #: |z1| and the other log-scaled errors are clipped at this floor; exact zeros are not drawn.
 LOG_FLOOR = 1e-12
 
-#: A series longer than this is drawn decimated (:func:`_drawn`).
-MAX_DRAWN = 4000
+#: A series longer than this is drawn decimated (:func:`_drawn`): 1000 stretches, more than the
+#: pixel columns of the widest axes (10 in at 110 dpi), so the min-max envelope is what full
+#: data would draw.
+MAX_DRAWN = 2000
 
 #: An error panel is drawn on a log scale when its error spans more than this many decades
 #: (between its 1st and 99th percentiles of |e| > 0).
@@ -82,25 +86,39 @@ def _rc(style: Style) -> Any:
 def _drawn(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(t, y)`` as drawn: whole up to :data:`MAX_DRAWN` samples, else the first and last
     samples and, in each of about MAX_DRAWN / 2 equal stretches, the samples of its minimum and
-    maximum, in time order (the peaks survive; NaN is kept where a stretch is all NaN)."""
+    maximum, in time order (the peaks survive; a stretch that is all NaN keeps its first sample)."""
     t, y = np.asarray(t), np.asarray(y)
     n = len(t)
     if n <= MAX_DRAWN:
         return t, y
-    buckets = MAX_DRAWN // 2
-    edges = np.linspace(0, n, buckets + 1).astype(int)
-    keep = [0, n - 1]
-    with np.errstate(invalid="ignore"):
-        for a, b in zip(edges[:-1], edges[1:]):
-            seg = y[a:b]
-            if b <= a:
-                continue
-            if np.all(np.isnan(seg)):
-                keep.append(a)
-                continue
-            keep += [a + int(np.nanargmin(seg)), a + int(np.nanargmax(seg))]
-    idx = np.unique(np.asarray(keep))
+    width = -(-n // (MAX_DRAWN // 2))  # samples per stretch
+    rows = -(-n // width)
+    padded = np.full(rows * width, np.nan)
+    padded[:n] = y
+    block = padded.reshape(rows, width)
+    nan = np.isnan(block)
+    lo = np.where(nan, np.inf, block).argmin(axis=1)  # an all-NaN stretch: its first sample
+    hi = np.where(nan, -np.inf, block).argmax(axis=1)
+    start = np.arange(rows) * width
+    idx = np.unique(np.concatenate(([0, n - 1], start + lo, start + hi)))
+    idx = idx[idx < n]
     return t[idx], y[idx]
+
+
+#: A log axis spanning more than this many decades draws no minor ticks (nor their grid): they
+#: would be too dense to read, and each costs a tick's layout.
+MINOR_DECADES = 4.0
+
+
+def _semilogy(ax, x: np.ndarray, y: np.ndarray, *args, **kwargs):
+    """``ax.semilogy`` of ``(x, y)``, without minor ticks when ``y`` spans more than
+    :data:`MINOR_DECADES` decades."""
+    lines = ax.semilogy(x, y, *args, **kwargs)
+    a = np.asarray(y, float)
+    a = a[np.isfinite(a) & (a > 0)]
+    if a.size and np.log10(a.max() / a.min()) > MINOR_DECADES:
+        ax.yaxis.set_minor_locator(NullLocator())
+    return lines
 
 
 def _spans_decades(e: np.ndarray) -> bool:
@@ -128,11 +146,15 @@ def check_format(fmt: str) -> str:
 
 def encode(fig: Figure, fmt: str = "png") -> bytes:
     """The bytes of ``fig`` as ``fmt`` (one of :data:`FORMATS`): PNG at 110 dpi; all cropped to
-    what is drawn (``bbox_inches="tight"``). SVG and PDF carry no date and SVG ids are salted
-    with a constant, so the same figure drawn afresh gives the same bytes. The figure stays
-    open."""
+    what is drawn (``bbox_inches="tight"``), except a figure laid out already (constrained layout,
+    or the fixed margins of :func:`_place`), which fills its canvas (cropping it would lay it out
+    and draw it again). SVG and PDF carry
+    no date and SVG ids are salted with a constant, so the same figure drawn afresh gives the
+    same bytes. The figure stays open."""
     check_format(fmt)
-    kwargs: dict = {"format": fmt, "bbox_inches": "tight"}
+    kwargs: dict = {"format": fmt}
+    if not isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine) and getattr(fig, _GRID, None) is None:
+        kwargs["bbox_inches"] = "tight"
     if fmt == "png":
         kwargs["dpi"] = 110
     elif fmt == "svg":
@@ -195,12 +217,50 @@ def _legend(fig: Figure, ncols: int = 1) -> None:
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
-    if handles:
+    if not handles:
+        return
+    grid = getattr(fig, _GRID, None)
+    if grid is None:
         fig.legend(handles, labels, loc=_OUTSIDE, fontsize=8, ncols=ncols)
+        return
+    # a laid-out grid: the legend in the right margin, which is made as wide as the legend
+    legend = fig.legend(handles, labels, loc="center right", fontsize=8, ncols=ncols, borderaxespad=0.3)
+    canvas = fig.canvas
+    assert isinstance(canvas, FigureCanvasAgg)  # _new draws on Agg
+    wide = legend.get_window_extent(canvas.get_renderer()).width / fig.dpi
+    rows, cols = grid
+    _place(fig, rows, cols, right=wide + 0.25)
 
 
-def _new(figsize: tuple[float, float]) -> Figure:
-    fig = Figure(figsize=figsize, layout="constrained")
+#: The attribute of a figure whose stacked axes :func:`_place` lays out (screen style): its
+#: rows and columns.
+_GRID = "_armbound_grid"
+
+#: The margins of stacked axes in the screen style [in]: left of the first column (tick labels
+#: and the y label), between columns, above (the title), below, and between rows (a panel's x
+#: labels and the next one's title).
+_MARGIN_IN: Final = {"left": 0.95, "wspace": 1.05, "top": 0.6, "bottom": 0.55, "hspace": 0.78}
+
+
+def _place(fig: Figure, rows: int, cols: int, right: float = 0.2) -> None:
+    """Lay out ``fig``'s grid of axes with the fixed margins of :data:`_MARGIN_IN` and ``right``
+    [in] on the right: one layout, no constrained-layout passes over every tick label."""
+    w, h = fig.get_size_inches()
+    m = _MARGIN_IN
+    inner_w = w - m["left"] - right - (cols - 1) * m["wspace"]
+    inner_h = h - m["top"] - m["bottom"] - (rows - 1) * m["hspace"]
+    fig.subplots_adjust(
+        left=m["left"] / w,
+        right=1.0 - right / w,
+        top=1.0 - m["top"] / h,
+        bottom=m["bottom"] / h,
+        wspace=m["wspace"] * cols / max(inner_w, 0.1),
+        hspace=m["hspace"] * rows / max(inner_h, 0.1),
+    )
+
+
+def _new(figsize: tuple[float, float], layout: Literal["constrained"] | None = "constrained") -> Figure:
+    fig = Figure(figsize=figsize, layout=layout)
     FigureCanvasAgg(fig)  # draws without pyplot, so fig.canvas.draw() renders
     return fig
 
@@ -212,11 +272,13 @@ def _axes(
     the paper style a column (or two) wide and without the title."""
     if style.paper:
         fig = _new((COLUMN_WIDTH if cols == 1 else DOUBLE_WIDTH, 1.25 * n + 0.45))
-    else:
-        fig = _new((width, 2.3 * n + 0.7))
+    else:  # fixed margins (_place): constrained layout would measure every tick label twice more
+        fig = _new((width, 2.3 * n + 0.7), layout=None)
     axes = fig.subplots(n, cols, sharex=True, squeeze=False)
     if not style.paper:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 - 0.12 / fig.get_size_inches()[1], va="top")
+        setattr(fig, _GRID, (n, cols))
+        _place(fig, n, cols)
     for ax in axes.flat:
         ax.set_xlabel("$t$ [s]")
         ax.tick_params(labelbottom=True)
@@ -246,7 +308,7 @@ def tracking(result: SimulationResult, names: list[str], units: list[str], style
         _title(a, _text(names[i]), style, loc="left", fontsize=9)
         e = tr.q[:, i] - tr.q_d[:, i]
         if _spans_decades(e):
-            b.semilogy(*_drawn(tr.t, _floor(e)), color="tab:red", lw=1.0, label=r"$|q - q_d|$ (error)")
+            _semilogy(b, *_drawn(tr.t, _floor(e)), color="tab:red", lw=1.0, label=r"$|q - q_d|$ (error)")
             b.set_ylabel(rf"$|q_{{{k}}} - q_{{d,{k}}}|$ [{u}]")
         else:
             b.axhline(0.0, color="0.6", lw=0.6)
@@ -267,7 +329,7 @@ def tracking_error(
     joints = style.chosen(tr.q.shape[1])
     fig, axes = _axes(len(joints), r"Tracking error $|z_1| = |x_1 - x_d|$ (log scale)", style=style)
     for ax, i in zip(axes[:, 0], joints):
-        ax.semilogy(*_drawn(tr.t, _floor(tr.z1[:, i])), color="tab:red", lw=1.0)
+        _semilogy(ax, *_drawn(tr.t, _floor(tr.z1[:, i])), color="tab:red", lw=1.0)
         ax.set_ylabel(rf"$|z_{{1,{i + 1}}}|$ [{units[i]}]")
         _title(ax, _text(names[i]), style, loc="left", fontsize=9)
     return fig
