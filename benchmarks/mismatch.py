@@ -2,7 +2,8 @@
 the baselines a user would run instead, all with the nominal (URDF) model.
 
 For each arm the gains file is the one ``armbound init ROBOT`` writes (state feedback, the
-default learning design, K and K1 by the gain rule, a sinusoid about the least-loaded pose), with
+default network design (``tracking``; ``learning`` before it was the default), K and K1 by the
+gain rule, a sinusoid about the least-loaded pose), with
 the ``[plant]`` mismatch:
 
 * a payload of 25 % of the arm's rated payload, a point mass at the flange frame;
