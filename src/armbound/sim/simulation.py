@@ -510,8 +510,9 @@ class _SampledRun:
     where the torque jumps). The measurement model: q rounded to the encoder resolution
     ``quantization_q``, plus Gaussian noise ``noise_q`` from ``seed``, reaching the controller
     ``delay_samples`` periods late (with ``delay_compensation``, the controller evaluates its
-    reference at the measurement's time); the velocity the controller gets is the true one, the
-    filtered difference of the measured q, or (output feedback) its observer's."""
+    reference at the measurement's time); the velocity the controller gets is the true one,
+    q_d' plus the filtered difference of the measured tracking error, or (output feedback) its
+    observer's."""
 
     def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
         sim = setup.simulation
