@@ -109,8 +109,9 @@ class DifferenceVelocity:
 
         d_k = (q_k - q_{k-1}) / dt,   v_k = v_{k-1} + a (d_k - v_{k-1}),   a = dt / (tau + dt)
 
-    (the backward-Euler discretisation of tau v' + v = q'). The first call returns zeros: the arm
-    is taken to start at rest.
+    (the backward-Euler discretisation of tau v' + v = q'). The first call returns zeros: the
+    signal is taken to start at rest (a sampled run differences the tracking error, so there the
+    arm is taken to start moving with its reference).
 
     Attributes:
         dt: the control period [s]; tau: the filter's time constant [s].
