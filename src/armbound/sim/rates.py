@@ -668,12 +668,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
         a = joint_loop(loop, m_seen[i], k0, k1, k, lam, rho_i, s0)
         if _passes(a, half, ZETA_MIN, HF_LIMIT):
             continue
-        if a.radius >= 1.0:
-            what = f"is unstable (pole radius {a.radius:.3g})"
-        elif a.zeta < ZETA_MIN:
-            what = f"rings (damping {a.zeta:.2g} < {ZETA_MIN:g})"
-        else:
-            what = f"chatters (noise-driven high-frequency torque {a.hf_torque / half:.1%} of its half-range)"
+        what = _failure(a.radius, a.zeta, ZETA_MIN, a.hf_torque / half)
         # what would satisfy it: the gains scaled down together, or a faster loop
         scale = 1.0
         while scale > 1e-8:
@@ -685,8 +680,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
         while rate < 1e6:
             rate *= 1.25
             lp = loop.at_rate(rate)
-            r2 = None if rho_i is None else rho_i
-            if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, r2, s0), half, ZETA_MIN, HF_LIMIT):
+            if _passes(joint_loop(lp, m_seen[i], k0, k1, k, lam, rho_i, s0), half, ZETA_MIN, HF_LIMIT):
                 break
         ratio = loop.dt * k1 / m_seen[i]
         out.append(
@@ -712,12 +706,7 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     for i, name in enumerate(plant.joint_names):
         if not v.blame[i] or i in warned:
             continue
-        if v.radius >= 1.0:
-            what = f"is unstable (pole radius {v.radius:.3g})"
-        elif v.zeta < COUPLED_ZETA:
-            what = f"rings (damping {v.zeta:.2g} < {COUPLED_ZETA:g})"
-        else:
-            what = f"chatters (noise-driven high-frequency torque {v.hf[i]:.1%} of its half-range)"
+        what = _failure(v.radius, v.zeta, COUPLED_ZETA, v.hf[i])
         out.append(
             RateViolation(
                 name,
@@ -776,6 +765,16 @@ def _poses(along: AlongReference) -> list[int]:
     eff = 1.0 / np.diagonal(along.minv, axis1=1, axis2=2)
     picks.update(int(j) for j in np.argmin(eff, axis=0))
     return sorted(picks)
+
+
+def _failure(radius: float, zeta: float, zeta_min: float, hf_fraction: float) -> str:
+    """How a sampled loop breaks the rule, in the words of the warnings: unstable, ringing, or
+    chattering (``hf_fraction``: its noise-driven torque as a share of the half-range)."""
+    if radius >= 1.0:
+        return f"is unstable (pole radius {radius:.3g})"
+    if zeta < zeta_min:
+        return f"rings (damping {zeta:.2g} < {zeta_min:g})"
+    return f"chatters (noise-driven high-frequency torque {hf_fraction:.1%} of its half-range)"
 
 
 def coupled_verdict(
