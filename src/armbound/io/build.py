@@ -286,19 +286,7 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path, record
     if r.kind == "sinusoid":
         return Sinusoid(np.asarray(r.amplitude, float), np.asarray(r.omega, float), _arr(r.phase, n), _arr(r.offset, n))
     if r.posture is not None:
-        posture = np.asarray(r.posture, dtype=float)
-        found = Collector()
-        for i, name in enumerate(plant.joint_names):
-            if not plant.lower[i] <= posture[i] <= plant.upper[i]:
-                found.add(
-                    ConfigError(
-                        path,
-                        f"reference.posture[{i}]",
-                        f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]",
-                        float(posture[i]),
-                    )
-                )
-        found.raise_any()
+        _check_limits(plant, np.asarray(r.posture, dtype=float), path, "reference.posture")
     try:
         if r.kind == "waypoints":
             return tj.waypoints(r, n, path)
@@ -560,16 +548,17 @@ def wrap_continuous(plant: PinocchioPlant, q0: np.ndarray, qd0: np.ndarray) -> n
     return out
 
 
-def _check_limits(plant: PinocchioPlant, q0: np.ndarray, path: Path) -> None:
+def _check_limits(plant: PinocchioPlant, q: np.ndarray, path: Path, key: str = "initial.q") -> None:
+    """Every joint of ``q`` within its limits, else one error per joint naming ``key[i]``."""
     found = Collector()
     for i, name in enumerate(plant.joint_names):
-        if not plant.lower[i] <= q0[i] <= plant.upper[i]:
+        if not plant.lower[i] <= q[i] <= plant.upper[i]:
             found.add(
                 ConfigError(
                     path,
-                    f"initial.q[{i}]",
+                    f"{key}[{i}]",
                     f"outside joint {name!r} limits [{plant.lower[i]:g}, {plant.upper[i]:g}]",
-                    float(q0[i]),
+                    float(q[i]),
                 )
             )
     found.raise_any()
