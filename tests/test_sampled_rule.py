@@ -182,7 +182,7 @@ def test_a_light_arm_at_1khz_with_delay(tmp_path):
     with pytest.raises(StarterError, match=r"too light for that rate; give --control-rate (\d+)") as err:
         gains_file("so101", mode="sampled", control_rate=1000, velocity="difference", delay=1)
     rate = float(re.search(r"--control-rate ([\d.e+]+)", str(err.value)).group(1))
-    assert 1000 < rate <= 2000
+    assert 1000 < rate <= 2500  # 2441 Hz (1.25^4 kHz): the sag within SAG_WARN at that rate
     after = gains_file("so101", out=tmp_path / "b.toml", mode="sampled", control_rate=rate, delay=1, duration=1.0)
     s, r = _simulate(after, tmp_path, "b", 1.0)
     assert check_rates(s) == []

@@ -196,7 +196,8 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
     else:
         net = scenario.network
         assert net is not None  # required for a network controller (config._check_sections)
-        kf = feedback_gains(net, plant, reference, scenario.simulation.duration, gains.K1, sim.mode == "sampled", o)
+        rho_rule = rule.rho if (rule_k0 and rule is not None and rule.rho is not None) else None
+        kf = feedback_gains(net, plant, reference, scenario.simulation.duration, gains, sim, o, rho_rule)
         k_z2 = gains.K1 + kf  # the z2 loop's gain: gamma follows it (docs/learning.md)
         if net.load is not None:
             network, theta0 = _stored_network(net, plant, path, reference, scenario.simulation.duration, k_z2, records)
@@ -242,7 +243,7 @@ def build(scenario: Scenario, path: Path, meshes_required: bool = True, source_b
     if scenario.network is not None and scenario.network.gamma is None and scenario.network.resolved().learning_rate:
         chosen.append("gamma")
     net_s = scenario.network
-    if net_s is not None and net_s.feedback_gain is None and net_s.design == "tracking" and sim.mode != "sampled":
+    if net_s is not None and net_s.feedback_gain is None and net_s.design == "tracking":
         chosen.append("feedback_gain")
     return Setup(
         scenario.name or path.stem,
@@ -302,23 +303,44 @@ def make_reference(scenario: Scenario, plant: PinocchioPlant, path: Path, record
 
 
 def feedback_gains(
-    net, plant: PinocchioPlant, reference, duration: float, K1, sampled: bool, observer=None
+    net, plant: PinocchioPlant, reference, duration: float, gains: BoundedGains, sim, observer=None, rho_rule=None
 ) -> np.ndarray:
     """``network.feedback_gain`` k_f [N m s/rad] or [N s/m] per joint: the file's, else 0, and for
-    ``design = "tracking"`` in continuous time the rule ``k_f,i = max(0, TRACKING_RATE m_i - K1_i)``
-    (docs/learning.md): the z2 loop, (K1 + k_f) / m_i, at TRACKING_RATE [1/s] on the joint's
-    lightest inertia along the reference, m_i = min M_ii (output feedback: min 1 / (M^-1)_ii,
-    the inertia the observer's rule reads; where the file gives rho, the rate is at most
-    lambda1 / (4 rho), half the observer rule's limit). Sampled runs get 0 from the rule: their
-    rate rule sizes K1 alone. ``observer``: the ``[observer]`` section of output feedback."""
+    ``design = "tracking"`` the rule (docs/learning.md). In continuous time
+    ``k_f,i = max(0, TRACKING_RATE m_i - K1_i)``: the z2 loop, (K1 + k_f) / m_i, at TRACKING_RATE
+    [1/s] on the joint's lightest inertia along the reference, m_i = min M_ii (output feedback:
+    min 1 / (M^-1)_ii, the inertia the observer's rule reads; where the file gives rho, the rate
+    is at most lambda1 / (4 rho), half the observer rule's limit). In sampled mode the same start,
+    scaled down until the linearised sampled loop passes the rate rule with K1 + k_f
+    (:func:`armbound.sim.rates.sampled_feedback`): 0 where the rate already keeps K1 small.
+    ``observer``: the ``[observer]`` section of output feedback; ``rho_rule``: the sampled
+    design's rho [s] per joint, where the rule chose it."""
     from ..control.layouts import TRACKING_RATE
     from ..sim.rates import lightest_inertia
 
     n = plant.n
+    K1 = np.asarray(gains.K1, dtype=float)
     if net.feedback_gain is not None:
         return np.asarray(net.feedback_gain, dtype=float)
-    if net.design != "tracking" or sampled:
+    if net.design != "tracking":
         return np.zeros(n)
+    if sim.mode == "sampled":
+        from ..sim.rates import along_reference, sampled_feedback, sampled_loop
+
+        loop = sampled_loop(sim, "output_feedback" if observer is not None else "state_feedback")
+        rho = None
+        if loop.velocity == "observer":
+            assert observer is not None
+            if observer.rho is not None:
+                rho = np.broadcast_to(np.asarray(observer.rho, dtype=float), (n,))
+            elif rho_rule is not None:
+                rho = np.where(np.isfinite(rho_rule), rho_rule, loop.dt)
+            else:
+                rho = default_rho(observer.lambda1, plant, reference, duration, K1, loop.dt)
+        along = along_reference(plant, reference, duration)
+        half = gains.K0 + K1 + 0.5 * (np.asarray(gains.mu_plus, float) - np.asarray(gains.mu_minus, float))
+        lam = None if observer is None else float(observer.lambda1)
+        return sampled_feedback(along, loop, gains.K0, gains.z1_scale, K1, gains.K, half, TRACKING_RATE, lam, rho)
     m = lightest_inertia(plant, reference, duration, effective=observer is not None)
     rate = np.full(n, TRACKING_RATE)
     if observer is not None and observer.rho is not None:
@@ -326,7 +348,7 @@ def feedback_gains(
 
         rho = np.broadcast_to(np.asarray(observer.rho, dtype=float), (n,))
         rate = np.minimum(rate, 0.5 * OBSERVER_LIMIT * observer.lambda1 / rho)
-    return np.maximum(0.0, rate * m - np.asarray(K1, dtype=float))
+    return np.maximum(0.0, rate * m - K1)
 
 
 def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:

@@ -395,7 +395,7 @@ def _gains_file(
         ]
         if sampled:
             lines += [
-                f"output_dt = {1.0 / control_rate:.6g}   # [s]: every sample (the chatter metric needs them)",
+                f"output_dt = {1.0 / control_rate!r}   # [s]: every sample (the chatter metric needs them)",
                 'mode = "sampled"',
                 f"control_rate = {control_rate:g}   # [Hz]",
                 f'velocity = "{velocity}"',

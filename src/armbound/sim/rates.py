@@ -456,6 +456,13 @@ def _passes(a, half_range: float, zeta: float, hf: float) -> bool:
     return a.radius < 1.0 and a.zeta >= zeta and a.hf_torque <= hf * half_range
 
 
+def _a_over_k(e: float) -> float:
+    """A(e) / K = ln cosh e / tanh e (finite at 0)."""
+    from ..kernels.arrays import a_over_k
+
+    return float(a_over_k(e))
+
+
 def sag(k0: float, k1: float, k: float, g: float, s0: float = 1.0) -> float:
     """The static error [rad] or [m] at which the feedback alone holds a load ``g`` [N m] or [N]:
     the root of ``K0 tanh(e / s0) + K1 tanh(A(e)) = g`` (z2 = A(e) at rest; ``A = K ln cosh e /
@@ -483,9 +490,15 @@ def sag(k0: float, k1: float, k: float, g: float, s0: float = 1.0) -> float:
 #: The largest sag [rad] or [m] (:func:`sag`) a sampled learning loop may have against the
 #: gravity along its reference: the continuous gain rule's K1 >= 1.25 max |G| - 1 leaves 0.03-0.06.
 SAG_LIMIT = 0.1
-#: :func:`sampled_gains` designs for half of it; the tanh(z1) term's scale stays above S0_MIN
-#: [rad] or [m], and K0 + K1 within K_SHARE of the effort (the rest is the network's budget).
-DESIGN_SAG, S0_MIN, K_SHARE = 0.05, 0.005, 0.75
+#: A sampled run warns where the sag exceeds SAG_WARN [rad] or [m]: twice the 2e-2 a run is judged
+#: by over [10, 20] s (the measured |z1| there is 0.25 to 0.7 times the sag).
+SAG_WARN = 0.04
+#: :func:`sampled_gains` designs for DESIGN_SAG: the feedback's sag is about twice the largest
+#: |z1| over [10, 20] s of a learning run (0.25-0.7 times it on fourteen arms at 1 kHz), so a
+#: design at 0.03 tracks within about 2e-2 while the network learns. The tanh(z1) term's scale
+#: stays above S0_MIN [rad] or [m], and K0 + K1 within K_SHARE of the effort (the rest is the
+#: network's budget).
+DESIGN_SAG, S0_MIN, K_SHARE = 0.03, 0.005, 0.75
 #: :func:`sampled_gains`: the sampled observer's rho is tried at the control period and this many
 #: steps of 25 % above it.
 RHO_STEPS = 12
@@ -498,7 +511,7 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
     ``K0 = min(1, K1 K / 2)`` (the tanh(z1) term never more than doubles the loop's stiffness:
     the paper's 1 on any joint heavy enough), until the linearised loop passes the rule with
     twice its margins on the inertia the loop meets (:func:`seen_inertia`). A joint whose gains
-    then let the arm sag more than SAG_LIMIT under its gravity (:func:`sag`) is too light for the
+    then let the arm sag more than SAG_WARN under its gravity (:func:`sag`) is too light for the
     rate: it is listed in ``too_light`` with the lowest rate at which it is not."""
     n = plant.n
     effort = np.asarray(plant.effort_limit, dtype=float)
@@ -547,27 +560,33 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
             if scale < 1e-6:
                 return k0i, 1.0, k1i, ki, None, True, False
             scale *= SCALE_STEP
-        if sag(k0i, k1i, ki, g[i]) <= SAG_LIMIT:
+        e0 = sag(k0i, k1i, ki, g[i])
+        if e0 <= DESIGN_SAG:
             return k0i, 1.0, k1i, ki, r, scale < 1.0, True
-        # K1 is too small to hold gravity: the tanh(z1 / s0) term holds it, with a scale as small
-        # as the loop allows (its stiffness K0 / s0 is what the loop meets), down to DESIGN_SAG
+        # K1 (a damping gain the rate keeps small, or its share of the effort) holds gravity only
+        # e0 off the reference: the tanh(z1 / s0) term holds the rest, K0 what K1's term leaves at
+        # DESIGN_SAG, with a scale as small as the loop allows (its stiffness K0 / s0 is what the
+        # loop meets), down to DESIGN_SAG
+        plain = (k0i, 1.0, k1i, ki, r, scale < 1.0, e0 <= SAG_WARN)
         cap = K_SHARE * effort[i] - k1i if has_effort[i] else np.inf
-        k0h = min(max(k0i, HOLD_MARGIN * g[i] - k1i), cap)
+        held = k1i * np.tanh(ki * _a_over_k(DESIGN_SAG))
+        k0h = min(max(k0i, HOLD_MARGIN * g[i] - held), cap)
         if not k0h > 0.0:
-            return k0i, 1.0, k1i, ki, r, True, False
+            return plain
         found: tuple | None = None
+        best = e0
         s0 = 1.0
         while s0 >= S0_MIN:
             r2 = fits(lp, i, k0h, k1i, ki, s0)
             if r2 is False:
                 break
             e = sag(k0h, k1i, ki, g[i], s0)
-            if e <= SAG_LIMIT:
-                found = (k0h, s0, k1i, ki, r2, True, True)
+            if e <= SAG_WARN and e < best:
+                found, best = (k0h, s0, k1i, ki, r2, True, True), e
             if e <= DESIGN_SAG:
                 break
             s0 *= SCALE_STEP
-        return found if found is not None else (k0i, 1.0, k1i, ki, r, True, False)
+        return found if found is not None else plain
 
     w = CHOSEN_DT_RATIO / loop.dt
     limited = [
@@ -608,10 +627,54 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
                 k0[j] = min(1.0, 0.5 * k1[j] * k[j])
             limited[j] = "coupled loop"
     for i, name in enumerate(plant.joint_names):
-        if name not in too_light and sag(k0[i], k1[i], k[i], g[i], s0[i]) > SAG_LIMIT:
+        if name not in too_light and sag(k0[i], k1[i], k[i], g[i], s0[i]) > SAG_WARN:
             too_light[name] = float("nan")  # what the coupled loop allows cannot hold it
             limited[i] = "too light"
     return RuleGains(k, k1, limited, k0, too_light, s0, None if loop.velocity != "observer" else rhos)
+
+
+#: :func:`sampled_feedback` drops a joint's k_f to 0 once it is below this share of its K1.
+KF_FLOOR = 0.05
+
+
+def sampled_feedback(
+    along: AlongReference, loop: SampledLoop, k0, s0, k1, k, half, rate: float, lambda1: float | None, rho=None
+) -> np.ndarray:
+    """The tracking design's feedback gains k_f [N m s/rad] or [N s/m] for a sampled loop: per
+    joint, the z2 loop's gain K1 + k_f starts at ``rate`` [1/s] times the joint's lightest M_ii
+    (the continuous rule's) and is scaled down by SCALE_STEP at a time until the linearised
+    sampled loop passes the rule with twice its margins on the inertia it meets; then the joints
+    that take part in a coupled mode that breaks it have their k_f scaled down the same way.
+    k_f adds to K1 in the loop's linear gain (damping K1 + k_f, stiffness K0 / s0 + (K1 + k_f) K
+    / 2): it is the share of the loop's gain the rate leaves beyond K1, 0 where the rate already
+    keeps K1 small. ``half``: each joint's half-range [N m] or [N]; ``rho``: the observer's, per
+    joint (None without one)."""
+    n = len(k1)
+    k0, s0, k1, k = (np.asarray(v, dtype=float).reshape(-1) for v in (k0, s0, k1, k))
+    half = np.asarray(half, dtype=float)
+    lam = 2.0 if lambda1 is None else float(lambda1)
+    m_seen = seen_inertia(along)
+    kf = np.zeros(n)
+    for i in range(n):
+        r = None if rho is None else _entry(rho, i)
+        total = rate * float(along.m_min[i])
+        while total > k1[i] * (1.0 + KF_FLOOR):
+            a = joint_loop(loop, float(m_seen[i]), float(k0[i]), total, float(k[i]), lam, r, float(s0[i]))
+            if _passes(a, float(half[i]), DESIGN_ZETA, DESIGN_HF):
+                kf[i] = total - k1[i]
+                break
+            total *= SCALE_STEP
+    rho_all = None if rho is None else np.broadcast_to(np.asarray(rho, dtype=float), (n,))
+    for _ in range(COUPLED_ROUNDS):
+        if not np.any(kf > 0.0):
+            break
+        v = coupled_verdict(along, loop, k0, s0, k1 + kf, k, lam, rho_all, half, 2.0 * COUPLED_ZETA, DESIGN_HF)
+        blamed = v.blame & (kf > 0.0)
+        if not np.any(blamed):
+            break
+        kf[blamed] *= SCALE_STEP
+        kf[kf < KF_FLOOR * k1] = 0.0
+    return kf
 
 
 def _entry(v, i: int) -> float:
@@ -640,28 +703,37 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
         rho_i = None if rhos is None else float(rhos[i])
         k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i] + kf[i]), float(g.K[i]), float(g.z1_scale[i])
         e = sag(k0, k1, k, float(along.g_max[i]), s0) if learns else 0.0
-        if e > SAG_LIMIT:
+        if e > SAG_WARN:
+            gi = float(along.g_max[i])
             lo, hi = k1, max(2.0 * k1, 1.0)
-            while sag(k0, hi, k, float(along.g_max[i]), s0) > SAG_LIMIT:
+            while sag(k0, hi, k, gi, s0) > SAG_WARN:
                 hi *= 2.0
             for _ in range(50):
                 mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if sag(k0, mid, k, float(along.g_max[i]), s0) > SAG_LIMIT else (lo, mid)
+                lo, hi = (mid, hi) if sag(k0, mid, k, gi, s0) > SAG_WARN else (lo, mid)
             sagged = (
                 "cannot hold it at all" if not np.isfinite(e) else f"holds it only {e:.3g} {plant.joint_units[i]} off"
             )
+            then = (
+                "so the arm sags far off its reference at first"
+                if e > SAG_LIMIT
+                else f"so |z1| stays above about {SAG_WARN / 2:g} {plant.joint_units[i]} for the first tens of seconds"
+            )
+            with_kf = " + k_f" if kf[i] > 0.0 else ""
             out.append(
                 RateViolation(
                     name,
                     i,
                     "sag",
                     e,
-                    SAG_LIMIT,
+                    SAG_WARN,
                     (
-                        f"joint {name!r}: its feedback (K0 = {k0:.3g}, K1 = {k1:.3g} {force[i]}, K = {k:.3g} /s) "
-                        f"{sagged} the reference against the gravity along it ({along.g_max[i]:.3g} {force[i]}) "
-                        f"until the network has learned it (more than {SAG_LIMIT:g}); controller.K1[{i}] >= "
-                        f"{hi:.3g}, if the sampled loop allows it, would satisfy it"
+                        f"joint {name!r}: its feedback (K0 = {k0:.3g}, z1_scale = {s0:.3g}, K1{with_kf} = {k1:.3g} "
+                        f"{force[i]}, K = {k:.3g} /s) {sagged} the reference against the gravity along it "
+                        f"({gi:.3g} {force[i]}) until the network has learned it (more than {SAG_WARN:g}), {then}; "
+                        f"controller.K1[{i}] >= {hi - (k1 - float(g.K1[i])):.3g} if the sampled loop allows it, or a "
+                        f"larger controller.K0[{i}] with a smaller controller.z1_scale[{i}] (armbound init --mode "
+                        f"sampled designs them), would satisfy it"
                     ),
                 )
             )
