@@ -203,6 +203,31 @@ def _square(plant, frame: str, q: np.ndarray, amp: np.ndarray, side: float) -> n
 SAMPLED_NOISE_Q, SAMPLED_QUANTUM = 1e-4, 4.79e-5
 
 
+#: init looks for the lowest rate at which the coupled loop holds every joint among the control
+#: rate times COUPLED_RATE_STEP^j, j = 1 ... COUPLED_RATE_STEPS (by bisection).
+COUPLED_RATE_STEP, COUPLED_RATE_STEPS = 1.25, 10
+
+
+def _coupled_rate(setup, run_s: float, rate: float, lam, loop) -> float:
+    """The lowest rate [Hz] of ``rate`` times COUPLED_RATE_STEP^j at which the sampled rule's
+    gains hold every joint (:func:`armbound.sim.rates.rule_gains` names no joint too light),
+    inf if none up to COUPLED_RATE_STEPS steps; the gains' design is assumed to get no worse as
+    the rate rises (a bisection)."""
+    from ..sim.rates import rule_gains
+
+    def holds(j: int) -> bool:
+        r = rate * COUPLED_RATE_STEP**j
+        return not rule_gains(setup.plant, setup.controller.reference, run_s, r, lam, None, loop.at_rate(r)).too_light
+
+    lo, hi = 0, COUPLED_RATE_STEPS  # lo fails (the rate asked), hi is tried first
+    if not holds(hi):
+        return float("inf")
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+    return rate * COUPLED_RATE_STEP**hi
+
+
 def gains_file(
     target: str,
     controller: str = "state_feedback",
@@ -450,14 +475,23 @@ def _gains_file(
     rate = control_rate if sampled else None
     rule = rule_gains(setup.plant, setup.controller.reference, run_s, rate, lam, None, loop)
     if rule.too_light:
+        assert loop is not None and rate is not None
+        coupled = float("nan")
+        if any(np.isnan(r) for r in rule.too_light.values()):
+            coupled = _coupled_rate(setup, run_s, rate, lam, loop)
 
         def why(r: float) -> str:
             if np.isnan(r):
-                return "the coupled loop keeps its K1 too small; try a faster rate"
+                held = (
+                    f"it would hold at {coupled:.4g} Hz"
+                    if np.isfinite(coupled)
+                    else f"at no rate up to {rate * COUPLED_RATE_STEP**COUPLED_RATE_STEPS:.4g} Hz"
+                )
+                return f"the coupled loop keeps its K1 too small; {held}"
             return f"it would hold at {r:.4g} Hz" if np.isfinite(r) else "at no rate up to 100 kHz"
 
         worst = ", ".join(f"{j!r} ({why(r)})" for j, r in rule.too_light.items())
-        lowest = max((r for r in rule.too_light.values() if not np.isnan(r)), default=float("inf"))
+        lowest = max((coupled if np.isnan(r) else r for r in rule.too_light.values()), default=float("inf"))
         raise StarterError(
             f"{target}: at {control_rate:g} Hz no gain satisfies the rate rule and holds the arm against gravity "
             f"on joint {worst}: the joint is too light for that rate"

@@ -487,11 +487,13 @@ def sag(k0: float, k1: float, k: float, g: float, s0: float = 1.0) -> float:
     return hi
 
 
-#: The largest sag [rad] or [m] (:func:`sag`) a sampled learning loop may have against the
-#: gravity along its reference: the continuous gain rule's K1 >= 1.25 max |G| - 1 leaves 0.03-0.06.
+#: Above this sag [rad] or [m] (:func:`sag`) a sampled learning loop's warning says the arm sags
+#: far off its reference at first (the continuous gain rule's K1 >= 1.25 max |G| - 1 leaves
+#: 0.03-0.06).
 SAG_LIMIT = 0.1
 #: A sampled run warns where the sag exceeds SAG_WARN [rad] or [m]: twice the 2e-2 a run is judged
-#: by over [10, 20] s (the measured |z1| there is 0.25 to 0.7 times the sag).
+#: by over [10, 20] s (the measured |z1| there is 0.25 to 0.7 times the sag on fourteen arms at
+#: 1 kHz, in all but one run: docs/method.md).
 SAG_WARN = 0.04
 #: :func:`sampled_gains` designs for DESIGN_SAG: the feedback's sag is about twice the largest
 #: |z1| over [10, 20] s of a learning run (0.25-0.7 times it on fourteen arms at 1 kHz), so a
