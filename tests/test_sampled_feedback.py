@@ -16,7 +16,6 @@ LOOP = SampledLoop(1e-3, 1, "difference", 2e-3, float(np.hypot(1e-4, 4.79e-5 / n
 
 def _along(m: np.ndarray, g: np.ndarray) -> AlongReference:
     """A reference along which M is constant and diagonal (joints that do not couple)."""
-    n = m.size
     minv = np.repeat(np.diag(1.0 / m)[None], 3, axis=0)
     return AlongReference(m.copy(), m.copy(), m.copy(), g, minv)
 
