@@ -628,10 +628,37 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
             if s0[j] == 1.0:
                 k0[j] = min(1.0, 0.5 * k1[j] * k[j])
             limited[j] = "coupled loop"
+    # a joint whose K1 the coupled loop kept too small to hold gravity: the tanh(z1 / s0) term
+    # holds it, as for one joint, with a scale as small as the coupled loop allows
     for i, name in enumerate(plant.joint_names):
-        if name not in too_light and sag(k0[i], k1[i], k[i], g[i], s0[i]) > SAG_WARN:
-            too_light[name] = float("nan")  # what the coupled loop allows cannot hold it
-            limited[i] = "too light"
+        if name in too_light or sag(k0[i], k1[i], k[i], g[i], s0[i]) <= SAG_WARN:
+            continue
+        cap = K_SHARE * effort[i] - k1[i] if has_effort[i] else np.inf
+        held = k1[i] * np.tanh(k[i] * _a_over_k(DESIGN_SAG))
+        k0h = min(max(k0[i], HOLD_MARGIN * g[i] - held), cap)
+        best = None
+        if k0h > 0.0:
+            trial_k0, trial_s0 = k0.copy(), s0.copy()
+            trial_k0[i] = k0h
+            sc = s0[i]
+            while sc >= S0_MIN:
+                trial_s0[i] = sc
+                v = coupled_verdict(
+                    along, loop, trial_k0, trial_s0, k1, k, lam, rho_all, span, 2.0 * COUPLED_ZETA, DESIGN_HF
+                )
+                if not v.passes():
+                    break
+                e = sag(k0h, k1[i], k[i], g[i], sc)
+                if e <= SAG_WARN:
+                    best = sc
+                if e <= DESIGN_SAG:
+                    break
+                sc *= SCALE_STEP
+        if best is not None:
+            k0[i], s0[i] = k0h, best
+            continue
+        too_light[name] = float("nan")  # what the coupled loop allows cannot hold it
+        limited[i] = "too light"
     return RuleGains(k, k1, limited, k0, too_light, s0, None if loop.velocity != "observer" else rhos)
 
 
