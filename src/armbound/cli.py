@@ -126,6 +126,19 @@ def get_argument_parser() -> argparse.ArgumentParser:
         "(the simulation is faster than real time, so the replay follows the finished run); "
         "one FILE only",
     )
+    run.add_argument(
+        "--live",
+        action="store_true",
+        help="watch the run in the browser while it integrates (meshcat): prints the URL to open; the run "
+        "does not wait for a page, and after it the final pose stays served until Ctrl-C; one FILE only",
+    )
+    run.add_argument(
+        "--live-speed",
+        type=float,
+        metavar="X",
+        help="with --live: while a page is open, hold the run to X times real time (default 1: real time; "
+        "inf: as fast as it goes); with no page open it always runs as fast as it goes",
+    )
     _viewer_options(run)
     cmp = sub.add_parser(
         "compare",
@@ -336,7 +349,8 @@ def _viewer_options(p: argparse.ArgumentParser) -> None:
         type=float,
         default=30.0,
         metavar="N",
-        help="frames of the replay per second of simulated time (default 30; fewer make a smaller motion.html)",
+        help="frames of the replay (and of the live view) per second of simulated time (default 30; fewer "
+        "make a smaller motion.html)",
     )
 
 
@@ -481,7 +495,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.view and args.no_motion:
         raise InputError("--view and --no-motion: the replay needs the motion; drop one of them")
     _check_viewer_options(args)
-    setups = [load(f, meshes_required=not args.no_motion) for f in files]  # validate every file before running any
+    _check_live_options(args, len(files))
+    # validate every file before running any
+    setups = [load(f, meshes_required=not args.no_motion or args.live) for f in files]
     from .sim.simulation import check_budget
 
     for setup in setups:
@@ -489,10 +505,64 @@ def _run(args: argparse.Namespace) -> int:
         for w in setup.plant.warnings:
             print(f"armbound: warning: {w}", file=sys.stderr)
         _check_rates(setup, args.strict)
-    folders = _folders(args, setups)
-    if len(setups) == 1:
-        return _run_one(setups[0], folders[0], args)
-    return _run_parallel(files, setups, folders, args)
+    live = _start_live(setups[0], args) if args.live else None  # a busy port before any folder is made
+    try:
+        folders = _folders(args, setups)
+        if len(setups) == 1:
+            return _run_one(setups[0], folders[0], args, live)
+        return _run_parallel(files, setups, folders, args)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _check_live_options(args, n_files: int) -> None:
+    if not args.live:
+        if args.live_speed is not None:
+            raise InputError(f"--live-speed = {args.live_speed!r}: paces the live view; add --live")
+        return
+    if n_files > 1:
+        raise InputError(f"--live: shows one run, got {n_files} files")
+    if args.view:
+        raise InputError("--live and --view: the live view keeps the final pose, the replay follows the run; drop one")
+    if args.speed != 1.0:
+        raise InputError(f"--speed = {args.speed!r}: the replay's speed (--view); the live view's is --live-speed")
+    if args.live_speed is not None and not args.live_speed > 0:
+        raise InputError(f"--live-speed = {args.live_speed!r}: must be > 0 (1: real time, inf: as fast as it goes)")
+
+
+def _start_live(setup, args):
+    """The live view of ``setup``'s run (:mod:`armbound.viz.live`), serving; its URL printed."""
+    from .viz import live
+
+    plant = setup.plant
+    where = setup.source if setup.source is not None else setup.name
+    if not plant.urdf_path:
+        raise InputError(f"--live: {where}: the robot was not loaded from a URDF, so there is nothing to draw")
+    robot = {
+        "urdf": str(plant.urdf_path),
+        "package_dirs": list(plant.package_dirs),
+        "locked_joints": list(plant.locked_joints),
+    }
+    duration = args.duration if args.duration is not None else setup.simulation.duration
+    c = setup.controller
+    scene = live.LiveScene(
+        robot,
+        lambda t: c.reference(t).q,
+        duration,
+        setup.q0,
+        c.torque_lower,
+        c.torque_upper,
+        ghost=not args.no_ghost,
+        fps=args.fps,
+        name=setup.name,
+    )
+    view = live.LiveView(
+        scene, args.host, args.port, fps=args.fps, speed=1.0 if args.live_speed is None else args.live_speed
+    )
+    url = view.start()
+    print(f"viewer: open {url} in a browser to watch the run live (the run does not wait for a page)", flush=True)
+    return view
 
 
 def _run_parallel(files, setups, folders, args) -> int:
@@ -573,8 +643,10 @@ def _simulate_and_save(
     motion: bool = True,
     phases=None,
     fps: float | None = None,
+    samples=None,
 ):
     """Simulate, compute the metrics and write the run folder; returns (result, metrics).
+    ``samples``: :func:`armbound.sim.simulation.simulate`'s (the live view).
     ``figures``: False, the figures' file format (True: png), or a
     :class:`armbound.viz.plots.Style` (its format, joints and paper style). ``phases``: the
     :class:`armbound.io.timing.Phases` that times (and announces) each phase."""
@@ -597,7 +669,7 @@ def _simulate_and_save(
         _IN_RUN[0] = True
         try:
             with phases("simulate"):
-                result = simulate(setup, duration=duration, progress=progress)
+                result = simulate(setup, duration=duration, progress=progress, samples=samples)
         finally:
             _IN_RUN[0] = False
         with phases("write"):
@@ -993,7 +1065,7 @@ def _inputs(setups) -> list[Path]:
     ]
 
 
-def _run_one(setup, folder: Path, args) -> int:
+def _run_one(setup, folder: Path, args, live=None) -> int:
     from tqdm import tqdm
 
     from .io.timing import Phases, stderr_line
@@ -1029,9 +1101,13 @@ def _run_one(setup, folder: Path, args) -> int:
             motion=not args.no_motion,
             phases=phases,
             fps=args.fps,
+            samples=None if live is None else live.samples,
         )
     finally:
         bar.close()
+    tr = result.trajectory
+    if live is not None and len(tr.t):
+        live.finish(tr.t[-1], tr.q[-1], tr.q_d[-1], tr.mu[-1])
     metrics["timings_s"] = {**metrics.get("timings_s", {}), "total": round(phases.total(), 3)}
     print(summary_table(metrics))
     folder = Path(metrics.get("saved_in", folder))  # where it was saved, after a full disk
@@ -1039,6 +1115,9 @@ def _run_one(setup, folder: Path, args) -> int:
     code = _status(result)
     if args.view and result.message != "interrupted":
         _view(folder, args)
+    if live is not None and result.message != "interrupted":
+        print(f"viewer: the run is over; {live.url} shows its final pose until Ctrl-C", flush=True)
+        live.wait()
     if code == _interrupt_status() and result.message == "interrupted":
         print("armbound: interrupted; partial results saved", file=sys.stderr)
     elif code == EXIT_INCOMPLETE:

@@ -305,10 +305,14 @@ def simulate(
     setup: Setup,
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
+    samples: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
 ) -> SimulationResult:
     """Integrate the closed loop of ``setup`` from 0 to ``duration`` [s] (default: the file's).
 
-    ``progress(t)`` is called after every accepted step. A failure of the integrator or a
+    ``progress(t)`` is called after every accepted step. ``samples(t, q, q_d, mu)``, when given,
+    is called at the same places with the samples recorded since its last call (read-only views
+    of the recording: times [s], ``q`` and ``q_d`` [rad] / [m], the torque [N m] / [N]; never a
+    state inside a step; the live view, :mod:`armbound.viz.live`). A failure of the integrator or a
     non-finite state stops the run; the samples up to there are kept and the result is marked
     incomplete. ``KeyboardInterrupt`` does the same, with ``message = "interrupted"``.
     """
@@ -338,6 +342,8 @@ def simulate(
         runner = _FastRun(loop, setup, t_end)
     else:
         runner = _ScipyRun(loop, y0)
+    if samples is not None:
+        progress = _with_samples(rec, progress, samples)
     try:
         complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
     except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
@@ -366,6 +372,25 @@ def simulate(
         setup.controller.torque_upper,
         runner.state(),
     )
+
+
+def _with_samples(rec: _Recorder, progress, samples) -> Callable[[float], None]:
+    """``progress``, followed by ``samples`` with the rows ``rec`` has recorded since."""
+    seen = [0]
+
+    def progress_and_samples(t: float) -> None:
+        if progress is not None:
+            progress(t)
+        k0, k = seen[0], rec.k
+        if k > k0:
+            seen[0] = k
+            a = rec.arrays
+            views = [v[k0:k] for v in (rec.t, a["q"], a["q_d"], a["mu"])]
+            for v in views:
+                v.flags.writeable = False
+            samples(*views)
+
+    return progress_and_samples
 
 
 class _CompileNotice:

@@ -380,9 +380,12 @@ def scene_commands(
     torque: bool = True,
     fps: float = FPS,
     repetitions: int = 1000,
+    animate: bool = True,
 ) -> list[tuple[str, str, bytes]]:
     """The meshcat commands that draw and animate ``motion`` (``speed``: playback rate, 1 = real
-    time). Returns ``(type, path, msgpack bytes)`` per command."""
+    time). Returns ``(type, path, msgpack bytes)`` per command. ``animate=False``: the scene
+    alone (the robot, its ghost, the path of ``motion.q_d``, the markers and the camera), for a
+    caller that places the robot itself (:mod:`armbound.viz.live`)."""
     meshcat = _import_meshcat()
     import meshcat.geometry as mg
     from meshcat.animation import Animation
@@ -435,7 +438,7 @@ def scene_commands(
             vis[f"torque/{model.names[j]}"].set_object(mg.Sphere(radius), mg.MeshLambertMaterial(color=0x00FF00))
 
     anim = Animation(default_framerate=fps * speed)
-    for k, i in enumerate(frames):
+    for k, i in enumerate(frames if animate else []):
         with anim.at_frame(vis, k) as frame:
             for layer, (viz, geom, gdata, qs) in enumerate(drawn):
                 pin.forwardKinematics(model, data, qs[i])
@@ -451,7 +454,8 @@ def scene_commands(
                     node.set_transform(data.oMi[j].homogeneous)
                     ratio = abs(motion.mu[i, j - 1]) / bound[j - 1] if bound[j - 1] > 0 else 0.0
                     node["<object>"].set_property("material.color", "color", torque_color(ratio))
-    vis.set_animation(anim, play=True, repetitions=repetitions)
+    if animate:
+        vis.set_animation(anim, play=True, repetitions=repetitions)
     pin.framesForwardKinematics(model, data, motion.q[0])
     gdata = drawn[0][2]
     pin.updateGeometryPlacements(model, data, visual, gdata)
@@ -948,21 +952,21 @@ def _check_port(host: str, port: int) -> None:
             raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
 
 
-def _send(websocket, data: bytes) -> bool:
-    """Write one binary message to a page; False once the page has gone. A write that fails
-    later (the page closed while it was under way) is collected here, so that it prints no
-    "exception was never retrieved" traceback."""
+def _send(websocket, data: bytes):
+    """Write one binary message to a page: the write's future, or None once the page has gone.
+    A write that fails later (the page closed while it was under way) is collected here, so
+    that it prints no "exception was never retrieved" traceback."""
     from tornado.websocket import WebSocketClosedError
 
     conn = websocket.ws_connection
     if conn is None or conn.is_closing():
-        return False
+        return None
     try:
         future = websocket.write_message(data, binary=True)
     except WebSocketClosedError:
-        return False
+        return None
     future.add_done_callback(_collected)
-    return True
+    return future
 
 
 def _collected(future) -> None:
@@ -970,26 +974,37 @@ def _collected(future) -> None:
         future.exception()
 
 
-def serve(
-    commands: list[tuple[str, str, bytes]],
-    host: str = "127.0.0.1",
-    port: int | None = None,
-    on_ready: Callable[[str], None] | None = None,
-) -> None:
-    """Serve the scene with meshcat's server on ``host`` (default loopback only) until Ctrl-C.
+_BRIDGE: list = []
 
-    ``port``: the web port (default: the first free one from 7000). ``on_ready(url)`` is called
-    once the server listens. Raises :class:`ViewerError` when the port is taken.
-    """
+
+def bridge_class():
+    """meshcat's server (``ZMQWebSocketBridge``) as armbound runs it: the web server bound to
+    its host only, pages that leave (a tab closed or reloaded) dropped quietly, and an IPv6
+    host written as zmq reads it. Built once, on first use (meshcat's server is slow to import)."""
+    if _BRIDGE:
+        return _BRIDGE[0]
     _import_meshcat()
-    from meshcat.servers.tree import find_node, walk
-    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    from meshcat.servers.tree import walk
+    from meshcat.servers.zmqserver import WebSocketHandler, ZMQWebSocketBridge
+
+    class _Page(WebSocketHandler):
+        """A page's websocket, which comes and goes without a line on stderr (meshcat prints two)."""
+
+        def open(self):
+            self.bridge.websocket_pool.add(self)
+            self.bridge.send_scene(self)
+
+        def on_close(self):
+            self.bridge.websocket_pool.discard(self)
 
     class _Bridge(ZMQWebSocketBridge):
         """meshcat's bridge, with the web server bound to ``host`` only (meshcat binds all)."""
 
         def make_app(self):
             app = super().make_app()
+            for rule in app.wildcard_router.rules:
+                if rule.target is WebSocketHandler:
+                    rule.target = _Page
             listen, address = app.listen, self.host
 
             def bound_listen(p, **kw):
@@ -1028,11 +1043,24 @@ def serve(
             stream.on_recv(self.handle_zmq)
             return sock, stream, url
 
+    _BRIDGE.append(_Bridge)
+    return _Bridge
+
+
+def start(commands: list[tuple[str, str, bytes]], host: str = "127.0.0.1", port: int | None = None, kind=None):
+    """A meshcat server (``kind``, default :func:`bridge_class`) listening on ``host`` (default
+    loopback only) and ``port`` (default: the first free one from 7000), holding the scene of
+    ``commands``, on the current thread's event loop; it serves once that loop runs
+    (``bridge.run()``). Raises :class:`ViewerError` when it cannot listen, and warns on stderr
+    when ``host`` is not loopback."""
+    kind = bridge_class() if kind is None else kind
+    from meshcat.servers.tree import find_node
+
     check_host(host)  # before meshcat, which would try and report its ports one by one
     if port is not None:
         _check_port(host, port)  # before meshcat, whose server leaks its socket on failure
     try:
-        bridge = _Bridge(host=host, port=port)
+        bridge = kind(host=host, port=port)
     except OSError as exc:
         raise ViewerError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
     except Exception as exc:  # noqa: BLE001 - meshcat raises a plain Exception when no port is free
@@ -1040,23 +1068,40 @@ def serve(
     if ":" in host:  # an IPv6 address in a URL goes in brackets
         bridge.web_url = f"http://[{host}]:{bridge.fileserver_port}/static/"
     if not is_loopback(host):
-        print(
-            f"viewer: warning: --host {host} is not loopback: the web page ({bridge.web_url}) and meshcat's "
-            f"command port ({bridge.zmq_url}, which takes scene commands from anyone and has no "
-            "authentication) are open to the network",
-            file=sys.stderr,
-            flush=True,
+        opened = (
+            f"the web page ({bridge.web_url}) and meshcat's command port ({bridge.zmq_url}, which takes scene "
+            "commands from anyone and has no authentication) are"
+            if bridge.zmq_url is not None
+            else f"the web page ({bridge.web_url}) is"
         )
-    for kind, path, data in commands:
+        print(
+            f"viewer: warning: --host {host} is not loopback: {opened} open to the network", file=sys.stderr, flush=True
+        )
+    for kind_, path, data in commands:
         node = find_node(bridge.tree, [p for p in path.split("/") if p])
-        if kind == "set_object":
+        if kind_ == "set_object":
             node.object, node.properties = data, []
-        elif kind == "set_transform":
+        elif kind_ == "set_transform":
             node.transform = data
-        elif kind == "set_property":
+        elif kind_ == "set_property":
             node.properties.append(data)
-        elif kind == "set_animation":
+        elif kind_ == "set_animation":
             node.animation = data
+    return bridge
+
+
+def serve(
+    commands: list[tuple[str, str, bytes]],
+    host: str = "127.0.0.1",
+    port: int | None = None,
+    on_ready: Callable[[str], None] | None = None,
+) -> None:
+    """Serve the scene with meshcat's server on ``host`` (default loopback only) until Ctrl-C.
+
+    ``port``: the web port (default: the first free one from 7000). ``on_ready(url)`` is called
+    once the server listens. Raises :class:`ViewerError` when the port is taken.
+    """
+    bridge = start(commands, host, port)
     if on_ready is not None:
         on_ready(bridge.web_url)
     try:
