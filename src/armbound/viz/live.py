@@ -63,6 +63,7 @@ class LiveScene:
         fps: float = viewer.FPS,
         name: str = "armbound",
     ) -> None:
+        viewer._import_meshcat()  # first: it quiets meshcat's import of pyzmq's deprecated loop
         from pinocchio.visualize.meshcat_visualizer import applyScalingOnHomegeneousTransform
 
         self._scaled = applyScalingOnHomegeneousTransform

@@ -977,6 +977,10 @@ def _collected(future) -> None:
 _BRIDGE: list = []
 
 
+def _no_log(handler) -> None:
+    """Tornado's access log, silenced: a page's requests are not the user's business."""
+
+
 def bridge_class():
     """meshcat's server (``ZMQWebSocketBridge``) as armbound runs it: the web server bound to
     its host only, pages that leave (a tab closed or reloaded) dropped quietly, and an IPv6
@@ -1002,6 +1006,7 @@ def bridge_class():
 
         def make_app(self):
             app = super().make_app()
+            app.settings["log_function"] = _no_log  # no line per request (a 404 for favicon.ico)
             for rule in app.wildcard_router.rules:
                 if rule.target is WebSocketHandler:
                     rule.target = _Page
