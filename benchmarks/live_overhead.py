@@ -1,11 +1,12 @@
 """What the live view costs the integration when no page is open (docs/cli.md, "Watching a run
 live").
 
-For each gains file: the simulation (:func:`armbound.sim.simulation.simulate`) with and without
-the live view's ``samples`` callback, the live view's server listening on 127.0.0.1 with no page
-connected, A and B interleaved in one process after a warm-up of each, ``--repeats`` times.
-Reported: the median wall time of each [s] and the median of the per-pair ratios live / plain,
-and whether the two runs' time series are identical.
+For each gains file: the simulation (:func:`armbound.sim.simulation.simulate`) without the live
+view (plain), with its ``samples`` callback alone (no server), and with the live view as
+``--live`` runs it (its server listening on 127.0.0.1, no page connected), interleaved in one
+process (each first, second and third in turn) after a warm-up of each, ``--repeats`` times.
+Reported: the median wall time of each [s], the median of the per-repeat ratios to plain, and
+whether the runs' time series are identical.
 
     python benchmarks/live_overhead.py [FILE ...] [--duration S] [--repeats N] [--json FILE]
 """
@@ -37,38 +38,38 @@ def _view(setup, duration: float) -> live.LiveView:
 
 def measure(path: str, duration: float, repeats: int) -> dict:
     setup = load(ROOT / path if not Path(path).is_absolute() else path)
+    idle = _view(setup, duration)  # the callback alone: no server
     view = _view(setup, duration)
     view.start()
+    callbacks = {"plain": None, "callback": idle.samples, "live": view.samples}
     try:
-        simulate(setup, duration)  # warm-up: the kernels' cache
-        simulate(setup, duration, samples=view.samples)
-        plain, watched, ratios = [], [], []
+        for f in callbacks.values():  # warm-up: the kernels' cache
+            simulate(setup, duration, samples=f)
+        walls: dict[str, list[float]] = {k: [] for k in callbacks}
         same = True
+        names = list(callbacks)
         for k in range(repeats):
-            order = ("plain", "live") if k % 2 == 0 else ("live", "plain")
-            walls = {}
+            order = names[k % 3 :] + names[: k % 3]  # each first, second and third in turn
+            q = {}
             for which in order:
                 t0 = time.perf_counter()
-                r = simulate(setup, duration, samples=view.samples if which == "live" else None)
-                walls[which] = time.perf_counter() - t0
-                if which == "plain":
-                    q_plain = r.trajectory.q
-                else:
-                    q_live = r.trajectory.q
-            same = same and bool(np.array_equal(q_plain, q_live))
-            plain.append(walls["plain"])
-            watched.append(walls["live"])
-            ratios.append(walls["live"] / walls["plain"])
+                r = simulate(setup, duration, samples=callbacks[which])
+                walls[which].append(time.perf_counter() - t0)
+                q[which] = r.trajectory.q
+            same = same and all(np.array_equal(q["plain"], q[w]) for w in names)
     finally:
         view.close()
+    ratio = {w: [a / b for a, b in zip(walls[w], walls["plain"])] for w in ("callback", "live")}
     return {
         "file": path,
         "duration_s": duration,
         "repeats": repeats,
-        "plain_wall_s": statistics.median(plain),
-        "live_wall_s": statistics.median(watched),
-        "ratio_median": statistics.median(ratios),
-        "ratios": [round(x, 4) for x in ratios],
+        "plain_wall_s": statistics.median(walls["plain"]),
+        "callback_wall_s": statistics.median(walls["callback"]),
+        "live_wall_s": statistics.median(walls["live"]),
+        "callback_ratio_median": statistics.median(ratio["callback"]),
+        "ratio_median": statistics.median(ratio["live"]),
+        "ratios": [round(x, 4) for x in ratio["live"]],
         "identical_q": same,
     }
 
@@ -86,7 +87,8 @@ def main() -> None:
         rows.append(row)
         print(
             f"{f}: plain {row['plain_wall_s']:.3f} s, live (no page) {row['live_wall_s']:.3f} s, "
-            f"ratio {row['ratio_median']:.3f} (median of {args.repeats}: {row['ratios']}), "
+            f"ratio {row['ratio_median']:.3f} (median of {args.repeats}: {row['ratios']}); the callback "
+            f"alone (no server) {row['callback_wall_s']:.3f} s, ratio {row['callback_ratio_median']:.3f}; "
             f"identical q: {row['identical_q']}",
             flush=True,
         )

@@ -319,8 +319,8 @@ def _same_run(a: Path, b: Path) -> None:
 
 
 def _quiet(err: str) -> list[str]:
-    """The lines on stderr but the progress bar's."""
-    return [line for line in err.splitlines() if line.strip()]
+    """The lines on stderr, but numba's compile notice (printed by whichever run compiles first)."""
+    return [line for line in err.splitlines() if line.strip() and "compiling the numerical kernels" not in line]
 
 
 def test_pages_that_leave_mid_run_change_nothing(tmp_path):
@@ -365,6 +365,31 @@ def test_pages_that_leave_mid_run_change_nothing(tmp_path):
         frames = _frames(p.messages, first)
         assert _error(frames[-1], final) < TOL
     assert "".join(out + [rest]).count("viewer: open") == 1
+
+
+def test_ctrl_c_mid_run_saves_the_partial_run_and_stops_the_server(tmp_path):
+    """Ctrl-C while a page watches a run held to a fifth of real time: the partial run is saved
+    (status 130) and the server stops with it."""
+    port = _free_port()
+    out_dir = tmp_path / "run"
+    args = [str(PAPER["B"]), "--duration", "5", "--no-figures", "--no-motion", "--no-progress", "-o", str(out_dir)]
+    proc = _start_run([*args, "--live", "--live-speed", "0.2", "--port", str(port)], tmp_path)
+    out: list[str] = []
+    _read_until(proc, "viewer: open ", out)
+    page = _Page(port)
+    try:  # frames arrive: the run is under way
+        assert page.wait_for(lambda p: sum(m["type"] == "set_transform" for m in p.messages) > 200, timeout=120)
+    finally:
+        page.leave()
+        rest, err = _stop(proc)
+    assert proc.returncode == 130, err
+    assert "armbound: interrupted; partial results saved" in err and "Traceback" not in err, err
+    assert "viewer: the run is over" not in rest
+    metrics = json.loads((out_dir / "metrics.json").read_text())
+    assert metrics["complete"] is False and metrics["message"] == "interrupted"
+    assert 0 < metrics["simulated_until_s"] < 5.0
+    with socket.socket() as s:  # the server has gone with the process
+        assert s.connect_ex(("127.0.0.1", port)) != 0
 
 
 @pytest.mark.parametrize(

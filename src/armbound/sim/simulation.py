@@ -305,14 +305,15 @@ def simulate(
     setup: Setup,
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
-    samples: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+    samples: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float | None] | None = None,
 ) -> SimulationResult:
     """Integrate the closed loop of ``setup`` from 0 to ``duration`` [s] (default: the file's).
 
     ``progress(t)`` is called after every accepted step. ``samples(t, q, q_d, mu)``, when given,
     is called at the same places with the samples recorded since its last call (read-only views
     of the recording: times [s], ``q`` and ``q_d`` [rad] / [m], the torque [N m] / [N]; never a
-    state inside a step; the live view, :mod:`armbound.viz.live`). A failure of the integrator or a
+    state inside a step; the live view, :mod:`armbound.viz.live`); it returns the simulated time
+    [s] before which it has no use for a call (None: the next step). A failure of the integrator or a
     non-finite state stops the run; the samples up to there are kept and the result is marked
     incomplete. ``KeyboardInterrupt`` does the same, with ``message = "interrupted"``.
     """
@@ -375,20 +376,25 @@ def simulate(
 
 
 def _with_samples(rec: _Recorder, progress, samples) -> Callable[[float], None]:
-    """``progress``, followed by ``samples`` with the rows ``rec`` has recorded since."""
+    """``progress``, followed by ``samples`` with the rows ``rec`` has recorded since, once the
+    step reaches the time ``samples`` last asked for (a step costs a comparison until then)."""
     seen = [0]
+    due = [-math.inf]
+    columns = [rec.t, rec.arrays["q"], rec.arrays["q_d"], rec.arrays["mu"]]
 
     def progress_and_samples(t: float) -> None:
         if progress is not None:
             progress(t)
+        if t < due[0]:
+            return
         k0, k = seen[0], rec.k
         if k > k0:
             seen[0] = k
-            a = rec.arrays
-            views = [v[k0:k] for v in (rec.t, a["q"], a["q_d"], a["mu"])]
+            views = [v[k0:k] for v in columns]
             for v in views:
                 v.flags.writeable = False
-            samples(*views)
+            wanted = samples(*views)
+            due[0] = -math.inf if wanted is None else float(wanted)
 
     return progress_and_samples
 

@@ -8,7 +8,8 @@ the samples it has recorded, between steps (:func:`armbound.sim.simulation.simul
 ``samples``); the view keeps one per ``1 / fps`` of simulated time, and the server sends the
 newest of them to each page at most :data:`MAX_WALL_FPS` times per second of wall-clock time
 (a page still reading the previous frame skips to a newer one). With no page open the view only
-keeps the newest sample, so the integration runs as fast as without it; while a page is open,
+keeps the newest sample and its server does not wake, so the integration runs as fast as
+without it; while a page is open,
 the run is held to ``speed`` times real time (``inf``: as fast as it goes). A page that opens
 (or reloads) mid-run gets the whole scene at the current pose; a page that closes is dropped
 without a word. After the run the final pose stays served until Ctrl-C.
@@ -20,12 +21,16 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import ViewerError
 from . import viewer
+
+if TYPE_CHECKING:
+    from tornado.ioloop import PeriodicCallback
 
 #: The most frames a page is sent per second of wall-clock time [1/s].
 MAX_WALL_FPS = 60.0
@@ -148,6 +153,7 @@ def _live_bridge_class():
             live = self.live
             if live is not None:
                 live._update_tree()
+                live._ticking(True)
             future = None
             for node in walk(self.tree):
                 for data in [node.object, *node.properties, node.transform, node.animation]:
@@ -199,6 +205,7 @@ class LiveView:
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
+        self._ticks: PeriodicCallback | None = None
         self.bridge = None
 
     # the server's thread
@@ -231,7 +238,7 @@ class LiveView:
         bridge.live = self
         self.bridge = bridge
         self.url = bridge.web_url
-        PeriodicCallback(self._tick, 1000.0 / MAX_WALL_FPS).start()
+        self._ticks = PeriodicCallback(self._tick, 1000.0 / MAX_WALL_FPS)  # while a page is open
         self._ready.set()
         try:
             bridge.run()
@@ -262,10 +269,22 @@ class LiveView:
                 node.properties = [data]
         self._built = seq
 
+    def _ticking(self, on: bool) -> None:
+        """Start or stop :meth:`_tick` (on the server's thread): with no page open the server
+        does not wake up at all."""
+        ticks = self._ticks
+        if ticks is None or ticks.is_running() == on:
+            return
+        if on:
+            ticks.start()
+        else:
+            ticks.stop()
+
     def _tick(self) -> None:
         """Send the newest frame to each page that has not had it and has read the last one."""
         pages = self._pages()
         if not pages:
+            self._ticking(False)
             return
         self._update_tree()
         seq = self._built
@@ -290,15 +309,19 @@ class LiveView:
         bridge = self.bridge
         return bridge is not None and len(bridge.websocket_pool) > 0
 
-    def samples(self, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, mu: np.ndarray) -> None:
+    def samples(self, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, mu: np.ndarray) -> float | None:
         """The samples recorded since the last call (:func:`armbound.sim.simulation.simulate`):
         the newest becomes the frame when it reaches the next frame's time; then, while a page
-        is open, wait until the wall clock catches up with ``speed``."""
+        is open, wait until the wall clock catches up with ``speed``. Returns the simulated time
+        [s] of the next call it needs: the next frame's, or (paced, a page open) the next step's."""
         if t[-1] >= self._next:
             self._publish(float(t[-1]), q[-1], q_d[-1], mu[-1])
             self._next = (math.floor(t[-1] * self.fps + 1e-9) + 1.0) / self.fps
         if math.isfinite(self.speed):
             self._pace(float(t[-1]))
+            if self.watched():
+                return None
+        return self._next
 
     def finish(self, t: float, q: np.ndarray, q_d: np.ndarray, mu: np.ndarray) -> None:
         """The run's last sample: the pose the page keeps."""
