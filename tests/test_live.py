@@ -121,7 +121,7 @@ def _frames(messages: list[dict], first: str) -> list[dict]:
 
 class _Kinematics:
     """Pinocchio's forward kinematics of the URDF, built here (not by the viewer): each visual's
-    placement (its mesh scale applied) and each joint's, for a pose."""
+    placement and each joint's, for a pose (the page's meshes have their scale applied)."""
 
     def __init__(self, urdf: Path) -> None:
         self.model = pin.buildModelFromUrdf(str(urdf))
@@ -131,12 +131,7 @@ class _Kinematics:
     def visuals(self, q: np.ndarray) -> dict[str, np.ndarray]:
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateGeometryPlacements(self.model, self.data, self.visual, self.gdata)
-        out = {}
-        for g, M in zip(self.visual.geometryObjects, self.gdata.oMg):
-            T = M.homogeneous.copy()
-            T[:3, :3] = T[:3, :3] @ np.diag(np.asarray(g.meshScale, dtype=float))
-            out[g.name] = T
-        return out
+        return {g.name: M.homogeneous.copy() for g, M in zip(self.visual.geometryObjects, self.gdata.oMg)}
 
     def joints(self, q: np.ndarray) -> dict[str, np.ndarray]:
         pin.forwardKinematics(self.model, self.data, q)
@@ -461,9 +456,10 @@ def _final_pose_of_a_mesh_robot(tmp_path: Path, gains: Path, *extra: str) -> Non
     pin.updateGeometryPlacements(model, data, visual, gdata)
     frame = _frames(page.messages, first)[-1]
     for g, M in zip(visual.geometryObjects, gdata.oMg):
-        T = M.homogeneous.copy()
-        T[:3, :3] = T[:3, :3] @ np.diag(np.asarray(g.meshScale, dtype=float))
-        assert np.max(np.abs(frame[f"/meshcat/robot/visuals/{g.name}"] - T)) < TOL, g.name
+        assert np.max(np.abs(frame[f"/meshcat/robot/visuals/{g.name}"] - M.homogeneous)) < TOL, g.name
+    # each visual's triangles as the replay page draws them (at most MAX_FACES for the robot)
+    faces = [len(m["object"]["geometries"][0]["data"]["index"]["array"].data) // 12 for m in objects]
+    assert 0 < sum(faces[:n_visuals]) <= viewer.MAX_FACES
     if "--no-motion" in extra:
         assert not (out_dir / "motion.html").exists()
 

@@ -79,14 +79,23 @@ class LiveScene:
         q[0] = q0
         lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
         motion = viewer.Motion(t, q, q_d, np.zeros_like(q), lower, upper, robot, name)
-        # the path through each sample of q_d above: one frame per sample
-        self.commands = viewer.scene_commands(motion, ghost=ghost, fps=(len(t) - 1) / duration, animate=False)
         self.model, self.visual = viewer.robot_models(robot)
+        parts = viewer._parts(self.visual)
+        # the path through each sample of q_d above (one frame per sample), the markers, the
+        # camera; the robot and its ghost from the replay's simplified meshes when it has them
+        self.commands = viewer.scene_commands(
+            motion, ghost=ghost, fps=(len(t) - 1) / duration, animate=False, visuals=parts is None
+        )
+        if parts is not None:
+            self.commands = _visual_commands(self.visual, viewer.simplified(parts), ghost) + self.commands
         self.data = self.model.createData()
         self.gdata = pin.GeometryData(self.visual)
         self.layers = ["robot", "reference"] if ghost else ["robot"]
         self.names = [g.name for g in self.visual.geometryObjects]
-        self.scales = [np.asarray(g.meshScale, dtype=float) for g in self.visual.geometryObjects]
+        # meshcat's own meshes are scaled by their transform; the simplified ones have it applied
+        self.scales = [
+            np.asarray(g.meshScale, dtype=float) if parts is None else np.ones(3) for g in self.visual.geometryObjects
+        ]
         self.joints = [self.model.names[j] for j in range(1, self.model.njoints)]
         self.bound = np.maximum(np.abs(lower), np.abs(upper))
         self.commands += self.frame(q[0], q_d[0], np.zeros(len(q0)))  # the pose at the start
@@ -120,6 +129,53 @@ class LiveScene:
                 rgba = [*viewer.torque_color(ratio), 1.0]
                 put("set_property", f"/meshcat/torque/{name}/<object>", property="color", value=rgba)
         return out
+
+
+def _visual_commands(visual: pin.GeometryModel, parts: list, ghost: bool) -> list[tuple[str, str, bytes]]:
+    """meshcat's ``set_object`` of each visual of the robot (and of its ghost) as the replay page
+    draws them (:func:`armbound.viz.viewer.replay_scene`): its simplified triangles, its colours,
+    flat shading on both sides, no normals."""
+    import meshcat.geometry as mg
+    import umsgpack
+
+    out = []
+    for root in ("robot", "reference") if ghost else ("robot",):
+        for g, p in zip(visual.geometryObjects, parts):
+            path = f"/meshcat/{root}/visuals/{g.name}"
+            attrs = {"position": mg.pack_numpy_array(np.asarray(p.vertices, dtype=np.float32).T)}
+            if root == "reference":
+                rgb, opacity, vertex_colors = viewer.GHOST_RGBA[:3], viewer.GHOST_RGBA[3], False
+            else:
+                vertex_colors = p.colors is not None
+                rgb, opacity = ((1.0, 1.0, 1.0) if vertex_colors else p.rgb), p.opacity
+                if vertex_colors:
+                    attrs["color"] = mg.pack_numpy_array(np.asarray(p.colors, dtype=np.float32).T)
+            index = mg.pack_numpy_array(np.asarray(p.faces, dtype=np.uint32).T)
+            command = {
+                "type": "set_object",
+                "path": path,
+                "object": {
+                    "metadata": {"version": 4.5, "type": "Object"},
+                    "geometries": [
+                        {"uuid": f"{path}/g", "type": "BufferGeometry", "data": {"attributes": attrs, "index": index}}
+                    ],
+                    "materials": [
+                        {
+                            "uuid": f"{path}/m",
+                            "type": "MeshPhongMaterial",
+                            "color": viewer._hex(rgb),
+                            "vertexColors": vertex_colors,
+                            "transparent": opacity < 1.0,
+                            "opacity": float(opacity),
+                            "flatShading": True,
+                            "side": 2,
+                        }
+                    ],
+                    "object": {"uuid": f"{path}/o", "type": "Mesh", "geometry": f"{path}/g", "material": f"{path}/m"},
+                },
+            }
+            out.append(("set_object", path, umsgpack.packb(command)))
+    return out
 
 
 def _live_bridge_class():

@@ -381,11 +381,15 @@ def scene_commands(
     fps: float = FPS,
     repetitions: int = 1000,
     animate: bool = True,
+    visuals: bool = True,
 ) -> list[tuple[str, str, bytes]]:
     """The meshcat commands that draw and animate ``motion`` (``speed``: playback rate, 1 = real
     time). Returns ``(type, path, msgpack bytes)`` per command. ``animate=False``: the scene
     alone (the robot, its ghost, the path of ``motion.q_d``, the markers and the camera), for a
-    caller that places the robot itself (:mod:`armbound.viz.live`)."""
+    caller that places the robot itself (:mod:`armbound.viz.live`); ``visuals=False`` (with
+    ``animate=False``): without the robot and its ghost, for a caller that draws them itself."""
+    if animate and not visuals:
+        raise ValueError("an animation needs the visuals")
     meshcat = _import_meshcat()
     import meshcat.geometry as mg
     from meshcat.animation import Animation
@@ -407,7 +411,7 @@ def scene_commands(
         layers.append(("reference", ghost_visual, motion.q_d))
     drawn = []
     MeshcatVisualizer = _decoded_visualizer()
-    for root, geom, qs in layers:
+    for root, geom, qs in layers if visuals else []:
         viz = MeshcatVisualizer(model, visual_model=geom)
         viz.initViewer(viewer=vis)
         with warnings.catch_warnings():
@@ -457,7 +461,7 @@ def scene_commands(
     if animate:
         vis.set_animation(anim, play=True, repetitions=repetitions)
     pin.framesForwardKinematics(model, data, motion.q[0])
-    gdata = drawn[0][2]
+    gdata = drawn[0][2] if drawn else pin.GeometryData(visual)
     pin.updateGeometryPlacements(model, data, visual, gdata)
     seen = [data.oMf[k].translation for k in range(model.nframes)]
     seen += [gdata.oMg[k].translation for k in range(len(visual.geometryObjects))]
