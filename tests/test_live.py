@@ -265,6 +265,26 @@ def test_the_stream_is_the_recorded_run():
         assert np.array_equal(getattr(plain, k), getattr(tr, k)), k
 
 
+def test_live_on_all_interfaces_warns_of_the_page(capsys):
+    """--host 0.0.0.0: one warning names the page's port; the live view opens no meshcat command
+    port (the run draws in-process), so the warning names none."""
+    setup = load(PAPER["B"])
+    port = _free_port()
+    view = live.LiveView(_scene(setup, 0.5), host="0.0.0.0", port=port)
+    try:
+        assert view.start() == f"http://0.0.0.0:{port}/static/"
+        assert view.bridge.zmq_url is None
+    finally:
+        view.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"viewer: warning: --host 0.0.0.0 is not loopback: the web page (http://0.0.0.0:{port}/static/) "
+        "is open to the network"
+    ]
+    with socket.socket() as s:  # closed: the port is free again
+        s.bind(("127.0.0.1", port))
+
+
 def _start_run(args: list[str], cwd: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-c", "import sys; from armbound.cli import main; sys.exit(main())", "run", *args]
     return subprocess.Popen(
