@@ -2,11 +2,11 @@
 
     python benchmarks/bench_engine.py [--duration S] [--scenarios A B C UR5 Panda xArm7] [--json FILE]
 
-Scenarios (20 s each): the paper's IV-A (model-based), IV-B (state feedback, l = 4096) and IV-C
-(output feedback); the shipped UR5 and Panda files (the learning network, 600 and 700 centres);
-and the xArm7 (not shipped: light wrist links against K1 = 30 % of each effort and K = 10, the
-gains of a file copied from another arm; the default network; each joint its own frequency),
-built as in benchmarks/arms_rates.py.
+Scenarios (20 s each, whatever the file's duration): the paper's IV-A (model-based), IV-B (state
+feedback, l = 4096) and IV-C (output feedback); the shipped UR5 and Panda files (the learning
+network); and the xArm7 (not shipped: light wrist links against K1 = 30 % of each effort and
+K = 10, the gains of a file copied from another arm; the default network; each joint its own
+frequency), built as in benchmarks/arms_rates.py.
 
 For each it runs, on the same 0.01 s output grid:
 
@@ -15,9 +15,14 @@ For each it runs, on the same 0.01 s output grid:
 * rk45: armbound's compiled Dormand-Prince (engine = "fast"), at the file's tolerances;
 * implicit: armbound's RODAS4 (engine = "implicit"), at the file's tolerances, and at rtol 1e-4
   (atol 1e-6), the loosest tolerance docs/results.md quotes;
+* shipped: the file exactly as it ships (its engine, its ``simulation.accuracy`` and the
+  tolerances it maps to, its output_dt; the xArm7 at the default accuracy), compared on the
+  0.01 s grid (every k-th sample where output_dt = 0.01 / k);
 
 and reports wall time (armbound: the median of three runs, after a warm-up that compiles or
-loads the kernels), right-hand-side and Jacobian evaluations, steps and rejected steps, and
+loads the kernels; the rows of a scenario interleaved run by run, so that a change of the
+machine's load falls on all of them), right-hand-side and Jacobian evaluations, steps and
+rejected steps, and
 max |q - q_tight| where q_tight is the implicit engine's solution at rtol 1e-10, atol 1e-12 (the
 tests check it against the compiled RK45's at the same tolerances). IV-C is compared where
 |q3| >= 0.2 m: near q3 = 0 its loop chatters (docs/method.md, "Deviations from the paper"). The speed-up of a row
@@ -63,6 +68,10 @@ REPEATS = 3
 FILE_TOL = (1e-6, 1e-8)
 LOOSE_TOL = (1e-4, 1e-6)
 TIGHT_TOL = (1e-10, 1e-12)
+#: Where the rk45 row is left out: RK45's steps sit at its stability limit (the Panda file's
+#: tracking feedback: 363,136 steps for 20 s at rtol 1e-3, benchmarks/accuracy_map.py; the xArm7:
+#: 262,442), and the naive row, scipy's RK45, shows the same.
+RK45_SKIP = ("Panda", "xArm7")
 
 
 #: The xArm7's URDF efforts [N m]; its K1 is 30 % of them and K = 10, what a file copied from
@@ -79,25 +88,36 @@ def _xarm7_raw() -> dict:
     return raw
 
 
-def setup_of(key: str, engine: str, tol: tuple[float, float]):
-    """A fresh setup of scenario ``key`` with the engine and tolerances, on the compare grid."""
+def setup_of(key: str, engine: str | None, tol: tuple[float, float] | None):
+    """A fresh setup of scenario ``key`` with the engine and tolerances, on the compare grid;
+    ``engine = None``: the file as it ships (engine, accuracy, output_dt)."""
     if key in FILES:
         s = load(FILES[key])
     else:
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "xarm7.toml"
             s = build(validate_scenario(_xarm7_raw(), path), path)
-    s.simulation = s.simulation.model_copy(
-        update={"engine": engine, "rtol": tol[0], "atol": tol[1], "output_dt": COMPARE_DT}
-    )
+    if engine is not None and tol is not None:
+        s.simulation = s.simulation.model_copy(
+            update={"engine": engine, "rtol": tol[0], "atol": tol[1], "output_dt": COMPARE_DT}
+        )
     return s
 
 
-def _timed(key, engine, tol, duration, repeats=REPEATS):
-    simulate(setup_of(key, engine, tol), duration=0.05)  # compile or load the kernels
-    runs = [simulate(setup_of(key, engine, tol), duration=duration) for _ in range(repeats)]
-    walls = sorted(r.wall_time for r in runs)
-    return runs[0], walls[len(walls) // 2], walls
+def _timed_interleaved(key, cases, duration, repeats=REPEATS):
+    """Each case (engine, tol) run ``repeats`` times, the cases taking turns run by run: the
+    first run of each, the median wall time and every wall time."""
+    for engine, tol in cases:
+        simulate(setup_of(key, engine, tol), duration=0.05)  # compile or load the kernels
+    runs: list[list] = [[] for _ in cases]
+    for _ in range(repeats):
+        for i, (engine, tol) in enumerate(cases):
+            runs[i].append(simulate(setup_of(key, engine, tol), duration=duration))
+    out = []
+    for rs in runs:
+        walls = sorted(r.wall_time for r in rs)
+        out.append((rs[0], walls[len(walls) // 2], walls))
+    return out
 
 
 def bench_scenario(key: str, duration: float) -> dict:
@@ -108,18 +128,24 @@ def bench_scenario(key: str, duration: float) -> dict:
     def err(q):
         return float(np.abs(q - q_tight)[away].max()) if q.shape == q_tight.shape else float("nan")
 
+    def err_shipped(res):
+        tr = res.trajectory
+        k = round(COMPARE_DT / (tr.t[1] - tr.t[0]))
+        on_grid = np.allclose(tr.t[::k][: len(q_tight)], np.arange(len(q_tight)) * COMPARE_DT)
+        return err(tr.q[::k]) if on_grid else err(tr.q)
+
     rows = {}
-    for name, engine, tol in (
-        ("rk45", "fast", FILE_TOL),
-        ("implicit", "implicit", FILE_TOL),
-        ("implicit_loose", "implicit", LOOSE_TOL),
-    ):
-        res, wall, walls = _timed(key, engine, tol, duration)
+    names: tuple[str, ...] = ("rk45", "implicit", "implicit_loose", "shipped")
+    cases = [("fast", FILE_TOL), ("implicit", FILE_TOL), ("implicit", LOOSE_TOL), (None, None)]
+    if key in RK45_SKIP:
+        names, cases = names[1:], cases[1:]
+    for name, (res, wall, walls) in zip(names, _timed_interleaved(key, cases, duration)):
         st = res.stats
         rows[name] = {
-            "engine": engine,
-            "rtol": tol[0],
-            "atol": tol[1],
+            "engine": res.stats.engine,
+            "rtol": st.rtol,
+            "atol": st.atol,
+            "output_dt": float(res.trajectory.t[1] - res.trajectory.t[0]),
             "wall_s": wall,
             "wall_all_s": walls,
             "complete": res.complete,
@@ -127,8 +153,10 @@ def bench_scenario(key: str, duration: float) -> dict:
             "jacobian_calls": st.njev,
             "steps": st.steps,
             "rejected": st.rejected,
-            "max_dq_vs_tight": err(res.trajectory.q),
+            "max_dq_vs_tight": err_shipped(res) if name == "shipped" else err(res.trajectory.q),
         }
+    shipped = setup_of(key, None, None).simulation
+    rows["shipped"]["accuracy"] = shipped.accuracy
     tracemalloc.start()
     simulate(setup_of(key, "implicit", FILE_TOL), duration=duration)
     rows["implicit"]["peak_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
@@ -199,6 +227,14 @@ def _label(key: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated time per scenario [s]")
+    ap.add_argument(
+        "--duration-of",
+        nargs="+",
+        default=[],
+        metavar="KEY=S",
+        help="another simulated time for a scenario [s] (the naive code's RK45 sits at its stability limit on "
+        "the UR5 and Panda files: about 15 s of naive run per simulated second)",
+    )
     ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
     ap.add_argument("--json", type=Path, help="also write the results to this file")
     args = ap.parse_args(argv)
@@ -209,10 +245,13 @@ def main(argv=None) -> int:
         f"{'rej':>7}{'|q-q_tight|':>13}",
         flush=True,
     )
+    durations = {k: float(v) for k, v in (item.split("=") for item in args.duration_of)}
     for key in args.scenarios:
-        r = bench_scenario(key, args.duration)
+        r = bench_scenario(key, durations.get(key, args.duration))
         results.append(r)
-        for name in ("naive", "rk45", "implicit", "implicit_loose"):
+        for name in ("naive", "rk45", "implicit", "implicit_loose", "shipped"):
+            if name not in r["runs"]:
+                continue
             x = r["runs"][name]
             steps = "" if x["steps"] is None else str(x["steps"])
             rej = "" if x["rejected"] is None else str(x["rejected"])
@@ -228,7 +267,7 @@ def main(argv=None) -> int:
     for r in results:
         print(
             f"{_label(r['scenario'])}: implicit engine traced peak {r['runs']['implicit']['peak_traced_mb']:.1f} MB "
-            f"for {args.duration:g} s"
+            f"for {r['duration_s']:g} s"
         )
     step = bench_controller_step()
     for key, s in step.items():

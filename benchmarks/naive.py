@@ -41,6 +41,7 @@ def naive_rhs_factory(setup):
         sel, shift, scale, normalize = net.inputs, net.shift, net.scale, net.normalize
         gamma, vs = net.gamma, net.varsigma
         tanh_law = net.signal == "tanh"
+        kf = net.feedback
         ell = centres.shape[0]
     if kind == "output_feedback":
         lam, rho = c.observer.lambda1, c.observer.rho
@@ -78,13 +79,15 @@ def naive_rhs_factory(setup):
             if normalize:
                 phi = phi / phi.sum()
             psi = theta @ phi
+            if kf is not None:  # the feedback inside the bounded term (design = "tracking")
+                psi = psi - kf * z2
             b = np.where(psi >= 0, g.mu_plus, g.mu_minus)
             term = b * np.tanh(psi / b)
             dtheta = -gamma[:, None] * (np.outer(np.tanh(z2) if tanh_law else z2, phi) + vs * theta)
             dxc = dtheta.ravel()
             if kind == "output_feedback":
                 dxc = np.concatenate((dxc, pi2 / rho, (q - pi1 - lam * pi2) / rho))
-        tau = -np.tanh(z1) - g.K1 * np.tanh(z2) + term
+        tau = -g.K0 * np.tanh(z1 / g.z1_scale) - g.K1 * np.tanh(z2) + term
         ddq = pin.aba(model, data, q, dq, tau)
         return np.concatenate((dq, ddq, dxc))
 

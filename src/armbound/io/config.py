@@ -220,6 +220,24 @@ class ObserverSection(_Section):
     pi2: Vec | None = None
 
 
+#: [rad] The accuracy a run keeps when its file gives neither accuracy nor rtol and atol.
+DEFAULT_ACCURACY = 1e-5
+#: [1/rad] rtol per radian of accuracy, per engine (a sampled run's plant integration and the
+#: scipy engine take the explicit engine's): measured by benchmarks/accuracy_map.py so that every
+#: scenario it runs stays within its accuracy with margin (docs/method.md, "Integration engines").
+RTOL_PER_ACCURACY = {"implicit": 3.0, "fast": 0.1, "scipy": 0.1}
+#: atol / rtol.
+ATOL_PER_RTOL = 1e-2
+#: [rad] The loosest accuracy: beyond it the rule's rtol leaves the range it was measured in.
+MAX_ACCURACY = 1e-3
+
+
+def tolerances(accuracy: float, engine: str = "implicit", mode: str = "continuous") -> tuple[float, float]:
+    """The engine's (rtol, atol) for an accuracy [rad] or [m]: the measured rule."""
+    rtol = accuracy * RTOL_PER_ACCURACY["fast" if mode == "sampled" else engine]
+    return rtol, rtol * ATOL_PER_RTOL
+
+
 class SimulationSection(_Section):
     duration: Annotated[float, Field(gt=0, le=1e5)]
     """[s]"""
@@ -230,8 +248,17 @@ class SimulationSection(_Section):
     between samples with Dormand-Prince."""
     method: Literal["RK45", "DOP853", "RK23"] = "RK45"
     """scipy's method (engine = "scipy"); the fast engine is RK45."""
-    rtol: Annotated[float, Field(gt=0, lt=1)] = 1e-6
-    atol: Annotated[float, Field(gt=0, lt=1)] = 1e-8
+    accuracy: Annotated[float, Field(gt=0, le=MAX_ACCURACY)] | None = None
+    """[rad] or [m]: the largest |q - q_exact| the run should stay within, q_exact the exact
+    solution of the same loop; the engine's tolerances follow from it, rtol = accuracy x
+    RTOL_PER_ACCURACY / 1 rad and atol = rtol x ATOL_PER_RTOL (docs/method.md, "Integration
+    engines", where the rule is measured). Absent: 1e-5, unless rtol and atol are given."""
+    rtol: Annotated[float, Field(gt=0, lt=1)] = tolerances(DEFAULT_ACCURACY)[0]
+    """The engine's relative tolerance, given together with atol instead of accuracy; absent:
+    from accuracy."""
+    atol: Annotated[float, Field(gt=0, lt=1)] = tolerances(DEFAULT_ACCURACY)[1]
+    """The engine's absolute tolerance, given together with rtol instead of accuracy; absent:
+    from accuracy."""
     output_dt: Annotated[float, Field(gt=0)] = 1e-3
     """Sampling period of the saved time series [s]; default 1 ms, and in sampled mode the whole
     number of control periods nearest to 1 ms (at least one)."""
@@ -264,6 +291,26 @@ class SimulationSection(_Section):
     """standard deviation of the noise added to measured q [rad] or [m], sampled mode only"""
     seed: Annotated[int, Field(ge=0)] = 0
     """seed of the measurement noise"""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tolerances_follow_the_accuracy(cls, data: Any) -> Any:
+        """Without rtol and atol, the tolerances follow from accuracy (default 1e-5) by the
+        engine's rule; with rtol or atol beside accuracy, validate_scenario reports the conflict
+        first. A bad accuracy, engine or mode is left to the field's own check."""
+        if isinstance(data, dict) and "rtol" not in data and "atol" not in data:
+            acc = data.get("accuracy", DEFAULT_ACCURACY)
+            engine, mode = data.get("engine", "implicit"), data.get("mode", "continuous")
+            if (
+                isinstance(acc, (int, float))
+                and not isinstance(acc, bool)
+                and 0 < acc <= MAX_ACCURACY
+                and engine in RTOL_PER_ACCURACY
+                and mode in ("continuous", "sampled")
+            ):
+                rtol, atol = tolerances(float(acc), engine, mode)
+                data = {**data, "rtol": rtol, "atol": atol}
+        return data
 
     @model_validator(mode="before")
     @classmethod
@@ -394,8 +441,33 @@ def read_toml_bytes(path: str | Path, what: str = "a TOML file", role: str = "ga
         raise ConfigError(path, None, f"TOML syntax error: {exc}") from None
 
 
+def _check_tolerance_keys(raw: dict, path: Path) -> None:
+    """simulation.accuracy sets rtol and atol: it stands alone, and rtol and atol go together."""
+    sim = raw.get("simulation") if isinstance(raw, dict) else None
+    if not isinstance(sim, dict):
+        return
+    given = [k for k in ("rtol", "atol") if k in sim]
+    if "accuracy" in sim and given:
+        raise ConfigError(
+            path,
+            "simulation.accuracy",
+            f"sets rtol and atol; give simulation.accuracy or simulation.rtol and simulation.atol, not both "
+            f"(simulation.{given[0]} = {sim[given[0]]!r} is given too)",
+            sim["accuracy"],
+        )
+    if len(given) == 1:
+        other = "atol" if given[0] == "rtol" else "rtol"
+        raise ConfigError(
+            path,
+            f"simulation.{given[0]}",
+            f"needs simulation.{other} beside it (or give simulation.accuracy [rad] instead of both)",
+            sim[given[0]],
+        )
+
+
 def validate_scenario(raw: dict, path: Path) -> Scenario:
     """Validate a gains-file table read from ``path`` (errors name it, the key and the value)."""
+    _check_tolerance_keys(raw, path)
     try:
         scenario = Scenario.model_validate(raw)
     except ValidationError as exc:
@@ -519,6 +591,14 @@ MIN_RTOL = 10 * float(np.finfo(float).eps)
 
 
 def _check_sections(s: Scenario, path: Path) -> None:
+    if s.simulation.rtol < MIN_RTOL and s.simulation.accuracy is not None:
+        raise ConfigError(
+            path,
+            "simulation.accuracy",
+            f"gives rtol = {s.simulation.rtol:.2g}, below what double precision resolves; at least "
+            f"{s.simulation.accuracy * MIN_RTOL / s.simulation.rtol:.2g}",
+            s.simulation.accuracy,
+        )
     if s.simulation.rtol < MIN_RTOL:
         raise ConfigError(
             path,

@@ -165,8 +165,10 @@ KEY_NOTES = {
     "observer.pi2": "pi2(0) (default zeros).",
     "simulation.engine": "See [method.md](method.md#integration-engines).",
     "simulation.method": 'An error with `engine = "implicit"`; the fast engine is RK45 only.',
-    "simulation.rtol": "The integrator's relative tolerance; at least 2.2e-15, 10 machine epsilons.",
-    "simulation.atol": "The integrator's absolute tolerance.",
+    "simulation.accuracy": "Giving it with `rtol` or `atol` is an error. The shipped files and `armbound init` "
+    "give it; a sampled run's plant integration follows it too.",
+    "simulation.rtol": "At least 2.2e-15, 10 machine epsilons. Giving only one of `rtol` and `atol`, or either "
+    "with `accuracy`, is an error.",
     "simulation.max_step": "The largest integrator step (default unlimited).",
     "simulation.control_rate": "`output_dt` must be a whole number of control periods.",
     "simulation.seed": "The same seed gives the same run.",

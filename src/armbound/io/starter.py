@@ -35,6 +35,7 @@ import numpy as np
 import tomllib
 
 from ..errors import ArmboundError, StarterError
+from .config import DEFAULT_ACCURACY
 
 #: The reference's angular rate [rad/s], amplitude [rad] / [m] and margin to the limits [rad] / [m].
 OMEGA = 1.0
@@ -392,6 +393,7 @@ def _gains_file(
             "",
             "[simulation]",
             f"duration = {run_s:g}   # [s]; let the network learn for 120 s before judging it",
+            f"accuracy = {DEFAULT_ACCURACY:g}   # [rad] or [m]: max |q - q_exact|; sets the engine's rtol and atol",
         ]
         if sampled:
             lines += [
