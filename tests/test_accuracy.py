@@ -72,7 +72,7 @@ def test_rtol_and_atol_are_kept_as_given(tmp_path):
         ("atol = 1e-8", ["simulation.atol = 1e-08", "needs simulation.rtol"]),
         ("accuracy = 0.0", ["simulation.accuracy = 0.0", "greater than 0"]),
         ("accuracy = -1e-5", ["simulation.accuracy = -1e-05", "greater than 0"]),
-        ("accuracy = 0.5", ["simulation.accuracy = 0.5", "less than or equal to 0.01"]),
+        ("accuracy = 0.5", ["simulation.accuracy = 0.5", "less than or equal to 0.001"]),
         ("accuracy = 'fine'", ["simulation.accuracy = 'fine'", "number"]),
         ("accuracy = nan", ["simulation.accuracy", "finite"]),
         ("accuracy = 1e-16", ["simulation.accuracy = 1e-16", "below what double precision resolves"]),

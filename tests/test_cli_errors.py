@@ -133,12 +133,16 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     bad = (
         text.replace("K = [", "K = [-1.0, ", 1)
         .replace("[simulation]", "[simulation]\nspeed = 3", 1)
-        .replace("rtol = 1e-6", "rtol = -1.0")
+        .replace("accuracy = 1e-5", "accuracy = -1.0")
     )
     p = tmp_path / "schema.toml"
     p.write_text(bad)
     err = bad_input_lines(
-        ["run", str(p), "--no-progress"], capsys, "simulation.speed = 3: unknown key", "simulation.rtol", "controller.K"
+        ["run", str(p), "--no-progress"],
+        capsys,
+        "simulation.speed = 3: unknown key",
+        "simulation.accuracy",
+        "controller.K",
     )
     assert len(err) >= 3 and all(line.startswith(f"armbound: error: {p}: ") for line in err), err
     assert err[0].startswith(f"armbound: error: {p}: simulation.speed"), err  # unknown keys first

@@ -250,9 +250,10 @@ class SimulationSection(_Section):
     """scipy's method (engine = "scipy"); the fast engine is RK45."""
     accuracy: Annotated[float, Field(gt=0, le=MAX_ACCURACY)] | None = None
     """[rad] or [m]: the largest |q - q_exact| the run should stay within, q_exact the exact
-    solution of the same loop; the engine's tolerances follow from it, rtol = accuracy x
-    RTOL_PER_ACCURACY / 1 rad and atol = rtol x ATOL_PER_RTOL (docs/method.md, "Integration
-    engines", where the rule is measured). Absent: 1e-5, unless rtol and atol are given."""
+    solution of the same loop. The engine's tolerances follow from it by a measured rule
+    (docs/method.md, "Integration engines"): rtol = 3 x accuracy / (1 rad) for the implicit
+    engine, 0.1 x accuracy / (1 rad) for RK45 (fast, scipy and a sampled run's plant), and
+    atol = rtol / 100. Absent: 1e-5, unless rtol and atol are given."""
     rtol: Annotated[float, Field(gt=0, lt=1)] = tolerances(DEFAULT_ACCURACY)[0]
     """The engine's relative tolerance, given together with atol instead of accuracy; absent:
     from accuracy."""
