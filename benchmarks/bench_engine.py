@@ -249,6 +249,8 @@ def main(argv=None) -> int:
     for key in args.scenarios:
         r = bench_scenario(key, durations.get(key, args.duration))
         results.append(r)
+        if args.json:  # after each scenario, so that a stopped run keeps what it measured
+            args.json.write_text(json.dumps({"scenarios": results}, indent=2) + "\n")
         for name in ("naive", "rk45", "implicit", "implicit_loose", "shipped"):
             if name not in r["runs"]:
                 continue
