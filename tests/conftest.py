@@ -72,8 +72,16 @@ def as_in_a_terminal() -> None:
 
 
 def with_engine(setup, engine: str):
-    """``setup`` with ``simulation.engine`` set (``"implicit"``, ``"fast"`` or ``"scipy"``)."""
-    setup.simulation = setup.simulation.model_copy(update={"engine": engine})
+    """``setup`` with ``simulation.engine`` set (``"implicit"``, ``"fast"`` or ``"scipy"``), and
+    with the tolerances that engine's rule gives the file's ``simulation.accuracy`` (a file that
+    gives rtol and atol keeps them)."""
+    from armbound.io.config import tolerances
+
+    sim = setup.simulation
+    update: dict[str, object] = {"engine": engine}
+    if sim.accuracy is not None:
+        update["rtol"], update["atol"] = tolerances(sim.accuracy, engine, sim.mode)
+    setup.simulation = sim.model_copy(update=update)
     return setup
 
 

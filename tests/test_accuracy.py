@@ -35,7 +35,7 @@ def _file(tmp_path: Path, simulation: str, name: str = "acc.toml") -> Path:
 def test_default_is_the_accuracy_1e_5(tmp_path):
     """A file with neither accuracy nor rtol and atol runs at the map of 1e-5 rad."""
     s, _ = load_scenario(_file(tmp_path, ""))
-    assert s.simulation.accuracy is None
+    assert s.simulation.accuracy == config.DEFAULT_ACCURACY
     assert (s.simulation.rtol, s.simulation.atol) == pytest.approx(tolerances(1e-5, "implicit"), rel=1e-15)
 
 

@@ -170,10 +170,11 @@ def test_fast_engine_agrees_with_naive_reference(key, duration):
     around its first crossing of q3 = 0 (docs/method.md, "Deviations from the paper")."""
     setup = with_engine(load(PAPER[key]), "fast")
     res = simulate(setup, duration=duration)
-    t_eval = res.trajectory.t[::10]
+    k = round(0.01 / setup.simulation.output_dt)  # a 0.01 s grid
+    t_eval = res.trajectory.t[::k]
     q_naive, _, status = run_naive(load(PAPER[key]), duration, t_eval)
     assert status == 0 and res.complete
-    q = res.trajectory.q[::10]
+    q = res.trajectory.q[::k]
     mask = np.ones(len(q), bool) if key != "C" else (np.abs(q[:, 2]) >= 0.2) & (np.abs(q_naive[:, 2]) >= 0.2)
     assert mask.sum() > 50
     assert np.abs(q - q_naive)[mask].max() < 1e-5
@@ -182,9 +183,7 @@ def test_fast_engine_agrees_with_naive_reference(key, duration):
 def test_scipy_and_fast_engines_agree():
     """engine = 'fast' and engine = 'scipy' take the same Dormand-Prince steps on IV-B."""
     fast = simulate(with_engine(load(PAPER["B"]), "fast"), duration=1.0)
-    s = load(PAPER["B"])
-    s.simulation = s.simulation.model_copy(update={"engine": "scipy"})
-    ref = simulate(s, duration=1.0)
+    ref = simulate(with_engine(load(PAPER["B"]), "scipy"), duration=1.0)
     assert fast.stats.steps == ref.stats.steps
     np.testing.assert_allclose(fast.trajectory.q, ref.trajectory.q, atol=1e-9)
     np.testing.assert_allclose(fast.trajectory.theta_norm, ref.trajectory.theta_norm, rtol=1e-6, atol=1e-12)
@@ -214,7 +213,7 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
         pi0=(base.q0.copy(), np.zeros(2)),
     )
     fast = dataclasses.replace(with_engine(base, "fast"), controller=of)
-    slow = dataclasses.replace(base, controller=of, simulation=base.simulation.model_copy(update={"engine": "scipy"}))
+    slow = dataclasses.replace(with_engine(load(EXAMPLES / "double_pendulum.toml"), "scipy"), controller=of)
     a, b = simulate(fast, duration=1.0), simulate(slow, duration=1.0)
     assert a.complete and b.complete and abs(a.stats.steps - b.stats.steps) <= 0.05 * b.stats.steps
     np.testing.assert_allclose(a.trajectory.q, b.trajectory.q, atol=1e-6)

@@ -253,7 +253,8 @@ class SimulationSection(_Section):
     solution of the same loop. The engine's tolerances follow from it by a measured rule
     (docs/method.md, "Integration engines"): rtol = 3 x accuracy / (1 rad) for the implicit
     engine, 0.1 x accuracy / (1 rad) for RK45 (fast, scipy and a sampled run's plant), and
-    atol = rtol / 100. Absent: 1e-5, unless rtol and atol are given."""
+    atol = rtol / 100. Absent: 1e-5, unless rtol and atol are given (the validated section then
+    holds None: the tolerances are the file's own)."""
     rtol: Annotated[float, Field(gt=0, lt=1)] = tolerances(DEFAULT_ACCURACY)[0]
     """The engine's relative tolerance, given together with atol instead of accuracy; absent:
     from accuracy."""
@@ -310,7 +311,7 @@ class SimulationSection(_Section):
                 and mode in ("continuous", "sampled")
             ):
                 rtol, atol = tolerances(float(acc), engine, mode)
-                data = {**data, "rtol": rtol, "atol": atol}
+                data = {**data, "accuracy": acc, "rtol": rtol, "atol": atol}
         return data
 
     @model_validator(mode="before")
