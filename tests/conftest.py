@@ -1,5 +1,7 @@
-"""Shared fixtures and helpers: the bundled paper scenarios, the Hypothesis profiles, and the
-bad-input harness (:func:`bad_input`)."""
+"""Shared fixtures and helpers: the bundled paper scenarios, the Hypothesis profiles, the
+gains-file builder (:func:`gains_file`), the command line's argv (:func:`run_argv`), one run
+folder for the tests that read one (:func:`run_folder`), and the bad-input harness
+(:func:`bad_input`, :func:`run_error`, :func:`one_error_line`)."""
 
 from __future__ import annotations
 
@@ -39,22 +41,104 @@ PAPER = {
 
 
 def example_text(path: Path) -> str:
-    """A bundled gains file's text with its URDF path made absolute, so that a copy runs from
-    any folder."""
-    return path.read_text().replace('urdf = "../urdf/rrp.urdf"', f'urdf = "{(URDF / "rrp.urdf").as_posix()}"')
+    """A bundled gains file's text with its URDF path (``"../urdf/..."``) made absolute, so that
+    a copy runs from any folder."""
+    return path.read_text().replace('urdf = "../urdf/', f'urdf = "{URDF.as_posix()}/')
+
+
+def gains_file(folder: Path, source: Path | str = PAPER["B"], *edits: tuple[str, str], name: str = "g.toml") -> Path:
+    """Write ``folder / name``: the bundled gains file ``source`` (a path: :func:`example_text`,
+    so it runs from any folder; or a gains file's text) with each ``(old, new)`` of ``edits``
+    applied in order. Each ``old`` must occur exactly once in the text: an edit that matches
+    nothing would let a test pass on the unedited file, and one that matches twice (a comment
+    and the key) would edit the wrong place. The one builder of the tests' gains files."""
+    text = example_text(source) if isinstance(source, Path) else source
+    for old, new in edits:
+        assert text.count(old) == 1, (old, text.count(old), source if isinstance(source, Path) else "text")
+        text = text.replace(old, new)
+    folder.mkdir(parents=True, exist_ok=True)
+    p = folder / name
+    p.write_text(text)
+    return p
 
 
 def falling_slider(tmp_path: Path, duration: float = 5.0, extra: str = "", name: str = "falls.toml") -> Path:
     """IV-A with budgets too small to hold the slider (m3 g cos q2 = 2.4 N against 1.6 N): it
     falls through its lower limit, -1 m. ``extra``: lines appended to [simulation]."""
-    text = example_text(PAPER["A"])
-    text = text.replace("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]")
-    text = text.replace("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]")
-    text = text.replace("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]")
-    text = text.replace("duration = 20.0", f"duration = {duration!r}" + extra)
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+    return gains_file(
+        tmp_path,
+        PAPER["A"],
+        ("K1 = [10.0, 10.0, 10.0]", "K1 = [0.5, 0.5, 0.5]"),
+        ("mu_plus = [1.0, 2.0, 2.0]", "mu_plus = [0.1, 0.1, 0.1]"),
+        ("mu_minus = [-2.0, -1.0, -2.0]", "mu_minus = [-0.1, -0.1, -0.1]"),
+        ("duration = 20.0", f"duration = {duration!r}" + extra),
+        name=name,
+    )
+
+
+def one_joint_robot(folder: Path, mesh_filename: str) -> Path:
+    """``folder/g.toml``: a one-joint arm (``folder/arm.urdf``, written here) whose link is drawn
+    by ``mesh_filename`` (as written in the URDF), model-based, 0.05 s."""
+    folder.mkdir(parents=True, exist_ok=True)
+    urdf = folder / "arm.urdf"
+    urdf.write_text(f"""<?xml version="1.0"?>
+<robot name="one">
+  <link name="base"/>
+  <link name="a"><inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>
+    <visual><geometry><mesh filename="{mesh_filename}"/></geometry></visual></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="20" velocity="5"/></joint>
+</robot>
+""")
+    gains = folder / "g.toml"
+    gains.write_text(f"""name = "one"
+[robot]
+urdf = "{urdf}"
+[initial]
+q = [0.1]
+[reference]
+kind = "sinusoid"
+amplitude = [0.3]
+omega = [1.0]
+[controller]
+kind = "model_based"
+K = [10.0]
+K1 = [5.0]
+[simulation]
+duration = 0.05
+""")
+    return gains
+
+
+def run_argv(
+    *files: str | Path,
+    out: str | Path | None = None,
+    duration: float | str | None = None,
+    progress: bool = False,
+    figures: bool = False,
+    motion: bool = False,
+    extra: tuple[str, ...] | list[str] = (),
+) -> list[str]:
+    """The argv of ``armbound run files...``: without the progress bar, the figures and
+    motion.html unless asked for, with ``--duration`` [s] and ``-o out`` when given, then
+    ``extra``. The one spelling of the tests' run command lines."""
+    argv = ["run", *map(str, files)]
+    if duration is not None:
+        argv += ["--duration", str(duration)]
+    argv += [
+        flag for flag, on in (("--no-progress", progress), ("--no-figures", figures), ("--no-motion", motion)) if not on
+    ]
+    if out is not None:
+        argv += ["-o", str(out)]
+    return [*argv, *extra]
+
+
+def run_cli(*files: str | Path, **options) -> int:
+    """``armbound run`` (:func:`run_argv`) in this process: its exit status."""
+    from armbound.cli import main
+
+    return main(run_argv(*files, **options))
 
 
 @pytest.fixture(scope="session")
@@ -99,6 +183,33 @@ def bad_input(argv: list[str], capsys, *fragments: str) -> str:
     """:func:`bad_input_lines`, and the first line. A test about a single error asserts that
     there is one line with :func:`bad_input_lines` itself."""
     return bad_input_lines(argv, capsys, *fragments)[0]
+
+
+def run_error(path: Path, capsys, *extra: str, motion: bool = True) -> str:
+    """The one error line of ``armbound run path -o path.parent/out`` on a bad gains file
+    (:func:`bad_input_lines`), which names the file."""
+    argv = run_argv(path, out=path.parent / "out", motion=motion, extra=extra)
+    lines = bad_input_lines(argv, capsys, str(path))
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def one_error_line(capsys) -> str:
+    """The one ``armbound: error:`` line on stderr so far, with no traceback (other lines, such
+    as warnings, may come with it)."""
+    err = capsys.readouterr().err.strip().splitlines()
+    errors = [line for line in err if line.startswith("armbound: error:")]
+    assert len(errors) == 1 and "Traceback" not in "\n".join(err), err
+    return errors[0]
+
+
+@pytest.fixture(scope="session")
+def run_folder(tmp_path_factory) -> Path:
+    """A 2 s run of the paper's Section IV-B scenario, with its motion.html and no figures: the
+    folder the viewer's tests and the damaged-folder tests read (copy it to change it)."""
+    out = tmp_path_factory.mktemp("viewer") / "run"
+    assert run_cli(PAPER["B"], duration=2, out=out, motion=True) == 0
+    return out
 
 
 def fd_jacobian(f, t: float, y):

@@ -11,6 +11,7 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import run_argv, run_cli
 
 from armbound.cli import main
 from armbound.io.build import load
@@ -101,7 +102,7 @@ def test_init_cartesian_writes_a_closed_path_a_run_follows(tmp_path, capsys, rob
     sides = np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1)
     assert np.all(sides > 5e-3), sides  # four real sides, not a back-and-forth
     out = tmp_path / "run"
-    argv = ["run", str(gains), "--duration", "3", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]
+    argv = run_argv(gains, duration=3, out=out)
     assert main(argv) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["complete"] and m["within_bounds"]
@@ -187,8 +188,8 @@ def test_the_ik_solution_is_the_poses_configuration_nearest_the_posture():
     min |q - q_p|^2 with the position met), the position is met to the tolerance, and from two
     starting guesses, the posture and that solution moved 0.05 rad in every joint, the IK ends on
     the same configuration (to 1e-6 rad): it depends on the position, not on where the
-    iteration came from. (From guesses far apart it
-    may end on another branch of the arm, elbow up or down: the minimum is local.)"""
+    iteration came from (from guesses far apart it
+    may end on another branch of the arm, elbow up or down: the minimum is local)."""
     plant, fid, samples = _ur5_samples()
     posture = np.array([0.0, 1.571, -0.006112, -1.152, 0.0, 0.0])
     target = samples[len(samples) // 2]
@@ -208,11 +209,11 @@ def test_the_posture_key_is_checked_against_the_limits_and_the_joints(capsys):
     """reference.posture: one error line naming the key and the value, outside a limit or of
     the wrong length."""
     bad = _write_cycle("posture = [0.0, 1.571, -0.006112, -1.152, 0.0, 99.0]")
-    assert main(["run", str(bad), "--no-progress", "--no-figures", "--no-motion"]) == 2
+    assert run_cli(bad) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "reference.posture[5] = 99.0" in err[0] and "wrist_3_joint" in err[0]
     short = _write_cycle("posture = [0.0, 1.571]   # two")
-    assert main(["run", str(short), "--no-progress", "--no-figures", "--no-motion"]) == 2
+    assert run_cli(short) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "reference.posture" in err[0] and "the robot has 6 joints" in err[0]
 

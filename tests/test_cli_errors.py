@@ -7,29 +7,17 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, URDF, bad_input_lines, example_text
+from conftest import EXAMPLES, PAPER, URDF, bad_input_lines, gains_file, run_argv, run_error
 
 BASE = PAPER["B"].read_text()
 
 
 def variant(tmp_path: Path, old: str, new: str, name: str = "bad.toml") -> Path:
-    """The IV-B gains file with ``old`` replaced by ``new``, next to a copy of the URDF."""
-    assert old in BASE, old
+    """The IV-B gains file as shipped (its URDF path relative) with ``old`` replaced by ``new``,
+    in ``tmp_path/examples`` next to a copy of the URDF in ``tmp_path/urdf``."""
     (tmp_path / "urdf").mkdir(exist_ok=True)
     (tmp_path / "urdf" / "rrp.urdf").write_text((URDF / "rrp.urdf").read_text())
-    (tmp_path / "examples").mkdir(exist_ok=True)
-    path = tmp_path / "examples" / name
-    path.write_text(BASE.replace(old, new, 1))
-    return path
-
-
-def run_bad(path: Path, capsys, *extra: str) -> str:
-    """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
-    lines = bad_input_lines(
-        ["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out"), *extra], capsys, str(path)
-    )
-    assert len(lines) == 1, lines
-    return lines[0]
+    return gains_file(tmp_path / "examples", BASE, (old, new), name=name)
 
 
 CASES = [
@@ -56,46 +44,44 @@ CASES = [
 
 @pytest.mark.parametrize("old,new,fragments", CASES, ids=[c[1][:30] for c in CASES])
 def test_bad_gains_file(tmp_path, capsys, old, new, fragments):
-    line = run_bad(variant(tmp_path, old, new), capsys)
+    line = run_error(variant(tmp_path, old, new), capsys)
     for frag in fragments:
         assert frag in line, line
 
 
 def test_toml_syntax_error(tmp_path, capsys):
     path = variant(tmp_path, "K = [100.0, 100.0, 100.0]", "K = [100.0, 100.0")
-    assert f"{path}: TOML syntax error" in run_bad(path, capsys)
+    assert f"{path}: TOML syntax error" in run_error(path, capsys)
 
 
 def test_missing_file(tmp_path, capsys):
-    line = run_bad(tmp_path / "nope.toml", capsys)
+    line = run_error(tmp_path / "nope.toml", capsys)
     assert "no such file" in line
 
 
 def test_directory_instead_of_file(tmp_path, capsys):
     d = tmp_path / "dir.toml"
     d.mkdir()
-    assert "is a directory" in run_bad(d, capsys)
+    assert "is a directory" in run_error(d, capsys)
 
 
 def test_not_utf8(tmp_path, capsys):
     p = tmp_path / "binary.toml"
     p.write_bytes(b"\xff\xfe\x00garbage")
-    assert "cannot read" in run_bad(p, capsys)
+    assert "cannot read" in run_error(p, capsys)
 
 
 def test_malformed_urdf(tmp_path, capsys):
-    path = variant(tmp_path, "a", "a")
+    path = variant(tmp_path, "[network]", "[network]")  # as shipped
     (tmp_path / "urdf" / "rrp.urdf").write_text("<robot name='x'><link name='a'>")
-    line = run_bad(path, capsys)
+    line = run_error(path, capsys)
     assert "robot.urdf" in line and "rrp.urdf" in line
 
 
 def test_missing_section(tmp_path, capsys):
-    start = BASE.index("[network]")
-    end = BASE.index("[simulation]")
-    path = tmp_path / "nonet.toml"
-    path.write_text(BASE[:start].replace("../urdf", str(URDF)) + BASE[end:])
-    line = run_bad(path, capsys)
+    network = BASE[BASE.index("[network]") : BASE.index("[simulation]")]
+    path = gains_file(tmp_path, PAPER["B"], (network, ""), name="nonet.toml")
+    line = run_error(path, capsys)
     assert "network" in line and "required" in line
 
 
@@ -129,26 +115,32 @@ def test_every_error_of_a_gains_file_at_once(tmp_path, capsys):
     (two values out of range and an unknown key), then, once those are fixed, the build's (a
     start outside the limits on two joints, a reference beyond both limits and the velocity limit
     of one joint, and a K1 that leaves no budget)."""
-    text = example_text(PAPER["A"])
-    bad = (
-        text.replace("K = [", "K = [-1.0, ", 1)
-        .replace("[simulation]", "[simulation]\nspeed = 3", 1)
-        .replace("rtol = 1e-6", "rtol = -1.0")
+    p = gains_file(
+        tmp_path,
+        PAPER["A"],
+        ("K = [", "K = [-1.0, "),
+        ("[simulation]", "[simulation]\nspeed = 3"),
+        ("rtol = 1e-6", "rtol = -1.0"),
+        name="schema.toml",
     )
-    p = tmp_path / "schema.toml"
-    p.write_text(bad)
     err = bad_input_lines(
-        ["run", str(p), "--no-progress"], capsys, "simulation.speed = 3: unknown key", "simulation.rtol", "controller.K"
+        run_argv(p, figures=True, motion=True),
+        capsys,
+        "simulation.speed = 3: unknown key",
+        "simulation.rtol",
+        "controller.K",
     )
     assert len(err) >= 3 and all(line.startswith(f"armbound: error: {p}: ") for line in err), err
     assert err[0].startswith(f"armbound: error: {p}: simulation.speed"), err  # unknown keys first
-    ur5 = (PAPER["A"].parent / "ur5.toml").read_text()
-    ur5 = ur5.replace("q = [0.1, -1.4, 1.4, -1.5, -1.5, 0.1]", "q = [10.0, -10.0, 1.4, -1.5, -1.5, 0.1]")
-    ur5 = ur5.replace("amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 0.3]", "amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 7.0]")
-    ur5 = ur5.replace("K1 = [40.0, 40.0, 40.0, 10.0, 10.0, 10.0]", "K1 = [40.0, 40.0, 40.0, 30.0, 10.0, 10.0]")
-    p = tmp_path / "build.toml"
-    p.write_text(ur5)
-    errors = bad_input_lines(["run", str(p), "--no-progress"], capsys)
+    p = gains_file(
+        tmp_path,
+        EXAMPLES / "ur5.toml",
+        ("q = [0.1, -1.4, 1.4, -1.5, -1.5, 0.1]", "q = [10.0, -10.0, 1.4, -1.5, -1.5, 0.1]"),
+        ("amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 0.3]", "amplitude = [0.4, 0.3, 0.3, 0.3, 0.3, 7.0]"),
+        ("K1 = [40.0, 40.0, 40.0, 10.0, 10.0, 10.0]", "K1 = [40.0, 40.0, 40.0, 30.0, 10.0, 10.0]"),
+        name="build.toml",
+    )
+    errors = bad_input_lines(run_argv(p, figures=True, motion=True), capsys)
     joined = "\n".join(errors)
     assert len(errors) == 6, errors
     assert "controller.K1[3] = 30.0: leaves no budget" in joined

@@ -9,11 +9,9 @@ import os
 from pathlib import Path
 
 import pytest
-from conftest import EXAMPLES, ROOT, examples
+from conftest import EXAMPLES, ROOT, examples, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from armbound.cli import main
 
 #: key -> (values the schema accepts, its edges included; values just beyond them)
 RANGES = {
@@ -127,7 +125,7 @@ def test_any_gains_file_runs_or_fails_in_one_line(raw, tmp_path_factory, capsys)
     d = tmp_path_factory.mktemp("fuzz")
     path = d / "g.toml"
     path.write_text(_toml(raw))
-    code = main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(d / "out")])
+    code = run_cli(path, out=d / "out")
     err = capsys.readouterr().err
     from hypothesis import event
 
@@ -241,7 +239,7 @@ def test_any_reference_runs_or_fails_in_one_line(ref, traj, tmp_path_factory, ca
     (d / f"ref.{ext}").write_bytes(data)
     path = d / "g.toml"
     path.write_text(_PENDULUM + ref.replace("{ext}", ext))
-    code = main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(d / "out")])
+    code = run_cli(path, out=d / "out")
     _check_status(code, capsys.readouterr().err, d / "out")
 
 
@@ -304,7 +302,7 @@ def test_any_network_file_loads_or_fails_in_one_line(data, max_nodes, tmp_path_f
     text += f'[network]\nload = "net.npz"\n{extra}'
     path = d / "g.toml"
     path.write_text(text)
-    code = main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(d / "out")])
+    code = run_cli(path, out=d / "out")
     _check_status(code, capsys.readouterr().err, d / "out")
 
 
@@ -370,7 +368,7 @@ def pendulum_run(tmp_path_factory):
         _PENDULUM.replace("duration = 0.002", "duration = 0.05")
         + '[reference]\nkind = "sinusoid"\namplitude = [0.1, 0.1]\nomega = [1.0, 1.0]\n'
     )
-    assert main(["run", str(g), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 0
+    assert run_cli(g, out=out) == 0
     return out
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines, example_text, falling_slider
+from conftest import PAPER, as_in_a_terminal, bad_input, bad_input_lines, falling_slider, gains_file, run_argv, run_cli
 
 from armbound.cli import main
 
@@ -141,9 +141,7 @@ def test_the_errors_page_gives_the_corpus_count():
 @pytest.mark.parametrize("name", sorted(CORPUS))
 def test_bad_input(name, tmp_path, capsys):
     path = BAD / name
-    lines = bad_input_lines(
-        ["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")], capsys, *CORPUS[name]
-    )
+    lines = bad_input_lines(run_argv(path, out=tmp_path / "out", motion=True), capsys, *CORPUS[name])
     assert len(lines) == 1 and lines[0].startswith(f"armbound: error: {path}: "), lines
     assert not (tmp_path / "out").exists()  # nothing was run
 
@@ -169,7 +167,7 @@ def test_bad_input_has_no_traceback_from_the_console_script():
 def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
     path = falling_slider(tmp_path, 5.0, f'\nengine = "{engine}"')
     out = tmp_path / "out"
-    assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 1
+    assert run_cli(path, out=out) == 1
     err = capsys.readouterr().err
     assert "left the envelope at t = " in err and "joint_3 q = " in err and "below its lower limit -1 m" in err
     metrics = json.loads((out / "metrics.json").read_text())
@@ -183,7 +181,7 @@ def test_divergence_stops_the_run_and_keeps_the_data(tmp_path, capsys, engine):
 
 def test_velocity_cap(tmp_path, capsys):
     path = falling_slider(tmp_path, 5.0, "\nvelocity_cap = 0.8")
-    assert main(["run", str(path), "--no-progress", "--no-figures", "--no-motion", "-o", str(tmp_path / "o")]) == 1
+    assert run_cli(path, out=tmp_path / "o") == 1
     assert (
         "|q'| = " in capsys.readouterr().err
         and "above the velocity cap 0.8" in (tmp_path / "o" / "metrics.json").read_text()
@@ -195,9 +193,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
     """SIGINT, SIGTERM or SIGHUP during a long run: exit 128 + the signal's number, the run
     folder complete with metrics marked incomplete, the weights where the run stopped
     (network.npz), armbound's marker, no lock left and no half-written file."""
-    text = example_text(PAPER["C"])
-    path = tmp_path / "long.toml"
-    path.write_text(text.replace('engine = "fast"', 'engine = "scipy"'))  # about 40 s
+    path = gains_file(tmp_path, PAPER["C"], ('engine = "fast"', 'engine = "scipy"'), name="long.toml")  # about 40 s
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [
@@ -246,17 +242,7 @@ def test_ctrl_c_saves_the_partial_run(tmp_path, signame, status):
 
 def test_a_run_never_overwrites_an_earlier_one(tmp_path, capsys):
     out = tmp_path / "run"
-    args = [
-        "run",
-        str(PAPER["A"]),
-        "--duration",
-        "0.05",
-        "--no-progress",
-        "--no-figures",
-        "--no-motion",
-        "-o",
-        str(out),
-    ]
+    args = run_argv(PAPER["A"], duration=0.05, out=out)
     assert main(args) == 0
     before = (out / "metrics.json").read_bytes()
     bad_input(args, capsys, "folder exists and is not empty (use --overwrite)")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, URDF, bad_input, example_text
+from conftest import PAPER, URDF, bad_input, example_text, gains_file, one_error_line, one_joint_robot, run_cli
 
 from armbound.cli import main
 from armbound.errors import MeshError, Terminated
@@ -26,19 +26,6 @@ from armbound.io import outdir
 from armbound.sim.meshes import resolve
 
 _RUN = ["--no-progress", "--no-figures", "--no-motion", "--duration", "0.01"]
-
-
-def _gains(folder: Path, name: str = "g.toml") -> Path:
-    p = folder / name
-    p.write_text(example_text(PAPER["B"]))
-    return p
-
-
-def _one_line(capsys) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    errors = [ln for ln in err if ln.startswith("armbound: error:")]
-    assert len(errors) == 1 and "Traceback" not in "\n".join(err), err
-    return errors[0]
 
 
 # ---- roots --------------------------------------------------------------------------------------
@@ -68,31 +55,12 @@ def test_mesh_names_that_name_no_file_inside_a_root_are_refused(tmp_path, name, 
     assert why in str(info.value)
 
 
-def _one_joint(folder: Path, mesh: str) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    urdf = folder / "arm.urdf"
-    urdf.write_text(
-        '<?xml version="1.0"?><robot name="one"><link name="base"/><link name="a"><inertial>'
-        '<origin xyz="0 0 0.2"/><mass value="1.0"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" '
-        f'iyz="0" izz="0.01"/></inertial><visual><geometry><mesh filename="{mesh}"/></geometry></visual>'
-        '</link><joint name="j1" type="revolute"><parent link="base"/><child link="a"/>'
-        '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="20" velocity="5"/></joint></robot>'
-    )
-    g = folder / "g.toml"
-    g.write_text(
-        f'name = "one"\n[robot]\nurdf = "{urdf}"\n[initial]\nq = [0.1]\n[reference]\nkind = "sinusoid"\n'
-        'amplitude = [0.3]\nomega = [1.0]\n[controller]\nkind = "model_based"\nK = [10.0]\nK1 = [5.0]\n'
-        "[simulation]\nduration = 0.05\n"
-    )
-    return g
-
-
 def test_package_with_an_empty_name_is_refused_in_run_before_pinocchio_opens_it(tmp_path, capsys):
-    gains = _one_joint(tmp_path / "robot", "package:///etc/passwd")
+    gains = one_joint_robot(tmp_path / "robot", "package:///etc/passwd")
     for extra in ([], ["--no-motion"]):
         out = tmp_path / f"out{len(extra)}"
-        assert main(["run", str(gains), "--no-progress", "--no-figures", "-o", str(out), *extra]) == 2
-        line = _one_line(capsys)
+        assert run_cli(gains, out=out, motion=True, extra=extra) == 2
+        line = one_error_line(capsys)
         assert "'package:///etc/passwd'" in line and "is not a package name" in line
         assert not out.exists()
 
@@ -104,9 +72,9 @@ def _run_folder(tmp_path: Path) -> tuple[Path, Path]:
     robot = tmp_path / "robot"
     robot.mkdir()
     (robot / "tetra.obj").write_text(_TETRA)
-    gains = _one_joint(robot, "tetra.obj")
+    gains = one_joint_robot(robot, "tetra.obj")
     out = tmp_path / "run"
-    assert main(["run", str(gains), "--no-progress", "--no-figures", "--no-motion", "-o", str(out)]) == 0
+    assert run_cli(gains, out=out) == 0
     return out, robot / "arm.urdf"
 
 
@@ -133,7 +101,7 @@ def test_view_refuses_a_urdf_changed_since_the_run(tmp_path, capsys):
     out, urdf = _run_folder(tmp_path)
     urdf.write_text(urdf.read_text().replace('effort="20"', 'effort="21"'))
     assert main(["view", str(out)]) == 2
-    assert "has changed since the run" in _one_line(capsys)
+    assert "has changed since the run" in one_error_line(capsys)
 
 
 @pytest.mark.parametrize(
@@ -152,7 +120,7 @@ def test_view_checks_metrics_json_like_a_gains_file(tmp_path, capsys, key, value
     m[key] = value
     (out / "metrics.json").write_text(json.dumps(m))
     assert main(["view", str(out)]) == 2
-    line = _one_line(capsys)
+    line = one_error_line(capsys)
     assert fragment in line and str(out / "metrics.json") in line, line
 
 
@@ -188,7 +156,7 @@ def test_view_checks_the_time_series(tmp_path, capsys, how, fragment):
         out / "timeseries.npz", **a
     )
     assert main(["view", str(out)]) == 2
-    assert fragment in _one_line(capsys)
+    assert fragment in one_error_line(capsys)
 
 
 # ---- files that are not files, or too large -------------------------------------------------------
@@ -218,7 +186,7 @@ def test_a_gains_file_above_its_cap_is_refused_before_it_is_read(tmp_path, capsy
 def test_a_gains_file_with_a_byte_order_mark_reads(tmp_path):
     p = tmp_path / "bom.toml"
     p.write_bytes(b"\xef\xbb\xbf" + example_text(PAPER["B"]).encode())
-    assert main(["run", str(p), *_RUN, "-o", str(tmp_path / "out")]) == 0
+    assert run_cli(p, duration=0.01, out=tmp_path / "out") == 0
 
 
 # ---- one source of truth -------------------------------------------------------------------------
@@ -240,7 +208,7 @@ def test_a_gains_file_deleted_during_the_run_is_copied_as_it_was_read(tmp_path, 
     from armbound.cli import _simulate_and_save
     from armbound.io.build import load
 
-    p = _gains(tmp_path)
+    p = gains_file(tmp_path)
     original = p.read_bytes()
     setup = load(p, meshes_required=False)
     p.unlink()  # deleted (or renamed, or edited) while the run goes on
@@ -255,7 +223,7 @@ def test_a_gains_file_edited_before_a_worker_reads_it_is_an_error(tmp_path, caps
     from armbound.errors import InputError
     from armbound.io.build import load
 
-    p = _gains(tmp_path)
+    p = gains_file(tmp_path)
     setup = load(p, meshes_required=False)
     expected = {r.path: r.sha256 for r in setup.inputs}
     p.write_text(p.read_text().replace("K1 = [", "K1 = [1.0, "))  # the file on disk changes
@@ -286,7 +254,7 @@ def test_sigterm_while_saving_never_leaves_complete_true_with_files_missing(tmp_
         real(path, data)
 
     monkeypatch.setattr(results, "_atomic_write", killed)
-    setup = load(_gains(tmp_path), meshes_required=False)
+    setup = load(gains_file(tmp_path), meshes_required=False)
     with pytest.raises(Terminated):
         _simulate_and_save(setup, tmp_path / "out", 0.01, False, motion=False)
     m = json.loads((tmp_path / "out" / "metrics.json").read_text())
@@ -307,7 +275,7 @@ def test_after_a_full_disk_the_last_line_names_the_folder_that_holds_the_run(tmp
         return real(folder, *a, **k)
 
     monkeypatch.setattr(results, "write_run", flaky)
-    assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(tmp_path / "out")]) == 0
+    assert run_cli(gains_file(tmp_path), duration=0.01, out=tmp_path / "out") == 0
     last = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("run folder:")][-1]
     assert last == f"run folder: {calls[1]}" and calls[1] != tmp_path / "out"
     shutil.rmtree(calls[1])
@@ -320,25 +288,24 @@ def test_overwrite_keeps_the_users_gains_file_and_urdf_in_the_folder(tmp_path, c
     """A folder armbound made, that now holds the user's gains file and URDF: a run of that
     gains file into it with --overwrite keeps both, and replaces only armbound's files."""
     out = tmp_path / "run"
-    assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out)]) == 0
+    assert run_cli(gains_file(tmp_path), duration=0.01, out=out) == 0
     shutil.copy(URDF / "rrp.urdf", out / "my_robot.urdf")
-    mine = out / "my_gains.toml"
-    mine.write_text(example_text(PAPER["B"]).replace(str(URDF / "rrp.urdf"), "my_robot.urdf"))
+    mine = gains_file(out, PAPER["B"], (str(URDF / "rrp.urdf"), "my_robot.urdf"), name="my_gains.toml")
     keep = {p.name: p.read_bytes() for p in (mine, out / "my_robot.urdf")}
-    assert main(["run", str(mine), *_RUN, "-o", str(out), "--overwrite"]) == 0
+    assert run_cli(mine, duration=0.01, out=out, extra=["--overwrite"]) == 0
     assert {name: (out / name).read_bytes() for name in keep} == keep
     assert json.loads((out / "metrics.json").read_text())["complete"]
 
 
 def test_overwrite_refuses_a_foreign_file_it_would_write_over(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out)]) == 0
+    assert run_cli(gains_file(tmp_path), duration=0.01, out=out) == 0
     m = json.loads((out / outdir.MARKER).read_text())
     m["files"].remove("timeseries.csv")  # as if the user had put their own timeseries.csv there
     (out / outdir.MARKER).write_text(json.dumps(m))
     (out / "timeseries.csv").write_text("mine")
-    assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out), "--overwrite"]) == 2
-    assert "holds 'timeseries.csv', which armbound did not write" in _one_line(capsys)
+    assert run_cli(gains_file(tmp_path), duration=0.01, out=out, extra=["--overwrite"]) == 2
+    assert "holds 'timeseries.csv', which armbound did not write" in one_error_line(capsys)
     assert (out / "timeseries.csv").read_text() == "mine" and (out / "metrics.json").exists()
 
 
@@ -356,8 +323,8 @@ def test_a_running_compare_folder_is_held_as_a_whole(tmp_path, capsys):
     holder = _sleeper()
     try:
         (out / "nn" / outdir.LOCK).write_text(f"{holder.pid} {outdir._start_time(holder.pid)}\n")
-        assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out), "--overwrite"]) == 2
-        line = _one_line(capsys)
+        assert run_cli(gains_file(tmp_path), duration=0.01, out=out, extra=["--overwrite"]) == 2
+        line = one_error_line(capsys)
         assert "in use by another armbound process" in line and "nn/" in line
         assert (out / "nn").is_dir() and (out / "off").is_dir()
     finally:
@@ -370,11 +337,11 @@ def test_stale_locks_do_not_block_overwrite(tmp_path, capsys, content):
     """A lock whose pid now belongs to another process (another start time), a pid beyond any
     process id, a negative or unreadable one: stale, and --overwrite goes on."""
     out = tmp_path / "run"
-    assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out)]) == 0
+    assert run_cli(gains_file(tmp_path), duration=0.01, out=out) == 0
     holder = _sleeper()
     try:
         (out / outdir.LOCK).write_text(content.format(pid=holder.pid))
-        assert main(["run", str(_gains(tmp_path)), *_RUN, "-o", str(out), "--overwrite"]) == 0
+        assert run_cli(gains_file(tmp_path), duration=0.01, out=out, extra=["--overwrite"]) == 0
         assert "Traceback" not in capsys.readouterr().err
     finally:
         holder.kill()
@@ -426,7 +393,7 @@ def test_a_bom_csv_trajectory_reads_and_every_input_is_hashed(tmp_path):
         "[simulation]\nduration = 0.01\n"
     )
     out = tmp_path / "out"
-    assert main(["run", str(g), *_RUN, "-o", str(out)]) == 0
+    assert run_cli(g, duration=0.01, out=out) == 0
     m = json.loads((out / "metrics.json").read_text())
     roles = {r["role"]: r for r in m["inputs"]}
     assert {"gains", "urdf", "reference", "network"} <= set(roles)

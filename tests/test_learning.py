@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import EXAMPLES
+from conftest import EXAMPLES, gains_file, run_cli
 from scipy.special import i0e
 
 from armbound.cli import main
@@ -144,9 +144,7 @@ def test_network_file_round_trip_and_frozen_reload(tmp_path):
     """A run writes network.npz with the final weights; a gains file that loads it with gamma = 0
     starts from those weights and keeps them."""
     out = tmp_path / "learn"
-    assert (
-        main(["run", str(DP), "--duration", "1", "-o", str(out), "--no-figures", "--no-motion", "--no-progress"]) == 0
-    )
+    assert run_cli(DP, duration=1, out=out) == 0
     stored = read_network(out / "network.npz")
     setup = load(DP)
     net = setup.controller.network
@@ -160,13 +158,10 @@ def test_network_file_round_trip_and_frozen_reload(tmp_path):
     np.testing.assert_allclose(stored.theta.reshape(-1), res.final_state[2 * n :], rtol=1e-12, atol=1e-15)
     assert np.abs(stored.theta).max() > 0
 
-    text = DP.read_text().replace(
-        'urdf = "../urdf/double_pendulum.urdf"',
-        f'urdf = "{(EXAMPLES.parent / "urdf" / "double_pendulum.urdf").as_posix()}"',
-    )
-    start, end = text.index("[network]"), text.index("[simulation]")
-    frozen_file = tmp_path / "frozen.toml"
-    frozen_file.write_text(text[:start] + '[network]\nload = "learn/network.npz"\ngamma = [0.0, 0.0]\n\n' + text[end:])
+    text = DP.read_text()
+    network = text[text.index("[network]") : text.index("[simulation]")]
+    frozen = '[network]\nload = "learn/network.npz"\ngamma = [0.0, 0.0]\n\n'
+    frozen_file = gains_file(tmp_path, DP, (network, frozen), name="frozen.toml")
     again = load(frozen_file)
     np.testing.assert_array_equal(again.controller.initial_state(), stored.theta.reshape(-1))
     r2 = simulate(again, duration=0.3)
@@ -195,16 +190,13 @@ def test_network_file_that_does_not_fit(tmp_path, capsys, case, network, expect)
     """A stored double-pendulum network refused on the 3-joint RRP arm, a missing or foreign file,
     and layout keys beside load: one line, status 2."""
     out = tmp_path / "dp"
-    assert (
-        main(["run", str(DP), "--duration", "0.05", "-o", str(out), "--no-figures", "--no-motion", "--no-progress"])
-        == 0
-    )
+    assert run_cli(DP, duration=0.05, out=out) == 0
     shutil.copy(out / "network.npz", tmp_path / "net.npz")
     shutil.copy(EXAMPLES.parent / "urdf" / "rrp.urdf", tmp_path / "robot.urdf")
     f = tmp_path / f"{case}.toml"
     f.write_text(_loading_file(tmp_path, '[robot]\nurdf = "robot.urdf"', network, 3))
     capsys.readouterr()
-    assert main(["run", str(f), "-o", str(tmp_path / "r"), "--no-progress"]) == 2
+    assert run_cli(f, out=tmp_path / "r", figures=True, motion=True) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(f) in err, err
     for piece in expect:
@@ -217,12 +209,14 @@ def test_learned_network_beats_zero_and_its_twin(tmp_path):
     final weights, frozen, track at least 20x better than theta = 0 over the 10 s continuation
     (measured 77x); the network beats its one-node twin at least 3x (measured 10.1x); the
     learned term is within 10 % of Pinocchio's f_d on both joints (measured 1.7 % and 2.3 %)."""
-    text = DP.read_text().replace("omega = [1.0, 1.5]", "omega = [2.0, 3.0]")
-    text = text.replace("learning_rate = 1.25", "learning_rate = 4.0")
-    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
-    assert "omega = [2.0, 3.0]" in text and "learning_rate = 4.0" in text
-    f = tmp_path / "dp_fast.toml"
-    f.write_text(text)
+    f = gains_file(
+        tmp_path,
+        DP,
+        ("omega = [1.0, 1.5]", "omega = [2.0, 3.0]"),
+        ("\nlearning_rate = 1.25", "\nlearning_rate = 4.0"),
+        name="dp_fast.toml",
+    )
+    assert "omega = [2.0, 3.0]" in f.read_text() and "learning_rate = 4.0" in f.read_text()
     out = tmp_path / "cmp"
     assert main(["compare", str(f), "--duration", "40", "--window", "30", "40", "-o", str(out)]) == 0
     s = json.loads((out / "compare.json").read_text())

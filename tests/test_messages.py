@@ -11,7 +11,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, ROOT
+from conftest import EXAMPLES, ROOT, run_argv, run_cli
 
 from armbound.cli import main
 from armbound.io.build import load
@@ -29,7 +29,7 @@ def test_every_value_a_rule_chose_is_printed_and_in_chosen_by_rule(tmp_path, cap
     prints each with its values, and metrics.json lists them in chosen_by_rule with the same
     values (printed to 3 significant digits)."""
     out = tmp_path / "run"
-    argv = ["run", str(EXAMPLES / "ur5_output_feedback.toml"), "--duration", "0.02", "--no-progress"]
+    argv = run_argv(EXAMPLES / "ur5_output_feedback.toml", duration=0.02, figures=True, motion=True)
     assert main([*argv, "--no-figures", "--no-motion", "-o", str(out)]) == 0
     err = capsys.readouterr().err
     line = next(ln for ln in err.splitlines() if "chosen by rule:" in ln)
@@ -53,7 +53,7 @@ def test_a_urdf_copied_out_of_its_package_names_the_installed_root(tmp_path, cap
     gains = tmp_path / "panda.toml"
     assert main(["init", str(tmp_path / "panda.urdf"), "-o", str(gains)]) == 0
     capsys.readouterr()
-    assert main(["run", str(gains), "--duration", "0.01", "--no-progress", "-o", str(tmp_path / "r")]) == 2
+    assert run_cli(gains, duration=0.01, out=tmp_path / "r", figures=True, motion=True) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "set ROS_PACKAGE_PATH=" in err[0], err
     root = err[0].split("set ROS_PACKAGE_PATH=")[1].split(")")[0]

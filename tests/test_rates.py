@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER
+from conftest import PAPER, gains_file, run_argv
 
 from armbound.cli import main
 from armbound.io.build import load
@@ -69,7 +69,7 @@ def test_continuous_state_feedback_has_no_rule():
 
 
 def test_warning_and_strict(tmp_path, capsys):
-    args = ["run", str(PAPER["C"]), "--duration", "0.01", "--no-progress", "--no-figures", "--no-motion"]
+    args = run_argv(PAPER["C"], duration=0.01)
     assert main(args + ["-o", str(tmp_path / "a")]) == 0
     err = [x for x in capsys.readouterr().err.strip().splitlines() if "cannot learn" not in x]
     assert len(err) == 1 and err[0].startswith(f"armbound: warning: {PAPER['C']}: joint 'joint_2'"), err
@@ -87,11 +87,11 @@ def test_hold_rule(tmp_path):
     import pinocchio as pin
     from conftest import EXAMPLES
 
-    text = (EXAMPLES / "double_pendulum.toml").read_text().replace("K1 = [10.0, 10.0]", "K1 = [1.0, 1.0]")
-    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
-    f = tmp_path / "weak.toml"
-    f.write_text(text)
-    s = load(f)
+    s = load(
+        gains_file(
+            tmp_path, EXAMPLES / "double_pendulum.toml", ("K1 = [10.0, 10.0]", "K1 = [1.0, 1.0]"), name="weak.toml"
+        )
+    )
     ref, plant = s.controller.reference, s.plant
     t = np.linspace(0.0, ref.period(), 400)
     g = np.abs([pin.rnea(plant.model, plant.data, ref(tk).q, np.zeros(2), np.zeros(2)) for tk in t]).max(axis=0)
@@ -245,22 +245,7 @@ def test_a_file_without_gains_runs_and_says_so(tmp_path, capsys):
     import json
 
     f = _ur3_file(tmp_path, "")
-    assert (
-        main(
-            [
-                "run",
-                str(f),
-                "--duration",
-                "0.05",
-                "--no-progress",
-                "--no-figures",
-                "--no-motion",
-                "-o",
-                str(tmp_path / "run"),
-            ]
-        )
-        == 0
-    )
+    assert main(run_argv(f, duration=0.05, out=tmp_path / "run")) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "chosen by rule: K = [" in err[0] and "K1 = [" in err[0], err
     g = json.loads((tmp_path / "run" / "metrics.json").read_text())["gains"]
@@ -287,11 +272,9 @@ def _pendulum_f_d(q, dq, ddq):
 def _pendulum_file(tmp_path, k1: str, extra: str = "") -> Path:
     from conftest import EXAMPLES
 
-    text = (EXAMPLES / "double_pendulum.toml").read_text().replace("K1 = [10.0, 10.0]", f"K1 = {k1}\n{extra}")
-    text = text.replace('"../urdf/', f'"{(EXAMPLES.parent / "urdf").as_posix()}/')
-    f = tmp_path / "pendulum.toml"
-    f.write_text(text)
-    return f
+    return gains_file(
+        tmp_path, EXAMPLES / "double_pendulum.toml", ("K1 = [10.0, 10.0]", f"K1 = {k1}\n{extra}"), name="pendulum.toml"
+    )
 
 
 def test_budget_check_against_the_closed_form(tmp_path, capsys):
@@ -315,7 +298,7 @@ def test_budget_check_against_the_closed_form(tmp_path, capsys):
     assert msg.startswith(f"joint 'joint_1' cannot learn: f_d up to {hi[0]:.3g} N m against a budget of 4 N m"), msg
     # the largest K1 that leaves room: effort - K0 - max f_d
     assert f"controller.K1[0] < {30.0 - 1.0 - hi[0]:.3g} N m" in msg
-    args = ["run", str(f), "--duration", "0.01", "--no-progress", "--no-figures", "--no-motion"]
+    args = run_argv(f, duration=0.01)
     assert main(args + ["-o", str(tmp_path / "a")]) == 0
     err = [x for x in capsys.readouterr().err.splitlines() if "cannot learn" in x]
     assert len(err) == 1 and err[0].startswith(f"armbound: warning: {f}: joint 'joint_1' cannot learn"), err

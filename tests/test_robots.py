@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bad_input_lines
+from conftest import bad_input_lines, gains_file, run_argv, run_cli, run_error
 
-from armbound.cli import main
 from armbound.io.build import load
 from armbound.sim.simulation import simulate
 
@@ -52,19 +50,10 @@ duration = 1.0
 """
 
 
-def write(tmp_path: Path, text: str, old: str = "", new: str = "", name: str = "g.toml") -> Path:
-    if old:
-        assert old in text, old
-        text = text.replace(old, new, 1)
-    p = tmp_path / name
-    p.write_text(text)
-    return p
-
-
 def test_ur5_identity_and_bounds_from_efforts(tmp_path):
     """UR5 by name: its six named joints, and mu^+- = +-(effort - 1 - k1), so that the guaranteed
     bounds equal the URDF efforts (150 N m x 3, 28 N m x 3)."""
-    setup = load(write(tmp_path, UR5))
+    setup = load(gains_file(tmp_path, UR5))
     p = setup.plant
     assert p.joint_names == [
         "shoulder_pan_joint",
@@ -83,7 +72,7 @@ def test_ur5_identity_and_bounds_from_efforts(tmp_path):
 
 
 def test_ur5_model_based_tracks_within_efforts(tmp_path):
-    setup = load(write(tmp_path, UR5))
+    setup = load(gains_file(tmp_path, UR5))
     res = simulate(setup)
     tr = res.trajectory
     assert res.complete
@@ -93,21 +82,12 @@ def test_ur5_model_based_tracks_within_efforts(tmp_path):
 
 def test_panda_with_locked_fingers(tmp_path):
     """The fingers locked by name leave the seven arm joints, with the Panda's efforts."""
-    setup = load(write(tmp_path, PANDA))
+    setup = load(gains_file(tmp_path, PANDA))
     p = setup.plant
     assert p.joint_names == [f"panda_joint{i}" for i in range(1, 8)]
     np.testing.assert_array_equal(p.effort_limit, [87.0] * 4 + [12.0] * 3)
     res = simulate(setup)
     assert res.complete and np.all(np.abs(res.trajectory.mu) <= p.effort_limit)
-
-
-def run_bad(path, capsys) -> str:
-    """The one error line of ``armbound run path`` (conftest.bad_input_lines), which names the file."""
-    lines = bad_input_lines(
-        ["run", str(path), "--no-progress", "--no-figures", "-o", str(path.parent / "out")], capsys, str(path)
-    )
-    assert len(lines) == 1, lines
-    return lines[0]
 
 
 @pytest.mark.parametrize(
@@ -129,7 +109,7 @@ def run_bad(path, capsys) -> str:
     ],
 )
 def test_bad_robot_input(tmp_path, capsys, old, new, fragments):
-    line = run_bad(write(tmp_path, UR5, old, new), capsys)
+    line = run_error(gains_file(tmp_path, UR5, (old, new)), capsys)
     for frag in fragments:
         assert frag in line, line
 
@@ -147,8 +127,8 @@ def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
     ):
         lines = text.splitlines()
         text = "\n".join(f"{key} = {vec}" if ln.startswith(f"{key} = ") else ln for ln in lines)
-    path = write(tmp_path, text)
-    err = bad_input_lines(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")], capsys)
+    path = gains_file(tmp_path, text)
+    err = bad_input_lines(run_argv(path, out=tmp_path / "out", motion=True), capsys)
     assert len(err) == 2, err  # one line per joint
     for line, joint in zip(err, ("joint1", "joint2")):
         assert "controller.mu_plus" in line and "no effort limit" in line and repr(joint) in line, line
@@ -156,10 +136,7 @@ def test_urdf_without_effort_needs_explicit_budgets(tmp_path, capsys):
 
 def test_metrics_report_torque_against_effort(tmp_path, capsys):
     out = tmp_path / "run"
-    assert (
-        main(["run", str(write(tmp_path, UR5)), "--duration", "0.2", "-o", str(out), "--no-progress", "--no-figures"])
-        == 0
-    )
+    assert run_cli(gains_file(tmp_path, UR5), duration=0.2, out=out, motion=True) == 0
     m = json.loads((out / "metrics.json").read_text())
     j = m["joints"][1]
     assert j["effort_limit"] == 150.0 and j["bound_upper"] == 150.0

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import PAPER, example_text
+from conftest import PAPER, gains_file, run_cli
 from scipy.integrate import solve_ivp
 
 from armbound.cli import main
@@ -122,11 +122,10 @@ def test_step_torque_within_bounds_for_extreme_inputs(key):
 
 
 def test_sampled_mode_keys_rejected_in_continuous_mode(tmp_path, capsys):
-    text = PAPER["A"].read_text().replace("output_dt = 0.001", "output_dt = 0.001\ncontrol_rate = 500.0")
-    text = text.replace("../urdf/rrp.urdf", str(PAPER["A"].parents[1] / "urdf" / "rrp.urdf"))
-    path = tmp_path / "bad.toml"
-    path.write_text(text)
-    assert main(["run", str(path), "--no-progress"]) == 2
+    path = gains_file(
+        tmp_path, PAPER["A"], ("output_dt = 0.001", "output_dt = 0.001\ncontrol_rate = 500.0"), name="bad.toml"
+    )
+    assert run_cli(path, figures=True, motion=True) == 2
     assert "simulation.control_rate = 500.0: applies to simulation.mode = 'sampled' only" in capsys.readouterr().err
 
 
@@ -157,12 +156,14 @@ def test_several_files_run_in_parallel(tmp_path, capsys):
 def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
     """A sampled file without output_dt records whole control periods, the number nearest 1 ms
     (at least one): a 500 Hz file no longer fails on the 1 ms default."""
-    text = example_text(PAPER["B"])
-    text = text.replace("output_dt = 0.001               # [s]\n", "")
-    text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n')
-    assert "output_dt" not in text
-    f = tmp_path / "sampled.toml"
-    f.write_text(text)
+    f = gains_file(
+        tmp_path,
+        PAPER["B"],
+        ("output_dt = 0.001               # [s]\n", ""),
+        ("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n'),
+        name="sampled.toml",
+    )
+    assert "output_dt" not in f.read_text()
     setup = load(f)
     assert setup.simulation.output_dt == pytest.approx(every, rel=1e-12)
     res = simulate(setup, duration=0.02)
@@ -242,13 +243,8 @@ def test_sampled_run_with_each_velocity(kind, velocity):
 )
 def test_velocity_keys_are_checked(tmp_path, capsys, kind, extra, key):
     src = PAPER["B"] if kind == "state_feedback" else PAPER["C"]
-    text = src.read_text().replace(
-        'urdf = "../urdf/rrp.urdf"', f'urdf = "{(src.parent.parent / "urdf" / "rrp.urdf").as_posix()}"'
-    )
-    text = text.replace("[simulation]\n", f'[simulation]\nmode = "sampled"\n{extra}\n')
-    f = tmp_path / "v.toml"
-    f.write_text(text)
-    assert main(["run", str(f), "--no-progress"]) == 2
+    f = gains_file(tmp_path, src, ("[simulation]\n", f'[simulation]\nmode = "sampled"\n{extra}\n'), name="v.toml")
+    assert run_cli(f, figures=True, motion=True) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{key} = " in err, err
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES
+from conftest import EXAMPLES, run_cli
 
-from armbound.cli import main
 from armbound.io.build import load
 from armbound.io.results import compute_metrics
 from armbound.sim.simulation import simulate
@@ -116,7 +115,7 @@ def test_paper_grid_on_a_ur5_is_refused(tmp_path, capsys):
         tmp_path,
         'layout = "grid"\nlevels = [-1.0, 1.0]\neta2 = 1.0\ngamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0',
     )
-    assert main(["run", str(p), "--no-progress"]) == 2
+    assert run_cli(p, figures=True, motion=True) == 2
     err = capsys.readouterr().err
     assert "network.levels" in err and "2^24 = 16777216 nodes" in err and "'reference'" in err
 
@@ -127,7 +126,7 @@ def test_layout_keys_checked(tmp_path, capsys):
         'layout = "reference"\nlevels = [-1.0, 1.0]\nnodes = 10\n'
         "gamma = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\nvarsigma = 0.0",
     )
-    assert main(["run", str(p), "--no-progress"]) == 2
+    assert run_cli(p, figures=True, motion=True) == 2
     assert "network.levels = [-1.0, 1.0]: is not used by network.layout = 'reference'" in capsys.readouterr().err
 
 

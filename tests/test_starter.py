@@ -10,7 +10,7 @@ from importlib.metadata import version
 
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import ROOT, run_argv, run_cli
 
 from armbound.cli import main
 from armbound.sim.robots import describe, robot_urdf
@@ -116,10 +116,7 @@ def test_init_then_run(tmp_path, capsys, robot, controller):
     text = gains.read_text()
     assert text.startswith("# Gains file for") and f'kind = "{controller}"' in text
     out = tmp_path / "run"
-    assert (
-        main(["run", str(gains), "--duration", "2", "--no-progress", "--no-figures", "--no-motion", "-o", str(out)])
-        == 0
-    )
+    assert run_cli(gains, duration=2, out=out) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["complete"]
     for j in metrics["joints"]:
@@ -140,22 +137,7 @@ def test_init_never_replaces_a_file_and_writes_urdf_paths_relative(tmp_path, cap
     assert main(["init", str(urdf), "-o", str(out)]) == 0
     line = next(ln for ln in out.read_text().splitlines() if ln.startswith("urdf = "))
     assert (out.parent / line.split('"')[1]).resolve() == urdf.resolve()
-    assert (
-        main(
-            [
-                "run",
-                str(out),
-                "--duration",
-                "0.5",
-                "--no-progress",
-                "--no-figures",
-                "--no-motion",
-                "-o",
-                str(tmp_path / "r"),
-            ]
-        )
-        == 0
-    )
+    assert main(run_argv(out, duration=0.5, out=tmp_path / "r")) == 0
 
 
 def test_init_of_an_arm_too_weak_for_the_bound_is_one_error_per_joint(tmp_path, capsys):

@@ -6,9 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, bad_input_lines
+from conftest import ROOT, bad_input_lines, run_argv, run_cli
 
-from armbound.cli import main
 from armbound.sim.urdf_checks import check_urdf
 
 DATA = Path(__file__).parent / "data" / "urdf"
@@ -58,7 +57,7 @@ def gains(tmp_path: Path, urdf: Path, n: int = 1, budgets: bool = True) -> Path:
 def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
     path = gains(tmp_path, DATA / name, n=2 if name == "no_inertias.urdf" else 1)
     lines = bad_input_lines(
-        ["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")],
+        run_argv(path, out=tmp_path / "out", motion=True),
         capsys,
         str(path),
         "robot.urdf",
@@ -76,14 +75,14 @@ def test_unsupported_or_invalid_urdf(tmp_path, capsys, name, fragment):
 )
 def test_warnings_do_not_stop_the_run(tmp_path, capsys, name, n, fragment):
     path = gains(tmp_path, DATA / name, n=n)
-    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 0
+    assert run_cli(path, out=tmp_path / "out", motion=True) == 0
     err = capsys.readouterr().err
     assert f"armbound: warning: {DATA / name}: {fragment}" in err
 
 
 def test_missing_effort_warns_and_blocks_derived_budgets(tmp_path, capsys):
     path = gains(tmp_path, DATA / "no_effort.urdf", budgets=False)
-    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 2
+    assert run_cli(path, out=tmp_path / "out", motion=True) == 2
     err = capsys.readouterr().err
     assert "joint 'j1' has no effort limit" in err
     assert "controller.mu_plus: is needed: joint 'j1' has no effort limit in the URDF" in err
@@ -148,7 +147,7 @@ def test_a_continuous_joint_is_one_angle_without_limits(tmp_path, capsys):
     path = gains(tmp_path, urdf)
     text = path.read_text().replace("q = [0.0]", "q = [12.6]")  # two turns and 0.03 rad from q_d(0) = 0
     path.write_text(text)
-    assert main(["run", str(path), "--no-progress", "--no-figures", "-o", str(tmp_path / "out")]) == 0
+    assert run_cli(path, out=tmp_path / "out", motion=True) == 0
     assert "joint 'wheel' has no effort limit" in capsys.readouterr().err
     with np.load(tmp_path / "out" / "timeseries.npz") as d:
         q, q_d = d["q"], d["q_d"]

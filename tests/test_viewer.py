@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, as_in_a_terminal
+from conftest import PAPER, as_in_a_terminal, run_argv, run_cli
 
 from armbound.cli import main
 from armbound.viz import viewer
@@ -39,14 +39,6 @@ CHROMIUM_ARGS = [
     "--disable-quic",
 ]
 LAYERS = ("robot", "reference", "torque", "reference_path")
-
-
-@pytest.fixture(scope="module")
-def run_folder(tmp_path_factory):
-    """A 2 s run of the paper's Section IV-B scenario, with its motion.html."""
-    out = tmp_path_factory.mktemp("viewer") / "run"
-    assert main(["run", str(PAPER["B"]), "--duration", "2", "-o", str(out), "--no-figures", "--no-progress"]) == 0
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -335,7 +327,7 @@ def test_a_mesh_robot_replay_is_small_and_renders_fast(tmp_path, browser):
     timing this suite asserts)."""
     gains, out = tmp_path / "z1.toml", tmp_path / "run"
     assert main(["init", "z1", "-o", str(gains)]) == 0
-    assert main(["run", str(gains), "--duration", "20", "-o", str(out), "--no-figures", "--no-progress"]) == 0
+    assert run_cli(gains, duration=20, out=out, motion=True) == 0
     size = (out / "motion.html").stat().st_size
     assert size <= 5e6, f"motion.html is {size / 1e6:.1f} MB"
     page = browser.new_page(viewport={"width": 800, "height": 600})
@@ -360,7 +352,7 @@ def mesh_folder(tmp_path_factory):
     d = tmp_path_factory.mktemp("z1")
     assert main(["init", "z1", "-o", str(d / "z1.toml")]) == 0
     out = d / "run"
-    args = ["run", str(d / "z1.toml"), "--duration", "1", "-o", str(out), "--no-figures", "--no-progress"]
+    args = run_argv(d / "z1.toml", duration=1, out=out, motion=True)
     assert main(args) == 0
     return out
 
