@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from oracles import compensation
 
 from armbound.control import (
     BoundedGains,
@@ -168,7 +169,7 @@ def test_model_based_term_is_f_inside_the_budget():
 
     c = ModelBasedController(PAPER_GAINS, paper_reference(), model=Small())
     q, dq = np.array([0.01, 0.6, 0.02]), np.array([0.4, 0.0, 0.6])
-    z1, z2, f = c.compensation(0.0, q, dq)
+    z1, z2, f = compensation(c, 0.0, q, dq)
     assert np.all(f > PAPER_GAINS.mu_minus) and np.all(f < PAPER_GAINS.mu_plus)
     tau = c.evaluate(0.0, q, dq, np.zeros(0)).tau
     np.testing.assert_allclose(tau, -np.tanh(z1) - 10.0 * np.tanh(z2) + f, rtol=1e-15)

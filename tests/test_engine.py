@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 from conftest import PAPER, ROOT, with_engine
+from oracles import phi_direct
 
 from armbound.control.rbf import RBFNetwork
 from armbound.control.reference import Sinusoid
@@ -48,7 +49,7 @@ def test_phi_kernel_matches_numpy():
         for _ in range(10):
             z = rng.normal(size=net.z_dim)
             kern.rbf_phi(z, bundle, phi, fac)
-            np.testing.assert_allclose(phi, net.phi_direct(z), rtol=1e-13, atol=1e-300)
+            np.testing.assert_allclose(phi, phi_direct(net, z), rtol=1e-13, atol=1e-300)
 
 
 def _normalized_grid():

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 from conftest import EXAMPLES, PAPER, fd_jacobian, with_engine
+from oracles import jacobian_matrix
 
 from armbound.control import OutputFeedbackNN, StateFeedbackNN
 from armbound.control.observer import HighGainObserver
@@ -88,7 +89,7 @@ def test_jacobian_matches_finite_differences():
     for loop, q0, dq0, t in _loops():
         st = RosenbrockNN(loop.plant, loop.controller, q0, dq0)
         y = st.state()
-        J, ft = st.jacobian_matrix(t)
+        J, ft = jacobian_matrix(st, t)
         Jfd, ftfd = fd_jacobian(loop, t, y)
         scale = np.abs(Jfd).max()
         assert np.abs(J - Jfd).max() <= 1e-6 * scale, (type(loop.controller).__name__, np.abs(J - Jfd).max(), scale)
@@ -99,7 +100,7 @@ def _dense_step(loop, st: RosenbrockNN, t: float, h: float):
     """One RODAS4 step on the full state with the dense Jacobian: the reference the coefficient
     form and the Schur complement must reproduce."""
     y = st.state()
-    J, ft = st.jacobian_matrix(t)
+    J, ft = jacobian_matrix(st, t)
     E = np.eye(y.size) / (h * ros.GAMMA) - J
     U = np.zeros((ros.STAGES, y.size))
     for i in range(ros.STAGES):

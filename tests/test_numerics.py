@@ -6,9 +6,25 @@ import mpmath
 import numpy as np
 import pytest
 
-from armbound.control.numerics import SERIES_THRESHOLD, a_derivative, a_function, logcosh
+from armbound.kernels import arrays
+from armbound.kernels.constants import SERIES_THRESHOLD
 
 mpmath.mp.dps = 50
+
+
+def logcosh(z):
+    """``ln(cosh(z))`` over an array, as the package computes it (:mod:`armbound.kernels.arrays`)."""
+    return np.asarray(arrays.logcosh(np.asarray(z, dtype=float)))
+
+
+def a_function(z, k):
+    """``A_i = k_i ln(cosh z_i) / tanh(z_i)`` (eq. 18) over arrays, as the package computes it."""
+    return np.asarray(k, dtype=float) * arrays.a_over_k(np.asarray(z, dtype=float))
+
+
+def a_derivative(z, k):
+    """``dA_i/dz_i`` over arrays, as the package computes it."""
+    return np.asarray(k, dtype=float) * arrays.da_over_k(np.asarray(z, dtype=float))
 
 
 def a_exact(z: float) -> float:

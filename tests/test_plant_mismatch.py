@@ -14,6 +14,7 @@ import pinocchio as pin
 import pytest
 import tomllib
 from conftest import EXAMPLES, PAPER, fd_jacobian
+from oracles import jacobian_matrix
 
 from armbound.errors import ConfigError, ConfigErrors
 from armbound.io.build import build
@@ -147,7 +148,7 @@ def test_implicit_jacobian_includes_the_plants_terms(tmp_path):
     st = RosenbrockNN(s.plant, s.controller, q0, dq0)
     y = st.state()
     t = 0.7
-    J, ft = st.jacobian_matrix(t)
+    J, ft = jacobian_matrix(st, t)
     Jfd, _ = fd_jacobian(loop, t, y)
     scale = np.abs(Jfd).max()
     assert np.abs(J - Jfd).max() <= 1e-6 * scale, (np.abs(J - Jfd).max(), scale)

@@ -6,6 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
+from oracles import phi_direct
 
 from armbound.control.rbf import RBFNetwork
 
@@ -27,7 +28,7 @@ def test_grid_evaluation_equals_direct_sum():
         assert net.grid_levels is not None
         for _ in range(20):
             z = rng.normal(scale=1.5, size=d)
-            direct = net.phi_direct(z)
+            direct = phi_direct(net, z)
             np.testing.assert_allclose(net.phi(z), direct, rtol=1e-13, atol=1e-300)
 
 
@@ -75,6 +76,6 @@ def test_a_network_pickles_after_evaluating_phi():
     rng = np.random.default_rng(9)
     net = RBFNetwork.grid([np.linspace(-1, 1, 4)] * 4, 0.5, np.ones(1), 0.0)
     z = rng.normal(size=4)
-    np.testing.assert_allclose(net.phi(z), net.phi_direct(z), rtol=1e-13, atol=1e-300)
+    np.testing.assert_allclose(net.phi(z), phi_direct(net, z), rtol=1e-13, atol=1e-300)
     twin = pickle.loads(pickle.dumps(net))
     np.testing.assert_array_equal(twin.phi(z), net.phi(z))

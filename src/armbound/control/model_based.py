@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from ..kernels import bundles
-from ..kernels.loop import backstep_errors, mb_torque_at
+from ..kernels.loop import mb_torque_at
 from .base import Controller, ControlOutput, NonFiniteInput
 
 
@@ -54,21 +54,8 @@ class ModelBasedController(Controller):
             g.K, g.K1, g.mu_plus, g.mu_minus, bundles.NO_REFERENCE(self.n), K0=g.K0, z1_scale=g.z1_scale
         )
 
-    def compensation(self, t: float, q: np.ndarray, dq: np.ndarray):
-        """``(z1, z2, f)`` with the model term ``f = G + C alpha + M alpha'`` [N m] or [N],
-        formed here with NumPy from the compiled errors: what :meth:`evaluate` clips into the
-        budgets (the tests check one against the other)."""
-        n = self.n
-        z1, z2, alpha, dalpha = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        qd, dqd, ddqd = (np.ascontiguousarray(a, dtype=float) for a in self.reference(t))
-        q, dq = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(dq, dtype=float)
-        backstep_errors(q, dq, qd, dqd, ddqd, self.gains.K, z1, z2, alpha, dalpha)
-        m = self.model
-        assert m is not None  # __post_init__ refuses None
-        f = m.gravity(q) + m.coriolis_matrix(q, dq) @ alpha + m.mass_matrix(q) @ dalpha
-        return z1, z2, f
-
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
+        """Eq. (23) at ``t`` [s]: the torque from the model's M, C and G, compiled (no internal state)."""
         self.check_inputs(t, q, dq)
         m = self.model
         assert m is not None  # __post_init__ refuses None

@@ -6,8 +6,8 @@
     theta_hat_i' = -gamma_i (phi(Z) z2_i + varsigma theta_hat_i)
 
 The weights of all joints are one array ``theta`` of shape ``(n, l)``. phi is evaluated by the
-compiled kernel the engines run (:func:`armbound.kernels.loop.rbf_phi`); :meth:`RBFNetwork.phi_direct`
-is its definition written out with NumPy, which the tests compare it with.
+compiled kernel the engines run (:func:`armbound.kernels.loop.rbf_phi`); the tests compare it
+with its definition written out in NumPy (tests/oracles.py).
 """
 
 from __future__ import annotations
@@ -195,14 +195,6 @@ class RBFNetwork:
 
     def __getstate__(self):
         return {k: v for k, v in self.__dict__.items() if k != "_net"}
-
-    def phi_direct(self, z: np.ndarray) -> np.ndarray:
-        """``phi(Z)`` by its definition, the direct sum over nodes, in NumPy (the tests' check of
-        :meth:`phi`)."""
-        z = self.scaled(z)
-        d2 = np.sum((self.centres - z) ** 2, axis=1)
-        out = np.exp(-d2 * self._inv_eta2)
-        return out / max(out.sum(), 1e-300) if self.normalize else out
 
     @staticmethod
     def output(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:

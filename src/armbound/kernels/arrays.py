@@ -1,6 +1,6 @@
 """The scalar equations of :mod:`.equations` as NumPy ufuncs (numba ``vectorize``): what the
-NumPy-facing functions of :mod:`armbound.control.numerics` call, so that the virtual control has
-one source for arrays and for the compiled loops.
+NumPy-facing objects of :mod:`armbound.control` call, so that each equation has one source for
+arrays and for the compiled loops.
 
 Each ufunc is made (loaded from numba's cache, or compiled) on its first call, not on import: a
 run that never calls one does not pay for it."""

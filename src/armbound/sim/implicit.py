@@ -145,66 +145,6 @@ class RosenbrockNN:
         self.njev += 1
         self.nfev += 1
 
-    def derivative_rows(self) -> np.ndarray:
-        """dphi/dxi_c along the active columns at the step's start, ``(nc, l)`` (on a grid the
-        kernels keep these rows implicit; this forms them)."""
-        v = self.v
-        nc = v["cols"].shape[0]
-        if self.controller.network.grid_levels is None:  # type: ignore[union-attr]  # StateFeedbackNN refuses None
-            return v["BV"][ros.STAGES : ros.STAGES + nc].copy()
-        rows = np.empty((nc, self.ell))
-        for c in range(nc):
-            w = np.zeros(1)
-            for k in range(v["EK"].shape[0]):
-                w = (w[:, None] + v["EK"][k] * v["ZX"][k, c]).reshape(-1)
-            rows[c] = v["BV"][0] * (w - v["MU"][c])
-        return rows
-
-    def jacobian_matrix(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(J, f_t)`` of the closed loop at ``(t, state())`` as dense arrays, in the order of
-        :meth:`state` (``[q, q', theta, (pi1, pi2)]``), assembled from the parts the kernels
-        use. For small networks: tests and diagnostics."""
-        self.jacobian(t)
-        v, n, m, ell = self.v, self.n, self.m, self.ell
-        cols, DT, DSX, SJ = v["cols"], v["DT"], v["DSX"], v["SJ"]
-        net = self.controller.network
-        assert net is not None  # StateFeedbackNN refuses None
-        gam, vs = net.gamma, net.varsigma
-        Jxx = np.zeros((m, m))
-        Jxx[:n, n : 2 * n] = np.eye(n)
-        Jxx[n : 2 * n, :n] = self.dq_dq
-        Jxx[n : 2 * n, n : 2 * n] = self.dq_dv - self.minv * self.fric[None, :]
-        Jxx[n : 2 * n, :] += self.minv @ DT[:, :m]
-        if self.observer:  # pi' = A pi + B q, per joint, from the observer's own equation
-            assert self.obs is not None
-            a, b = self.obs.matrices(n)
-            for r in range(2):
-                Jxx[(2 + r) * n + np.arange(n), np.arange(n)] = b[:, r]
-                for c in range(2):
-                    Jxx[(2 + r) * n + np.arange(n), (2 + c) * n + np.arange(n)] = a[:, r, c]
-        phi = v["BV"][0]
-        rows = self.derivative_rows()
-        phix = np.zeros((ell, m + 1))
-        for c, col in enumerate(cols):
-            phix[:, col] = rows[c]
-        size = m + n * ell
-        J = np.zeros((size, size))
-        fast = np.r_[0 : 2 * n, 2 * n + n * ell : size] if self.observer else np.arange(2 * n)
-
-        def th(j):
-            return slice(2 * n + j * ell, 2 * n + (j + 1) * ell)
-
-        J[np.ix_(fast, fast)] = Jxx
-        ft = np.zeros(size)
-        ft[n : 2 * n] = self.minv @ DT[:, m]
-        for j in range(n):
-            J[n : 2 * n, th(j)] = np.outer(self.minv[:, j] * DT[j, m + 1], phi)
-            block = -gam[j] * (np.outer(phi, DSX[j, :m]) + SJ[j] * phix[:, :m])
-            J[np.ix_(np.arange(2 * n + j * ell, 2 * n + (j + 1) * ell), fast)] = block
-            J[th(j), th(j)] = -gam[j] * vs * np.eye(ell)
-            ft[th(j)] = -gam[j] * (phi * DSX[j, m] + SJ[j] * phix[:, m])
-        return J, ft
-
     def attempt(self, t: float, h: float) -> float:
         """One RODAS4 step of size ``h`` from ``t``: the scaled error norm (inf: failed)."""
         n, w = self.n, self.work
