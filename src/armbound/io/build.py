@@ -21,6 +21,7 @@ from ..control.observer import HighGainObserver
 from ..control.reference import Sinusoid
 from ..errors import Collector, ConfigError
 from ..sim.plant import PinocchioPlant
+from ..sim.rates import default_rho
 from ..sim.robots import robot_urdf
 from ..sim.trajectories import check_limits
 from .config import Scenario, SimulationSection, check_lengths
@@ -327,19 +328,6 @@ def feedback_gains(
         rho = np.broadcast_to(np.asarray(observer.rho, dtype=float), (n,))
         rate = np.minimum(rate, 0.5 * OBSERVER_LIMIT * observer.lambda1 / rho)
     return np.maximum(0.0, rate * m - np.asarray(K1, dtype=float))
-
-
-def default_rho(lambda1: float, plant: PinocchioPlant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:
-    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_eff / (4 K1_i),
-    half the rate rule's limit (:mod:`armbound.sim.rates`), with M_eff the lightest 1 / (M^-1)_ii
-    along the reference (the joint's inertia with the others free), kept within [max(1e-5, dt),
-    1e-2] s (``dt`` [s]: the control period of a sampled
-    run, 0 in continuous time)."""
-    from ..sim.rates import OBSERVER_LIMIT, lightest_inertia
-
-    m = lightest_inertia(plant, reference, duration, effective=True)
-    lo = max(1e-5, dt)
-    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
 
 
 #: The largest gain or torque budget armbound takes [1/s], [N m] or [N]: a bound mu_c of 1e9 N m

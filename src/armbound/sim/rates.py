@@ -425,8 +425,19 @@ def sampled_loop(sim, kind: str) -> SampledLoop:
 
 
 def _rho_for(lambda1: float, m_eff: float, k1: float, dt: float) -> float:
-    """The default observer rho [s] (:func:`armbound.io.build.default_rho`) for one joint."""
+    """The default observer rho [s] (:func:`default_rho`) for one joint."""
     return float(np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m_eff / k1, dt, max(dt, 1e-2)))
+
+
+def default_rho(lambda1: float, plant, reference, duration: float, K1, dt: float = 0.0) -> np.ndarray:
+    """The observer's rho per joint [s] when the gains file gives none: lambda1 M_eff / (4 K1_i),
+    half the observer rule's limit (this module's docstring), with M_eff the lightest
+    1 / (M^-1)_ii along the reference (the joint's inertia with the others free), kept within
+    [max(1e-5, dt), 1e-2] s (``dt`` [s]: the control period of a sampled run, 0 in continuous
+    time)."""
+    m = lightest_inertia(plant, reference, duration, effective=True)
+    lo = max(1e-5, dt)
+    return np.clip(0.5 * OBSERVER_LIMIT * lambda1 * m / np.asarray(K1, dtype=float), lo, max(lo, 1e-2))
 
 
 def joint_loop(
