@@ -19,7 +19,7 @@ from armbound.control.base import NonFiniteInput
 from armbound.control.observer import HighGainObserver
 from armbound.control.rbf import RBFNetwork
 from armbound.control.reference import Sinusoid
-from armbound.sim.realtime import SampledController
+from armbound.control.sampled import SampledController
 
 
 def magnitudes(lo: float, hi: float):

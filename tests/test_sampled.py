@@ -11,8 +11,8 @@ from scipy.integrate import solve_ivp
 
 from armbound.cli import main
 from armbound.control import NonFiniteInput
+from armbound.control.sampled import SampledController
 from armbound.io.build import load
-from armbound.sim.realtime import SampledController
 from armbound.sim.simulation import simulate
 
 
@@ -175,7 +175,7 @@ def test_difference_velocity_closed_forms():
     """Backward differences through tau v' + v = q' (backward Euler): exact differences with
     tau = 0; on a ramp q = a t, v_k = a (1 - (1 - alpha)^k), alpha = dt / (tau + dt); on
     q = sin(w t), the steady-state gain of H(z) = alpha (1 - 1/z) / dt / (1 - (1 - alpha) / z)."""
-    from armbound.sim.realtime import DifferenceVelocity
+    from armbound.control.sampled import DifferenceVelocity
 
     dt, tau = 1e-3, 2e-3
     raw = DifferenceVelocity(1, dt, 0.0)

@@ -182,7 +182,7 @@ def test_default_network_design(tmp_path):
 def test_network_reads_the_reference_not_the_state(tmp_path):
     """With inputs [qd, dqd], phi depends on t only: the same at any measured state, and the
     compiled torque equals the NumPy reference controller's."""
-    from armbound.sim.realtime import SampledController
+    from armbound.control.sampled import SampledController
 
     setup = load(EXAMPLES / "ur5.toml")
     c = setup.controller

@@ -140,7 +140,7 @@ def test_a_users_own_reference_end_to_end():
     sampled controller and the model-based controller, and tracks as the same sinusoid built in
     does (the kernels see its quintic tabulation: within 1e-6 rad)."""
     from armbound.control import ModelBasedController, StateFeedbackNN
-    from armbound.sim.realtime import SampledController
+    from armbound.control.sampled import SampledController
 
     base = load(EXAMPLES / "double_pendulum.toml")
     c = base.controller

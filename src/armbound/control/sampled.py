@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from ..control import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
 from ..kernels import loop as kern
+from .base import Controller, NonFiniteInput
+from .neural import OutputFeedbackNN, StateFeedbackNN
 
 
 class SampledController:
@@ -63,9 +64,11 @@ class SampledController:
             self._v = np.empty(n)
 
     def velocity_estimate(self) -> np.ndarray | None:
+        """The controller's velocity estimate now (the observer's; ``None`` if it has none)."""
         return self.controller.velocity_estimate(self.xc)
 
     def theta_norms(self) -> np.ndarray:
+        """``||theta_hat_i||`` per joint now."""
         return self.controller.theta_norms(self.xc)
 
     def step(self, t: float, q: np.ndarray, dq: np.ndarray | None = None) -> np.ndarray:
@@ -105,7 +108,9 @@ class SampledController:
 
 class DifferenceVelocity:
     """The velocity a real loop without a velocity sensor computes from its encoders: the
-    backward difference of the measured q, through a first-order low-pass filter::
+    backward difference of the measured q, through a first-order low-pass filter.
+
+    ::
 
         d_k = (q_k - q_{k-1}) / dt,   v_k = v_{k-1} + a (d_k - v_{k-1}),   a = dt / (tau + dt)
 
