@@ -29,7 +29,7 @@ _LAZY = {
     "setup_from_parts": "io.build",
     "PinocchioPlant": "sim.plant",
     "robot_urdf": "sim.robots",
-    "compute_metrics": "io.results",
+    "compute_metrics": "studies.metrics",
     "figures": "viz.plots",
     "simulate": "sim.simulation",
     "SimulationResult": "sim.simulation",
