@@ -367,7 +367,8 @@ def dense_eval(y_old, ks, pmat, h, x, out):
 # The stage estimate psi_s,i = theta_s,i . phi_s then needs only U[s, i] = theta_n,i . phi_s and
 # the Gram matrix G[k, s] = phi_k . phi_s, and theta is formed once per accepted step. This is
 # the same Dormand-Prince method on the full state, in O(l) work per stage instead of O(n l).
-# The kernels take the stepper's state as one bundle, ``w`` (bundles.Dopri).
+# The kernels take the stepper's state as one bundle, ``w`` (bundles.Dopri); they are named dopri_*,
+# as the implicit engine's are ros_* (kernels/rosenbrock.py).
 
 
 @njit(cache=True, fastmath=_FM, inline="always")
@@ -397,7 +398,7 @@ def _velocity(w, yf, v):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_stage(s, t, h, arow, yf, w):
+def dopri_stage(s, t, h, arow, yf, w):
     """Stage ``s`` at time ``t`` [s]: the fast state ``yf = yf_n + h sum_j arow[j] KF[j]`` (q, q'
     and the observer), phi_s, U[s], G[:s+1, s], the coefficients C[s], D[s], the law's signal
     S[s] and the torque (into ``w.tau``); writes KF[s] except the q'' entries, which the caller
@@ -444,7 +445,7 @@ def g_stage(s, t, h, arow, yf, w):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_theta_error(h, w, rtol, atol):
+def dopri_theta_error(h, w, rtol, atol):
     """Sum over the weights of the scaled squared error, from the coefficients alone.
 
     The error of joint i's weights, h sum_j e_j theta'_j = ec theta_n + sum_k ed_k phi_k, has its
@@ -472,7 +473,7 @@ def g_theta_error(h, w, rtol, atol):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_fast_error(h, w, yf1, rtol, atol):
+def dopri_fast_error(h, w, yf1, rtol, atol):
     """Sum of squared scaled errors of the fast states (scipy's RK45 scaling), ``yf1`` the new."""
     E, KF, yf0 = w.E, w.KF, w.yf
     s = 0.0
@@ -486,7 +487,7 @@ def g_fast_error(h, w, yf1, rtol, atol):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_accept(w):
+def dopri_accept(w):
     """theta_{n+1} = C[6] theta_n + sum_k D[6, k] phi_k, in place; stage 6 becomes stage 0."""
     TH, PHI, FS, CC, D, TN, U, G, S = w.TH, w.PHI, w.FS, w.CC, w.D, w.TN, w.U, w.G, w.S
     n, ell = TH.shape
@@ -518,7 +519,7 @@ def g_accept(w):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_dense(x, h, w):
+def dopri_dense(x, h, w):
     """Dense output at t_n + x h of the step just computed: the fast state into ``w.yf_x`` and
     the coefficients of theta(x) into ``w.cx`` (n) and ``w.dx`` (7, n); ``w.wbuf`` receives the
     weights of the stages."""
@@ -537,7 +538,7 @@ def g_dense(x, h, w):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_output(t, yf, w):
+def dopri_output(t, yf, w):
     """Torque, z1, z2, ||theta_i|| and the velocity used (into ``w.tau``, ``w.z1``, ``w.z2``,
     ``w.norms``, ``w.v``), at a fast state ``yf`` and weights ``theta = cx theta_n + sum_k dx[k]
     phi_k``."""
@@ -591,8 +592,8 @@ def record_row(cols, k, t, law, observer, yx, z1, z2, tau, v, norms):
 
 
 @njit(cache=True, fastmath=_FM)
-def g_record(k, t, yf, w, cols):
-    """g_output at ``yf``, written with the reference at ``t`` [s] into row ``k`` of the
+def dopri_record(k, t, yf, w, cols):
+    """dopri_output at ``yf``, written with the reference at ``t`` [s] into row ``k`` of the
     recorder's arrays ``cols`` (:func:`record_row`)."""
-    g_output(t, yf, w)
+    dopri_output(t, yf, w)
     record_row(cols, k, t, w.law, w.observer, yf, w.z1, w.z2, w.tau, w.v, w.norms)

@@ -138,7 +138,7 @@ class NNStepper:
         self._columns: tuple | None = None  # (recorder, its Columns bundle)
 
     def stage(self, s: int, t: float, h: float, arow: np.ndarray, out: np.ndarray) -> None:
-        kern.g_stage(s, t, h, arow, out, self.w)
+        kern.dopri_stage(s, t, h, arow, out, self.w)
         q, v = self._views[id(out)]
         self._ddq[s][:] = self._fd(q, v, self.tau)
 
@@ -146,7 +146,7 @@ class NNStepper:
         self.stage(0, t0, 0.0, np.zeros(7), self.yf_tmp)
 
     def step(self, t: float, h: float) -> None:
-        g, fd, w, tau, ddq = kern.g_stage, self._fd, self.w, self.tau, self._ddq
+        g, fd, w, tau, ddq = kern.dopri_stage, self._fd, self.w, self.tau, self._ddq
         tmp, new = self.yf_tmp, self.yf_new
         qt, vt = self._views[id(tmp)]
         for i in range(1, 6):
@@ -162,8 +162,8 @@ class NNStepper:
         return self.yf, self.KF, self.yf_tmp
 
     def error_norm(self, h: float, rtol: float, atol: float) -> float:
-        fast = kern.g_fast_error(h, self.w, self.yf_new, rtol, atol)
-        slow = kern.g_theta_error(h, self.w, rtol, atol)
+        fast = kern.dopri_fast_error(h, self.w, self.yf_new, rtol, atol)
+        slow = kern.dopri_theta_error(h, self.w, rtol, atol)
         return math.sqrt((fast + slow) / self.size)
 
     @property
@@ -172,7 +172,7 @@ class NNStepper:
         return self.yf_new
 
     def accept(self) -> None:
-        kern.g_accept(self.w)
+        kern.dopri_accept(self.w)
         self.yf[:] = self.yf_new  # buffers stay in place: the bundle holds them
         self.KF[0] = self.KF[6]
 
@@ -185,12 +185,12 @@ class NNStepper:
             a["dx"][:] = 0.0
             yf = self.yf
         else:
-            kern.g_dense(x, h, self.w)
+            kern.dopri_dense(x, h, self.w)
             yf = a["yf_x"]
         if self._columns is None or self._columns[0] is not rec:
             self._columns = (rec, Columns(*rec.columns()))
         k = rec.k
-        kern.g_record(k, t, yf, self.w, self._columns[1])
+        kern.dopri_record(k, t, yf, self.w, self._columns[1])
         rec.t[k] = t
         rec.k = k + 1
 
