@@ -1,8 +1,9 @@
 """RBF network layouts from a gains file's ``[network]`` section.
 
-Centres live in scaled inputs: each selected input of Z = [q, q', z1, z2] is shifted and scaled
-(``scaling = "reference"``: q by the reference's centre and amplitude, q' by the amplitude of
-the reference velocity, z1 by 0.1 rad, z2 by 1 rad/s; ``"none"``: raw, as in the paper). Then:
+Centres live in scaled inputs: each selected block of Z = [q, q', z1, z2, q_d, q_d'] (six blocks
+of n entries; the paper's Z is the first four) is shifted and scaled (``scaling = "reference"``:
+q and q_d by the reference's centre and amplitude, q' and q_d' by the amplitude of the reference
+velocity, z1 by 0.1 rad, z2 by 1 rad/s; ``"none"``: raw, as in the paper). Then:
 
 * ``grid``: the tensor grid of ``levels`` over the selected inputs (the paper: [-1, 1] over all
   of Z, l = 2^{4n});
@@ -37,9 +38,10 @@ Q_FLOOR, DQ_FLOOR = 0.05, 0.05
 #: [1/s]; no sigma-modification leak, so what is learned is kept; the reference layout puts
 #: NODES_PER_PERIOD centres per period of the slowest joint.
 LEARNING_RATE, LEARNING_VARSIGMA, NODES_PER_PERIOD = 1.25, 0.0, 150
-#: The "high_gain" design (the default before 0.2): gamma = 1e4, varsigma = 1e-2 (the weights
-#: leak at gamma varsigma = 100 [1/s], they forget in about 10 ms) and 600 centres over the run.
-#: It is a bounded high-gain feedback on z2: its one-node twin tracks as well.
+#: The "high_gain" design (the first default, before "learning" and then "tracking"): gamma =
+#: 1e4, varsigma = 1e-2 (the weights leak at gamma varsigma = 100 [1/s], they forget in about
+#: 10 ms) and 600 centres over the run. It is a bounded high-gain feedback on z2: its one-node
+#: twin tracks as well.
 HIGH_GAIN_GAMMA, HIGH_GAIN_VARSIGMA, HIGH_GAIN_NODES = 1.0e4, 1.0e-2, 600
 #: The "tracking" design (docs/learning.md): the learning design plus the feedback -k_f z2 inside
 #: the network's bounded term, k_f,i = max(0, TRACKING_RATE m_i - K1_i) [N m s/rad], so that the

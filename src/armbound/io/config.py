@@ -137,7 +137,7 @@ class NetworkSection(_Section):
     network's bounded term (feedback_gain from its rule), so that it holds a path it has not
     learned yet. learning: gamma from learning_rate, no leak, centres over one period of a
     periodic reference: the weights converge to psi along the path and keep it. high_gain: the
-    default before 0.2 (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded
+    first default (gamma = 1e4, varsigma = 1e-2, 600 centres over the run), a bounded
     high-gain feedback whose one-node twin tracks as well; it learns nothing that it keeps."""
     layout: Literal["grid", "halton", "reference"] = "reference"
     """grid: tensor grid of ``levels``; halton: quasi-random centres in [-1, 1]^d; reference
