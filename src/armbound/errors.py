@@ -1,4 +1,6 @@
-"""Exceptions of armbound, in one hierarchy::
+"""Exceptions of armbound, in one hierarchy.
+
+::
 
 ArmboundError
 ├── InputError            bad input the user can fix; the command line exits 2
@@ -107,9 +109,11 @@ class Collector:
         return False
 
     def add(self, error: ConfigError) -> None:
+        """Record ``error``."""
         self.errors.append(error)
 
     def raise_any(self) -> None:
+        """Raise the one error recorded, or a :class:`ConfigErrors` of several; nothing if none."""
         if len(self.errors) == 1:
             raise self.errors[0]
         if self.errors:

@@ -54,6 +54,7 @@ class BoundedGains(NamedTuple):
 
     @classmethod
     def make(cls, K, K1, mu_plus, mu_minus, K0=None, z1_scale=None) -> BoundedGains:
+        """The gains from sequences of one length ``n``; ``K0`` and ``z1_scale`` default to ones."""
         n = np.asarray(K).reshape(-1).shape[0]
         k0 = np.ones(n) if K0 is None else K0
         s0 = np.ones(n) if z1_scale is None else z1_scale

@@ -86,6 +86,7 @@ class ComputedTorqueController(_Clamped):
     kind = "computed_torque"
 
     def unclamped(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The computed torque before the clamp [N m] or [N]."""
         ref = self.reference(t)
         m = self.model
         assert m is not None and self.Kp is not None and self.Kd is not None  # __post_init__
@@ -100,6 +101,7 @@ class PDGravityController(_Clamped):
     kind = "pd_gravity"
 
     def unclamped(self, t: float, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """PD plus gravity before the clamp [N m] or [N]."""
         ref = self.reference(t)
         m = self.model
         assert m is not None and self.Kp is not None and self.Kd is not None  # __post_init__

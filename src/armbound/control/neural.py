@@ -61,6 +61,7 @@ class StateFeedbackNN(Controller):
 
     @property
     def n_states(self) -> int:
+        """The internal state's size: the ``n * l`` weights."""
         return self._n_theta
 
     def initial_weights(self) -> np.ndarray:
@@ -69,6 +70,7 @@ class StateFeedbackNN(Controller):
         return np.broadcast_to(np.asarray(self.theta0, dtype=float), (self.n, self.network.n_nodes)).reshape(-1).copy()
 
     def initial_state(self) -> np.ndarray:
+        """The internal state at t = 0: :meth:`initial_weights`."""
         return self.initial_weights()
 
     def theta(self, xc: np.ndarray) -> np.ndarray:
@@ -77,9 +79,12 @@ class StateFeedbackNN(Controller):
         return xc[: self._n_theta].reshape(self.n, self.network.n_nodes)
 
     def theta_norms(self, xc: np.ndarray) -> np.ndarray:
+        """``||theta_hat_i||`` per joint, from the internal state ``xc``."""
         return np.linalg.norm(self.theta(xc), axis=1)
 
     def kernel_law(self, horizon: float = 600.0):
+        """The compiled kernels' law bundle (:func:`armbound.kernels.bundles.law`) with the network's
+        gamma, varsigma, signal and feedback; the reference tabulated over ``horizon`` [s]."""
         net = self.network
         assert net is not None  # __post_init__ refuses None
         g = self.gains
@@ -114,6 +119,7 @@ class StateFeedbackNN(Controller):
         return tau, net.theta_dot(theta, phi, z2).reshape(-1), z1, z2
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
+        """Eq. (30)-(32) at ``t`` [s] with the measured velocity ``dq``: the torque and ``theta_hat'``."""
         tau, dtheta, z1, z2 = self._law(t, q, dq, xc)
         return ControlOutput(tau, dtheta, z1, z2)
 
@@ -134,9 +140,11 @@ class OutputFeedbackNN(StateFeedbackNN):
 
     @property
     def n_states(self) -> int:
+        """The internal state's size: the ``n * l`` weights and the observer's ``2 n``."""
         return self._n_theta + 2 * self.n
 
     def initial_state(self) -> np.ndarray:
+        """The internal state at t = 0: the weights, then ``pi1``, ``pi2`` (zeros without ``pi0``)."""
         pi1, pi2 = self.pi0 if self.pi0 is not None else (np.zeros(self.n), np.zeros(self.n))
         return np.concatenate((self.initial_weights(), pi1, pi2))
 
@@ -146,10 +154,13 @@ class OutputFeedbackNN(StateFeedbackNN):
         return xc[k : k + n], xc[k + n : k + 2 * n]
 
     def velocity_estimate(self, xc: np.ndarray) -> np.ndarray:
+        """The observer's estimate of ``q'`` from the internal state ``xc``."""
         assert self.observer is not None  # __post_init__ refuses None
         return self.observer.estimate(self.observer_state(xc)[1])
 
     def evaluate(self, t, q, dq, xc) -> ControlOutput:
+        """Eq. (41)-(46) at ``t`` [s]: the law on the observer's velocity estimate (``dq`` is not
+        read), with ``theta_hat'`` and the observer's ``pi'``."""
         obs = self.observer
         assert obs is not None  # __post_init__ refuses None
         pi1, pi2 = self.observer_state(xc)

@@ -23,7 +23,9 @@ class Reference(Protocol):
 
     n: int
 
-    def __call__(self, t: float) -> ReferenceSample: ...
+    def __call__(self, t: float) -> ReferenceSample:
+        """``q_d``, ``q_d'`` and ``q_d''`` at ``t`` [s]."""
+        ...
 
 
 #: The compiled kernels' reference arguments: ``(amplitude, omega, phase, offset, knots, coeffs,
@@ -74,9 +76,11 @@ class Sinusoid:
 
     @property
     def n(self) -> int:
+        """The number of joints."""
         return self.amplitude.shape[0]
 
     def __call__(self, t: float) -> ReferenceSample:
+        """``q_d``, ``q_d'`` and ``q_d''`` at ``t`` [s] (the compiled kernels' evaluation)."""
         return _at(self.kernel_args(), t)
 
     def shifted(self, t0: float) -> Sinusoid:
@@ -151,6 +155,7 @@ class Piecewise:
 
     @property
     def n(self) -> int:
+        """The number of joints."""
         return self.coeffs.shape[1]
 
     @property
@@ -167,6 +172,7 @@ class Piecewise:
         return Piecewise(self.knots - float(t0), self.coeffs, self.cycle)
 
     def __call__(self, t: float) -> ReferenceSample:
+        """``q_d``, ``q_d'`` and ``q_d''`` at ``t`` [s] (the compiled kernels' evaluation)."""
         return _at(self.kernel_args(), t)
 
     def kernel_args(self) -> KernelReference:

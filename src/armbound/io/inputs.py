@@ -50,6 +50,7 @@ class InputRecord:
     size: int
 
     def as_dict(self) -> dict:
+        """The record as ``metrics.json`` stores it (the size under ``bytes``)."""
         return {"role": self.role, "path": self.path, "sha256": self.sha256, "bytes": self.size}
 
 

@@ -300,6 +300,7 @@ def lock(folder: Path) -> None:
 
 
 def unlock(folder: Path) -> None:
+    """Remove ``folder``'s lock if this process holds it (another's, or none, is left alone)."""
     p = Path(folder) / LOCK
     try:
         if p.read_text().split()[:1] == [str(os.getpid())]:

@@ -89,6 +89,7 @@ def resolve_target(target: str) -> Target:
 
 
 def load_plant(t: Target):
+    """The Pinocchio plant of ``t`` (meshes not required: init and inspect draw nothing)."""
     from ..sim.plant import PinocchioPlant
 
     return PinocchioPlant.from_urdf(
@@ -224,22 +225,12 @@ def gains_file(
     return _gains_file(target, controller, out, cartesian, mode, control_rate, velocity, delay, duration)[0]
 
 
-def _gains_file(
-    target: str,
-    controller: str = "state_feedback",
-    out: Path | None = None,
-    cartesian: bool = False,
-    mode: str = "continuous",
-    control_rate: float = 1000.0,
-    velocity: str | None = None,
-    delay: int = 0,
-    duration: float | None = None,
-):
-    """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
-    from .. import __version__
-    from .build import build
-    from .config import validate_scenario
-
+def _check_options(
+    controller: str, mode: str, control_rate: float, velocity: str | None, delay: int
+) -> tuple[str, str | None]:
+    """init's options checked (a :class:`StarterError` naming the flag), and ``(controller,
+    velocity)`` as the sampled mode completes them: the velocity's default, and output feedback
+    for ``--velocity observer``."""
     if controller not in CONTROLLERS:
         raise StarterError(f"--controller {controller}: must be one of {', '.join(CONTROLLERS)}")
     sampled = mode == "sampled"
@@ -262,6 +253,36 @@ def _gains_file(
             raise StarterError(f"--velocity observer: needs --controller output_feedback, not {controller}")
         if velocity == "difference" and controller == "output_feedback":
             raise StarterError("--velocity difference: output_feedback estimates the velocity with its observer")
+    return controller, velocity
+
+
+def _bounds_text(names: list[str], no_effort: list[int]) -> str:
+    """The description's words on the torque bounds, given the joints without an effort limit."""
+    if not no_effort:
+        return "bounds from the URDF efforts"
+    if len(no_effort) == len(names):
+        return "no effort in the URDF: bounds +-2 (1 + K1), to be set"
+    return f"bounds from the URDF efforts ({', '.join(names[i] for i in no_effort)}: none in the URDF, +-2 (1 + K1))"
+
+
+def _gains_file(
+    target: str,
+    controller: str = "state_feedback",
+    out: Path | None = None,
+    cartesian: bool = False,
+    mode: str = "continuous",
+    control_rate: float = 1000.0,
+    velocity: str | None = None,
+    delay: int = 0,
+    duration: float | None = None,
+):
+    """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
+    from .. import __version__
+    from .build import build
+    from .config import validate_scenario
+
+    controller, velocity = _check_options(controller, mode, control_rate, velocity, delay)
+    sampled = mode == "sampled"
     run_s = DURATION if duration is None else float(duration)
     t = resolve_target(target)
     plant = load_plant(t)
@@ -269,14 +290,7 @@ def _gains_file(
     n = plant.n
     names = plant.joint_names
     no_effort = [i for i in range(n) if not (np.isfinite(plant.effort_limit[i]) and plant.effort_limit[i] > 0)]
-    if not no_effort:
-        bounds_text = "bounds from the URDF efforts"
-    elif len(no_effort) == n:
-        bounds_text = "no effort in the URDF: bounds +-2 (1 + K1), to be set"
-    else:
-        bounds_text = (
-            f"bounds from the URDF efforts ({', '.join(names[i] for i in no_effort)}: none in the URDF, +-2 (1 + K1))"
-        )
+    bounds_text = _bounds_text(names, no_effort)
     out = Path(out) if out is not None else Path(f"{t.label}.toml")
     if t.robot_name is not None:
         robot = f'name = "{t.robot_name}"'

@@ -41,6 +41,8 @@ def _loaders() -> dict:
 
 @dataclass
 class Joint:
+    """A URDF joint: its name, type, parent and child links."""
+
     name: str
     type: str
     parent: str

@@ -130,6 +130,7 @@ def spline_through(times: np.ndarray, points: np.ndarray, repeat: bool) -> Piece
 
 
 def waypoints(r, n: int, path: Path) -> Piecewise:
+    """The ``waypoints`` reference of the section ``r`` for ``n`` joints (``path``: the gains file, named in errors)."""
     points = np.asarray(r.points, dtype=float)
     if points.shape[1] != n:
         raise ConfigError(
@@ -156,11 +157,121 @@ class Table:
 MAX_ROWS = 100_000_000
 
 
+def _npz_table(raw: bytes, where: Path, joint_names: list[str], path: Path, key: str, shown: str) -> Table:
+    """The trajectory of an NPZ file's bytes ``raw`` (:func:`read_trajectory`, which checks the
+    rows' times after)."""
+    from ..control.netfile import read_npz
+
+    n = len(joint_names)
+
+    class _Bad(Exception):
+        pass
+
+    try:
+        data = read_npz(raw, {"t": "fiu", "q": "fiu", "dq": "fiu", "ddq": "fiu", "joint_names": "U"}, error=_Bad)
+    except _Bad as exc:
+        raise ConfigError(path, key, f"{where}: not a readable NPZ: {exc}", shown) from None
+    for need in ("t", "q"):
+        if need not in data:
+            raise ConfigError(path, key, f"{where}: has no array {need!r} (it has {', '.join(data) or 'none'})", shown)
+    if "joint_names" in data and [str(x) for x in data["joint_names"]] != joint_names:
+        raise ConfigError(
+            path,
+            key,
+            f"{where}: its joint_names {[str(x) for x in data['joint_names']]} are not the robot's {joint_names}",
+            shown,
+        )
+    if "joint_names" in data and data["joint_names"].ndim != 1:
+        raise ConfigError(path, key, f"{where}: joint_names must be one name per joint", shown)
+    if data["t"].ndim != 1:
+        raise ConfigError(path, key, f"{where}: t has shape {data['t'].shape}, expected one time per row", shown)
+    t = data["t"].astype(float).reshape(-1)
+    cols = {}
+    for name in ("q", "dq", "ddq"):
+        if name in data:
+            a = np.atleast_2d(data[name].astype(float))
+            if a.shape != (len(t), n):
+                raise ConfigError(
+                    path,
+                    key,
+                    f"{where}: {name} has shape {a.shape}, expected "
+                    f"({len(t)}, {n}) (t has {len(t)} rows, the robot {n} joints)",
+                    shown,
+                )
+            cols[name] = a
+    return Table(t, cols["q"], cols.get("dq"), cols.get("ddq"))
+
+
+def _csv_table(raw: bytes, where: Path, joint_names: list[str], path: Path, key: str, shown: str) -> Table:
+    """The trajectory of a CSV file's bytes ``raw`` (:func:`read_trajectory`, which checks the
+    rows' times after)."""
+    try:  # a byte order mark (as spreadsheets write) is skipped
+        text = raw.decode("utf-8-sig")
+        rows = [row for row in csv.reader(io.StringIO(text, newline="")) if row and not row[0].lstrip().startswith("#")]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ConfigError(path, key, f"{where}: cannot read ({exc.__class__.__name__})", shown) from None
+    if len(rows) > MAX_ROWS:
+        raise ConfigError(path, key, f"{where}: {len(rows)} rows, above the {MAX_ROWS} armbound reads", shown)
+    if not rows:
+        raise ConfigError(path, key, f"{where}: is empty", shown)
+    header = [h.strip() for h in rows[0]]
+    known = {"t"} | set(joint_names) | {f"{j}.{d}" for j in joint_names for d in ("dq", "ddq")}
+    unknown = [h for h in header if h not in known]
+    if unknown:
+        raise ConfigError(
+            path,
+            key,
+            f"{where}: unknown column {unknown[0]!r} (the columns are t, the "
+            f"joint names {joint_names}, and <joint>.dq, <joint>.ddq)",
+            shown,
+        )
+    missing = [h for h in ["t", *joint_names] if h not in header]
+    if missing:
+        raise ConfigError(
+            path,
+            key,
+            f"{where}: no column {missing[0]!r} (the header needs t and every joint: {', '.join(joint_names)})",
+            shown,
+        )
+    if len(set(header)) != len(header):
+        raise ConfigError(path, key, f"{where}: a column appears twice in the header", shown)
+    values = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise ConfigError(path, key, f"{where}: row {i + 2} has {len(row)} fields, the header {len(header)}", shown)
+        for j, cell in enumerate(row):
+            try:
+                values[i, j] = float(cell)
+            except ValueError:
+                raise ConfigError(
+                    path,
+                    key,
+                    f"{where}: row {i + 2}, column {header[j]!r}: {cell.strip()!r} is not a number",
+                    shown,
+                ) from None
+    col = {h: values[:, j] for j, h in enumerate(header)}
+
+    def block(suffix):
+        names = [f"{j}.{suffix}" for j in joint_names]
+        have = [h in col for h in names]
+        if not any(have):
+            return None
+        if not all(have):
+            raise ConfigError(
+                path,
+                key,
+                f"{where}: has {suffix} columns for some joints only (missing {names[have.index(False)]!r})",
+                shown,
+            )
+        return np.stack([col[h] for h in names], axis=1)
+
+    return Table(col["t"], np.stack([col[j] for j in joint_names], axis=1), block("dq"), block("ddq"))
+
+
 def read_trajectory(where: Path, joint_names: list[str], path: Path, records: list | None = None) -> Table:
     """Read a CSV or NPZ trajectory; every problem is a :class:`ConfigError` on
     ``reference.path`` that names the file and what is wrong. ``records`` gets the file's
     :class:`armbound.io.inputs.InputRecord`."""
-    from ..control.netfile import read_npz
     from ..io.inputs import read_input, record, why
 
     key = "reference.path"
@@ -175,113 +286,10 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path, records: li
         raise ConfigError(path, key, f"{where}: {why(exc)}", shown) from None
     if records is not None:
         records.append(record("reference", where, raw))
-    n = len(joint_names)
     if where.suffix.lower() == ".npz":
-
-        class _Bad(Exception):
-            pass
-
-        try:
-            data = read_npz(raw, {"t": "fiu", "q": "fiu", "dq": "fiu", "ddq": "fiu", "joint_names": "U"}, error=_Bad)
-        except _Bad as exc:
-            raise ConfigError(path, key, f"{where}: not a readable NPZ: {exc}", shown) from None
-        for need in ("t", "q"):
-            if need not in data:
-                raise ConfigError(
-                    path, key, f"{where}: has no array {need!r} (it has {', '.join(data) or 'none'})", shown
-                )
-        if "joint_names" in data and [str(x) for x in data["joint_names"]] != joint_names:
-            raise ConfigError(
-                path,
-                key,
-                f"{where}: its joint_names {[str(x) for x in data['joint_names']]} are not the robot's {joint_names}",
-                shown,
-            )
-        if "joint_names" in data and data["joint_names"].ndim != 1:
-            raise ConfigError(path, key, f"{where}: joint_names must be one name per joint", shown)
-        if data["t"].ndim != 1:
-            raise ConfigError(path, key, f"{where}: t has shape {data['t'].shape}, expected one time per row", shown)
-        t = data["t"].astype(float).reshape(-1)
-        cols = {}
-        for name in ("q", "dq", "ddq"):
-            if name in data:
-                a = np.atleast_2d(data[name].astype(float))
-                if a.shape != (len(t), n):
-                    raise ConfigError(
-                        path,
-                        key,
-                        f"{where}: {name} has shape {a.shape}, expected "
-                        f"({len(t)}, {n}) (t has {len(t)} rows, the robot {n} joints)",
-                        shown,
-                    )
-                cols[name] = a
-        table = Table(t, cols["q"], cols.get("dq"), cols.get("ddq"))
+        table = _npz_table(raw, where, joint_names, path, key, shown)
     elif where.suffix.lower() == ".csv":
-        try:  # a byte order mark (as spreadsheets write) is skipped
-            text = raw.decode("utf-8-sig")
-            rows = [
-                row for row in csv.reader(io.StringIO(text, newline="")) if row and not row[0].lstrip().startswith("#")
-            ]
-        except (UnicodeDecodeError, csv.Error) as exc:
-            raise ConfigError(path, key, f"{where}: cannot read ({exc.__class__.__name__})", shown) from None
-        if len(rows) > MAX_ROWS:
-            raise ConfigError(path, key, f"{where}: {len(rows)} rows, above the {MAX_ROWS} armbound reads", shown)
-        if not rows:
-            raise ConfigError(path, key, f"{where}: is empty", shown)
-        header = [h.strip() for h in rows[0]]
-        known = {"t"} | set(joint_names) | {f"{j}.{d}" for j in joint_names for d in ("dq", "ddq")}
-        unknown = [h for h in header if h not in known]
-        if unknown:
-            raise ConfigError(
-                path,
-                key,
-                f"{where}: unknown column {unknown[0]!r} (the columns are t, the "
-                f"joint names {joint_names}, and <joint>.dq, <joint>.ddq)",
-                shown,
-            )
-        missing = [h for h in ["t", *joint_names] if h not in header]
-        if missing:
-            raise ConfigError(
-                path,
-                key,
-                f"{where}: no column {missing[0]!r} (the header needs t and every joint: {', '.join(joint_names)})",
-                shown,
-            )
-        if len(set(header)) != len(header):
-            raise ConfigError(path, key, f"{where}: a column appears twice in the header", shown)
-        values = np.empty((len(rows) - 1, len(header)))
-        for i, row in enumerate(rows[1:]):
-            if len(row) != len(header):
-                raise ConfigError(
-                    path, key, f"{where}: row {i + 2} has {len(row)} fields, the header {len(header)}", shown
-                )
-            for j, cell in enumerate(row):
-                try:
-                    values[i, j] = float(cell)
-                except ValueError:
-                    raise ConfigError(
-                        path,
-                        key,
-                        f"{where}: row {i + 2}, column {header[j]!r}: {cell.strip()!r} is not a number",
-                        shown,
-                    ) from None
-        col = {h: values[:, j] for j, h in enumerate(header)}
-
-        def block(suffix):
-            names = [f"{j}.{suffix}" for j in joint_names]
-            have = [h in col for h in names]
-            if not any(have):
-                return None
-            if not all(have):
-                raise ConfigError(
-                    path,
-                    key,
-                    f"{where}: has {suffix} columns for some joints only (missing {names[have.index(False)]!r})",
-                    shown,
-                )
-            return np.stack([col[h] for h in names], axis=1)
-
-        table = Table(col["t"], np.stack([col[j] for j in joint_names], axis=1), block("dq"), block("ddq"))
+        table = _csv_table(raw, where, joint_names, path, key, shown)
     else:
         raise ConfigError(path, key, f"{where}: must be a .csv or .npz file", shown)
     if len(table.t) < 2:
@@ -327,6 +335,8 @@ def read_trajectory(where: Path, joint_names: list[str], path: Path, records: li
 
 
 def file_reference(r, joint_names: list[str], path: Path, records: list | None = None) -> Piecewise:
+    """The ``file`` reference of the section ``r``: its trajectory file read (:func:`read_trajectory`),
+    relative to the gains file ``path``; ``records`` collects the file's input record."""
     where = path.parent / r.path
     tb = read_trajectory(where, joint_names, path, records)
     if r.repeat and not np.allclose(tb.q[0], tb.q[-1], rtol=0.0, atol=1e-9):
@@ -365,6 +375,8 @@ def _smooth(u):
 
 
 def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPath:
+    """The ``cartesian`` reference of the section ``r``: its path solved by the IK on ``plant`` from
+    ``q_seed`` [rad] (``path``: the gains file, named in errors)."""
     from . import ik
 
     check_timing(r, path, IK_STEP)

@@ -25,6 +25,42 @@ _UNSUPPORTED = {
 _MOVABLE = ("revolute", "prismatic", "continuous")
 
 
+def _check_joints(robot, locked: tuple[str, ...], errors: list[str], warnings: list[str]) -> set[str]:
+    """:func:`check_urdf`'s checks of the joints not in ``locked`` (a joint type armbound does
+    not support, a mimic joint, missing limits), appended to ``errors`` and ``warnings`` in
+    order; returns the links that a movable joint moves."""
+    movable_children: set[str] = set()
+    for j in robot.joints:
+        if j.name in locked:
+            continue
+        if j.type in _UNSUPPORTED:
+            errors.append(f"joint {j.name!r} is {_UNSUPPORTED[j.type]}")
+        if j.mimic is not None and j.type in _MOVABLE:
+            if j.mimic.joint in locked:
+                continue  # locked with its leader
+            errors.append(
+                f"joint {j.name!r} mimics {j.mimic.joint!r}; mimic joints are not supported "
+                f"(lock {j.mimic.joint!r}, and armbound locks its followers with it)"
+            )
+        if j.type == "continuous":
+            movable_children.add(j.child)
+            lim = j.limit
+            if lim is None or lim.effort is None or not lim.effort > 0:
+                warnings.append(f"joint {j.name!r} has no effort limit")
+            continue
+        if j.type in ("revolute", "prismatic"):
+            movable_children.add(j.child)
+            lim = j.limit
+            if lim is None:
+                errors.append(f"joint {j.name!r} is {j.type} but has no <limit> (lower, upper, effort and velocity)")
+                continue
+            if lim.effort is None or not lim.effort > 0:
+                warnings.append(f"joint {j.name!r} has no effort limit")
+            if lim.velocity is None or not lim.velocity > 0:
+                warnings.append(f"joint {j.name!r} has no velocity limit")
+    return movable_children
+
+
 def check_urdf(
     path: Path,
     package_dirs: Sequence[Path] = (),
@@ -58,7 +94,8 @@ def check_urdf(
     except Exception as exc:  # yourdfpy raises plain KeyError/ValueError on malformed robots
         return [f"yourdfpy cannot read it: {type(exc).__name__}: {exc}"], []
     robot = urdf.robot
-    errors, warnings = [], []
+    errors: list[str] = []
+    warnings: list[str] = []
     for kind, items in (("joint", robot.joints), ("link", robot.links)):
         for item in items:
             name = item.name or ""
@@ -67,35 +104,7 @@ def check_urdf(
                     f"{kind} {name[:60]!r} has a name armbound cannot write in one line "
                     "(a control character, or more than 200 characters)"
                 )
-    movable_children = set()
-    for j in robot.joints:
-        if j.name in locked:
-            continue
-        if j.type in _UNSUPPORTED:
-            errors.append(f"joint {j.name!r} is {_UNSUPPORTED[j.type]}")
-        if j.mimic is not None and j.type in _MOVABLE:
-            if j.mimic.joint in locked:
-                continue  # locked with its leader
-            errors.append(
-                f"joint {j.name!r} mimics {j.mimic.joint!r}; mimic joints are not supported "
-                f"(lock {j.mimic.joint!r}, and armbound locks its followers with it)"
-            )
-        if j.type == "continuous":
-            movable_children.add(j.child)
-            lim = j.limit
-            if lim is None or lim.effort is None or not lim.effort > 0:
-                warnings.append(f"joint {j.name!r} has no effort limit")
-            continue
-        if j.type in ("revolute", "prismatic"):
-            movable_children.add(j.child)
-            lim = j.limit
-            if lim is None:
-                errors.append(f"joint {j.name!r} is {j.type} but has no <limit> (lower, upper, effort and velocity)")
-                continue
-            if lim.effort is None or not lim.effort > 0:
-                warnings.append(f"joint {j.name!r} has no effort limit")
-            if lim.velocity is None or not lim.velocity > 0:
-                warnings.append(f"joint {j.name!r} has no velocity limit")
+    movable_children = _check_joints(robot, locked, errors, warnings)
     if not movable_children and not errors:
         errors.append("it has no revolute, prismatic or continuous joint to control")
     moved = _moved_links(robot, movable_children)
