@@ -9,7 +9,6 @@ import pytest
 from conftest import PAPER, gains_file, run_cli
 from scipy.integrate import solve_ivp
 
-from armbound.cli import main
 from armbound.control import NonFiniteInput
 from armbound.control.sampled import SampledController
 from armbound.io.build import load
@@ -131,19 +130,7 @@ def test_sampled_mode_keys_rejected_in_continuous_mode(tmp_path, capsys):
 
 def test_several_files_run_in_parallel(tmp_path, capsys):
     """`armbound run A B` runs each in its own process and writes each folder."""
-    code = main(
-        [
-            "run",
-            str(PAPER["A"]),
-            str(PAPER["B"]),
-            "--duration",
-            "0.2",
-            "-o",
-            str(tmp_path),
-            "--no-progress",
-            "--no-figures",
-        ]
-    )
+    code = run_cli(PAPER["A"], PAPER["B"], duration=0.2, out=tmp_path, motion=True)
     out = capsys.readouterr().out
     assert code == 0
     assert "processes" in out and "paper_model_based" in out and "paper_state_feedback" in out

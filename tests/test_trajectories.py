@@ -8,9 +8,8 @@ import json
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES, URDF
+from conftest import EXAMPLES, URDF, run_cli
 
-from armbound.cli import main
 from armbound.control.reference import Piecewise, Sinusoid, kernel_reference, tabulate
 from armbound.io.build import load, setup_from_parts
 from armbound.sim.simulation import simulate
@@ -187,22 +186,7 @@ def test_each_kind_runs_from_its_gains_file(tmp_path, name, extra):
     (z1(0) = 0, [initial] q left out or on the path), the peaks of the reference in
     metrics.json, and for the Cartesian path the end-effector error."""
     out = tmp_path / "run"
-    assert (
-        main(
-            [
-                "run",
-                str(EXAMPLES / f"{name}.toml"),
-                "--duration",
-                "1",
-                "--no-progress",
-                "--no-motion",
-                "-o",
-                str(out),
-                *extra,
-            ]
-        )
-        == 0
-    )
+    assert run_cli(EXAMPLES / f"{name}.toml", duration=1, out=out, figures=True, extra=extra) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["complete"] and m["within_bounds"]
     assert len(m["reference"]["peak_velocity"]) == len(m["joints"])
