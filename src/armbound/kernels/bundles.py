@@ -5,11 +5,15 @@ A kernel takes one of these instead of a dozen arrays, reads its fields by name 
 stacked matrix is addressed by index), and a call from Python passes one pointer. The fields are
 typed when the bundle is made, so :func:`law` and :func:`net` fix every dtype and shape class:
 bundles of any size share one compiled kernel.
+
+Each bundle is made by a compiled constructor cached on disk like the kernels (numba's own
+constructor for a StructRef is compiled afresh in every process, about a second each).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numba.core import types
 from numba.experimental import structref
 
@@ -53,8 +57,17 @@ class Law(structref.StructRefProxy):
     """A controller's gains, reference and adaptation law, as the kernels read them (fields:
     :data:`LAW_FIELDS`; made by :func:`law`)."""
 
+    def __new__(cls, *args):
+        return _new_law(*args)  # the cached constructor below
+
 
 structref.define_proxy(Law, _LawType, list(LAW_FIELDS))
+
+
+@njit(cache=True)
+def _new_law(*args):
+    return Law(*args)
+
 
 #: A network's layout and the buffers its evaluation uses.
 NET_FIELDS = (
@@ -83,8 +96,16 @@ class Net(structref.StructRefProxy):
     """A network's layout and evaluation buffers, as the kernels read them (fields:
     :data:`NET_FIELDS`; made by :func:`net`)."""
 
+    def __new__(cls, *args):
+        return _new_net(*args)  # the cached constructor below
+
 
 structref.define_proxy(Net, _NetType, list(NET_FIELDS))
+
+
+@njit(cache=True)
+def _new_net(*args):
+    return Net(*args)
 
 
 def _vec(v, n: int | None = None) -> np.ndarray:
@@ -180,8 +201,16 @@ class Columns(structref.StructRefProxy):
     """A recorder's output arrays (fields: :data:`COLUMN_FIELDS`; ``dq_hat`` is written only with
     an observer)."""
 
+    def __new__(cls, *args):
+        return _new_columns(*args)  # the cached constructor below
+
 
 structref.define_proxy(Columns, _ColumnsType, list(COLUMN_FIELDS))
+
+
+@njit(cache=True)
+def _new_columns(*args):
+    return Columns(*args)
 
 
 #: The fast engine's Dormand-Prince state in coefficient form (armbound.sim.engine.NNStepper):
@@ -229,8 +258,16 @@ class _DopriType(_Fields):
 class Dopri(structref.StructRefProxy):
     """The fast engine's stepper state (fields: :data:`DOPRI_FIELDS`)."""
 
+    def __new__(cls, *args):
+        return _new_dopri(*args)  # the cached constructor below
+
 
 structref.define_proxy(Dopri, _DopriType, list(DOPRI_FIELDS))
+
+
+@njit(cache=True)
+def _new_dopri(*args):
+    return Dopri(*args)
 
 
 #: The implicit engine's RODAS4 state (armbound.sim.implicit.RosenbrockNN), the one argument of
@@ -297,5 +334,13 @@ class _WorkType(_Fields):
 class Work(structref.StructRefProxy):
     """The buffers and constants of one implicit NN stepper (fields: :data:`WORK_FIELDS`)."""
 
+    def __new__(cls, *args):
+        return _new_work(*args)  # the cached constructor below
+
 
 structref.define_proxy(Work, _WorkType, list(WORK_FIELDS))
+
+
+@njit(cache=True)
+def _new_work(*args):
+    return Work(*args)

@@ -17,7 +17,9 @@ the mesh.
 
 **Decoding.** :func:`decode` reads a mesh file (DAE, OBJ, STL, PLY, GLB) with trimesh and keeps
 its vertices, faces, vertex normals and colours, and nothing else: no comments, names, paths or
-textures of the file reach ``motion.html``.
+textures of the file reach ``motion.html``. What it keeps is cached on disk (:func:`cache_dir`),
+named by the SHA-256 of the file's bytes, so a later run reads the arrays instead of decoding
+the file again, and an edited file is decoded afresh.
 """
 
 from __future__ import annotations
@@ -211,12 +213,107 @@ def decode(path: Path, data: bytes | None = None) -> DecodedMesh:
             data = read_input(path, "mesh")
         except OSError as exc:
             raise MeshError(f"{path}: {why(exc)}") from None
-    key = (path, hashlib.sha256(data).hexdigest())
+    digest = hashlib.sha256(data).hexdigest()
+    key = (path, digest)
     if key not in _DECODED:
         if len(_DECODED) > 256:
             _DECODED.clear()
-        _DECODED[key] = _decode(path, kind, data)
+        mesh = _read_cached(digest, kind)
+        if mesh is None:
+            mesh = _decode(path, kind, data)
+            _write_cached(digest, kind, mesh)
+        _DECODED[key] = mesh
     return _DECODED[key]
+
+
+#: The version of what :func:`_decode` keeps, part of a cached mesh's name: a change to it makes
+#: every older cached mesh unread.
+CACHE_FORMAT = 1
+
+
+def cache_dir() -> Path | None:
+    """The folder of the decoded-mesh cache: ``$ARMBOUND_CACHE_DIR/meshes``, else
+    ``$XDG_CACHE_HOME/armbound/meshes``, else ``~/.cache/armbound/meshes``; ``None`` (no cache)
+    when ``ARMBOUND_CACHE_DIR`` is set to the empty string."""
+    own = os.environ.get("ARMBOUND_CACHE_DIR")
+    if own is not None:
+        return Path(own) / "meshes" if own else None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "armbound" / "meshes"
+
+
+def _cache_file(digest: str, kind: str) -> Path | None:
+    """Where the decoding of the mesh file whose bytes hash to ``digest`` is kept: named by the
+    hash, the file type, :data:`CACHE_FORMAT` and trimesh's version (another trimesh may decode
+    the same bytes otherwise), so an edited mesh file, whose bytes hash differently, is decoded
+    afresh."""
+    folder = cache_dir()
+    if folder is None:
+        return None
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        decoder = version("trimesh")
+    except PackageNotFoundError:
+        decoder = "none"
+    return folder / f"{digest}.{kind}.v{CACHE_FORMAT}.trimesh-{decoder}.npz"
+
+
+def _read_cached(digest: str, kind: str) -> DecodedMesh | None:
+    """The cached decoding of the bytes hashing to ``digest``, or ``None`` (none kept, or a
+    damaged one: the mesh is then decoded again)."""
+    try:
+        where = _cache_file(digest, kind)
+        if where is None or not where.is_file():
+            return None
+        with np.load(where, allow_pickle=False) as z:
+            arrays = {k: np.array(z[k]) for k in z.files}
+        v, f, nrm = arrays["vertices"], arrays["faces"], arrays["normals"]
+        colors, color = arrays.get("colors"), arrays.get("color")
+        ok = (
+            v.ndim == 2
+            and v.shape[1] == 3
+            and v.dtype == np.float32
+            and f.ndim == 2
+            and f.shape[1] == 3
+            and f.dtype == np.uint32
+            and len(f) > 0
+            and nrm.shape == v.shape
+            and nrm.dtype == np.float32
+            and (colors is None or (colors.shape == v.shape and colors.dtype == np.float32))
+            and (color is None or (color.shape == (3,) and color.dtype == np.float32))
+            and bool(f.max() < len(v))
+            and bool(np.all(np.isfinite(v)) and np.all(np.isfinite(nrm)))
+        )
+        return DecodedMesh(v, f, nrm, colors, color) if ok else None
+    except (OSError, ValueError, KeyError, EOFError):  # unreadable: decode the mesh again
+        return None
+
+
+def _write_cached(digest: str, kind: str, mesh: DecodedMesh) -> None:
+    """Keep ``mesh`` in the cache (atomically; nothing happens when the cache cannot be written)."""
+    import tempfile
+
+    try:
+        where = _cache_file(digest, kind)
+        if where is None:
+            return
+        where.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
+        if mesh.colors is not None:
+            arrays["colors"] = mesh.colors
+        if mesh.color is not None:
+            arrays["color"] = np.asarray(mesh.color, dtype=np.float32)
+        fd, tmp = tempfile.mkstemp(dir=where.parent, prefix=".tmp-", suffix=".npz")
+        try:
+            with os.fdopen(fd, "wb") as out:
+                np.savez(out, **arrays)  # type: ignore[arg-type]  # numpy's stub: the names could be allow_pickle
+            os.replace(tmp, where)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+    except OSError:  # a read-only or full cache: the run goes on without it
+        pass
 
 
 def _decode(path: Path, kind: str, data: bytes) -> DecodedMesh:

@@ -1,0 +1,170 @@
+"""What makes the whole command fast without changing what it computes: the decoded-mesh cache
+(read instead of decoded, and never stale), the bundles' cached constructors, the decimated
+figure data, and the lazy imports that keep `armbound --help` light."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armbound.sim import meshes
+
+#: An ASCII STL tetrahedron; ``{x}`` is the x of its tip [m].
+_STL = """solid t
+facet normal 0 0 -1
+ outer loop
+  vertex 0 0 0
+  vertex 0 1 0
+  vertex 1 0 0
+ endloop
+endfacet
+facet normal 0 -1 0
+ outer loop
+  vertex 0 0 0
+  vertex 1 0 0
+  vertex {x} 0 1
+ endloop
+endfacet
+facet normal -1 0 0
+ outer loop
+  vertex 0 0 0
+  vertex {x} 0 1
+  vertex 0 1 0
+ endloop
+endfacet
+facet normal 1 1 1
+ outer loop
+  vertex 1 0 0
+  vertex 0 1 0
+  vertex {x} 0 1
+ endloop
+endfacet
+endsolid t
+"""
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    """A fresh decoded-mesh cache and an empty in-process memo."""
+    monkeypatch.setenv("ARMBOUND_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(meshes, "_DECODED", {})
+    return tmp_path / "cache" / "meshes"
+
+
+def _no_trimesh(monkeypatch):
+    """Make a decode by trimesh fail loudly: a cache hit must not reach it."""
+
+    def fail(*args, **kwargs):
+        raise AssertionError("decoded by trimesh, not read from the cache")
+
+    monkeypatch.setattr(meshes, "_decode", fail)
+
+
+def test_a_decoded_mesh_is_read_back_from_the_cache_unchanged(cache, tmp_path, monkeypatch):
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    first = meshes.decode(path.resolve())
+    assert len(list(cache.glob("*.npz"))) == 1
+    assert first.vertices.shape == (4, 3) and first.faces.shape == (4, 3)  # trimesh merged the corners
+    meshes._DECODED.clear()  # a new process: only the disk cache is left
+    _no_trimesh(monkeypatch)
+    again = meshes.decode(path.resolve())
+    for name in ("vertices", "faces", "normals"):
+        a, b = getattr(first, name), getattr(again, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert (first.colors is None) == (again.colors is None)
+    assert (first.color is None) == (again.color is None)
+    if first.color is not None:
+        assert np.array_equal(first.color, again.color)
+
+
+def test_an_edited_mesh_file_is_decoded_afresh(cache, tmp_path, monkeypatch):
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    before = meshes.decode(path.resolve())
+    path.write_text(_STL.format(x=0.5))  # the tip moves 0.5 m along x
+    meshes._DECODED.clear()
+    after = meshes.decode(path.resolve())
+    assert len(list(cache.glob("*.npz"))) == 2
+    tip_before = before.vertices[np.argmax(before.vertices[:, 2])]
+    tip_after = after.vertices[np.argmax(after.vertices[:, 2])]
+    np.testing.assert_allclose(tip_before, [0.0, 0.0, 1.0], atol=0)
+    np.testing.assert_allclose(tip_after, [0.5, 0.0, 1.0], atol=0)
+
+
+def test_a_damaged_cache_entry_is_decoded_again(cache, tmp_path):
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    first = meshes.decode(path.resolve())
+    (entry,) = cache.glob("*.npz")
+    entry.write_bytes(b"not an npz")
+    meshes._DECODED.clear()
+    again = meshes.decode(path.resolve())
+    assert np.array_equal(first.vertices, again.vertices)
+    with np.load(entry) as z:  # and the entry is written anew
+        assert np.array_equal(z["vertices"], first.vertices)
+
+
+def test_an_entry_with_wrong_shapes_is_not_used(cache, tmp_path):
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    first = meshes.decode(path.resolve())
+    (entry,) = cache.glob("*.npz")
+    np.savez(
+        entry,
+        vertices=np.zeros((2, 3), np.float32),
+        faces=np.array([[0, 1, 5]], np.uint32),
+        normals=np.zeros((2, 3), np.float32),
+    )
+    meshes._DECODED.clear()
+    again = meshes.decode(path.resolve())  # face index 5 > 1: refused, decoded again
+    assert np.array_equal(first.faces, again.faces)
+
+
+def test_no_cache_when_the_variable_is_empty(tmp_path, monkeypatch):
+    monkeypatch.setenv("ARMBOUND_CACHE_DIR", "")
+    monkeypatch.setattr(meshes, "_DECODED", {})
+    assert meshes.cache_dir() is None
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    assert meshes.decode(path.resolve()).faces.shape == (4, 3)
+
+
+def test_an_unwritable_cache_does_not_stop_the_decode(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder would go")
+    monkeypatch.setenv("ARMBOUND_CACHE_DIR", str(blocker))
+    monkeypatch.setattr(meshes, "_DECODED", {})
+    path = tmp_path / "tip.stl"
+    path.write_text(_STL.format(x=0.0))
+    assert meshes.decode(path.resolve()).vertices.shape == (4, 3)
+
+
+def test_a_damaged_mesh_is_still_an_error(cache, tmp_path):
+    path = tmp_path / "bad.stl"
+    path.write_bytes(b"\x00" * 10)
+    with pytest.raises(meshes.MeshError):
+        meshes.decode(path.resolve())
+    assert not cache.exists() or not list(cache.glob("*.npz"))
+
+
+def test_the_bundles_are_made_by_constructors_cached_on_disk():
+    from numba import njit
+    from numba.core.caching import FunctionCache
+
+    from armbound.kernels import bundles
+
+    for ctor in (bundles._new_law, bundles._new_net, bundles._new_columns, bundles._new_dopri, bundles._new_work):
+        assert isinstance(ctor._cache, FunctionCache)  # not numba's per-process constructor
+    K = np.array([1.0, 2.0])
+    zero = np.zeros(2)
+    law = bundles.law(K, [3.0, 4.0], [5.0, 6.0], [-5.0, -6.0], (zero, zero, zero, zero, None, None, 0.0), varsigma=0.25)
+    assert isinstance(law, bundles.Law)
+
+    @njit
+    def fields(b):
+        return b.K, b.K1, b.mu_minus, b.varsigma, b.tanh_law, b.cycle
+
+    k, k1, mu_minus, varsigma, tanh_law, cycle = fields(law)
+    assert np.array_equal(k, K) and np.array_equal(k1, [3.0, 4.0]) and np.array_equal(mu_minus, [-5.0, -6.0])
+    assert varsigma == 0.25 and tanh_law is False and cycle == 0.0
