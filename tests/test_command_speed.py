@@ -4,10 +4,15 @@ figure data, and the lazy imports that keep `armbound --help` light."""
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from armbound.sim import meshes
+
+URDF = Path(__file__).resolve().parents[1] / "urdf"
 
 #: An ASCII STL tetrahedron; ``{x}`` is the x of its tip [m].
 _STL = """solid t
@@ -168,3 +173,79 @@ def test_the_bundles_are_made_by_constructors_cached_on_disk():
     k, k1, mu_minus, varsigma, tanh_law, cycle = fields(law)
     assert np.array_equal(k, K) and np.array_equal(k1, [3.0, 4.0]) and np.array_equal(mu_minus, [-5.0, -6.0])
     assert varsigma == 0.25 and tanh_law is False and cycle == 0.0
+
+
+def test_the_fast_engines_tableau_is_scipys_rk45_bit_for_bit():
+    from scipy.integrate import RK45
+
+    from armbound.sim import engine
+
+    assert np.array_equal(engine._C, RK45.C)
+    assert np.array_equal(engine._A[:6, :5], RK45.A) and not engine._A[:6, 5:].any()
+    assert np.array_equal(engine._A[6, :6], RK45.B) and engine._A[6, 6] == 0.0
+    assert np.array_equal(engine._E, RK45.E)
+    assert np.array_equal(engine._P, RK45.P)
+
+
+def _check(path):
+    from armbound.sim.urdf_checks import check_urdf
+
+    return check_urdf(path, (), (), False, path.read_bytes())
+
+
+def test_a_parsed_urdf_is_read_back_from_the_cache_without_yourdfpy(cache, tmp_path, monkeypatch):
+    from armbound.sim import urdf_checks
+
+    urdf = tmp_path / "rrp.urdf"
+    urdf.write_bytes((URDF / "rrp.urdf").read_bytes())
+    first = _check(urdf)
+    (entry,) = (cache.parent / "urdf").glob("*.json")
+    parsed = urdf_checks._robot(urdf, urdf.read_bytes())[0]
+    monkeypatch.setitem(sys.modules, "yourdfpy", None)  # importing it now fails
+    assert _check(urdf) == first
+    assert urdf_checks._robot(urdf, urdf.read_bytes())[0] == parsed
+    assert [j["type"] for j in parsed["joints"] if j["type"] != "fixed"] == ["revolute", "revolute", "prismatic"]
+    assert entry.is_file()
+
+
+def test_an_edited_urdf_is_parsed_afresh(cache, tmp_path):
+    urdf = tmp_path / "rrp.urdf"
+    text = (URDF / "rrp.urdf").read_text()
+    urdf.write_text(text)
+    errors, warnings = _check(urdf)
+    assert not errors and not any("effort" in w for w in warnings)
+    urdf.write_text(text.replace('effort="13" velocity="5"', 'effort="0" velocity="5"', 1))
+    errors, warnings = _check(urdf)  # the old summary is not used: the new bytes hash differently
+    assert any("has no effort limit" in w for w in warnings)
+    assert len(list((cache.parent / "urdf").glob("*.json"))) == 2
+
+
+def test_the_summary_matches_yourdfpy_on_a_robot_with_meshes_and_a_gripper(cache):
+    """The plain summary the checks read holds what yourdfpy parsed (example-robot-data's Panda:
+    meshes, a mimic finger joint)."""
+    import yourdfpy
+
+    from armbound.sim.robots import robot_urdf
+    from armbound.sim.urdf_checks import _robot
+
+    path = Path(robot_urdf("panda")[0])
+    data = path.read_bytes()
+    robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False).robot
+    summary, why = _robot(path, data)
+    assert why == "" and summary is not None
+    assert [j["name"] for j in summary["joints"]] == [j.name for j in robot.joints]
+    for j, s in zip(robot.joints, summary["joints"]):
+        assert s["type"] == j.type and s["child"] == j.child and s["parent"] == j.parent
+        assert s["mimic"] == (None if j.mimic is None else j.mimic.joint)
+        assert s["effort"] == (None if j.limit is None else j.limit.effort)
+    assert any(s["mimic"] for s in summary["joints"])
+    for link, s in zip(robot.links, summary["links"]):
+        mass = 0.0 if link.inertial is None or link.inertial.mass is None else link.inertial.mass
+        assert s["name"] == link.name and s["mass"] == mass
+        if link.inertial is not None and link.inertial.inertia is not None:
+            assert np.array_equal(np.asarray(s["inertia"]), link.inertial.inertia)
+        names = [g.geometry.mesh.filename for g in [*link.visuals, *link.collisions] if g.geometry.mesh is not None]
+        assert s["meshes"] == names
+    assert sum(len(s["meshes"]) for s in summary["links"]) > 10
+    again, _ = _robot(path, data)  # from the cache now
+    assert again == summary

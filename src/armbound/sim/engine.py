@@ -24,19 +24,44 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.integrate import RK45
 
 from ..control import Controller, OutputFeedbackNN, StateFeedbackNN
 from ..errors import StepFailure
 from ..kernels import loop as kern
 from ..kernels.bundles import DOPRI_FIELDS, Columns, Dopri
 
-_C = np.asarray(RK45.C, dtype=float)
+# The tableau of scipy's RK45 (scipy.integrate.RK45.C, A, B, E, P), written out as it writes
+# them, so that a run does not import scipy.integrate (tests/test_command_speed.py checks them
+# against scipy's, bit for bit).
+_C = np.array([0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1], dtype=float)
 _A = np.zeros((7, 7))
-_A[: RK45.A.shape[0], : RK45.A.shape[1]] = RK45.A
-_A[6, :6] = RK45.B  # stage 7 (FSAL) is evaluated at the new state
-_E = np.asarray(RK45.E, dtype=float)
-_P = np.asarray(RK45.P, dtype=float)
+_A[:6, :5] = np.array(
+    [
+        [0, 0, 0, 0, 0],
+        [1 / 5, 0, 0, 0, 0],
+        [3 / 40, 9 / 40, 0, 0, 0],
+        [44 / 45, -56 / 15, 32 / 9, 0, 0],
+        [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+        [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+    ],
+    dtype=float,
+)
+_A[6, :6] = np.array(
+    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84], dtype=float
+)  # B: stage 7 (FSAL) is at the new state
+_E = np.array([-71 / 57600, 0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40], dtype=float)
+_P = np.array(
+    [
+        [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+        [0, 0, 0, 0],
+        [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+        [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+        [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+    ],
+    dtype=float,
+)
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 
 

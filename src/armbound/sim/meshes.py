@@ -231,15 +231,16 @@ def decode(path: Path, data: bytes | None = None) -> DecodedMesh:
 CACHE_FORMAT = 1
 
 
-def cache_dir() -> Path | None:
-    """The folder of the decoded-mesh cache: ``$ARMBOUND_CACHE_DIR/meshes``, else
-    ``$XDG_CACHE_HOME/armbound/meshes``, else ``~/.cache/armbound/meshes``; ``None`` (no cache)
-    when ``ARMBOUND_CACHE_DIR`` is set to the empty string."""
+def cache_dir(kind: str = "meshes") -> Path | None:
+    """The folder of armbound's cache of ``kind`` (``meshes``: decoded meshes; ``urdf``: parsed
+    URDFs): ``$ARMBOUND_CACHE_DIR/KIND``, else ``$XDG_CACHE_HOME/armbound/KIND``, else
+    ``~/.cache/armbound/KIND``; ``None`` (no cache) when ``ARMBOUND_CACHE_DIR`` is set to the
+    empty string."""
     own = os.environ.get("ARMBOUND_CACHE_DIR")
     if own is not None:
-        return Path(own) / "meshes" if own else None
+        return Path(own) / kind if own else None
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "armbound" / "meshes"
+    return Path(base) / "armbound" / kind
 
 
 def _cache_file(digest: str, kind: str) -> Path | None:

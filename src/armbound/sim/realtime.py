@@ -10,7 +10,6 @@ and the observer through the exact discretisation of its linear dynamics. Both a
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..control import Controller, NonFiniteInput, OutputFeedbackNN, StateFeedbackNN
 from ..kernels import loop as kern
@@ -55,6 +54,8 @@ class SampledController:
             # per joint, the exact ZOH discretisation of the observer's pi' = A pi + B q
             self._ad, self._bd = np.empty((n, 2, 2)), np.empty((n, 2))
             A, B = o.matrices(n)
+            from scipy.linalg import expm
+
             for i in range(n):
                 ad = expm(A[i] * self.dt)
                 self._ad[i] = ad

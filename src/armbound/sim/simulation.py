@@ -18,7 +18,6 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import DOP853, RK23, RK45
 
 from ..control import Controller, NonFiniteInput
 from ..errors import LeftEnvelope
@@ -28,7 +27,12 @@ from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
 
-_METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+
+def _scipy_method(name: str):
+    """scipy's solver class ``name`` (RK45, DOP853 or RK23), imported when the scipy engine runs."""
+    from scipy import integrate
+
+    return {"RK45": integrate.RK45, "DOP853": integrate.DOP853, "RK23": integrate.RK23}[name]
 
 
 @dataclass
@@ -469,7 +473,7 @@ class _ScipyRun:
         self.sampler = GenericStepper(loop, y0)
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
-        solver = _METHODS[sim.method](
+        solver = _scipy_method(sim.method)(
             self.loop, 0.0, self.y, t_end, rtol=sim.rtol, atol=sim.atol, max_step=sim.max_step
         )
         rec.record(0.0, self.sampler.output(0.0, self.y))

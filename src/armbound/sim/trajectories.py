@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ..control.reference import Piecewise, sample
 from ..errors import Collector, ConfigError
@@ -125,6 +124,8 @@ def quintic_through(times: np.ndarray, points: np.ndarray, dwell: np.ndarray, re
 def spline_through(times: np.ndarray, points: np.ndarray, repeat: bool) -> Piecewise:
     """The C2 cubic spline through ``points`` at ``times``: clamped (q' = 0) at both ends, or
     periodic with ``repeat``."""
+    from scipy.interpolate import CubicSpline
+
     cs = CubicSpline(times, points, bc_type="periodic" if repeat else "clamped", axis=0)
     return Piecewise.from_ppoly(cs.x, cs.c, float(times[-1] - times[0]) if repeat else None)
 
@@ -439,6 +440,8 @@ def cartesian_reference(r, plant, q_seed: np.ndarray, path: Path) -> CartesianPa
                 True,
             )
         qs[-1] = qs[0]
+    from scipy.interpolate import CubicSpline
+
     cs = CubicSpline(st, qs, bc_type="periodic" if r.repeat else "clamped", axis=0)
     cycle = float(st[-1] - st[0]) if r.repeat else None
     base = Piecewise.from_ppoly(cs.x, cs.c, cycle)
