@@ -249,3 +249,37 @@ def test_the_summary_matches_yourdfpy_on_a_robot_with_meshes_and_a_gripper(cache
     assert sum(len(s["meshes"]) for s in summary["links"]) > 10
     again, _ = _robot(path, data)  # from the cache now
     assert again == summary
+
+
+@pytest.mark.parametrize("kind", ["computed_torque", "pd_gravity"])
+def test_the_baseline_loop_gives_the_controllers_torque_bit_for_bit(kind):
+    """The baseline loop's right-hand side and Jacobian base point compute the clamped torque
+    without the controller's ``evaluate``: the same bits, for states inside and outside the
+    clamp, and a non-finite state is still the controller's NonFiniteInput."""
+    from armbound.control import NonFiniteInput
+    from armbound.io.build import load
+    from armbound.sim.implicit import BaselineLoop
+    from armbound.studies import compare
+
+    setup = compare.variant(load(Path(__file__).resolve().parents[1] / "examples" / "ur5.toml", False), kind, 20.0)
+    c, plant = setup.controller, setup.plant
+    loop = BaselineLoop(plant, c)
+    n = plant.n
+    rng = np.random.default_rng(7)
+    clamped = 0
+    for k in range(40):
+        t = float(rng.uniform(0.0, 20.0))
+        q = c.reference(t).q + rng.normal(0.0, 0.3 if k % 2 else 1e-3, n)
+        dq = rng.normal(0.0, 2.0 if k % 2 else 1e-2, n)
+        y = np.concatenate((q, dq))
+        tau = c.evaluate(t, q, dq, np.zeros(0)).tau
+        clamped += int(np.any((tau == c.torque_lower) | (tau == c.torque_upper)))
+        np.testing.assert_array_equal(loop(t, y), np.concatenate((dq, plant.forward_dynamics(q, dq, tau))))
+        f0, _, _ = loop.jacobian(t, y)
+        np.testing.assert_array_equal(f0[:n], dq)
+    assert clamped > 0  # some states drive the law into its clamp
+    bad = np.concatenate((c.reference(1.0).q, np.full(n, np.nan)))
+    with pytest.raises(NonFiniteInput):
+        loop(1.0, bad)
+    with pytest.raises(NonFiniteInput):
+        loop.jacobian(1.0, bad)

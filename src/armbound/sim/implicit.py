@@ -372,7 +372,9 @@ class BaselineLoop:
     from the controller, its Jacobian in closed form from Pinocchio's RNEA (computed torque is
     RNEA(q, q', q_d'' - Kd e' - Kp e)) or gravity derivatives, zero where the clamp holds the
     torque, and by a difference in t; the plant's part as :func:`plant_jacobian`. One
-    right-hand side per Jacobian."""
+    right-hand side per Jacobian. A right-hand side computes the clamped torque alone (the
+    controller's ``evaluate`` also forms z1 and z2, which only the output samples need), with
+    the bounds computed once: the same torque in less time."""
 
     def __init__(self, plant, controller):
         self.n = plant.n
@@ -381,12 +383,22 @@ class BaselineLoop:
         self._fd = plant.forward_dynamics
         self.nfev = 0
         self._empty = np.zeros(0)
+        self._lower, self._upper = controller.torque_lower.copy(), controller.torque_upper.copy()
+
+    def _torque(self, t: float, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(tau, raw)``: the clamped torque and the law before the clamp [N m] or [N], as the
+        controller's ``evaluate`` computes them (a non-finite input is NonFiniteInput)."""
+        if not (math.isfinite(t) and np.isfinite(q).all() and np.isfinite(dq).all()):
+            self.c.check_inputs(t, q, dq)  # raises its NonFiniteInput
+        raw = self.c.unclamped(t, q, dq)
+        return np.clip(raw, self._lower, self._upper), raw
 
     def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
         self.nfev += 1
         n = self.n
-        tau = self.c.evaluate(t, y[:n], y[n:], self._empty).tau
-        return np.concatenate((y[n:], self._fd(y[:n], y[n:], tau)))
+        q, dq = y[:n], y[n:]
+        tau = self._torque(t, q, dq)[0]
+        return np.concatenate((dq, self._fd(q, dq, tau)))
 
     def jacobian(self, t: float, y: np.ndarray):
         import pinocchio as pin
@@ -394,9 +406,8 @@ class BaselineLoop:
         n, c = self.n, self.c
         q, dq = y[:n], y[n:]
         self.nfev += 1
-        tau = c.evaluate(t, q, dq, self._empty).tau
-        raw = c.unclamped(t, q, dq)
-        free = ((raw > c.torque_lower) & (raw < c.torque_upper)).astype(float)
+        tau, raw = self._torque(t, q, dq)
+        free = ((raw > self._lower) & (raw < self._upper)).astype(float)
         model = c.model
         if c.kind == "computed_torque":
             ref = c.reference(t)
