@@ -283,3 +283,53 @@ def test_the_baseline_loop_gives_the_controllers_torque_bit_for_bit(kind):
         loop(1.0, bad)
     with pytest.raises(NonFiniteInput):
         loop.jacobian(1.0, bad)
+
+
+def _modules_after(args: list[str], tmp_path) -> set[str]:
+    """The modules loaded once ``armbound ARGS`` has run in a fresh interpreter (their top-level
+    package names, and the full names of scipy's)."""
+    import json
+    import subprocess
+
+    code = (
+        "import json, sys\n"
+        "from armbound.cli import main\n"
+        "try:\n"
+        f"    main({args!r})\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "names = {m.split('.')[0] for m in sys.modules} | {m for m in sys.modules if m.startswith('scipy.')}\n"
+        "print(json.dumps(sorted(names)))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, check=True)
+    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def test_help_and_version_load_no_heavy_library(tmp_path):
+    for args in (["--help"], ["--version"], ["run", "--help"], ["compare", "--help"]):
+        loaded = _modules_after(args, tmp_path)
+        assert not loaded & {"numpy", "numba", "pinocchio", "scipy", "matplotlib", "trimesh", "yourdfpy"}, args
+
+
+def test_a_run_without_figures_imports_neither_matplotlib_nor_scipy(tmp_path):
+    """A run of the RRP arm with figures and replay off: the figures' library and scipy's
+    integrators, splines and optimizers stay unloaded (numba's own compiled NumPy imports
+    scipy.linalg's BLAS; a run that draws still draws: the CLI tests cover it)."""
+    gains = Path(__file__).resolve().parents[1] / "examples" / "paper_state_feedback.toml"
+    loaded = _modules_after(
+        [
+            "run",
+            str(gains),
+            "-o",
+            str(tmp_path / "out"),
+            "--duration",
+            "0.2",
+            "--no-figures",
+            "--no-motion",
+            "--no-progress",
+        ],
+        tmp_path,
+    )
+    assert (tmp_path / "out" / "metrics.json").is_file()
+    assert "numba" in loaded and "pinocchio" in loaded  # it did run
+    assert not loaded & {"matplotlib", "trimesh", "yourdfpy", "scipy.integrate", "scipy.interpolate", "scipy.optimize"}

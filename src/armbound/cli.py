@@ -24,7 +24,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
         prog="armbound",
         description="Tracking control of robot manipulators under torque bounds known in advance.",
     )
-    parser.add_argument("--version", action="version", version=f"armbound {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sub.add_parser(
         "robots",
@@ -220,6 +220,20 @@ def get_argument_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: print ``armbound VERSION`` and exit; the version is looked up only then
+    (importlib.metadata costs every other command, ``--help`` included, tens of ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(
+            option_strings, dest=dest, default=default, nargs=0, help=help or "show program's version number and exit"
+        )
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"armbound {_version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def _version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -287,10 +301,10 @@ def _figures(args) -> str | Literal[False]:
 def _figure_spec(args, setup):
     """``False`` (no figures) or the :class:`armbound.viz.plots.Style` of ``--format``,
     ``--joints`` and ``--figure-style`` for ``setup``'s robot; an unknown joint is an InputError."""
-    from .viz.plots import Style
-
     if args.no_figures:
         return False
+    from .viz.plots import Style
+
     paper = args.figure_style == "paper"
     names = list(setup.plant.joint_names)
     joints = None
@@ -582,11 +596,11 @@ def _simulate_and_save(
     from .io.results import compute_metrics, write_metrics, write_run
     from .io.timing import Phases
     from .sim.simulation import simulate
-    from .viz.plots import Style
 
     phases = Phases() if phases is None else phases
 
-    style = figures if isinstance(figures, Style) else None
+    # a Style, or a format (True: png); matplotlib is imported only by a run that draws
+    style = None if isinstance(figures, (str, bool)) else figures
     fmt = style.format if style is not None else (figures if isinstance(figures, str) else "png")
 
     outdir.lock(folder)

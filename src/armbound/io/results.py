@@ -16,12 +16,13 @@ import numpy as np
 
 from ..control import StateFeedbackNN
 from ..sim.simulation import SimulationResult
-from ..viz import plots
+from ..viz import check_format
 from .build import Setup
 from .timing import Phases
 
 if TYPE_CHECKING:
     from ..sim.trajectories import CartesianPath
+    from ..viz import plots
 
 #: The default evaluation window is the last this many seconds of the run, or its second half
 #: when the run is shorter than twice that (a learning run is judged where it has learned).
@@ -324,7 +325,7 @@ def write_run(
     ``fps``: the replay's frames per second of simulated time (default
     :data:`armbound.viz.viewer.FPS`). ``phases``: times the phases ``write``, ``figures`` and
     ``replay`` (:class:`armbound.io.timing.Phases`) and announces each as it starts."""
-    plots.check_format(figure_format)
+    check_format(figure_format)
     phases = Phases() if phases is None else phases
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
@@ -335,6 +336,8 @@ def write_run(
 
     if figures and len(tr.t) > 1:
         with phases("figures", f"drawing the figures ({figure_format})"):
+            from ..viz import plots  # matplotlib: only a run that draws imports it
+
             figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
             try:
                 for stem, fig in figs.items():

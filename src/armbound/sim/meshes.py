@@ -24,6 +24,7 @@ the file again, and an edited file is decoded afresh.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
@@ -251,13 +252,19 @@ def _cache_file(digest: str, kind: str) -> Path | None:
     folder = cache_dir()
     if folder is None:
         return None
+    return folder / f"{digest}.{kind}.v{CACHE_FORMAT}.trimesh-{installed_version('trimesh')}.npz"
+
+
+@functools.cache
+def installed_version(package: str) -> str:
+    """The installed version of ``package`` (``"none"`` when it is not installed), looked up once
+    per process."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
-        decoder = version("trimesh")
+        return version(package)
     except PackageNotFoundError:
-        decoder = "none"
-    return folder / f"{digest}.{kind}.v{CACHE_FORMAT}.trimesh-{decoder}.npz"
+        return "none"
 
 
 def _read_cached(digest: str, kind: str) -> DecodedMesh | None:

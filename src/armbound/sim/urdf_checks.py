@@ -246,15 +246,11 @@ def _summary_file(data: bytes) -> Path | None:
     """Where the summary of the URDF whose bytes are ``data`` is kept (``None``: no cache),
     named by their SHA-256, :data:`SUMMARY_FORMAT` and yourdfpy's version."""
     import hashlib
-    from importlib.metadata import PackageNotFoundError, version
 
-    from .meshes import cache_dir
+    from .meshes import cache_dir, installed_version
 
     folder = cache_dir("urdf")
     if folder is None:
         return None
-    try:
-        parser = version("yourdfpy")
-    except PackageNotFoundError:
-        parser = "none"
+    parser = installed_version("yourdfpy")
     return folder / f"{hashlib.sha256(data).hexdigest()}.v{SUMMARY_FORMAT}.yourdfpy-{parser}.json"

@@ -29,9 +29,9 @@ from matplotlib.layout_engine import ConstrainedLayoutEngine
 from matplotlib.ticker import NullLocator
 
 from ..sim.simulation import SimulationResult
+from . import FORMATS, check_format
 
-#: The file formats :func:`encode` writes.
-FORMATS = ("png", "svg", "pdf")
+__all__ = ["FORMATS", "check_format"]  # defined in armbound.viz (no matplotlib), part of this module's names
 
 #: |z1| and the other log-scaled errors are clipped at this floor; exact zeros are not drawn.
 LOG_FLOOR = 1e-12
@@ -135,13 +135,6 @@ def _spans_decades(e: np.ndarray) -> bool:
 #: Where every legend goes: in the figure's right margin, beside the axes (constrained layout
 #: makes room for it, so it covers no data), and clear of the title.
 _OUTSIDE: Final = "outside right center"
-
-
-def check_format(fmt: str) -> str:
-    """``fmt`` if it is one of :data:`FORMATS`, else :class:`ValueError` naming them."""
-    if fmt not in FORMATS:
-        raise ValueError(f"figure format {fmt!r}: not supported; give one of {', '.join(FORMATS)}")
-    return fmt
 
 
 def encode(fig: Figure, fmt: str = "png") -> bytes:
