@@ -4,11 +4,14 @@
 command, the phases the run's metrics.json records (``timings_s``), the size of motion.html
 and the peak RSS, as the median over ``--repeat`` runs.
 
+``--compare`` also times ``armbound compare ROBOT.toml --no-figures`` and records each
+variant's simulation wall time from compare.json (``compare_wall_<variant>_s``).
+
 ``--baseline SRC`` runs the same commands with another source tree of armbound first on the
 Python path (for example ``mkdir before && git archive main | tar -x -C before``), interleaved
 with this one, so both are measured on the same machine at the same load.
 
-    python benchmarks/command_time.py --robot z1 --repeat 3 --baseline before/src \\
+    python benchmarks/command_time.py --robot z1 --repeat 3 --compare --baseline before/src \\
         --out benchmarks/results_command_time.json
 """
 
@@ -47,7 +50,7 @@ def measure(argv: list[str], env: dict, cwd: Path) -> dict:
     return res
 
 
-def one_round(name: str, src: str | None, robot: str, work: Path, extra: list[str]) -> dict:
+def one_round(name: str, src: str | None, robot: str, work: Path, extra: list[str], compare: bool = False) -> dict:
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
@@ -70,6 +73,12 @@ def one_round(name: str, src: str | None, robot: str, work: Path, extra: list[st
     row["run_no_outputs_s"], row["run_no_outputs_peak_rss_mb"] = bare["wall_s"], bare["peak_rss_mb"]
     m2 = json.loads((d / "bare" / "metrics.json").read_text())
     row["run_no_outputs_fixed_s"] = bare["wall_s"] - m2["wall_time_s"]  # all but the integration
+    if compare:
+        cmp = measure([*cmd, "compare", f"{robot}.toml", "-o", "cmp", "--no-figures"], env, d)
+        row["compare_s"], row["compare_peak_rss_mb"] = cmp["wall_s"], cmp["peak_rss_mb"]
+        summary = json.loads((d / "cmp" / "compare.json").read_text())
+        for v, info in summary["variants"].items():
+            row[f"compare_wall_{v}_s"] = info["wall_time_s"]
     return row
 
 
@@ -79,11 +88,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--baseline", metavar="SRC", help="another armbound source tree (its src folder)")
     ap.add_argument("--out", type=Path, help="write the medians as JSON here")
+    ap.add_argument("--compare", action="store_true", help="also time armbound compare (no figures)")
     ap.add_argument("extra", nargs="*", help="further options of armbound run")
     args = ap.parse_args()
     baseline = None if args.baseline is None else str(Path(args.baseline).resolve())  # the commands run elsewhere
     variants = {"this": None} if baseline is None else {"baseline": baseline, "this": None}
     rows: dict[str, list[dict]] = {k: [] for k in variants}
+    load_start = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="armbound-bench-") as tmp:
         for name, src in variants.items():  # warm: the compiled kernels' cache written, files read once
             env = dict(os.environ)
@@ -95,20 +106,30 @@ def main() -> None:
             measure([*cmd, "run", "w.toml", "-o", "w", "--no-progress", "--duration", "0.2", *args.extra], env, d)
         for r in range(args.repeat):
             for name, src in variants.items():  # interleaved: both see the same load
-                rows[name].append(one_round(name, src, args.robot, Path(tmp), args.extra))
+                rows[name].append(one_round(name, src, args.robot, Path(tmp), args.extra, args.compare))
                 print(f"round {r + 1} {name}: {json.dumps(rows[name][-1])}", file=sys.stderr, flush=True)
     medians = {
         name: {k: statistics.median([x[k] for x in rs if x.get(k) is not None] or [float("nan")]) for k in rs[0]}
         for name, rs in rows.items()
     }
+    ratios = {}
+    if baseline is not None:  # this / baseline per round (both saw the same load), then the median
+        for k in rows["this"][0]:
+            per = [t[k] / b[k] for t, b in zip(rows["this"], rows["baseline"]) if t.get(k) and b.get(k) and b[k] > 0]
+            if per:
+                ratios[k] = statistics.median(per)
     report = {
         "robot": args.robot,
         "repeat": args.repeat,
         "extra": args.extra,
         "cores": os.cpu_count(),
+        "load_average_start": load_start,  # the machine is shared: its load before and after
         "load_average": os.getloadavg(),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "command": " ".join(["python", "benchmarks/command_time.py", *sys.argv[1:]]),
         "median": medians,
+        "ratio_this_over_baseline": ratios,
+        "rounds": rows,
     }
     text = json.dumps(report, indent=2)
     print(text)
