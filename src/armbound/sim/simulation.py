@@ -376,9 +376,9 @@ class _CompileNotice:
     """One line on stderr when numba compiles one of armbound's kernels: a real miss of its disk
     cache, which happens once after an install (or an edit of the kernels) and takes 20-60 s.
     It listens to numba's ``numba:compile`` event, which numba fires only when it compiles (not
-    when it loads a kernel from its cache); numba's own helpers that it never caches (the
-    bundles' constructors, compiled in well under a second) are not armbound's kernels and print
-    nothing. Printed at most once per process."""
+    when it loads a kernel from its cache); the bundles' constructors are cached as the kernels
+    are (:mod:`armbound.kernels.bundles`), and numba's own helpers are not armbound's kernels and
+    print nothing. Printed at most once per process."""
 
     shown = False
     MESSAGE = "armbound: compiling the numerical kernels; once after an install (numba caches them), 20-60 s"
