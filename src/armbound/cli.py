@@ -746,15 +746,7 @@ def _compare(args) -> int:
         # motion.html for the first variant only (nn, or off for a model-based file): a long
         # replay of a mesh robot is tens of MB
         read = (setup.source_bytes, {r.path: r.sha256 for r in setup.inputs})
-        # submitted the first variant first (the continuations start from nn's end), then the
-        # variants that use the model (their loops step in Python, the slowest per step), so
-        # that the short runs fill the other processes instead of trailing; kept in names' order
-        order = [
-            names[0],
-            *(v for v in names[1:] if v in compare.BASELINES),
-            *(v for v in names[1:] if v not in compare.BASELINES),
-        ]
-        submitted = {
+        futures = {
             v: pool.submit(
                 _worker,
                 str(args.file),
@@ -767,9 +759,8 @@ def _compare(args) -> int:
                 None,
                 *read,
             )
-            for v in order
+            for v in names
         }
-        futures = {v: submitted[v] for v in names}
         try:
             if nn:
                 results["nn"] = futures["nn"].result()
