@@ -11,7 +11,7 @@ import sys
 import tempfile
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,9 +33,12 @@ from ..studies.metrics import (  # noqa: F401
     run_window,
     window_mask,
 )
-from ..viz import plots
+from ..viz import check_format
 from .build import Setup
 from .timing import Phases
+
+if TYPE_CHECKING:
+    from ..viz import plots
 
 
 def default_run_folder(name: str, root: Path = Path("runs")) -> Path:
@@ -120,7 +123,7 @@ def write_run(
     ``fps``: the replay's frames per second of simulated time (default
     :data:`armbound.viz.viewer.FPS`). ``phases``: times the phases ``write``, ``figures`` and
     ``replay`` (:class:`armbound.io.timing.Phases`) and announces each as it starts."""
-    plots.check_format(figure_format)
+    check_format(figure_format)
     phases = Phases() if phases is None else phases
     folder.mkdir(parents=True, exist_ok=True)
     tr = result.trajectory
@@ -131,6 +134,8 @@ def write_run(
 
     if figures and len(tr.t) > 1:
         with phases("figures", f"drawing the figures ({figure_format})"):
+            from ..viz import plots  # matplotlib: only a run that draws imports it
+
             figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
             try:
                 for stem, fig in figs.items():
