@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import PAPER, URDF, as_in_a_terminal
+from conftest import PAPER, URDF, as_in_a_terminal, gains_file
 
 from armbound.cli import main
 from armbound.io.build import load
@@ -382,12 +382,34 @@ def test_pages_that_leave_mid_run_change_nothing(tmp_path):
     assert "".join(out + [rest]).count("viewer: open") == 1
 
 
+def _slow_iv_b(folder: Path) -> Path:
+    """IV-B at its former settings (rtol 1e-6, every 1 ms): slow enough that a page connects
+    while it still integrates (at the shipped accuracy 5 s of it take a fraction of a second)."""
+    return gains_file(
+        folder,
+        PAPER["B"],
+        ("accuracy = 1e-5 ", "rtol = 1e-6\natol = 1e-8\n# "),
+        ("output_dt = 0.01 ", "output_dt = 0.001\n# "),
+        name="slow_iv_b.toml",
+    )
+
+
 def test_ctrl_c_mid_run_saves_the_partial_run_and_stops_the_server(tmp_path):
     """Ctrl-C while a page watches a run held to a fifth of real time: the partial run is saved
     (status 130) and the server stops with it."""
     port = _free_port()
     out_dir = tmp_path / "run"
-    args = [str(PAPER["B"]), "--duration", "5", "--no-figures", "--no-motion", "--no-progress", "-o", str(out_dir)]
+    # long enough to be under way when the page has connected, however long that takes
+    args = [
+        str(_slow_iv_b(tmp_path)),
+        "--duration",
+        "300",
+        "--no-figures",
+        "--no-motion",
+        "--no-progress",
+        "-o",
+        str(out_dir),
+    ]
     proc = _start_run([*args, "--live", "--live-speed", "0.2", "--port", str(port)], tmp_path)
     out: list[str] = []
     _read_until(proc, "viewer: open ", out)
@@ -402,7 +424,7 @@ def test_ctrl_c_mid_run_saves_the_partial_run_and_stops_the_server(tmp_path):
     assert "viewer: the run is over" not in rest
     metrics = json.loads((out_dir / "metrics.json").read_text())
     assert metrics["complete"] is False and metrics["message"] == "interrupted"
-    assert 0 < metrics["simulated_until_s"] < 5.0
+    assert 0 < metrics["simulated_until_s"] < 300.0
     with socket.socket() as s:  # the server has gone with the process
         assert s.connect_ex(("127.0.0.1", port)) != 0
 
@@ -509,8 +531,11 @@ def test_live_page_in_a_real_browser(tmp_path):
     from test_viewer import CHROMIUM_ARGS, _changed, _pixels
 
     port = _free_port()
-    args = [str(PAPER["B"]), "--duration", "8", "--no-figures", "--no-motion", "--no-progress"]
-    proc = _start_run([*args, "-o", str(tmp_path / "run"), "--live", "--port", str(port)], tmp_path)
+    # long enough to be under way when chromium has started, paced at 20x real time once it has
+    args = [str(_slow_iv_b(tmp_path)), "--duration", "200", "--no-figures", "--no-motion", "--no-progress"]
+    proc = _start_run(
+        [*args, "-o", str(tmp_path / "run"), "--live", "--live-speed", "20", "--port", str(port)], tmp_path
+    )
     out: list[str] = []
     drawn = (
         "() => { const r = viewer.scene.getObjectByName('robot'); return r !== undefined && r.children.length > 0; }"

@@ -173,7 +173,8 @@ def test_every_engine_runs_the_same_plant(tmp_path, kind):
     raw = tomllib.loads((EXAMPLES / "double_pendulum.toml").read_text())
     ends = {}
     for engine in ("scipy", "fast", "implicit"):
-        sim = {**raw["simulation"], "duration": 1.5, "engine": engine, "rtol": 1e-10, "atol": 1e-12}
+        given = {k: v for k, v in raw["simulation"].items() if k != "accuracy"}  # the tolerances below instead
+        sim = {**given, "duration": 1.5, "engine": engine, "rtol": 1e-10, "atol": 1e-12}
         ctrl = {**raw["controller"], "kind": kind}
         extra = {"simulation": sim, "controller": ctrl}
         if kind == "model_based":

@@ -122,7 +122,10 @@ def test_step_torque_within_bounds_for_extreme_inputs(key):
 
 def test_sampled_mode_keys_rejected_in_continuous_mode(tmp_path, capsys):
     path = gains_file(
-        tmp_path, PAPER["A"], ("output_dt = 0.001", "output_dt = 0.001\ncontrol_rate = 500.0"), name="bad.toml"
+        tmp_path,
+        PAPER["A"],
+        ("output_dt = 0.01                # [s]: 2,001 samples", "output_dt = 0.01\ncontrol_rate = 500.0"),
+        name="bad.toml",
     )
     assert run_cli(path, figures=True, motion=True) == 2
     assert "simulation.control_rate = 500.0: applies to simulation.mode = 'sampled' only" in capsys.readouterr().err
@@ -146,7 +149,7 @@ def test_default_output_grid_follows_the_control_rate(tmp_path, rate, every):
     f = gains_file(
         tmp_path,
         PAPER["B"],
-        ("output_dt = 0.001               # [s]\n", ""),
+        ("output_dt = 0.01                # [s]: 2,001 samples\n", ""),
         ("[simulation]\n", f'[simulation]\nmode = "sampled"\ncontrol_rate = {rate}\n'),
         name="sampled.toml",
     )
