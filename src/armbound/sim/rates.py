@@ -558,6 +558,13 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
                 best, best_zeta = r, a.zeta
         return best
 
+    def hold_k0(i: int, k0i: float, k1i: float, ki: float) -> float:
+        """The K0 [N m] or [N] with which the tanh(z1 / s0) term holds what K1's term leaves of
+        HOLD_MARGIN max |G_i| at DESIGN_SAG, within K_SHARE of the effort with K1."""
+        cap = K_SHARE * effort[i] - k1i if has_effort[i] else np.inf
+        held = k1i * np.tanh(ki * _a_over_k(DESIGN_SAG))
+        return float(min(max(k0i, HOLD_MARGIN * g[i] - held), cap))
+
     def joint(lp: SampledLoop, i: int) -> tuple[float, float, float, float, float | None, bool, bool]:
         """(K0, z1_scale, K1, K, rho) of joint i designed for ``lp``; whether K1 was scaled down;
         whether the design passes the rule and holds gravity within DESIGN_SAG."""
@@ -581,9 +588,7 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
         # DESIGN_SAG, with a scale as small as the loop allows (its stiffness K0 / s0 is what the
         # loop meets), down to DESIGN_SAG
         plain = (k0i, 1.0, k1i, ki, r, scale < 1.0, e0 <= SAG_WARN)
-        cap = K_SHARE * effort[i] - k1i if has_effort[i] else np.inf
-        held = k1i * np.tanh(ki * _a_over_k(DESIGN_SAG))
-        k0h = min(max(k0i, HOLD_MARGIN * g[i] - held), cap)
+        k0h = hold_k0(i, k0i, k1i, ki)
         if not k0h > 0.0:
             return plain
         found: tuple | None = None
@@ -644,9 +649,7 @@ def sampled_gains(plant, along: AlongReference, loop: SampledLoop, lambda1: floa
     for i, name in enumerate(plant.joint_names):
         if name in too_light or sag(k0[i], k1[i], k[i], g[i], s0[i]) <= SAG_WARN:
             continue
-        cap = K_SHARE * effort[i] - k1[i] if has_effort[i] else np.inf
-        held = k1[i] * np.tanh(k[i] * _a_over_k(DESIGN_SAG))
-        k0h = min(max(k0[i], HOLD_MARGIN * g[i] - held), cap)
+        k0h = hold_k0(i, k0[i], k1[i], k[i])
         best = None
         if k0h > 0.0:
             trial_k0, trial_s0 = k0.copy(), s0.copy()
