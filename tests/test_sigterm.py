@@ -34,7 +34,7 @@ def _terminate_when_running(proc, folders, count: int, timeout: float = 300) -> 
             break
         time.sleep(0.2)
     assert proc.poll() is None, proc.communicate()
-    time.sleep(1.0)  # into the integration, past loading the URDF
+    time.sleep(5.0)  # into the integration, past loading the URDF and compiling what the run compiles
     proc.send_signal(signal.SIGTERM)
     try:
         return proc.communicate(timeout=120)
