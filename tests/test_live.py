@@ -161,6 +161,7 @@ def _match(frames: list[dict], kin: _Kinematics, t, q, q_d, mu, bound) -> list[i
     tips = np.array([kin.visuals(x)[first[len("/meshcat/robot/visuals/") :]] for x in q])
     found = []
     for k, frame in enumerate(frames):
+        assert first in frame, f"frame {k} of {len(frames)} has no {first}: {sorted(frame)}"
         candidates = np.flatnonzero(np.max(np.abs(tips - frame[first]), axis=(1, 2)) < TOL)
         errors = [(_error(frame, _expected(kin, q[i], q_d[i], mu[i], bound)), int(i)) for i in candidates]
         good = [i for e, i in errors if e < TOL]
@@ -252,6 +253,8 @@ def test_the_stream_is_the_recorded_run():
         page.leave()
         view.close()
     frames = _frames(page.messages, first)[1:]  # the first: the scene as the page opened, before the run
+    if set(frames[-1]) != set(last_pose):  # the page left while finish()'s copy of the last frame came
+        frames = frames[:-1]
     index = _match(frames, kin, tr.t, tr.q, tr.q_d, tr.mu, bound)
     live_frames = index[:-1]  # and the last, the run's last sample (which may repeat the frame before)
     assert np.all(np.diff(index) >= 0), "the frames come out of the run's order"

@@ -26,6 +26,7 @@ from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
+from .signals import deferred_signals
 
 
 def _scipy_method(name: str):
@@ -338,28 +339,31 @@ def simulate(
     start = time.perf_counter()
     notice = _CompileNotice()
     rec = _Recorder(loop, len(t_out), Envelope.of(setup.plant, sim))
-    runner: _SampledRun | _ImplicitRun | _FastRun | _ScipyRun
-    if sim.mode == "sampled":
-        runner = _SampledRun(loop, setup, t_end)
-    elif sim.engine == "implicit":
-        runner = _ImplicitRun(loop, setup, t_end)
-    elif sim.engine == "fast":
-        runner = _FastRun(loop, setup, t_end)
-    else:
-        runner = _ScipyRun(loop, y0)
     if samples is not None:
         progress = _with_samples(rec, progress, samples)
-    try:
-        complete, message = runner.run(t_end, t_out, sim, rec, progress, stats)
-    except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
-        message = str(exc)
-        idx = getattr(exc, "index", None)
-        if idx is not None and idx < 2 * loop.n:
-            message += f" ({setup.plant.joint_names[idx % loop.n]}, {'q' if idx < loop.n else 'velocity'})"
-    except KeyboardInterrupt:
-        message = "interrupted"
-    finally:
-        notice.cancel()
+    # a signal waits for the run's next step (sim/signals.py), also while numba compiles below
+    with deferred_signals() as check:
+        runner: _SampledRun | _ImplicitRun | _FastRun | _ScipyRun
+        if sim.mode == "sampled":
+            runner = _SampledRun(loop, setup, t_end)
+        elif sim.engine == "implicit":
+            runner = _ImplicitRun(loop, setup, t_end)
+        elif sim.engine == "fast":
+            runner = _FastRun(loop, setup, t_end)
+        else:
+            runner = _ScipyRun(loop, y0)
+        try:
+            complete, message = runner.run(t_end, t_out, sim, rec, _checked(progress, check), stats)
+            check()
+        except (StepFailure, NonFiniteInput, LeftEnvelope) as exc:
+            message = str(exc)
+            idx = getattr(exc, "index", None)
+            if idx is not None and idx < 2 * loop.n:
+                message += f" ({setup.plant.joint_names[idx % loop.n]}, {'q' if idx < loop.n else 'velocity'})"
+        except KeyboardInterrupt:  # in the run: complete stays False; after its last step: True
+            message = "interrupted"
+        finally:
+            notice.cancel()
     wall = time.perf_counter() - start
     if sim.engine == "scipy" and sim.mode == "continuous":
         stats.nfev = loop.nfev
@@ -377,6 +381,18 @@ def simulate(
         setup.controller.torque_upper,
         runner.state(),
     )
+
+
+def _checked(progress, check: Callable[[], None]) -> Callable[[float], None]:
+    """``progress`` (None: nothing), after ``check``: the held signal's handler, if one came."""
+    if progress is None:
+        return lambda t: check()
+
+    def checked(t: float) -> None:
+        check()
+        progress(t)
+
+    return checked
 
 
 def _with_samples(rec: _Recorder, progress, samples) -> Callable[[float], None]:
