@@ -36,19 +36,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from armbound.io.build import build, load  # noqa: E402
-from armbound.io.config import validate_scenario  # noqa: E402
+from bench_engine import FILES as ENGINE_FILES  # noqa: E402
+from bench_engine import TIGHT_TOL, on_grid, setup_of  # noqa: E402
+
+from armbound.io.build import load  # noqa: E402
 from armbound.io.starter import gains_file  # noqa: E402
 from armbound.sim.simulation import simulate  # noqa: E402
 
-FILES = {
-    "A": ROOT / "examples" / "paper_model_based.toml",
-    "B": ROOT / "examples" / "paper_state_feedback.toml",
-    "C": ROOT / "examples" / "paper_output_feedback.toml",
-    "UR5": ROOT / "examples" / "ur5.toml",
-    "Panda": ROOT / "examples" / "panda.toml",
-    "Panda_cartesian": ROOT / "examples" / "panda_cartesian.toml",
-}
+#: bench_engine's files (IV-A, IV-B, IV-C, the UR5, the Panda) and the Panda's Cartesian path.
+FILES = {**ENGINE_FILES, "Panda_cartesian": ROOT / "examples" / "panda_cartesian.toml"}
 #: Not shipped: ``armbound init ROBOT`` (state feedback, the rule's gains).
 INIT = {"init_z1": "z1", "init_xarm7": "xarm7", "init_kinova": "kinova"}
 SCENARIOS = (*FILES, *INIT, "xArm7_copied")
@@ -56,29 +52,19 @@ SCENARIOS = (*FILES, *INIT, "xArm7_copied")
 #: limit: the tracking design's feedback gain on the Panda files and init's arms (the Panda:
 #: 363,136 steps for 20 s at rtol 1e-3, 75 s), the copied xArm7 (262,442 steps, docs/results.md).
 FAST_ON = ("A", "B", "C", "UR5")
-COMPARE_DT = 0.01  # [s]
-TIGHT_TOL = (1e-10, 1e-12)
 RTOLS = (3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6)
 ATOL_RATIO = 1e-2
 
 
 def _setup(key: str, engine: str, rtol: float, atol: float, folder: Path):
-    if key in FILES:
-        s = load(FILES[key])
-    elif key in INIT:
+    if key in ENGINE_FILES or key == "xArm7_copied":
+        return setup_of("xArm7" if key == "xArm7_copied" else key, engine, (rtol, atol))
+    if key in INIT:
         path = folder / f"{key}.toml"
         if not path.exists():
             path.write_text(gains_file(INIT[key], out=path))
-        s = load(path)
-    else:
-        from bench_engine import _xarm7_raw
-
-        path = folder / "xarm7_copied.toml"
-        s = build(validate_scenario(_xarm7_raw(), path), path)
-    s.simulation = s.simulation.model_copy(
-        update={"engine": engine, "rtol": rtol, "atol": atol, "output_dt": COMPARE_DT}
-    )
-    return s
+        return on_grid(load(path), engine, (rtol, atol))
+    return on_grid(load(FILES[key]), engine, (rtol, atol))
 
 
 def _duration(key: str, folder: Path, cap: float) -> float:

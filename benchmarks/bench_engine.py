@@ -97,10 +97,14 @@ def setup_of(key: str, engine: str | None, tol: tuple[float, float] | None):
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "xarm7.toml"
             s = build(validate_scenario(_xarm7_raw(), path), path)
-    if engine is not None and tol is not None:
-        s.simulation = s.simulation.model_copy(
-            update={"engine": engine, "rtol": tol[0], "atol": tol[1], "output_dt": COMPARE_DT}
-        )
+    return s if engine is None or tol is None else on_grid(s, engine, tol)
+
+
+def on_grid(s, engine: str, tol: tuple[float, float]):
+    """``s`` with ``engine``, tolerances ``tol = (rtol, atol)`` and output on the compare grid."""
+    s.simulation = s.simulation.model_copy(
+        update={"engine": engine, "rtol": tol[0], "atol": tol[1], "output_dt": COMPARE_DT}
+    )
     return s
 
 

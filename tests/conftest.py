@@ -232,3 +232,22 @@ def fd_jacobian(f, t: float, y):
         J[:, c] = (f(t, yp) - f(t, ym)) / (2 * e)
     e = 1e-6
     return J, (f(t + e, y) - f(t - e, y)) / (2 * e)
+
+
+@pytest.fixture
+def disk_full_once(monkeypatch) -> list:
+    """``results.write_run`` fails once with ENOSPC (the disk filled during the run), then
+    writes; the folders it was called with, in order."""
+    from armbound.io import results
+
+    real = results.write_run
+    calls: list = []
+
+    def flaky(folder, *a, **k):
+        calls.append(folder)
+        if len(calls) == 1:
+            raise OSError(28, "No space left on device")
+        return real(folder, *a, **k)
+
+    monkeypatch.setattr(results, "write_run", flaky)
+    return calls

@@ -145,6 +145,30 @@ def test_an_unwritable_cache_does_not_stop_the_decode(tmp_path, monkeypatch):
     assert meshes.decode(path.resolve()).vertices.shape == (4, 3)
 
 
+def test_a_cache_entry_is_the_old_one_or_the_whole_new_one(tmp_path):
+    """meshes.cache_write, which both caches use: a writer that fails half way leaves the old
+    entry and no temporary file; one that finishes replaces it; an unwritable place is no error."""
+    where = tmp_path / "deep" / "entry.json"
+    assert meshes.cache_write(where, lambda out: out.write(b"old"))
+    assert where.read_bytes() == b"old"
+
+    def half(out):
+        out.write(b"ne")
+        raise OSError("disk full")
+
+    assert meshes.cache_write(where, half) is False
+    assert where.read_bytes() == b"old"
+    assert sorted(p.name for p in where.parent.iterdir()) == ["entry.json"]
+    with pytest.raises(KeyboardInterrupt):  # an interrupt is not swallowed, and leaves nothing
+        meshes.cache_write(where, lambda out: (_ for _ in ()).throw(KeyboardInterrupt))
+    assert sorted(p.name for p in where.parent.iterdir()) == ["entry.json"]
+    assert meshes.cache_write(where, lambda out: out.write(b"new"))
+    assert where.read_bytes() == b"new"
+    blocker = tmp_path / "file"
+    blocker.write_text("a file where the cache folder would go")
+    assert meshes.cache_write(blocker / "entry.json", lambda out: out.write(b"x")) is False
+
+
 def test_a_damaged_mesh_is_still_an_error(cache, tmp_path):
     path = tmp_path / "bad.stl"
     path.write_bytes(b"\x00" * 10)

@@ -262,19 +262,8 @@ def test_sigterm_while_saving_never_leaves_complete_true_with_files_missing(tmp_
     assert not (tmp_path / "out" / "timeseries.csv").exists() and "timeseries.npz" in m["message"]
 
 
-def test_after_a_full_disk_the_last_line_names_the_folder_that_holds_the_run(tmp_path, capsys, monkeypatch):
-    from armbound.io import results
-
-    real = results.write_run
-    calls = []
-
-    def flaky(folder, *a, **k):
-        calls.append(folder)
-        if len(calls) == 1:
-            raise OSError(28, "No space left on device")
-        return real(folder, *a, **k)
-
-    monkeypatch.setattr(results, "write_run", flaky)
+def test_after_a_full_disk_the_last_line_names_the_folder_that_holds_the_run(tmp_path, capsys, disk_full_once):
+    calls = disk_full_once
     assert run_cli(gains_file(tmp_path), duration=0.01, out=tmp_path / "out") == 0
     last = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("run folder:")][-1]
     assert last == f"run folder: {calls[1]}" and calls[1] != tmp_path / "out"

@@ -109,21 +109,9 @@ def test_a_folder_in_use_is_refused(tmp_path, capsys):
     assert main([*args, "--overwrite"]) == 0
 
 
-def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkeypatch):
+def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, disk_full_once):
     """The folder was writable before the run and is not after: the run is saved in a fallback
     folder, named in one line."""
-    from armbound.io import results
-
-    real = results.write_run
-    calls = []
-
-    def flaky(folder, *a, **k):
-        calls.append(folder)
-        if len(calls) == 1:
-            raise OSError(28, "No space left on device")
-        return real(folder, *a, **k)
-
-    monkeypatch.setattr(results, "write_run", flaky)
     p = gains_file(tmp_path)
     out = tmp_path / "run"
     assert run_cli(p, duration=0.02, out=out) == 0
@@ -133,3 +121,4 @@ def test_a_failed_write_after_the_run_keeps_the_results(tmp_path, capsys, monkey
     assert "No space left on device" in line and "Traceback" not in err
     assert json.loads((spare / "metrics.json").read_text())["complete"]
     assert spare != out and spare.parent == Path(tempfile.gettempdir())
+    assert [Path(f) for f in disk_full_once] == [out, spare]

@@ -28,9 +28,10 @@ import functools
 import io
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -300,28 +301,38 @@ def _read_cached(digest: str, kind: str) -> DecodedMesh | None:
 
 def _write_cached(digest: str, kind: str, mesh: DecodedMesh) -> None:
     """Keep ``mesh`` in the cache (atomically; nothing happens when the cache cannot be written)."""
+    where = _cache_file(digest, kind)
+    if where is None:
+        return
+    arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
+    if mesh.colors is not None:
+        arrays["colors"] = mesh.colors
+    if mesh.color is not None:
+        arrays["color"] = np.asarray(mesh.color, dtype=np.float32)
+    # numpy's stub: the names could be allow_pickle
+    cache_write(where, lambda out: np.savez(out, **arrays))  # type: ignore[arg-type]
+
+
+def cache_write(where: Path, write: Callable[[BinaryIO], object]) -> bool:
+    """Write a cache entry: ``write(out)`` fills a temporary file beside ``where`` (its folders
+    made), which then replaces ``where`` at once, so a reader finds the old entry or the whole new
+    one. A cache that cannot be written (read-only, full) is no error: the entry is not kept and
+    the result is False."""
     import tempfile
 
     try:
-        where = _cache_file(digest, kind)
-        if where is None:
-            return
         where.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {"vertices": mesh.vertices, "faces": mesh.faces, "normals": mesh.normals}
-        if mesh.colors is not None:
-            arrays["colors"] = mesh.colors
-        if mesh.color is not None:
-            arrays["color"] = np.asarray(mesh.color, dtype=np.float32)
-        fd, tmp = tempfile.mkstemp(dir=where.parent, prefix=".tmp-", suffix=".npz")
+        fd, tmp = tempfile.mkstemp(dir=where.parent, prefix=".tmp-", suffix=where.suffix)
         try:
             with os.fdopen(fd, "wb") as out:
-                np.savez(out, **arrays)  # type: ignore[arg-type]  # numpy's stub: the names could be allow_pickle
+                write(out)
             os.replace(tmp, where)
         except BaseException:
             os.unlink(tmp)
             raise
-    except OSError:  # a read-only or full cache: the run goes on without it
-        pass
+    except OSError:
+        return False
+    return True
 
 
 def _decode(path: Path, kind: str, data: bytes) -> DecodedMesh:

@@ -231,22 +231,10 @@ def _robot(path: Path, data: bytes | None) -> tuple[dict | None, str]:
     except Exception as exc:  # yourdfpy raises plain KeyError/ValueError on malformed robots
         return None, f"yourdfpy cannot read it: {type(exc).__name__}: {exc}"
     robot = _summary(urdf)
-    if where is not None:
-        import os
-        import tempfile
+    if where is not None:  # a read-only or full cache: the run goes on without it
+        from .meshes import cache_write
 
-        try:
-            where.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=where.parent, prefix=".tmp-", suffix=".json")
-            try:
-                with os.fdopen(fd, "w", encoding="utf-8") as out:
-                    json.dump(robot, out)
-                os.replace(tmp, where)
-            except BaseException:
-                os.unlink(tmp)
-                raise
-        except OSError:  # a read-only or full cache: the run goes on without it
-            pass
+        cache_write(where, lambda out: out.write(json.dumps(robot).encode("utf-8")))
     return robot, ""
 
 
