@@ -17,9 +17,10 @@ from ..errors import ConfigError
 
 #: The IK's tolerance on the pose error [m] (and [rad] for an orientation), and its limits.
 TOLERANCE, ITERATIONS, DAMPING = 1e-4, 400, 1e-6
-#: The posture term's gain per iteration (dimensionless) and its stopping tolerance on the
+#: The posture term's gain per iteration (dimensionless; 1: the whole null-space step at once,
+#: which the linearised iteration converges fastest with) and its stopping tolerance on the
 #: null-space step [rad] or [m].
-POSTURE_GAIN, POSTURE_TOLERANCE = 0.5, 1e-9
+POSTURE_GAIN, POSTURE_TOLERANCE = 1.0, 1e-9
 
 
 def frame_id(plant, name: str, path) -> int:
