@@ -23,7 +23,7 @@ import re
 import shutil
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -148,10 +148,29 @@ def test_readme_opens_with_the_two_commands():
 # -- docs/ ------------------------------------------------------------------------------------
 
 
+class _OnDemand(dict):
+    """A page's failures, run when its test asks for them (under pytest-xdist, whose workers
+    already share the cores: a pool in each worker would run every page in each)."""
+
+    def __init__(self, tmp_path_factory) -> None:
+        super().__init__()
+        self.tmp = tmp_path_factory
+
+    def __missing__(self, page: Path):
+        done: Future = Future()
+        done.set_result(_failures(page, self.tmp.mktemp(page.stem)))
+        self[page] = done
+        return done
+
+
 @pytest.fixture(scope="module")
 def page_runs(request, tmp_path_factory):
     """The selected pages' blocks, run two pages at a time (one per core; each page's blocks in
-    order), the longest first; a page's test waits for its own."""
+    order), the longest first; a page's test waits for its own. Under pytest-xdist, each page
+    runs in its own test instead."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        yield _OnDemand(tmp_path_factory)
+        return
     pages = [
         item.callspec.params["page"]
         for item in request.session.items
