@@ -41,7 +41,7 @@ def deferred_signals() -> Iterator[Callable[[], None]]:
             signal.signal(signum, handler)
         former.clear()
 
-    def hand_on() -> None:
+    def check() -> None:  # the first held signal to its former handler, the handlers restored
         if held:
             signum, frame = held.pop(0)
             handler = former.get(signum)
@@ -52,7 +52,7 @@ def deferred_signals() -> Iterator[Callable[[], None]]:
     def hold(signum: int, frame: FrameType | None) -> None:
         held.append((signum, frame))
         if len(held) > 1:  # a second one: at once
-            hand_on()
+            check()
 
     for signum in HELD:
         handler = signal.getsignal(signum)
@@ -60,15 +60,11 @@ def deferred_signals() -> Iterator[Callable[[], None]]:
             former[signum] = handler
             signal.signal(signum, hold)
 
-    def check() -> None:
-        if held:
-            hand_on()
-
     try:
         yield check
     finally:
         try:
-            check()  # restores the handlers before it hands a signal on
+            check()
         finally:
             restore()
 
