@@ -251,3 +251,31 @@ def disk_full_once(monkeypatch) -> list:
 
     monkeypatch.setattr(results, "write_run", flaky)
     return calls
+
+
+@pytest.fixture(autouse=True)
+def _alone_when_marked(request, tmp_path_factory):
+    """Under pytest-xdist, a test marked ``alone`` (a browser, a time limit, a signal sent at a
+    set time) runs with no other test beside it; the others run side by side. A lock file shared
+    by the workers, taken exclusively by an ``alone`` test and shared by the rest, behind a
+    turnstile so that a waiting ``alone`` test is not starved by the others."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+    import fcntl
+
+    folder = tmp_path_factory.getbasetemp().parent  # the workers' basetemps share it
+    alone = request.node.get_closest_marker("alone") is not None
+    with open(folder / "alone.turnstile", "a") as gate, open(folder / "alone.lock", "a") as lock:
+        fcntl.flock(gate, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
+        finally:
+            if not alone:
+                fcntl.flock(gate, fcntl.LOCK_UN)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            if alone:
+                fcntl.flock(gate, fcntl.LOCK_UN)

@@ -30,6 +30,9 @@ from armbound.io.build import load
 from armbound.sim.simulation import simulate
 from armbound.viz import live, viewer
 
+#: Browsers, time limits and signals sent at set times: with no other test beside them (conftest).
+pytestmark = pytest.mark.alone
+
 #: meshcat's transforms travel as msgpack doubles: a pose matches to rounding.
 TOL = 1e-9
 

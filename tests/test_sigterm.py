@@ -8,7 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from conftest import PAPER, gains_file
+
+#: Browsers, time limits and signals sent at set times: with no other test beside them (conftest).
+pytestmark = pytest.mark.alone
 
 
 def _long_rrp(tmp_path: Path, name: str) -> Path:

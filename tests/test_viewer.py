@@ -24,6 +24,9 @@ from conftest import PAPER, as_in_a_terminal, run_argv, run_cli
 from armbound.cli import main
 from armbound.viz import viewer
 
+#: Browsers, time limits and signals sent at set times: with no other test beside them (conftest).
+pytestmark = pytest.mark.alone
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 #: Headless chromium on a machine without a GPU or network: software WebGL, no background traffic.
 CHROMIUM_ARGS = [
