@@ -30,9 +30,6 @@ from armbound.io.build import load
 from armbound.sim.simulation import simulate
 from armbound.viz import live, viewer
 
-#: Browsers, time limits and signals sent at set times: with no other test beside them (conftest).
-pytestmark = pytest.mark.alone
-
 #: meshcat's transforms travel as msgpack doubles: a pose matches to rounding.
 TOL = 1e-9
 
@@ -400,6 +397,7 @@ def _slow_iv_b(folder: Path) -> Path:
     )
 
 
+@pytest.mark.alone  # a browser or a paced run: no other test beside it (conftest)
 def test_ctrl_c_mid_run_saves_the_partial_run_and_stops_the_server(tmp_path):
     """Ctrl-C while a page watches a run held to a fifth of real time: the partial run is saved
     (status 130) and the server stops with it."""
@@ -526,6 +524,7 @@ def test_live_sampled_ur5(tmp_path):
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
+@pytest.mark.alone  # a browser or a paced run: no other test beside it (conftest)
 def test_live_page_in_a_real_browser(tmp_path):
     """Chromium opens the live page of a run paced at real time: the arm is drawn and moves
     between two screenshots; the page reloads mid-run and draws it again; no traceback."""
