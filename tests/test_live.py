@@ -555,7 +555,7 @@ def test_live_page_in_a_real_browser(tmp_path):
             # the frames come once the integration has started: after loading the compiled kernels,
             # or in a fresh install after compiling them (minutes, beside other tests)
             n0 = page.evaluate("() => viewer.num_messages_received")
-            page.wait_for_function(f"() => viewer.num_messages_received > {n0} + 100", timeout=300000)
+            page.wait_for_function(f"() => viewer.num_messages_received > {n0} + 100", timeout=600000)
             first = _pixels(page)
             page.wait_for_timeout(1000)
             second = _pixels(page)
