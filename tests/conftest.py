@@ -279,3 +279,90 @@ def _alone_when_marked(request, tmp_path_factory):
             fcntl.flock(lock, fcntl.LOCK_UN)
             if alone:
                 fcntl.flock(gate, fcntl.LOCK_UN)
+
+
+def pytest_configure(config) -> None:
+    """Before a pytest-xdist run starts its workers, compile the kernels once
+    (:mod:`warm_kernels`), two groups side by side; otherwise each worker would compile them
+    again on meeting them, and a browser or timed test that met them first could run out of time.
+    Skipped when the disk cache already holds this source's kernels (a marker file written
+    beside them), in a worker, and in a run on one process. ``ARMBOUND_LOG_COMPILES=FILE``: each
+    process appends the armbound kernels numba compiles to FILE (what the warm-up missed)."""
+    log = os.environ.get("ARMBOUND_LOG_COMPILES")
+    if log:
+        _log_compiles(log)
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    _warm_kernels(config)
+
+
+def _kernel_marker() -> Path | None:
+    """The file that says the disk cache holds the kernels of this source and numba version:
+    in ``NUMBA_CACHE_DIR`` if set, else in the kernels' ``__pycache__`` (None: not writable)."""
+    import hashlib
+
+    import numba
+
+    import armbound.kernels as kernels
+
+    where = Path(kernels.__file__).parent
+    digest = hashlib.sha256(numba.__version__.encode())
+    for p in sorted(where.glob("*.py")):  # numba's cache goes stale with a source's mtime, so does this
+        digest.update(p.read_bytes() + str(p.stat().st_mtime_ns).encode())
+    folder = Path(os.environ["NUMBA_CACHE_DIR"]) if os.environ.get("NUMBA_CACHE_DIR") else where / "__pycache__"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder / f"armbound-warm-{digest.hexdigest()[:16]}" if os.access(folder, os.W_OK) else None
+
+
+def _warm_kernels(config) -> None:
+    import subprocess
+    import sys
+    import time
+
+    from warm_kernels import GROUPS
+
+    marker = _kernel_marker()
+    if marker is not None and marker.exists():
+        return
+    start = time.perf_counter()
+    script = Path(__file__).with_name("warm_kernels.py")
+    procs = [
+        subprocess.Popen([sys.executable, str(script), g], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        for g in GROUPS
+    ]
+    failed = []
+    for g, p in zip(GROUPS, procs, strict=True):
+        _, err = p.communicate(timeout=1800)
+        if p.returncode != 0:
+            failed.append(f"{g} (exit {p.returncode}: {err.decode(errors='replace').strip().splitlines()[-1:]})")
+    took = time.perf_counter() - start
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    text = f"kernels compiled before the workers started: {took:.0f} s"
+    if failed:
+        text += "; failed, left to the tests: " + ", ".join(failed)
+    elif marker is not None:
+        marker.write_text(text + "\n")
+    if reporter is not None:
+        reporter.write_line(text)
+
+
+def _log_compiles(path: str) -> None:
+    """Append ``pid module.function`` to ``path`` for each armbound kernel numba compiles."""
+    from numba.core import event
+
+    class _Log(event.Listener):
+        def on_start(self, ev) -> None:
+            d = ev.data.get("dispatcher")
+            f = getattr(d, "py_func", None)
+            module = getattr(f, "__module__", "") or ""
+            if module.startswith("armbound."):
+                with open(path, "a") as out:
+                    out.write(f"{os.getpid()} {module}.{f.__qualname__} {os.environ.get('PYTEST_CURRENT_TEST', '')}\n")
+
+        def on_end(self, ev) -> None:
+            pass
+
+    event.register("numba:compile", _Log())

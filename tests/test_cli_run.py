@@ -54,7 +54,8 @@ def test_run_folder_contents(tmp_path, capsys):
     assert set(tm) == {"total", "load", "simulate", "write", "figures", "replay"}
     assert all(v > 0 for v in tm.values())
     assert tm["simulate"] >= m["wall_time_s"] - 1e-3
-    assert sum(v for k, v in tm.items() if k != "total") <= tm["total"] + 1e-3
+    # each value is rounded to 1 ms, so the phases' sum may pass the total by half a ms a value
+    assert sum(v for k, v in tm.items() if k != "total") <= tm["total"] + 0.5e-3 * len(tm)
     line = next(ln for ln in printed.splitlines() if ln.startswith("time "))
     total = float(line.split()[1])
     assert total >= tm["total"] - 5e-3 and "simulate" in line and "figures" in line
