@@ -339,14 +339,21 @@ def _warm_kernels(config) -> None:
         if p.returncode != 0:
             failed.append(f"{g} (exit {p.returncode}: {err.decode(errors='replace').strip().splitlines()[-1:]})")
     took = time.perf_counter() - start
-    reporter = config.pluginmanager.get_plugin("terminalreporter")
     text = f"kernels compiled before the workers started: {took:.0f} s"
     if failed:
         text += "; failed, left to the tests: " + ", ".join(failed)
     elif marker is not None:
         marker.write_text(text + "\n")
-    if reporter is not None:
-        reporter.write_line(text)
+    _WARMED.append(text)
+
+
+#: What the warm-up did, for the report's header.
+_WARMED: list[str] = []
+
+
+def pytest_report_header(config) -> list[str]:
+    """The warm-up's line (how long the kernels took to compile), when it ran."""
+    return list(_WARMED)
 
 
 def _log_compiles(path: str) -> None:

@@ -217,3 +217,24 @@ def test_invalid_gains_rejected(field, value):
     args[field] = [value]
     with pytest.raises(ValueError, match=field):
         BoundedGains.make(**args)
+
+
+def test_capabilities_say_what_a_controller_has():
+    """has_network / has_observer answer from what a controller holds, not its class: the three
+    controllers of the method, and a controller of the user's own (not a subclass) that carries a
+    network and weights, which the engines then treat as a learning controller."""
+    from armbound.control import has_network, has_observer
+
+    found = {c.kind: (has_network(c), has_observer(c)) for c in controllers()}
+    assert found == {"model_based": (False, False), "state_feedback": (True, False), "output_feedback": (True, True)}
+    sf = next(c for c in controllers() if c.kind == "state_feedback")
+
+    class Own:  # duck-typed: a network and its weights
+        network = sf.network
+
+        def theta(self, xc):
+            return xc
+
+    assert has_network(Own()) and not has_observer(Own())
+    Own.network = None  # a network slot left empty learns nothing
+    assert not has_network(Own())

@@ -224,3 +224,22 @@ def test_per_joint_rho_fast_and_scipy_engines_agree():
     swapped = dataclasses.replace(of, observer=HighGainObserver(1.0, np.array([5e-4, 2e-3])))
     c_ = simulate(dataclasses.replace(fast, controller=swapped), duration=1.0)
     assert np.abs(c_.trajectory.dq_hat - b.trajectory.dq_hat).max() > 2e-2 * peak
+
+
+def test_every_engine_and_mode_has_its_runner():
+    """simulate picks its runner from one registry: each engine a gains file may name, in
+    continuous time, and the sampled-data loop whatever the engine; the runner names the
+    engine the statistics report."""
+    import typing
+
+    from armbound.io.config import SimulationSection
+    from armbound.sim.simulation import RUNNERS, runner_kind
+
+    engines = typing.get_args(SimulationSection.model_fields["engine"].annotation)
+    assert set(engines) == {"implicit", "fast", "scipy"}
+    for engine in engines:
+        cont = SimulationSection(duration=1.0, engine=engine)
+        assert runner_kind(cont) == engine and RUNNERS[engine].engine == engine
+        sampled = SimulationSection(duration=1.0, engine=engine, mode="sampled", control_rate=1000.0)
+        assert runner_kind(sampled) == "sampled" and RUNNERS["sampled"].engine == "fast"
+    assert RUNNERS["implicit"].method == "RODAS4" and RUNNERS["fast"].method is None

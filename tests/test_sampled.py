@@ -191,7 +191,8 @@ def _sampled_run(**sim):
     from armbound.sim.simulation import ClosedLoop, _SampledRun
 
     s = _sampled("B", **sim)
-    return _SampledRun(ClosedLoop(s.plant, s.controller), s, 1.0)
+    loop = ClosedLoop(s.plant, s.controller)
+    return _SampledRun(loop, s, 1.0, loop.initial_state(s.q0, s.dq0))
 
 
 def test_quantisation_noise_and_delay():

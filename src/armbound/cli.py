@@ -773,7 +773,7 @@ def _compare(args) -> int:
     import json
     import os
 
-    from .control import StateFeedbackNN
+    from .control import has_network
     from .io.build import load
     from .io.results import _atomic_write, default_run_folder
     from .studies import compare
@@ -788,7 +788,7 @@ def _compare(args) -> int:
     window = tuple(args.window) if args.window else compare.default_window(duration)
     if not (0.0 <= window[0] < window[1] <= duration):
         return _fail(f"--window = {list(window)}: must satisfy 0 <= T0 < T1 <= duration = {duration:g} s")
-    nn = isinstance(setup.controller, StateFeedbackNN)
+    nn = has_network(setup.controller)
     names = list(compare.VARIANTS) if nn else ["off", *compare.BASELINES]
     out = args.out if args.out is not None else default_run_folder(f"{setup.name}-compare")
     _check_out(out, args.overwrite, "compare", _inputs([setup]))
@@ -858,7 +858,7 @@ def _compare(args) -> int:
         return _interrupt_status()
     metrics = {v: r[0] for v, r in results.items()}
     approx = None
-    if isinstance(setup.controller, StateFeedbackNN) and "frozen" in results:  # nn
+    if has_network(setup.controller) and "frozen" in results:  # nn
         theta = setup.controller.theta(results["nn"][4][2 * setup.plant.n :])
         approx = compare.approximation(setup, theta, duration, span)
     summary = compare.summarize(metrics, approx, setup.plant.joint_names)

@@ -2,7 +2,7 @@
 
 from .base import BoundedGains, Controller, ControlOutput, NonFiniteInput, budget_term
 from .model_based import ModelBasedController, RigidBodyDynamics
-from .neural import OutputFeedbackNN, StateFeedbackNN
+from .neural import OutputFeedbackNN, StateFeedbackNN, has_network, has_observer
 
 __all__ = [
     "BoundedGains",
@@ -14,4 +14,6 @@ __all__ = [
     "RigidBodyDynamics",
     "StateFeedbackNN",
     "budget_term",
+    "has_network",
+    "has_observer",
 ]

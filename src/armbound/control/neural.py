@@ -20,6 +20,7 @@ import any dynamics library.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 
@@ -168,3 +169,16 @@ class OutputFeedbackNN(StateFeedbackNN):
         tau, dtheta, z1, z2 = self._law(t, q, v_hat, xc)
         dpi1, dpi2 = obs.derivative(pi1, pi2, q)
         return ControlOutput(tau, np.concatenate((dtheta, dpi1, dpi2)), z1, z2)
+
+
+def has_network(c: Controller) -> TypeGuard[StateFeedbackNN]:
+    """Whether ``c`` learns with an RBF network: it has ``network``, weights in its internal
+    state (``theta``) and a compiled law (the adaptive NN controllers, eq. 30-33 and 41-46). What
+    the engines, the results and the studies ask of a controller, rather than its class."""
+    return getattr(c, "network", None) is not None and callable(getattr(c, "theta", None))
+
+
+def has_observer(c: Controller) -> TypeGuard[OutputFeedbackNN]:
+    """Whether ``c`` estimates the velocity with a high-gain observer whose state follows the
+    weights in its internal state (``observer``, ``observer_state``; eq. 41-46)."""
+    return has_network(c) and getattr(c, "observer", None) is not None and callable(getattr(c, "observer_state", None))

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..kernels import loop as kern
 from .base import Controller, NonFiniteInput
-from .neural import OutputFeedbackNN, StateFeedbackNN
+from .neural import has_network, has_observer
 
 
 class SampledController:
@@ -36,9 +36,9 @@ class SampledController:
         self.n = n
         self.tau = np.empty(n)
         self.z1, self.z2 = np.empty(n), np.empty(n)
-        self._nn = isinstance(controller, StateFeedbackNN)
-        self._obs = isinstance(controller, OutputFeedbackNN)
-        if isinstance(controller, StateFeedbackNN):
+        self._nn = has_network(controller)
+        self._obs = has_observer(controller)
+        if has_network(controller):
             net = controller.network
             assert net is not None  # StateFeedbackNN refuses None
             ell = net.n_nodes
@@ -48,7 +48,7 @@ class SampledController:
             self._law = controller.kernel_law(horizon)
             self._theta = self.xc[: n * ell]  # views into xc, updated in place
             self._pi = self.xc[n * ell :].reshape(2, n) if self._obs else None
-        if isinstance(controller, OutputFeedbackNN):
+        if has_observer(controller):
             o = controller.observer
             assert o is not None  # OutputFeedbackNN refuses None
             rho = o.rho_per_joint(n)

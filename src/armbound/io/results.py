@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..control import StateFeedbackNN
+from ..control import has_network
 from ..sim.simulation import SimulationResult
 
 # The metrics live with the studies (armbound.studies.metrics); re-exported here for the code
@@ -92,7 +92,7 @@ def _columns(setup: Setup, result: SimulationResult) -> tuple[list[str], np.ndar
 def final_weights(setup: Setup, result: SimulationResult) -> np.ndarray | None:
     """theta_hat ``(n, l)`` at the end of the run (``None`` without a network)."""
     c = setup.controller
-    if not isinstance(c, StateFeedbackNN):  # the controllers with a network
+    if not has_network(c):  # the controllers with a network
         return None
     return c.theta(result.final_state[2 * setup.plant.n :]).copy()
 
@@ -218,7 +218,7 @@ def _write_series(folder: Path, setup: Setup, result: SimulationResult, written:
         from ..control.netfile import network_bytes
 
         c = setup.controller
-        assert isinstance(c, StateFeedbackNN) and c.network is not None  # final_weights gave its weights
+        assert has_network(c) and c.network is not None  # final_weights gave its weights
         _atomic_write(
             folder / "network.npz",
             network_bytes(c.network, weights, setup.plant.source, setup.plant.joint_names),

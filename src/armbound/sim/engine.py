@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..control import Controller, OutputFeedbackNN, StateFeedbackNN
+from ..control import Controller, StateFeedbackNN, has_network, has_observer
 from ..errors import StepFailure
 from ..kernels import loop as kern
 from ..kernels.bundles import DOPRI_FIELDS, Columns, Dopri
@@ -97,7 +97,7 @@ def nn_arrays(controller: StateFeedbackNN, q0, dq0, horizon: float) -> dict:
     net = controller.network
     assert net is not None  # StateFeedbackNN refuses None
     n, ell = controller.n, net.n_nodes
-    obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
+    obs = controller.observer if has_observer(controller) else None
     xc0 = controller.initial_state()
     theta = np.ascontiguousarray(controller.theta(xc0).copy())
     return dict(
@@ -126,7 +126,7 @@ class NNStepper:
         assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
-        self.observer = isinstance(controller, OutputFeedbackNN)
+        self.observer = has_observer(controller)
         xc0 = controller.initial_state()
         m = 4 * n if self.observer else 2 * n
         self.m = m
@@ -294,7 +294,7 @@ def make_stepper(loop, q0, dq0, horizon: float = 600.0):
     """The stepper of ``loop``'s controller; ``horizon`` [s]: how far a user's own reference
     (one without ``kernel_args``) is tabulated for the kernels."""
     c = loop.controller
-    if isinstance(c, StateFeedbackNN):
+    if has_network(c):
         return NNStepper(loop.plant, c, q0, dq0, horizon)
     return GenericStepper(loop, loop.initial_state(q0, dq0))
 

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control import OutputFeedbackNN, StateFeedbackNN
+from ..control import StateFeedbackNN, has_network, has_observer
 from ..kernels import rosenbrock as ros
 from ..kernels.bundles import WORK_FIELDS, Columns, Work
 from .engine import StepFailure, accept_step, clip_step, full_state, nn_arrays
@@ -57,9 +57,9 @@ class RosenbrockNN:
         assert net is not None  # StateFeedbackNN refuses None
         n, ell = controller.n, net.n_nodes
         self.n, self.ell, self.controller = n, ell, controller
-        observer = isinstance(controller, OutputFeedbackNN)
+        observer = has_observer(controller)
         self.observer = observer
-        obs = controller.observer if isinstance(controller, OutputFeedbackNN) else None
+        obs = controller.observer if has_observer(controller) else None
         self.obs = obs
         sel = net.inputs
         assert sel is not None  # RBFNetwork sets it
@@ -464,7 +464,7 @@ def make_implicit_stepper(loop, q0, dq0, horizon: float = 600.0, output: Callabl
     from ..control import ModelBasedController
 
     c = loop.controller
-    if isinstance(c, StateFeedbackNN):
+    if has_network(c):
         return RosenbrockNN(loop.plant, c, q0, dq0, horizon)
     if isinstance(c, ModelBasedController):
         mb = ModelBasedLoop(loop.plant, c)

@@ -16,6 +16,7 @@ from collections import deque
 from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
 from .realtime import DifferenceVelocity, SampledController
 from .signals import deferred_signals
+
+if TYPE_CHECKING:
+    from ..io.config import SimulationSection
 
 
 def _scipy_method(name: str):
@@ -331,10 +335,9 @@ def simulate(
     t_out = np.arange(n_out) * sim.output_dt
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
-    implicit = sim.engine == "implicit" and sim.mode == "continuous"
-    stats = SolverStats(
-        "RODAS4" if implicit else sim.method, sim.rtol, sim.atol, sim.engine if sim.mode == "continuous" else "fast"
-    )
+    kind = runner_kind(sim)
+    Runner = RUNNERS[kind]
+    stats = SolverStats(Runner.method or sim.method, sim.rtol, sim.atol, Runner.engine)
     complete, message = False, ""
     start = time.perf_counter()
     notice = _CompileNotice()
@@ -343,15 +346,7 @@ def simulate(
         progress = _with_samples(rec, progress, samples)
     # a signal waits for the run's next step (sim/signals.py), also while numba compiles below
     with deferred_signals() as check:
-        runner: _SampledRun | _ImplicitRun | _FastRun | _ScipyRun
-        if sim.mode == "sampled":
-            runner = _SampledRun(loop, setup, t_end)
-        elif sim.engine == "implicit":
-            runner = _ImplicitRun(loop, setup, t_end)
-        elif sim.engine == "fast":
-            runner = _FastRun(loop, setup, t_end)
-        else:
-            runner = _ScipyRun(loop, y0)
+        runner = Runner(loop, setup, t_end, y0)
         try:
             complete, message = runner.run(t_end, t_out, sim, rec, _checked(progress, check), stats)
             check()
@@ -365,11 +360,7 @@ def simulate(
         finally:
             notice.cancel()
     wall = time.perf_counter() - start
-    if sim.engine == "scipy" and sim.mode == "continuous":
-        stats.nfev = loop.nfev
-    if sim.engine == "implicit" and sim.mode == "continuous":
-        assert isinstance(runner, _ImplicitRun)
-        stats.nfev, stats.njev = runner.stepper.nfev, runner.stepper.njev
+    runner.count(stats)
     return SimulationResult(
         rec.trajectory(),
         complete,
@@ -482,11 +473,36 @@ def _finished(rec: _Recorder, n_out: int) -> tuple[bool, str]:
     return False, f"stopped at t = {rec.t[rec.k - 1]:.6g} s before the last sample"
 
 
+class Runner(Protocol):
+    """How ``simulate`` drives one engine: built from the loop, the setup, the final time [s] and
+    the initial state ``y0``; :meth:`run` integrates and records the samples, :meth:`state` is
+    the state where it stopped, :meth:`count` puts the engine's own counts into the statistics.
+    ``method``: the integration method's name (None: ``simulation.method``); ``engine``: the
+    name ``SolverStats.engine`` reports."""
+
+    method: ClassVar[str | None]
+    engine: ClassVar[str]
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray) -> None: ...
+
+    def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]: ...
+
+    def state(self) -> np.ndarray: ...
+
+    def count(self, stats: SolverStats) -> None: ...
+
+
 class _FastRun:
     """armbound's Dormand-Prince engine (:mod:`armbound.sim.engine`)."""
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+    method: ClassVar[str | None] = None
+    engine: ClassVar[str] = "fast"
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
         self.stepper = make_stepper(loop, setup.q0, setup.dq0, t_end + 1.0)
+
+    def count(self, stats: SolverStats) -> None:
+        """The Dormand-Prince loop counts its evaluations as it steps."""
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
         dopri5(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
@@ -499,9 +515,16 @@ class _FastRun:
 class _ImplicitRun:
     """armbound's RODAS4 engine (:mod:`armbound.sim.implicit`)."""
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
-        gen = GenericStepper(loop, loop.initial_state(setup.q0, setup.dq0))
+    method: ClassVar[str | None] = "RODAS4"
+    engine: ClassVar[str] = "implicit"
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
+        gen = GenericStepper(loop, y0)
         self.stepper = make_implicit_stepper(loop, setup.q0, setup.dq0, t_end + 1.0, gen.output)
+
+    def count(self, stats: SolverStats) -> None:
+        """The stepper's right-hand-side and Jacobian evaluations."""
+        stats.nfev, stats.njev = self.stepper.nfev, self.stepper.njev
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
         rodas(self.stepper, t_end, sim.rtol, sim.atol, sim.max_step, t_out, rec, progress, stats)
@@ -514,10 +537,17 @@ class _ImplicitRun:
 class _ScipyRun:
     """scipy's solver classes, stepped one accepted step at a time and sampled by dense output."""
 
-    def __init__(self, loop: ClosedLoop, y0: np.ndarray):
+    method: ClassVar[str | None] = None
+    engine: ClassVar[str] = "scipy"
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
         self.loop = loop
         self.y = y0.copy()
         self.sampler = GenericStepper(loop, y0)
+
+    def count(self, stats: SolverStats) -> None:
+        """scipy's solver calls the loop: its evaluations are the loop's count."""
+        stats.nfev = self.loop.nfev
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]:
         solver = _scipy_method(sim.method)(
@@ -565,7 +595,10 @@ class _SampledRun:
     q_d' plus the filtered difference of the measured tracking error, or (output feedback) its
     observer's."""
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float):
+    method: ClassVar[str | None] = None
+    engine: ClassVar[str] = "fast"  # the plant between samples: the Dormand-Prince engine
+
+    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
         sim = setup.simulation
         self.loop = loop
         self.dt = 1.0 / sim.control_rate
@@ -642,3 +675,22 @@ class _SampledRun:
 
     def state(self) -> np.ndarray:
         return np.concatenate((self.stepper.y, self.rt.xc))
+
+    def count(self, stats: SolverStats) -> None:
+        """The plant's Dormand-Prince steps count their evaluations as they go."""
+
+
+#: The runner of each kind of run (:func:`runner_kind`): the sampled-data loop, or the
+#: continuous-time engine that ``simulation.engine`` names.
+RUNNERS: dict[str, type[Runner]] = {
+    "sampled": _SampledRun,
+    "implicit": _ImplicitRun,
+    "fast": _FastRun,
+    "scipy": _ScipyRun,
+}
+
+
+def runner_kind(sim: SimulationSection) -> str:
+    """The key of ``sim``'s runner in :data:`RUNNERS`: ``"sampled"`` for a sampled-data loop
+    (whatever the engine), else ``simulation.engine``."""
+    return "sampled" if sim.mode == "sampled" else sim.engine

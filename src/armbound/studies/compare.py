@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from ..control import ModelBasedController, OutputFeedbackNN, StateFeedbackNN, budget_term
+from ..control import ModelBasedController, StateFeedbackNN, budget_term, has_network, has_observer
 from ..control.layouts import mean_phi_sq, reference_inputs
 from ..control.rbf import RBFNetwork
 from ..control.reference import Reference
@@ -153,7 +153,7 @@ def variant(
     continuations start."""
     c = setup.controller
     if name == "nn":
-        return setup if isinstance(c, StateFeedbackNN) else None
+        return setup if has_network(c) else None
     if name == "model_based":
         mb = ModelBasedController(c.gains, c.reference, model=setup.nominal)
         return dataclasses.replace(setup, name=f"{setup.name}-model_based", controller=mb)
@@ -164,7 +164,7 @@ def variant(
         base = make_baseline(name, c.gains, c.reference, setup.nominal, d)
         return dataclasses.replace(setup, name=f"{setup.name}-{name}", controller=base)
     if name == "off":
-        if isinstance(c, StateFeedbackNN):
+        if has_network(c):
             assert c.network is not None  # StateFeedbackNN refuses None
             net = dataclasses.replace(c.network, gamma=np.zeros_like(c.network.gamma))
             off = dataclasses.replace(c, network=net, theta0=0.0)
@@ -173,7 +173,7 @@ def variant(
             net = RBFNetwork(np.zeros((1, 4 * n)), np.ones(1), np.zeros(n), 0.0)
             off = StateFeedbackNN(c.gains, c.reference, network=net)
         return dataclasses.replace(setup, name=f"{setup.name}-off", controller=off)
-    if not isinstance(c, StateFeedbackNN):
+    if not has_network(c):
         return None
     assert c.network is not None  # StateFeedbackNN refuses None
     if name == "twin":
@@ -188,7 +188,7 @@ def variant(
         theta = c.theta(y[2 * n :]).copy() if name == "frozen" else 0.0
         net = dataclasses.replace(c.network, gamma=np.zeros_like(c.network.gamma))
         extra: dict[str, Any] = {}
-        if isinstance(c, OutputFeedbackNN):
+        if has_observer(c):
             extra["pi0"] = tuple(p.copy() for p in c.observer_state(y[2 * n :]))
         cont = dataclasses.replace(c, network=net, theta0=theta, reference=shifted(c.reference, t_final), **extra)
         return dataclasses.replace(
@@ -207,7 +207,7 @@ def approximation(setup: Setup, theta: np.ndarray, t0: float, length: float) -> 
     n = c.n
     t = np.linspace(t0, t0 + length, min(_ALONG, max(200, int(length * 200))))
     z = reference_inputs(c.reference, n, t)
-    assert isinstance(c, StateFeedbackNN) and c.network is not None  # an NN setup: only it learns a term
+    assert has_network(c) and c.network is not None  # an NN setup: only it learns a term
     net = c.network
     psi = np.array([net.output(theta, net.phi(zk)) for zk in z])
     g = c.gains
