@@ -192,14 +192,23 @@ def test_encode_png_svg_pdf_and_a_bad_format():
 def test_write_run_svg_writes_svg_figures_only_and_releases_them(run, tmp_path, monkeypatch):
     setup, result = run
     made = []
-    real = plots.figures
+    real = plots.figure_makers
 
     def spy(*args):
-        figs = real(*args)
-        made.extend(figs.values())
-        return figs
+        def watched(make):
+            def draw():
+                # one figure held at a time: every figure drawn before is released already
+                assert all(not fig.axes for fig in made), "a figure still held when the next is drawn"
+                fig = make()
+                if fig is not None:
+                    made.append(fig)
+                return fig
 
-    monkeypatch.setattr(plots, "figures", spy)
+            return draw
+
+        return {k: watched(m) for k, m in real(*args).items()}
+
+    monkeypatch.setattr(plots, "figure_makers", spy)
     out = tmp_path / "run"
     written = write_run(out, setup, result, compute_metrics(setup, result), motion=False, figure_format="svg")
     stems = {"tracking", "z1", "mu", "theta_norm"}

@@ -136,15 +136,20 @@ def write_run(
         with phases("figures", f"drawing the figures ({figure_format})"):
             from ..viz import plots  # matplotlib: only a run that draws imports it
 
-            figs = plots.figures(setup, result, style) if style is not None else plots.figures(setup, result)
-            try:
-                for stem, fig in figs.items():
+            makers = (
+                plots.figure_makers(setup, result, style) if style is not None else plots.figure_makers(setup, result)
+            )
+            for stem, make in makers.items():  # one figure held at a time: drawn, saved, released
+                fig = make()
+                if fig is None:
+                    continue
+                try:
                     path = folder / f"{stem}.{figure_format}"
                     _atomic_write(path, plots.encode(fig, figure_format))
                     written.append(path)
-            finally:  # every figure released, also when a write fails
-                for fig in figs.values():
+                finally:  # released, also when a write fails
                     plots.close(fig)
+                    del fig
 
     if motion and len(tr.t) > 0:
         with phases("replay", "writing the replay (motion.html)"):

@@ -16,6 +16,7 @@ from __future__ import annotations
 import io
 import re
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -455,19 +456,35 @@ def ee_path(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> Fi
     return fig
 
 
+def figure_makers(
+    setup, result: SimulationResult, style: Style = DEFAULT_STYLE
+) -> dict[str, Callable[[], Figure | None]]:
+    """Each figure of a run by file stem, as a function that draws it (None where it does not
+    apply): the run folder draws, saves and releases one at a time, so that one figure's canvas
+    is held at once, not all of them."""
+    names, units = setup.plant.joint_names, setup.plant.joint_units
+
+    def styled(draw: Callable[[], Figure | None]) -> Callable[[], Figure | None]:
+        def make() -> Figure | None:
+            with _rc(style):
+                return draw()
+
+        return make
+
+    return {
+        "ee_path": styled(lambda: ee_path(setup, result, style)),
+        "tracking": styled(lambda: tracking(result, names, units, style)),
+        "z1": styled(lambda: tracking_error(result, names, units, style)),
+        "mu": styled(lambda: torque(result, names, units, style)),
+        "theta_norm": styled(lambda: weight_norms(result, names, units, style)),
+        "velocity_estimate": styled(lambda: velocity_estimate(result, names, units, style)),
+    }
+
+
 def figures(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> dict[str, Figure]:
     """All the figures of a run, by file stem (``tracking``, ``z1``, ``mu`` and, where they
     apply, ``theta_norm``, ``velocity_estimate`` and ``ee_path``), drawn in ``style``."""
-    names, units = setup.plant.joint_names, setup.plant.joint_units
-    with _rc(style):
-        out = {
-            "ee_path": ee_path(setup, result, style),
-            "tracking": tracking(result, names, units, style),
-            "z1": tracking_error(result, names, units, style),
-            "mu": torque(result, names, units, style),
-            "theta_norm": weight_norms(result, names, units, style),
-            "velocity_estimate": velocity_estimate(result, names, units, style),
-        }
+    out = {k: make() for k, make in figure_makers(setup, result, style).items()}
     return {k: v for k, v in out.items() if v is not None}
 
 
