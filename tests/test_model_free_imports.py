@@ -72,3 +72,15 @@ def test_import_armbound_loads_neither_numba_nor_pinocchio():
     code = "import armbound; print(armbound.StateFeedbackNN.__module__, armbound.simulate.__module__)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["armbound.control.neural", "armbound.sim.simulation"]
+
+
+def test_the_simulation_layer_does_not_import_the_gains_file_layer_at_load():
+    """sim/ owns what a run needs (sim/spec.py's protocols): importing the run loop loads none
+    of armbound.io (the gains files, the run folder), and no sim module imports io.build or
+    io.config, even inside a function (io.inputs, the one-line input errors, it may use)."""
+    code = "import sys, armbound.sim.simulation; print(sorted(m for m in sys.modules if m.startswith('armbound.io')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+    for path in sorted((SRC / "sim").glob("*.py")):
+        wrong = [m for m in _imports(path) if m.startswith(("armbound.io.build", "armbound.io.config"))]
+        assert not wrong, (path.name, wrong)

@@ -22,7 +22,6 @@ import numpy as np
 
 from ..control import Controller, NonFiniteInput
 from ..errors import LeftEnvelope
-from ..io.build import Setup
 from .engine import GenericStepper, Sample, StepFailure, dopri5, make_stepper
 from .implicit import make_implicit_stepper, rodas
 from .plant import PinocchioPlant
@@ -30,7 +29,7 @@ from .realtime import DifferenceVelocity, SampledController
 from .signals import deferred_signals
 
 if TYPE_CHECKING:
-    from ..io.config import SimulationSection
+    from .spec import RunSpec, SimulationSettings
 
 
 def _scipy_method(name: str):
@@ -268,7 +267,7 @@ MAX_SAMPLE_BYTES = 2 * 2**30
 MAX_FORCED_STEPS = 10**8
 
 
-def check_budget(setup: Setup, duration: float | None = None) -> None:
+def check_budget(setup: RunSpec, duration: float | None = None) -> None:
     """Raise :class:`armbound.errors.ConfigError` when a run of ``duration`` [s] (default: the
     file's) would need more than :data:`MAX_SAMPLE_BYTES` for its output samples or more than
     :data:`MAX_FORCED_STEPS` steps forced by ``max_step`` or ``control_rate``; the message gives
@@ -311,7 +310,7 @@ def check_budget(setup: Setup, duration: float | None = None) -> None:
 
 
 def simulate(
-    setup: Setup,
+    setup: RunSpec,
     duration: float | None = None,
     progress: Callable[[float], None] | None = None,
     samples: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float | None] | None = None,
@@ -483,7 +482,7 @@ class Runner(Protocol):
     method: ClassVar[str | None]
     engine: ClassVar[str]
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray) -> None: ...
+    def __init__(self, loop: ClosedLoop, setup: RunSpec, t_end: float, y0: np.ndarray) -> None: ...
 
     def run(self, t_end, t_out, sim, rec, progress, stats) -> tuple[bool, str]: ...
 
@@ -498,7 +497,7 @@ class _FastRun:
     method: ClassVar[str | None] = None
     engine: ClassVar[str] = "fast"
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
+    def __init__(self, loop: ClosedLoop, setup: RunSpec, t_end: float, y0: np.ndarray):
         self.stepper = make_stepper(loop, setup.q0, setup.dq0, t_end + 1.0)
 
     def count(self, stats: SolverStats) -> None:
@@ -518,7 +517,7 @@ class _ImplicitRun:
     method: ClassVar[str | None] = "RODAS4"
     engine: ClassVar[str] = "implicit"
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
+    def __init__(self, loop: ClosedLoop, setup: RunSpec, t_end: float, y0: np.ndarray):
         gen = GenericStepper(loop, y0)
         self.stepper = make_implicit_stepper(loop, setup.q0, setup.dq0, t_end + 1.0, gen.output)
 
@@ -540,7 +539,7 @@ class _ScipyRun:
     method: ClassVar[str | None] = None
     engine: ClassVar[str] = "scipy"
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
+    def __init__(self, loop: ClosedLoop, setup: RunSpec, t_end: float, y0: np.ndarray):
         self.loop = loop
         self.y = y0.copy()
         self.sampler = GenericStepper(loop, y0)
@@ -598,7 +597,7 @@ class _SampledRun:
     method: ClassVar[str | None] = None
     engine: ClassVar[str] = "fast"  # the plant between samples: the Dormand-Prince engine
 
-    def __init__(self, loop: ClosedLoop, setup: Setup, t_end: float, y0: np.ndarray):
+    def __init__(self, loop: ClosedLoop, setup: RunSpec, t_end: float, y0: np.ndarray):
         sim = setup.simulation
         self.loop = loop
         self.dt = 1.0 / sim.control_rate
@@ -690,7 +689,7 @@ RUNNERS: dict[str, type[Runner]] = {
 }
 
 
-def runner_kind(sim: SimulationSection) -> str:
+def runner_kind(sim: SimulationSettings) -> str:
     """The key of ``sim``'s runner in :data:`RUNNERS`: ``"sampled"`` for a sampled-data loop
     (whatever the engine), else ``simulation.engine``."""
     return "sampled" if sim.mode == "sampled" else sim.engine
