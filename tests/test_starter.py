@@ -159,11 +159,11 @@ def test_init_leaves_the_network_room_where_the_effort_allows(tmp_path, capsys):
     fills 80 % of its budget; the default design's feedback inside the network's term then holds
     the arm against gravity with that budget (K0 + K1 + mu^+ >= max |G|), and neither the budget
     check nor the hold rule has anything to say."""
-    from armbound.io.starter import _gains_file
+    from armbound.io.starter import starter_file
     from armbound.sim.rates import BUDGET_FILL, along_reference, check_budgets, check_rates, desired_term
 
     out = tmp_path / "talos.toml"
-    text, setup = _gains_file("talos_arm", out=out)
+    text, setup = starter_file("talos_arm", out=out)
     g, plant, ref = setup.controller.gains, setup.plant, setup.controller.reference
     f_d = desired_term(plant, ref, setup.simulation.duration)
     grav = along_reference(plant, ref, setup.simulation.duration).g_max

@@ -261,7 +261,7 @@ def _version() -> str:
 def _init(args) -> int:
     """`armbound init ROBOT|URDF`."""
     from .io.results import _atomic_write
-    from .io.starter import _gains_file
+    from .io.starter import starter_file
     from .sim.rates import check_budgets
 
     out = args.out if args.out is not None else Path(f"{Path(args.target).stem}.toml")
@@ -269,7 +269,7 @@ def _init(args) -> int:
         raise InputError(f"-o {out}: already exists; init never replaces a file (give another name)")
     if not out.parent.is_dir():
         raise InputError(f"-o {out}: no such folder {out.parent}")
-    text, setup = _gains_file(
+    text, setup = starter_file(
         args.target, args.controller, out, args.cartesian, args.mode, args.control_rate, args.velocity, args.delay
     )
     for v in check_budgets(setup):  # where even init's K1 leaves the network no room

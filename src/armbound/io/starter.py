@@ -28,14 +28,22 @@ The file is validated as ``armbound run`` would, before it is written.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple, ParamSpec
 
 import numpy as np
 import tomllib
 
 from ..errors import ArmboundError, StarterError
 from .config import DEFAULT_ACCURACY
+
+if TYPE_CHECKING:
+    from .build import Setup
+
+P = ParamSpec("P")
 
 #: The reference's angular rate [rad/s], amplitude [rad] / [m] and margin to the limits [rad] / [m].
 OMEGA = 1.0
@@ -230,27 +238,6 @@ def _coupled_rate(setup, run_s: float, rate: float, lam, loop) -> float:
     return rate * COUPLED_RATE_STEP**hi
 
 
-def gains_file(
-    target: str,
-    controller: str = "state_feedback",
-    out: Path | None = None,
-    cartesian: bool = False,
-    mode: str = "continuous",
-    control_rate: float = 1000.0,
-    velocity: str | None = None,
-    delay: int = 0,
-    duration: float | None = None,
-) -> str:
-    """The text of a gains file for ``target`` that runs as is (module docstring). ``out``: where
-    it will be written (a URDF path is written relative to it); ``cartesian``: a closed Cartesian
-    path of the end effector instead of the sinusoid. ``mode = "sampled"``: a loop at
-    ``control_rate`` [Hz] with the velocity from ``velocity`` (``"difference"``, or
-    ``"observer"`` for output feedback) and ``delay`` samples of delay, with gains that satisfy
-    the rate rule; refused, naming the joint and the lowest rate that would work, where no gain
-    can."""
-    return _gains_file(target, controller, out, cartesian, mode, control_rate, velocity, delay, duration)[0]
-
-
 def _check_options(
     controller: str, mode: str, control_rate: float, velocity: str | None, delay: int
 ) -> tuple[str, str | None]:
@@ -291,7 +278,15 @@ def _bounds_text(names: list[str], no_effort: list[int]) -> str:
     return f"bounds from the URDF efforts ({', '.join(names[i] for i in no_effort)}: none in the URDF, +-2 (1 + K1))"
 
 
-def _gains_file(
+class StarterFile(NamedTuple):
+    """A gains file ``armbound init`` writes: its ``text``, and the run it builds (``setup``,
+    checked as ``armbound run`` would check it)."""
+
+    text: str
+    setup: Setup
+
+
+def starter_file(
     target: str,
     controller: str = "state_feedback",
     out: Path | None = None,
@@ -301,8 +296,14 @@ def _gains_file(
     velocity: str | None = None,
     delay: int = 0,
     duration: float | None = None,
-):
-    """``(text, setup)``: :func:`gains_file`'s text and the run it builds (checked as run would)."""
+) -> StarterFile:
+    """A gains file for ``target`` that runs as is (module docstring). ``out``: where
+    it will be written (a URDF path is written relative to it); ``cartesian``: a closed Cartesian
+    path of the end effector instead of the sinusoid. ``mode = "sampled"``: a loop at
+    ``control_rate`` [Hz] with the velocity from ``velocity`` (``"difference"``, or
+    ``"observer"`` for output feedback) and ``delay`` samples of delay, with gains that satisfy
+    the rate rule; refused, naming the joint and the lowest rate that would work, where no gain
+    can. Returns the text and the run it builds."""
     from .. import __version__
     from .build import build
     from .config import validate_scenario
@@ -524,7 +525,21 @@ def _gains_file(
     obs = getattr(setup.controller, "observer", None)
     rho = obs.rho_per_joint(n) if (sampled and obs is not None) else None
     final = text(K, K1, mu, rule.limited_by, K0, rho, S0)
-    return final, setup_of(tomllib.loads(final))
+    return StarterFile(final, setup_of(tomllib.loads(final)))
+
+
+def _text_of(make: Callable[P, StarterFile]) -> Callable[P, str]:
+    """``make`` returning the file's text alone (the same parameters)."""
+
+    @functools.wraps(make)
+    def text(*args: P.args, **kwargs: P.kwargs) -> str:
+        return make(*args, **kwargs).text
+
+    return text
+
+
+#: The text of :func:`starter_file`'s gains file (its parameters).
+gains_file = _text_of(starter_file)
 
 
 def _budget_room(setup, duration: float, K, K1, K0, rule):
@@ -566,7 +581,7 @@ def inspect_text(target: str) -> str:
     and bounds the file ``armbound init`` writes would give."""
     t = resolve_target(target)
     try:  # the robot as the file init writes sees it, and that file's gains
-        setup, why = _gains_file(target)[1], None
+        setup, why = starter_file(target).setup, None
         plant = setup.plant
     except StarterError as exc:  # the robot alone, and why init refuses it
         setup, why = None, exc
