@@ -69,7 +69,7 @@ def run_one(
 
     from armbound import load, simulate
     from armbound.io.starter import StarterError, gains_file
-    from armbound.sim.rates import check_rates
+    from armbound.sim.rates import along_reference, check_rates, sampled_sags
 
     row = {"arm": arm, "rate": rate, "velocity": velocity, "delay": delay, "gains": gains}
     controller = "output_feedback" if velocity == "observer" else "state_feedback"
@@ -89,6 +89,9 @@ def run_one(
         path.write_text(text)
         setup = load(path)
         row["warnings"] = [v.message for v in check_rates(setup)]
+        c = setup.controller
+        along = along_reference(getattr(setup, "nominal", setup.plant), c.reference, duration)
+        row["sag"] = [float(e) for e in sampled_sags(setup, along)]  # the rule's, per joint [rad] / [m]
         t0 = time.perf_counter()
         with contextlib.redirect_stderr(io.StringIO()):
             res = simulate(setup, duration=duration)

@@ -725,6 +725,22 @@ def _entry(v, i: int) -> float:
     return float(a[i] if a.size > 1 else a[0])
 
 
+def sampled_sags(setup, along: AlongReference) -> np.ndarray:
+    """[rad] or [m] per joint: how far a sampled learning loop's feedback lets the arm sag off its
+    reference against the gravity along it before the network has learned it (:func:`sag`,
+    with K1 + k_f); zeros for a controller without a network."""
+    c = setup.controller
+    g, kf = c.gains, _feedback(c)
+    if getattr(c, "network", None) is None:
+        return np.zeros(c.n)
+    return np.array(
+        [
+            sag(float(g.K0[i]), float(g.K1[i] + kf[i]), float(g.K[i]), float(along.g_max[i]), float(g.z1_scale[i]))
+            for i in range(c.n)
+        ]
+    )
+
+
 def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     """The joints of a sampled run whose linearised loop breaks the rule (module section
     "the sampled loop's rule"), each with the values that would satisfy it."""
@@ -740,12 +756,12 @@ def check_sampled(setup, along: AlongReference) -> list[RateViolation]:
     force = ["N" if u == "m" else "N m" for u in plant.joint_units]
     unit = ["kg" if u == "m" else "kg m^2" for u in plant.joint_units]
     out = []
-    learns = getattr(c, "network", None) is not None
+    sags = sampled_sags(setup, along)
     for i, name in enumerate(plant.joint_names):
         half = 0.5 * (upper[i] - lower[i])
         rho_i = None if rhos is None else float(rhos[i])
         k0, k1, k, s0 = float(g.K0[i]), float(g.K1[i] + kf[i]), float(g.K[i]), float(g.z1_scale[i])
-        e = sag(k0, k1, k, float(along.g_max[i]), s0) if learns else 0.0
+        e = float(sags[i])
         if e > SAG_WARN:
             gi = float(along.g_max[i])
             lo, hi = k1, max(2.0 * k1, 1.0)
