@@ -209,6 +209,7 @@ def test_write_run_svg_writes_svg_figures_only_and_releases_them(run, tmp_path, 
         return {k: watched(m) for k, m in real(*args).items()}
 
     monkeypatch.setattr(plots, "figure_makers", spy)
+    monkeypatch.setattr(plots, "_fork_workers", lambda figures, workers: 0)  # drawn here, where the spy sees them
     out = tmp_path / "run"
     written = write_run(out, setup, result, compute_metrics(setup, result), motion=False, figure_format="svg")
     stems = {"tracking", "z1", "mu", "theta_norm"}
@@ -302,3 +303,41 @@ def test_write_table_svg(tmp_path):
     assert not list(tmp_path.glob("*.png")) and (tmp_path / "sweep.csv").is_file()
     with pytest.raises(ValueError, match="png, svg, pdf"):
         write_table(_sweep(swept), rows, tmp_path / "x", figure_format="eps")
+
+
+_FORKED_FIGURES = r"""
+import hashlib, json, sys, threading
+from armbound.io.build import load
+from armbound.sim.simulation import simulate
+from armbound.viz import plots
+setup = load(sys.argv[1])
+result = simulate(setup, duration=0.5)
+workers = plots._fork_workers(4, None)
+def digests(workers):
+    figs = plots.encoded_figures(plots.figure_makers(setup, result), workers=workers)
+    return {k: hashlib.sha256(v).hexdigest() for k, v in figs}
+forked, here = digests(None), digests(1)
+t = threading.Thread(target=threading.Event().wait, args=(5,), daemon=True)
+t.start()
+print(json.dumps({"workers": workers, "forked": forked, "here": here, "with_thread": plots._fork_workers(4, None)}))
+"""
+
+
+def test_figures_drawn_by_forked_processes_are_the_same_bytes():
+    """In a process that may fork (a command's: one thread, Linux, two cores), the figures are
+    drawn side by side by forked processes; their bytes equal those drawn in the process itself,
+    figure for figure and in the same order. A second thread alive rules the fork out."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    if sys.platform != "linux" or len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("forked drawing needs Linux and two cores")
+    out = subprocess.run(
+        [sys.executable, "-c", _FORKED_FIGURES, str(PAPER["C"])], capture_output=True, text=True, check=True
+    )
+    got = json.loads(out.stdout)
+    assert got["workers"] == 2 and got["with_thread"] == 0
+    assert list(got["forked"]) == ["tracking", "z1", "mu", "theta_norm", "velocity_estimate"]
+    assert got["forked"] == got["here"]

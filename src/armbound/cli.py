@@ -586,6 +586,8 @@ def _run_parallel(files, setups, folders, args) -> int:
 
     from tqdm import tqdm
 
+    tqdm.monitor_interval = 0  # no monitor thread: a run's figures may fork (viz/plots.py)
+
     workers = min(len(files), os.cpu_count() or 1)
     print(f"running {len(files)} scenarios on {workers} processes", flush=True)
     results = [None] * len(files)
@@ -1081,6 +1083,8 @@ def _inputs(setups) -> list[Path]:
 
 def _run_one(setup, folder: Path, args, live=None) -> int:
     from tqdm import tqdm
+
+    tqdm.monitor_interval = 0  # no monitor thread: a run's figures may fork (viz/plots.py)
 
     from .io.timing import Phases, stderr_line
 

@@ -139,17 +139,10 @@ def write_run(
             makers = (
                 plots.figure_makers(setup, result, style) if style is not None else plots.figure_makers(setup, result)
             )
-            for stem, make in makers.items():  # one figure held at a time: drawn, saved, released
-                fig = make()
-                if fig is None:
-                    continue
-                try:
-                    path = folder / f"{stem}.{figure_format}"
-                    _atomic_write(path, plots.encode(fig, figure_format))
-                    written.append(path)
-                finally:  # released, also when a write fails
-                    plots.close(fig)
-                    del fig
+            for stem, data in plots.encoded_figures(makers, figure_format):
+                path = folder / f"{stem}.{figure_format}"
+                _atomic_write(path, data)
+                written.append(path)
 
     if motion and len(tr.t) > 0:
         with phases("replay", "writing the replay (motion.html)"):

@@ -609,6 +609,8 @@ def run_sweep(
     from dask.distributed import as_completed
     from tqdm import tqdm
 
+    tqdm.monitor_interval = 0  # no monitor thread: a run's figures may fork (viz/plots.py)
+
     from ..io import outdir
     from ..io.inputs import read_input, why
 

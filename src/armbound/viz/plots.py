@@ -16,7 +16,7 @@ from __future__ import annotations
 import io
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, Final, Literal
 
@@ -479,6 +479,90 @@ def figure_makers(
         "theta_norm": styled(lambda: weight_norms(result, names, units, style)),
         "velocity_estimate": styled(lambda: velocity_estimate(result, names, units, style)),
     }
+
+
+#: :func:`encoded_figures` draws the figures on at most this many processes.
+FIGURE_WORKERS: Final = 2
+
+#: The figures a forked drawing process draws: (makers, format), set in the parent just before
+#: the fork, so the children inherit the run's arrays instead of receiving them pickled.
+_PENDING: tuple[dict[str, Callable[[], Figure | None]], str] | None = None
+
+
+def _fork_workers(figures: int, workers: int | None) -> int:
+    """How many forked processes may draw ``figures`` figures (0 or 1: draw them here). Only
+    where forking is safe and pays: Linux, a main process (not a sweep's or compare's worker,
+    which share the cores already) with no other thread (a fork copies no thread, and a lock
+    one held would stay held), at least two figures and two usable cores."""
+    import multiprocessing
+    import os
+    import threading
+
+    if sys.platform != "linux" or figures < 2 or threading.active_count() != 1:
+        return 0
+    if multiprocessing.parent_process() is not None:
+        return 0
+    cores = len(os.sched_getaffinity(0))
+    return min(FIGURE_WORKERS if workers is None else workers, cores, figures)
+
+
+def _quiet_child() -> None:
+    """A drawing process leaves Ctrl-C to its parent (which stops the pool) and ends at once
+    on SIGTERM or SIGHUP, printing nothing."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
+def _draw_pending(stem: str) -> bytes | None:
+    """In a drawing process: the figure ``stem`` of :data:`_PENDING`, encoded (None: it does not
+    apply to this run)."""
+    assert _PENDING is not None  # set before the fork
+    makers, fmt = _PENDING
+    fig = makers[stem]()
+    if fig is None:
+        return None
+    try:
+        return encode(fig, fmt)
+    finally:
+        close(fig)
+
+
+def encoded_figures(
+    makers: dict[str, Callable[[], Figure | None]], fmt: str = "png", workers: int | None = None
+) -> Iterator[tuple[str, bytes]]:
+    """``(stem, bytes)`` of each figure of ``makers`` (:func:`figure_makers`) that applies, in
+    their order, encoded as ``fmt``. Drawn by forked processes side by side where that is safe
+    (:func:`_fork_workers`; ``workers``: at most this many, default :data:`FIGURE_WORKERS`), else
+    here one at a time, each released once encoded. The same bytes either way."""
+    global _PENDING
+    check_format(fmt)
+    stems = list(makers)
+    n = _fork_workers(len(stems), workers)
+    if n >= 2:
+        import multiprocessing
+
+        _PENDING = (makers, fmt)
+        try:
+            with multiprocessing.get_context("fork").Pool(n, initializer=_quiet_child) as pool:
+                for stem, data in zip(stems, pool.imap(_draw_pending, stems), strict=True):
+                    if data is not None:
+                        yield stem, data
+        finally:
+            _PENDING = None
+        return
+    for stem, make in makers.items():
+        fig = make()
+        if fig is None:
+            continue
+        try:
+            data = encode(fig, fmt)
+        finally:  # released, also when drawing it fails
+            close(fig)
+            del fig
+        yield stem, data
 
 
 def figures(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> dict[str, Figure]:
