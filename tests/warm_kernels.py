@@ -43,8 +43,9 @@ GROUPS: dict[str, list[Run]] = {
 def warm(group: str, duration: float = 0.02) -> None:
     """Run each of ``GROUPS[group]`` for ``duration`` [s] of simulated time, through the same
     loader and ``simulate`` the command line uses."""
+    from conftest import with_engine
+
     from armbound.io.build import load
-    from armbound.io.config import tolerances
     from armbound.sim.simulation import simulate
 
     for name, engine, edits in GROUPS[group]:
@@ -53,14 +54,9 @@ def warm(group: str, duration: float = 0.02) -> None:
             assert text.count(old) == 1, (name, old)
             text = text.replace(old, new)
         setup = load(EXAMPLES / name, meshes_required=False, data=text.encode())
-        sim = setup.simulation
-        update: dict[str, object] = {"duration": duration}
         if engine is not None:
-            update["engine"] = engine
-            if sim.accuracy is not None:
-                update["rtol"], update["atol"] = tolerances(sim.accuracy, engine, sim.mode)
-        setup.simulation = sim.model_copy(update=update)
-        simulate(setup)
+            with_engine(setup, engine)
+        simulate(setup, duration=duration)
 
 
 if __name__ == "__main__":

@@ -516,18 +516,23 @@ def _quiet_child() -> None:
         signal.signal(sig, signal.SIG_DFL)
 
 
+def _encoded(make: Callable[[], Figure | None], fmt: str) -> bytes | None:
+    """The figure ``make`` draws, encoded as ``fmt`` and released (None: it does not apply)."""
+    fig = make()
+    if fig is None:
+        return None
+    try:
+        return encode(fig, fmt)
+    finally:  # released, also when encoding it fails
+        close(fig)
+
+
 def _draw_pending(stem: str) -> bytes | None:
     """In a drawing process: the figure ``stem`` of :data:`_PENDING`, encoded (None: it does not
     apply to this run)."""
     assert _PENDING is not None  # set before the fork
     makers, fmt = _PENDING
-    fig = makers[stem]()
-    if fig is None:
-        return None
-    try:
-        return encode(fig, fmt)
-    finally:
-        close(fig)
+    return _encoded(makers[stem], fmt)
 
 
 def encoded_figures(
@@ -553,16 +558,10 @@ def encoded_figures(
         finally:
             _PENDING = None
         return
-    for stem, make in makers.items():
-        fig = make()
-        if fig is None:
-            continue
-        try:
-            data = encode(fig, fmt)
-        finally:  # released, also when drawing it fails
-            close(fig)
-            del fig
-        yield stem, data
+    for stem, make in makers.items():  # one figure held at a time
+        data = _encoded(make, fmt)
+        if data is not None:
+            yield stem, data
 
 
 def figures(setup, result: SimulationResult, style: Style = DEFAULT_STYLE) -> dict[str, Figure]:
