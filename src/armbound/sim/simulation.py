@@ -334,9 +334,8 @@ def simulate(
     t_out = np.arange(n_out) * sim.output_dt
     if t_out[-1] < t_end - 1e-12:
         t_out = np.append(t_out, t_end)
-    kind = runner_kind(sim)
-    Runner = RUNNERS[kind]
-    stats = SolverStats(Runner.method or sim.method, sim.rtol, sim.atol, Runner.engine)
+    runner_class = RUNNERS[runner_kind(sim)]
+    stats = SolverStats(runner_class.method or sim.method, sim.rtol, sim.atol, runner_class.engine)
     complete, message = False, ""
     start = time.perf_counter()
     notice = _CompileNotice()
@@ -345,7 +344,7 @@ def simulate(
         progress = _with_samples(rec, progress, samples)
     # a signal waits for the run's next step (sim/signals.py), also while numba compiles below
     with deferred_signals() as check:
-        runner = Runner(loop, setup, t_end, y0)
+        runner = runner_class(loop, setup, t_end, y0)
         try:
             complete, message = runner.run(t_end, t_out, sim, rec, _checked(progress, check), stats)
             check()
