@@ -293,7 +293,7 @@ def pytest_configure(config) -> None:
         _log_compiles(log)
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
-    _warm_kernels(config)
+    _warm_kernels()
 
 
 def _kernel_marker() -> Path | None:
@@ -317,7 +317,7 @@ def _kernel_marker() -> Path | None:
     return folder / f"armbound-warm-{digest.hexdigest()[:16]}" if os.access(folder, os.W_OK) else None
 
 
-def _warm_kernels(config) -> None:
+def _warm_kernels() -> None:
     import subprocess
     import sys
     import time
