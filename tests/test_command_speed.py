@@ -357,3 +357,13 @@ def test_a_run_without_figures_imports_neither_matplotlib_nor_scipy(tmp_path):
     assert (tmp_path / "out" / "metrics.json").is_file()
     assert "numba" in loaded and "pinocchio" in loaded  # it did run
     assert not loaded & {"matplotlib", "trimesh", "yourdfpy", "scipy.integrate", "scipy.interpolate", "scipy.optimize"}
+
+
+def test_a_replay_of_a_robot_drawn_with_shapes_loads_no_mesh_library(tmp_path):
+    """The RRP arm's URDF draws its links as boxes and cylinders: its replay (motion.html) is
+    tessellated in NumPy, and neither trimesh (about a second to import) nor yourdfpy is loaded."""
+    gains = Path(__file__).resolve().parents[1] / "examples" / "paper_state_feedback.toml"
+    args = ["run", str(gains), "-o", str(tmp_path / "out"), "--duration", "0.2", "--no-figures", "--no-progress"]
+    loaded = _modules_after(args, tmp_path)
+    assert (tmp_path / "out" / "motion.html").is_file()
+    assert not loaded & {"trimesh", "yourdfpy"}, loaded & {"trimesh", "yourdfpy"}

@@ -417,3 +417,55 @@ def test_view_survives_pages_that_leave_while_meshes_stream(mesh_folder):
     assert "Traceback" not in err and "WebSocketClosedError" not in err, err[:2000]
     # the last page got every visual of the robot and its ghost, the markers and the animation
     assert counts[:3] == [1, 1, 1] and counts[3] > 20, counts
+
+
+def _shape(kind: str, **attrs):
+    """A stand-in for hpp-fcl's shape ``kind`` with its attributes (halfSide, radius, halfLength)."""
+    return type(kind, (), {k: np.asarray(v, dtype=float) if k == "halfSide" else v for k, v in attrs.items()})()
+
+
+def _volume_and_edges(shape) -> tuple[float, bool]:
+    """The signed volume [m^3] of a triangle surface, and whether every edge joins exactly two
+    triangles (closed, no hole)."""
+    v, f = shape.vertices, shape.faces
+    a, b, c = (v[f[:, k]] for k in range(3))
+    volume = float(np.einsum("ij,ij->", a, np.cross(b, c))) / 6.0
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    return volume, bool(np.all(counts == 2))
+
+
+def test_primitive_shapes_are_closed_outward_and_of_the_right_size():
+    """The replay's boxes, cylinders, spheres and capsules (tessellated in NumPy): closed
+    surfaces wound outward, of the closed-form volume (a box and a 32-gon prism exactly, a
+    sphere and a capsule within 2 % of the round solid, from inside), every vertex on the
+    solid's surface; a shape the page cannot draw is None."""
+    from armbound.viz.viewer import SECTIONS, _primitive
+
+    box = _primitive(_shape("Box", halfSide=[0.1, 0.2, 0.3]))
+    vol, closed = _volume_and_edges(box)
+    assert closed and vol == pytest.approx(8 * 0.1 * 0.2 * 0.3, rel=1e-12)
+    np.testing.assert_allclose(np.abs(box.vertices), np.broadcast_to([0.1, 0.2, 0.3], (8, 3)), rtol=0, atol=0)
+
+    r, h = 0.05, 0.2
+    cyl = _primitive(_shape("Cylinder", radius=r, halfLength=h))
+    vol, closed = _volume_and_edges(cyl)
+    prism = 0.5 * SECTIONS * r**2 * np.sin(2 * np.pi / SECTIONS) * 2 * h
+    assert closed and vol == pytest.approx(prism, rel=1e-12)
+    side = cyl.vertices[np.abs(cyl.vertices[:, 2]) == h]
+    assert np.allclose(np.hypot(side[:, 0], side[:, 1])[np.hypot(side[:, 0], side[:, 1]) > 0], r, rtol=1e-12)
+
+    sph = _primitive(_shape("Sphere", radius=r))
+    vol, closed = _volume_and_edges(sph)
+    assert closed and 0.98 * (4 / 3) * np.pi * r**3 < vol < (4 / 3) * np.pi * r**3
+    np.testing.assert_allclose(np.linalg.norm(sph.vertices, axis=1), r, rtol=1e-12)
+
+    cap = _primitive(_shape("Capsule", radius=r, halfLength=h))
+    vol, closed = _volume_and_edges(cap)
+    solid = np.pi * r**2 * 2 * h + (4 / 3) * np.pi * r**3
+    assert closed and 0.98 * solid < vol < solid
+    axis_point = np.clip(cap.vertices[:, 2], -h, h)
+    dist = np.linalg.norm(cap.vertices - np.stack([0 * axis_point, 0 * axis_point, axis_point], axis=1), axis=1)
+    np.testing.assert_allclose(dist, r, rtol=1e-12)
+
+    assert _primitive(_shape("Cone", radius=r, halfLength=h)) is None

@@ -487,20 +487,80 @@ class _Part:
     opacity: float
 
 
-def _primitive(geometry):
-    """A URDF box, cylinder, sphere or capsule (hpp-fcl's shapes, centred, along z) as a trimesh,
-    or None for another shape."""
-    import trimesh
+#: Sections around the axis of a drawn cylinder, capsule or sphere, and rings from pole to pole
+#: of a sphere (a capsule's two halves share them).
+SECTIONS, RINGS = 32, 16
 
+
+@dataclass(frozen=True)
+class _Shape:
+    """A tessellated URDF shape: vertices [m] and triangles (outward winding)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def _outward(vertices: np.ndarray, faces: np.ndarray) -> _Shape:
+    """``faces`` wound so that the closed surface's signed volume is positive (normals out)."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    if float(np.einsum("ij,ij->", a, np.cross(b, c))) < 0.0:
+        faces = faces[:, ::-1]
+    return _Shape(vertices, np.ascontiguousarray(faces, dtype=np.int64))
+
+
+def _revolve(profile: np.ndarray, sections: int = SECTIONS) -> _Shape:
+    """The surface swept by ``profile`` (rows (r, z) [m], from one pole on the axis, r = 0, to the
+    other) about the z axis: a ring of ``sections`` vertices per profile point, one vertex per
+    pole, two triangles per quad and one per quad at a pole."""
+    r, z = profile[:, 0], profile[:, 1]
+    angle = 2.0 * np.pi * np.arange(sections) / sections
+    inner = np.arange(1, len(profile) - 1)
+    ring = np.stack(
+        [np.outer(r[inner], np.cos(angle)), np.outer(r[inner], np.sin(angle)), np.repeat(z[inner, None], sections, 1)],
+        axis=-1,
+    ).reshape(-1, 3)
+    vertices = np.vstack([[0.0, 0.0, z[0]], ring, [0.0, 0.0, z[-1]]])
+    top = len(vertices) - 1
+    j = np.arange(sections)
+    nxt = (j + 1) % sections
+    faces = [np.stack([np.zeros(sections, np.int64), 1 + nxt, 1 + j], axis=1)]  # the first pole's fan
+    for k in range(len(inner) - 1):
+        lo, hi = 1 + k * sections, 1 + (k + 1) * sections
+        faces += [np.stack([lo + j, lo + nxt, hi + nxt], axis=1), np.stack([lo + j, hi + nxt, hi + j], axis=1)]
+    last = 1 + (len(inner) - 1) * sections
+    faces.append(np.stack([np.full(sections, top), last + j, last + nxt], axis=1))  # the other pole's fan
+    return _outward(vertices, np.vstack(faces))
+
+
+def _box(half: np.ndarray) -> _Shape:
+    """A box of half-sides ``half`` [m], centred: 8 vertices, 12 triangles."""
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * half
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    faces = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))], dtype=np.int64)
+    # each quad is wound outward already; _outward checks it
+    return _outward(corners, faces)
+
+
+def _primitive(geometry) -> _Shape | None:
+    """A URDF box, cylinder, sphere or capsule (hpp-fcl's shapes, centred, along z), tessellated
+    in NumPy (no mesh library is imported for a robot drawn with shapes), or None for another
+    shape."""
     kind = type(geometry).__name__
     if kind == "Box":
-        return trimesh.creation.box(extents=2.0 * np.asarray(geometry.halfSide, dtype=float))
-    if kind == "Cylinder":
-        return trimesh.creation.cylinder(radius=float(geometry.radius), height=2.0 * float(geometry.halfLength))
+        return _box(np.asarray(geometry.halfSide, dtype=float))
     if kind == "Sphere":
-        return trimesh.creation.icosphere(subdivisions=2, radius=float(geometry.radius))
+        r = float(geometry.radius)
+        polar = np.linspace(0.0, np.pi, RINGS + 1)
+        return _revolve(np.stack([r * np.sin(polar), -r * np.cos(polar)], axis=1))
+    if kind == "Cylinder":
+        r, h = float(geometry.radius), float(geometry.halfLength)
+        return _revolve(np.array([[0.0, -h], [r, -h], [r, h], [0.0, h]]))
     if kind == "Capsule":
-        return trimesh.creation.capsule(height=2.0 * float(geometry.halfLength), radius=float(geometry.radius))
+        r, h = float(geometry.radius), float(geometry.halfLength)
+        polar = np.linspace(0.0, 0.5 * np.pi, RINGS // 2 + 1)
+        bottom = np.stack([r * np.sin(polar), -h - r * np.cos(polar)], axis=1)
+        top = np.stack([r * np.sin(polar[::-1]), h + r * np.cos(polar[::-1])], axis=1)
+        return _revolve(np.vstack([bottom, top]))
     return None
 
 
