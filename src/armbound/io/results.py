@@ -136,9 +136,7 @@ def write_run(
         with phases("figures", f"drawing the figures ({figure_format})"):
             from ..viz import plots  # matplotlib: only a run that draws imports it
 
-            makers = (
-                plots.figure_makers(setup, result, style) if style is not None else plots.figure_makers(setup, result)
-            )
+            makers = plots.figure_makers(setup, result, plots.DEFAULT_STYLE if style is None else style)
             for stem, data in plots.encoded_figures(makers, figure_format):
                 path = folder / f"{stem}.{figure_format}"
                 _atomic_write(path, data)

@@ -537,7 +537,7 @@ def _box(half: np.ndarray) -> _Shape:
     corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=float) * half
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     faces = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))], dtype=np.int64)
-    # each quad is wound outward already; _outward checks it
+    # each quad is wound outward (the volume test checks it); _outward would flip them all if not
     return _outward(corners, faces)
 
 
